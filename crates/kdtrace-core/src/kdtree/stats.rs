@@ -36,7 +36,6 @@ pub struct TreeStats {
 
 pub(super) fn compute(tree: &KdTree) -> TreeStats {
     let mut s = TreeStats {
-        nodes: tree.nodes.len(),
         triangles: tree.triangle_count,
         ..Default::default()
     };
@@ -46,6 +45,7 @@ pub(super) fn compute(tree: &KdTree) -> TreeStats {
     let mut cost = 0.0f64;
     while let Some((i, b, depth)) = stack.pop() {
         let n = tree.nodes[i as usize];
+        s.nodes += 1;
         let rel = if root_area > 0.0 {
             b.surface_area() as f64 / root_area
         } else {

@@ -41,6 +41,9 @@ struct RayConsts {
     d: [f32; 4],
     inv_d: [f32; 4],
     tol: [f32; 4],
+    /// The side (0 below, 1 above) of the near child on each axis: above where the ray goes
+    /// down the axis.
+    near_above: [usize; 4],
 }
 
 impl RayConsts {
@@ -63,6 +66,7 @@ impl RayConsts {
             d,
             inv_d: std::array::from_fn(|a| 1.0 / d[a]),
             tol,
+            near_above: std::array::from_fn(|a| (d[a] <= 0.0) as usize),
         }
     }
 }
@@ -91,70 +95,85 @@ pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
     let mut t_best = ray.t_max.min(f32::MAX);
     let mut cur = 0usize;
     loop {
-        let mut node = nodes[cur];
-        while !node.is_leaf() {
-            let axis = node.axis() & 3;
-            let split = node.split();
-            let a = rc.o[axis] + rc.d[axis] * t_en;
-            let b = rc.o[axis] + rc.d[axis] * t_ex;
-            let below = node.below() as usize;
-            // Plain comparisons, not f32::min/max: their NaN handling costs instructions and
-            // a and b are never NaN here.
-            let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-            if hi <= split - rc.tol[axis] {
-                // N1, N2, N3, P5, Z1, Z2, Z3.
-                cur = below;
-            } else if lo > split + rc.tol[axis] {
-                // P1, P2, P3, N5.
-                cur = below + 1;
-            } else {
-                // N4 / P4 (or a segment ending within rounding of the plane): near child now,
-                // far child from the crossing on.
-                let (near, far) = if rc.d[axis] > 0.0 {
-                    (below, below + 1)
+        'leaf: {
+            let mut node = nodes[cur];
+            while !node.is_leaf() {
+                let axis = node.axis() & 3;
+                let split = node.split();
+                let a = rc.o[axis] + rc.d[axis] * t_en;
+                let b = rc.o[axis] + rc.d[axis] * t_ex;
+                let below = node.below() as usize;
+                // Plain comparisons, not f32::min/max: their NaN handling costs instructions
+                // and a and b are never NaN here.
+                let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                if hi <= split - rc.tol[axis] {
+                    // N1, N2, N3, P5, Z1, Z2, Z3.
+                    if node.child_is_empty(0) {
+                        break 'leaf;
+                    }
+                    cur = below;
+                } else if lo > split + rc.tol[axis] {
+                    // P1, P2, P3, N5.
+                    if node.child_is_empty(1) {
+                        break 'leaf;
+                    }
+                    cur = below + 1;
                 } else {
-                    (below + 1, below)
-                };
-                // d ≠ 0 here: with d = 0 the tolerance is zero and a = b, so one of the
-                // branches above was taken.
-                let t = (split - rc.o[axis]) * rc.inv_d[axis];
-                let t = if t < t_en {
-                    t_en
-                } else if t > t_ex {
-                    t_ex
-                } else {
-                    t
-                };
-                stack[sp] = Pending {
-                    node: far as u32,
-                    t_en: t,
-                    t_ex,
-                };
-                sp += 1;
-                t_ex = t;
-                cur = near;
+                    // N4 / P4 (or a segment ending within rounding of the plane): near child
+                    // now, far child from the crossing on; an empty child is not visited.
+                    let near_side = rc.near_above[axis];
+                    // d ≠ 0 here: with d = 0 the tolerance is zero and a = b, so one of the
+                    // branches above was taken.
+                    let t = (split - rc.o[axis]) * rc.inv_d[axis];
+                    let t = if t < t_en {
+                        t_en
+                    } else if t > t_ex {
+                        t_ex
+                    } else {
+                        t
+                    };
+                    if node.child_is_empty(near_side ^ 1) {
+                        if node.child_is_empty(near_side) {
+                            break 'leaf;
+                        }
+                        t_ex = t;
+                        cur = below + near_side;
+                    } else if node.child_is_empty(near_side) {
+                        t_en = t;
+                        cur = below + (near_side ^ 1);
+                    } else {
+                        stack[sp] = Pending {
+                            node: (below + (near_side ^ 1)) as u32,
+                            t_en: t,
+                            t_ex,
+                        };
+                        sp += 1;
+                        t_ex = t;
+                        cur = below + near_side;
+                    }
+                }
+                node = nodes[cur];
             }
-            node = nodes[cur];
-        }
 
-        let start = node.offset() as usize;
-        let end = start + node.count() as usize;
-        for i in start..end {
-            if let Some((t, u, v)) = T::intersect(&pre, ray, &tris[i], ray.t_min, t_best) {
-                let prim = prims[i];
-                // Equal distances go to the lower index, as in the brute-force oracle.
-                if t < t_best || best.is_none_or(|b| prim < b.prim) {
-                    best = Some(Hit { t, prim, u, v });
-                    t_best = t;
-                    if ANY_HIT {
-                        return best;
+            let start = node.offset() as usize;
+            let end = start + node.count() as usize;
+            for i in start..end {
+                if let Some((t, u, v)) = T::intersect(&pre, ray, &tris[i], ray.t_min, t_best) {
+                    let prim = prims[i];
+                    // Equal distances go to the lower index, as in the brute-force oracle.
+                    if t < t_best || best.is_none_or(|b| prim < b.prim) {
+                        best = Some(Hit { t, prim, u, v });
+                        t_best = t;
+                        if ANY_HIT {
+                            return best;
+                        }
                     }
                 }
             }
-        }
-        // A hit up to this leaf's exit point is the closest: every later leaf starts there.
-        if best.is_some() && t_best <= t_ex {
-            return best;
+            // A hit up to this leaf's exit point is the closest: every later leaf starts there.
+            if best.is_some() && t_best <= t_ex {
+                return best;
+            }
         }
         loop {
             if sp == 0 {

@@ -13,7 +13,7 @@ mod sah_binned;
 mod sah_full;
 mod spatial_median;
 
-use super::node::{MAX_PACKED, Node};
+use super::node::{MAX_CHILD, MAX_PACKED, Node};
 use super::options::{BuildOptions, SplitMethod};
 use crate::{Aabb, Triangle};
 
@@ -163,9 +163,12 @@ pub(crate) struct Flat {
 }
 
 /// Packs a [`BuildNode`] tree depth first.
+///
+/// An unused node follows the root, so that every pair of children starts at an even index:
+/// with the array 16-byte aligned, no pair straddles two cache lines.
 pub(crate) fn flatten(root: BuildNode) -> Flat {
     let mut flat = Flat {
-        nodes: vec![Node::leaf(0, 0)],
+        nodes: vec![Node::leaf(0, 0); 2],
         leaf_prims: Vec::new(),
     };
     fill(&mut flat, 0, root);
@@ -185,11 +188,12 @@ fn fill(flat: &mut Flat, at: usize, node: BuildNode) {
             children,
         } => {
             let first = flat.nodes.len();
-            assert!((first as u64) < MAX_PACKED as u64, "tree too large");
-            flat.nodes[at] = Node::inner(axis, pos, first as u32);
-            flat.nodes.push(Node::leaf(0, 0));
-            flat.nodes.push(Node::leaf(0, 0));
+            assert!((first as u64) < MAX_CHILD as u64, "tree too large");
             let (l, r) = *children;
+            let empty = [&l, &r].map(|c| matches!(c, BuildNode::Leaf(p) if p.is_empty()));
+            flat.nodes[at] = Node::inner(axis, pos, first as u32, empty);
+            flat.nodes.push(Node::leaf(0, 0));
+            flat.nodes.push(Node::leaf(0, 0));
             fill(flat, first, l);
             fill(flat, first + 1, r);
         }
