@@ -4,7 +4,9 @@
 //!
 //! The tree stores, besides its nodes, a copy of the triangles in the order the leaves read
 //! them (a triangle referenced by several leaves is stored once per leaf), so that a leaf's
-//! triangles are read from one contiguous run of memory.
+//! triangles are read from one contiguous run of memory. The default (watertight) test reads
+//! them in blocks of four, coordinate-major ([`Tri4`]); each leaf starts a block. The other
+//! tests read one record per triangle, built on their first use.
 
 mod build;
 pub mod node;
@@ -17,6 +19,7 @@ pub use node::Node;
 pub use options::{BuildOptions, SahCosts, SplitMethod};
 pub use stats::TreeStats;
 
+use crate::triangle::watertight4::{BLOCK, Tri4};
 use crate::triangle::{TriangleTest, Watertight};
 use crate::{Aabb, Hit, Ray, Triangle, Vec3};
 
@@ -29,10 +32,14 @@ pub const MAX_DEPTH: u32 = 64;
 #[derive(Clone, Debug)]
 pub struct KdTree {
     nodes: Vec<Node>,
-    /// The triangles in leaf order.
-    leaf_tris: Vec<Triangle>,
-    /// For each entry of `leaf_tris`, its index in the input.
+    /// The triangles in leaf order, four to a block; a leaf starts at a multiple of four, and
+    /// the lanes in the gaps are NaN.
+    leaf_blocks: Vec<Tri4>,
+    /// For each entry of the leaf order, its index in the input (`u32::MAX` in the gaps).
     leaf_prims: Vec<u32>,
+    /// `leaf_blocks` one triangle a record, for the tests that read them so; built on first
+    /// use.
+    leaf_tris: std::sync::OnceLock<Vec<Triangle>>,
     /// The box rays are clipped to: the triangles' bounds, slightly enlarged.
     bounds: Aabb,
     triangle_count: usize,
@@ -52,11 +59,24 @@ impl KdTree {
         let bounds = enlarge(tight);
         let root = build::build(tris, bounds, opts);
         let flat = build::flatten(root);
-        let leaf_tris = flat.leaf_prims.iter().map(|&p| tris[p as usize]).collect();
+        let leaf_blocks = flat
+            .leaf_prims
+            .chunks(BLOCK)
+            .map(|c| {
+                let mut blk = Tri4::EMPTY;
+                for (lane, &p) in c.iter().enumerate() {
+                    if p != build::PAD {
+                        blk.set_lane(lane, &tris[p as usize]);
+                    }
+                }
+                blk
+            })
+            .collect();
         KdTree {
             nodes: flat.nodes,
-            leaf_tris,
+            leaf_blocks,
             leaf_prims: flat.leaf_prims,
+            leaf_tris: std::sync::OnceLock::new(),
             bounds,
             triangle_count: tris.len(),
             options: *opts,
@@ -84,12 +104,23 @@ impl KdTree {
         &self.nodes
     }
 
-    /// The triangles in leaf order: entry `i` is triangle `leaf_prims()[i]` of the input.
+    /// The triangles in leaf order: entry `i` is triangle `leaf_prims()[i]` of the input (NaN
+    /// in the gaps between leaves). Built on the first call.
     pub fn leaf_triangles(&self) -> &[Triangle] {
-        &self.leaf_tris
+        // Sequential, as `wald_data` explains.
+        self.leaf_tris.get_or_init(|| {
+            (0..self.leaf_prims.len())
+                .map(|i| self.leaf_blocks[i / BLOCK].lane(i % BLOCK))
+                .collect()
+        })
     }
 
-    /// The triangle indices the leaves refer to, in leaf order.
+    /// The triangles in leaf order, four to a block: entry `i` is lane `i % 4` of block `i / 4`.
+    pub fn leaf_blocks(&self) -> &[Tri4] {
+        &self.leaf_blocks
+    }
+
+    /// The triangle indices the leaves refer to, in leaf order (`u32::MAX` in the gaps).
     pub fn leaf_prims(&self) -> &[u32] {
         &self.leaf_prims
     }
@@ -100,7 +131,7 @@ impl KdTree {
     /// that calls this again on the same thread, and re-entering a `OnceLock` deadlocks.
     pub(crate) fn wald_data(&self) -> &[crate::triangle::WaldTri] {
         self.wald.get_or_init(|| {
-            self.leaf_tris
+            self.leaf_triangles()
                 .iter()
                 .map(crate::triangle::WaldTri::new)
                 .collect()

@@ -75,7 +75,7 @@ pub(super) fn compute(tree: &KdTree) -> TreeStats {
     };
     s.bytes = std::mem::size_of_val(tree.nodes.as_slice())
         + std::mem::size_of_val(tree.leaf_prims.as_slice())
-        + std::mem::size_of_val(tree.leaf_tris.as_slice());
+        + std::mem::size_of_val(tree.leaf_blocks.as_slice());
     s.bytes_per_triangle = if s.triangles > 0 {
         s.bytes as f64 / s.triangles as f64
     } else {

@@ -81,8 +81,6 @@ pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
     let rc = RayConsts::new(ray, t_en.abs().max(t_ex.abs()));
     let pre = T::prepare(ray);
     let nodes = tree.nodes.as_slice();
-    let tris = T::leaf_data(tree);
-    let prims = tree.leaf_prims.as_slice();
 
     let mut stack = [Pending {
         node: 0,
@@ -155,20 +153,16 @@ pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
                 node = nodes[cur];
             }
 
-            let start = node.offset() as usize;
-            let end = start + node.count() as usize;
-            for i in start..end {
-                if let Some((t, u, v)) = T::intersect(&pre, ray, &tris[i], ray.t_min, t_best) {
-                    let prim = prims[i];
-                    // Equal distances go to the lower index, as in the brute-force oracle.
-                    if t < t_best || best.is_none_or(|b| prim < b.prim) {
-                        best = Some(Hit { t, prim, u, v });
-                        t_best = t;
-                        if ANY_HIT {
-                            return best;
-                        }
-                    }
-                }
+            if T::test_leaf::<ANY_HIT>(
+                &pre,
+                ray,
+                tree,
+                node.offset() as usize,
+                node.count() as usize,
+                &mut best,
+                &mut t_best,
+            ) {
+                return best;
             }
             // A hit up to this leaf's exit point is the closest: every later leaf starts there.
             if best.is_some() && t_best <= t_ex {

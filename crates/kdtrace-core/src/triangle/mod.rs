@@ -33,13 +33,14 @@ mod moller_trumbore;
 mod plucker;
 mod wald;
 mod watertight;
+pub mod watertight4;
 
 pub use moller_trumbore::MollerTrumbore;
 pub use plucker::Plucker;
 pub use wald::{WaldProjection, WaldRay, WaldTri};
 pub use watertight::{Watertight, WatertightRay};
 
-use crate::{Aabb, KdTree, Ray, Triangle, Vec3};
+use crate::{Aabb, Hit, KdTree, Ray, Triangle, Vec3};
 
 /// A ray/triangle intersection test.
 pub trait TriangleTest {
@@ -67,6 +68,39 @@ pub trait TriangleTest {
         t_min: f32,
         t_max: f32,
     ) -> Option<(f32, f32, f32)>;
+
+    /// Tests entries `start..start + count` of the tree's leaf order (one leaf) and keeps the
+    /// closest hit in `best`, whose distance is `t_best` (or the ray's `t_max` when there is
+    /// none); equal distances go to the lower triangle index, as in brute force. With
+    /// `ANY_HIT`, returns true at the first hit, the one of the earliest entry.
+    ///
+    /// The default tests the entries one by one; a test may override it to take several
+    /// triangles at once, with the same answers.
+    #[inline(always)]
+    fn test_leaf<const ANY_HIT: bool>(
+        pre: &Self::RayData,
+        ray: &Ray,
+        tree: &KdTree,
+        start: usize,
+        count: usize,
+        best: &mut Option<Hit>,
+        t_best: &mut f32,
+    ) -> bool {
+        let tris = &Self::leaf_data(tree)[start..start + count];
+        let prims = &tree.leaf_prims()[start..start + count];
+        for (tri, &prim) in tris.iter().zip(prims) {
+            if let Some((t, u, v)) = Self::intersect(pre, ray, tri, ray.t_min, *t_best)
+                && (t < *t_best || best.is_none_or(|b| prim < b.prim))
+            {
+                *best = Some(Hit { t, prim, u, v });
+                *t_best = t;
+                if ANY_HIT {
+                    return true;
+                }
+            }
+        }
+        false
+    }
 }
 
 /// Implements the [`TriangleTest`] data hooks for a test that reads the vertices themselves.

@@ -1,5 +1,6 @@
 use super::TriangleTest;
-use crate::{Ray, Triangle, Vec3};
+use super::watertight4::{self, BLOCK};
+use crate::{Hit, KdTree, Ray, Triangle, Vec3};
 
 /// Woop, Benthin & Wald's watertight test (JCGT 2013).
 ///
@@ -12,17 +13,17 @@ use crate::{Ray, Triangle, Vec3};
 pub struct Watertight;
 
 /// `|det| / magnitude` below which a hit is measured again in `f64` (see `intersect`).
-const ILL_CONDITIONED: f32 = 131072.0 * f32::EPSILON;
+pub(super) const ILL_CONDITIONED: f32 = 131072.0 * f32::EPSILON;
 
 /// The per-ray permutation and shear of [`Watertight`].
 #[derive(Clone, Copy, Debug)]
 pub struct WatertightRay {
-    kx: usize,
-    ky: usize,
-    kz: usize,
-    sx: f32,
-    sy: f32,
-    sz: f32,
+    pub(super) kx: usize,
+    pub(super) ky: usize,
+    pub(super) kz: usize,
+    pub(super) sx: f32,
+    pub(super) sy: f32,
+    pub(super) sz: f32,
 }
 
 impl TriangleTest for Watertight {
@@ -109,6 +110,47 @@ impl TriangleTest for Watertight {
         let inv = 1.0 / det;
         let t = t_scaled * inv;
         (t >= t_min && t <= t_max).then_some((t, v * inv, w * inv))
+    }
+
+    /// Four triangles at a time from the tree's [`Tri4`](watertight4::Tri4) blocks: a leaf's
+    /// entries start at a multiple of four.
+    #[inline(always)]
+    fn test_leaf<const ANY_HIT: bool>(
+        pre: &WatertightRay,
+        ray: &Ray,
+        tree: &KdTree,
+        start: usize,
+        count: usize,
+        best: &mut Option<Hit>,
+        t_best: &mut f32,
+    ) -> bool {
+        debug_assert!(start.is_multiple_of(BLOCK));
+        let blocks = &tree.leaf_blocks()[start / BLOCK..(start + count).div_ceil(BLOCK)];
+        let prims = &tree.leaf_prims()[start..start + count];
+        for (b, blk) in blocks.iter().enumerate() {
+            let lanes = (count - b * BLOCK).min(BLOCK);
+            let h = watertight4::intersect4(pre, ray, blk, lanes, ray.t_min, *t_best);
+            let mut mask = h.mask;
+            while mask != 0 {
+                let i = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                let (t, prim) = (h.t[i], prims[b * BLOCK + i]);
+                // The one-by-one test would have been given the t_best of the lanes before.
+                if t <= *t_best && (t < *t_best || best.is_none_or(|b| prim < b.prim)) {
+                    *best = Some(Hit {
+                        t,
+                        prim,
+                        u: h.u[i],
+                        v: h.v[i],
+                    });
+                    *t_best = t;
+                    if ANY_HIT {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
     }
 }
 

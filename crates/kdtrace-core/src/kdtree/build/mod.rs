@@ -15,7 +15,11 @@ mod spatial_median;
 
 use super::node::{MAX_CHILD, MAX_PACKED, Node};
 use super::options::{BuildOptions, SplitMethod};
+use crate::triangle::watertight4::BLOCK;
 use crate::{Aabb, Triangle};
+
+/// The entry of `leaf_prims` in the gaps between leaves, which no leaf refers to.
+pub(crate) const PAD: u32 = u32::MAX;
 
 /// A tree under construction.
 pub(crate) enum BuildNode {
@@ -179,6 +183,11 @@ fn fill(flat: &mut Flat, at: usize, node: BuildNode) {
     match node {
         BuildNode::Leaf(prims) => {
             assert!(prims.len() as u64 <= MAX_PACKED as u64, "leaf too large");
+            if !prims.is_empty() {
+                // Leaves start at a multiple of four, for the four-triangle blocks.
+                let padded = flat.leaf_prims.len().next_multiple_of(BLOCK);
+                flat.leaf_prims.resize(padded, PAD);
+            }
             flat.nodes[at] = Node::leaf(flat.leaf_prims.len() as u32, prims.len() as u32);
             flat.leaf_prims.extend_from_slice(&prims);
         }
