@@ -102,10 +102,16 @@ impl Aabb {
     /// counts the plane as inside.
     #[inline]
     pub fn clip_ray(&self, ray: &Ray) -> Option<(f32, f32)> {
+        let d = ray.dir;
+        self.clip_ray_inv(ray, [1.0 / d.x, 1.0 / d.y, 1.0 / d.z])
+    }
+
+    /// [`Aabb::clip_ray`] given the reciprocals `1 / ray.dir` (which a caller may need too).
+    #[inline]
+    pub fn clip_ray_inv(&self, ray: &Ray, inv_d: [f32; 3]) -> Option<(f32, f32)> {
         let mut t0 = ray.t_min;
         let mut t1 = ray.t_max;
-        for a in 0..3 {
-            let inv = 1.0 / ray.dir[a];
+        for (a, &inv) in inv_d.iter().enumerate() {
             let mut tn = (self.min[a] - ray.origin[a]) * inv;
             let mut tf = (self.max[a] - ray.origin[a]) * inv;
             if tn > tf {

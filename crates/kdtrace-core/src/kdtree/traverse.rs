@@ -22,6 +22,7 @@
 use super::{KdTree, MAX_DEPTH};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
+use std::mem::MaybeUninit;
 
 /// A node waiting on the stack, with the part of the ray that crosses it.
 #[derive(Clone, Copy)]
@@ -47,8 +48,10 @@ struct RayConsts {
 }
 
 impl RayConsts {
+    /// The constants of `ray`, given the reciprocals of its direction and the larger of its
+    /// distances to the box.
     #[inline(always)]
-    fn new(ray: &Ray, t_far: f32) -> Self {
+    fn new(ray: &Ray, inv_d: [f32; 3], t_far: f32) -> Self {
         let o = [ray.origin.x, ray.origin.y, ray.origin.z, 0.0];
         let d = [ray.dir.x, ray.dir.y, ray.dir.z, 0.0];
         // `o + d·t` rounds at the scale of |o| + |d·t|; near the origin of a large scene that
@@ -64,7 +67,7 @@ impl RayConsts {
         RayConsts {
             o,
             d,
-            inv_d: std::array::from_fn(|a| 1.0 / d[a]),
+            inv_d: [inv_d[0], inv_d[1], inv_d[2], f32::INFINITY],
             tol,
             near_above: std::array::from_fn(|a| (d[a] <= 0.0) as usize),
         }
@@ -77,16 +80,16 @@ pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
     tree: &KdTree,
     ray: &Ray,
 ) -> Option<Hit> {
-    let (mut t_en, mut t_ex) = tree.bounds.clip_ray(ray)?;
-    let rc = RayConsts::new(ray, t_en.abs().max(t_ex.abs()));
+    let d = ray.dir;
+    let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
+    let (mut t_en, mut t_ex) = tree.bounds.clip_ray_inv(ray, inv_d)?;
+    let rc = RayConsts::new(ray, inv_d, t_en.abs().max(t_ex.abs()));
     let pre = T::prepare(ray);
     let nodes = tree.nodes.as_slice();
 
-    let mut stack = [Pending {
-        node: 0,
-        t_en: 0.0,
-        t_ex: 0.0,
-    }; STACK];
+    // Not initialised: a ray reads back only the few entries it pushed, and zeroing all 65
+    // (780 bytes) for every ray is measurable on short rays.
+    let mut stack = [const { MaybeUninit::<Pending>::uninit() }; STACK];
     let mut sp = 0usize;
     let mut best: Option<Hit> = None;
     // f32::MAX, not ∞: a test must never report an infinite t as a hit.
@@ -140,11 +143,11 @@ pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
                         t_en = t;
                         cur = below + (near_side ^ 1);
                     } else {
-                        stack[sp] = Pending {
+                        stack[sp].write(Pending {
                             node: (below + (near_side ^ 1)) as u32,
                             t_en: t,
                             t_ex,
-                        };
+                        });
                         sp += 1;
                         t_ex = t;
                         cur = below + near_side;
@@ -174,7 +177,9 @@ pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
                 return best;
             }
             sp -= 1;
-            let p = stack[sp];
+            // SAFETY: entries below `sp` were written by pushes: `sp` only grows by a push
+            // that just wrote `stack[sp]`.
+            let p = unsafe { stack[sp].assume_init() };
             // Skip subtrees that start beyond the hit found so far.
             if p.t_en <= t_best {
                 cur = p.node as usize;
