@@ -69,7 +69,13 @@ impl SplitMethod {
 /// times `1 - empty_bonus` when one side holds no triangle; a leaf costs `intersection · N`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SahCosts {
-    /// Cost of one traversal step. Default 15, as in Wald & Havran (2006).
+    /// Cost of one traversal step. Default 45, against 20 for a triangle test.
+    ///
+    /// Wald & Havran (2006) use 15; this traversal measures best at 45–60: its leaves test
+    /// four triangles in one SIMD step, so a triangle costs less than its share of the
+    /// constant, and a step's dependent node load costs more than their model assumes. With
+    /// 45, `sah-full` traces the shared close-up sets of the bunny, teapot and spot 5–17 %
+    /// faster than with 15 and builds 2–3× faster (`kdtrace bench --cost-traversal`).
     pub traversal: f32,
     /// Cost of one ray/triangle test. Default 20, as in Wald & Havran (2006).
     pub intersection: f32,
@@ -79,6 +85,13 @@ pub struct SahCosts {
 }
 
 impl SahCosts {
+    /// Wald & Havran's (2006) constants: traversal 15, intersection 20, empty bonus 0.2.
+    pub const WALD_HAVRAN: SahCosts = SahCosts {
+        traversal: 15.0,
+        intersection: 20.0,
+        empty_bonus: 0.2,
+    };
+
     /// The costs that `kdtrace stats` reports every tree's SAH with, whatever built it.
     pub const REPORT: SahCosts = SahCosts {
         traversal: 15.0,
@@ -90,7 +103,7 @@ impl SahCosts {
 impl Default for SahCosts {
     fn default() -> Self {
         SahCosts {
-            traversal: 15.0,
+            traversal: 45.0,
             intersection: 20.0,
             empty_bonus: 0.2,
         }

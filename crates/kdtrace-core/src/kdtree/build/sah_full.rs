@@ -439,7 +439,11 @@ mod tests {
         }
         tris.extend(quad_at_x(9.0, 10.0));
         let root = Aabb::new(Vec3::ZERO, Vec3::new(10.0, 1.0, 1.0));
-        let tree = build_all(&tris, root, &BuildOptions::new(crate::SplitMethod::SahFull));
+        let opts = BuildOptions {
+            costs: crate::kdtree::SahCosts::WALD_HAVRAN,
+            ..BuildOptions::new(crate::SplitMethod::SahFull)
+        };
+        let tree = build_all(&tris, root, &opts);
         let BuildNode::Inner { axis, pos, .. } = &tree else {
             panic!("the root should be split");
         };

@@ -275,7 +275,7 @@ mod tests {
     fn empty_space_is_cut_off() {
         let boxes = vec![cube([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]); 3];
         let node = cube([0.0, 0.0, 0.0], [10.0, 1.0, 1.0]);
-        let costs = SahCosts::default();
+        let costs = SahCosts::WALD_HAVRAN;
         let p = best_plane(&sorted_events(&boxes), 3, &node, &costs, CLEARANCE).unwrap();
         assert_eq!((p.axis, p.below, p.above), (0, 3, 0));
         // (15 + 20·3·SA_below/SA)·(1 - 0.2), with SA = 42 and 0.2 rounded to f32.
