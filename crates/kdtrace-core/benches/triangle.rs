@@ -6,10 +6,13 @@
 //! them (the ray's once per ray, the triangles' in the tree), so the throughput is tests per
 //! second; divide into 1e9 for ns per test. The misses are near misses in the triangle's
 //! plane, the kind a leaf holds, that each test must work to reject; the `prepare` group
-//! gives the per-ray setup, paid once per ray however many triangles it meets.
+//! gives the per-ray setup, paid once per ray however many triangles it meets. The
+//! `block-of-4` group compares the watertight test on four triangles one by one with the
+//! four-lane test the kd-tree's leaves use (`watertight4`), per triangle.
 
 use criterion::measurement::WallTime;
 use criterion::{BenchmarkGroup, Criterion, Throughput, criterion_group, criterion_main};
+use kdtrace_core::triangle::watertight4::{Tri4, intersect4};
 use kdtrace_core::triangle::{TestFn, TestKind, TriangleTest, Watertight, dispatch};
 use kdtrace_core::{Ray, Triangle, Vec3};
 use std::hint::black_box;
@@ -153,6 +156,7 @@ fn bench_tests(c: &mut Criterion) {
         }
         group.finish();
     }
+    bench_blocks(c);
     let (_, rays) = pairs(0.5, 3);
     let mut group = c.benchmark_group("triangle/prepare");
     group.throughput(Throughput::Elements(PAIRS as u64));
@@ -167,6 +171,48 @@ fn bench_tests(c: &mut Criterion) {
             },
         );
     }
+    group.finish();
+}
+
+/// Each ray against a block of four: its own triangle (a hit one time in four) and the next
+/// three of the list, as a leaf holds them.
+fn bench_blocks(c: &mut Criterion) {
+    let (tris, rays) = pairs(0.25, 4);
+    let blocks: Vec<[Triangle; 4]> = (0..PAIRS)
+        .map(|i| std::array::from_fn(|k| tris[(i + k) % PAIRS]))
+        .collect();
+    let packed: Vec<Tri4> = blocks.iter().map(|b| Tri4::pack(b)).collect();
+    let pre: Vec<_> = rays.iter().map(Watertight::prepare).collect();
+    let mut group = c.benchmark_group("triangle/block-of-4");
+    group.throughput(Throughput::Elements(4 * PAIRS as u64));
+    group.measurement_time(Duration::from_secs(3));
+    group.bench_function("watertight one by one", |b| {
+        b.iter(|| {
+            let mut acc = 0.0f32;
+            for ((p, r), blk) in pre.iter().zip(&rays).zip(&blocks) {
+                for t in blk {
+                    if let Some((t, _, _)) = Watertight::intersect(p, r, t, 0.0, f32::INFINITY) {
+                        acc += t;
+                    }
+                }
+            }
+            black_box(acc)
+        })
+    });
+    group.bench_function("watertight4", |b| {
+        b.iter(|| {
+            let mut acc = 0.0f32;
+            for ((p, r), blk) in pre.iter().zip(&rays).zip(&packed) {
+                let h = intersect4(p, r, blk, 4, 0.0, f32::INFINITY);
+                for i in 0..4 {
+                    if h.mask >> i & 1 == 1 {
+                        acc += h.t[i];
+                    }
+                }
+            }
+            black_box(acc)
+        })
+    });
     group.finish();
 }
 
