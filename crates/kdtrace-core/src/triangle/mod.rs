@@ -42,7 +42,7 @@ pub use watertight::{Watertight, WatertightRay};
 use crate::{Aabb, KdTree, Ray, Triangle, Vec3};
 
 /// A ray/triangle intersection test.
-pub trait TriangleTest {
+pub trait TriangleTest: 'static {
     /// Per-ray data computed once before the ray meets any triangle.
     type RayData: Copy;
 

@@ -246,7 +246,12 @@ fn pass<Tr: Tracer>(
     }
 }
 
-/// One pass of the packet traversal over `rays`, four at a time (the last few singly).
+/// Rays per packet in the `packets` row: [`KdTree::intersect8`]'s, which takes AVX2 where the
+/// CPU has it and two SSE packets otherwise, and single rays where the rays cannot travel
+/// together.
+const PACKET: usize = kdtrace_core::kdtree::packet::WIDE_LANES;
+
+/// One pass of the packet traversal over `rays`, eight at a time (the last few singly).
 fn packet_pass<T: TriangleTest>(
     kd: &Kd<T>,
     rays: &[Ray],
@@ -254,9 +259,9 @@ fn packet_pass<T: TriangleTest>(
     pool: Option<&rayon::ThreadPool>,
 ) {
     let tree = kd.tree;
-    let closest = |r: &[Ray], o: &mut [HitRecord]| match <&[Ray; 4]>::try_from(r) {
-        Ok(four) => {
-            for (o, h) in o.iter_mut().zip(tree.intersect4_with::<T>(four)) {
+    let closest = |r: &[Ray], o: &mut [HitRecord]| match <&[Ray; PACKET]>::try_from(r) {
+        Ok(eight) => {
+            for (o, h) in o.iter_mut().zip(tree.intersect8_with::<T>(eight)) {
                 *o = h.into();
             }
         }
@@ -266,8 +271,8 @@ fn packet_pass<T: TriangleTest>(
             }
         }
     };
-    let occluded = |r: &[Ray], o: &mut [bool]| match <&[Ray; 4]>::try_from(r) {
-        Ok(four) => o.copy_from_slice(&tree.occluded4_with::<T>(four)),
+    let occluded = |r: &[Ray], o: &mut [bool]| match <&[Ray; PACKET]>::try_from(r) {
+        Ok(eight) => o.copy_from_slice(&tree.occluded8_with::<T>(eight)),
         Err(_) => {
             for (o, r) in o.iter_mut().zip(r) {
                 *o = tree.occluded_with::<T>(r);
@@ -276,23 +281,23 @@ fn packet_pass<T: TriangleTest>(
     };
     match (out, pool) {
         (Answers::Closest(h), None) => h
-            .chunks_mut(4)
-            .zip(rays.chunks(4))
+            .chunks_mut(PACKET)
+            .zip(rays.chunks(PACKET))
             .for_each(|(o, r)| closest(r, o)),
         (Answers::Occluded(h), None) => h
-            .chunks_mut(4)
-            .zip(rays.chunks(4))
+            .chunks_mut(PACKET)
+            .zip(rays.chunks(PACKET))
             .for_each(|(o, r)| occluded(r, o)),
         (Answers::Closest(h), Some(pool)) => pool.install(|| {
-            h.par_chunks_mut(4)
-                .zip(rays.par_chunks(4))
-                .with_min_len(CHUNK / 4)
+            h.par_chunks_mut(PACKET)
+                .zip(rays.par_chunks(PACKET))
+                .with_min_len(CHUNK / PACKET)
                 .for_each(|(o, r)| closest(r, o))
         }),
         (Answers::Occluded(h), Some(pool)) => pool.install(|| {
-            h.par_chunks_mut(4)
-                .zip(rays.par_chunks(4))
-                .with_min_len(CHUNK / 4)
+            h.par_chunks_mut(PACKET)
+                .zip(rays.par_chunks(PACKET))
+                .with_min_len(CHUNK / PACKET)
                 .for_each(|(o, r)| occluded(r, o))
         }),
     }
@@ -353,7 +358,7 @@ fn median(mut times: Vec<f64>) -> f64 {
 enum Which<'a, T> {
     /// kdtrace.
     Kd(&'a Kd<'a, T>),
-    /// kdtrace's packet traversal, four consecutive rays (neighbouring pixels) at a time.
+    /// kdtrace's packet traversal, eight consecutive rays (neighbouring pixels) at a time.
     KdPacket(&'a Kd<'a, T>),
     /// Embree.
     #[cfg(feature = "peers")]
@@ -706,7 +711,7 @@ fn bench_camera<T: TriangleTest>(args: &BenchArgs) -> anyhow::Result<()> {
     report.peers.push(PeerResult {
         name: "packets",
         version: "kdtrace".to_string(),
-        setup: "4-ray packets of neighbouring pixels; kd/peer is single-ray over packets",
+        setup: "8-ray packets of neighbouring pixels (AVX2, else 2×SSE); kd/peer is single-ray over packets",
         build_ms,
         sets: Vec::new(),
     });

@@ -1,0 +1,291 @@
+//! Packet traversal: four or eight coherent rays through the tree together, in SIMD (Wald,
+//! PhD thesis 2004, chapter 7).
+//!
+//! The rays of a packet share every traversal step. At an inner node all lanes compare their
+//! segment with the split plane at once, masked by the lanes still taking part, and the packet
+//! goes to the near child only, the far child only, or both: then the far child waits on the
+//! stack with each lane's part of it and the mask of lanes that need it. At a leaf, the
+//! watertight test meets one triangle with every lane at once. That pays when the rays are
+//! coherent (camera rays, shadow rays towards one light), which take the same path most of the
+//! time; eight lanes pay for the ones that do not need a step with the ones that do.
+//!
+//! The answers are those of single-ray traversal bit for bit (same triangle, same `t`, `u`,
+//! `v`): each lane makes the single ray's own decisions in the single ray's arithmetic, and a
+//! lane that the watertight test would send down a special path (an edge function exactly
+//! zero, an ill-conditioned hit) gets the scalar test itself. Other triangle tests run lane by
+//! lane at the leaves, with the packet still sharing the traversal.
+//!
+//! Rays travel together only if their direction signs agree on every axis and no direction
+//! component is zero (the near/far order and the division need both), and nothing is NaN;
+//! otherwise the packet (for eight rays on SSE: that half) falls back to single rays. Rays
+//! that miss the tree's box, or have an empty segment, simply take no part.
+//!
+//! Widths: eight lanes with AVX2, chosen at run time on x86-64; otherwise an eight-ray packet
+//! goes as two four-lane SSE packets (SSE2 is part of x86-64). Other targets use four plain
+//! lanes, which the compiler may vectorize as it can.
+
+mod simd;
+mod trace;
+
+use super::KdTree;
+use super::traverse::traverse;
+use crate::triangle::{TriangleTest, Watertight};
+use crate::{Hit, Ray};
+use simd::Lanes;
+
+/// Rays per [`KdTree::intersect4`] packet.
+pub const LANES: usize = 4;
+
+/// Rays per [`KdTree::intersect8`] packet.
+pub const WIDE_LANES: usize = 8;
+
+/// A way to trace an eight-ray packet, to test each one whatever the CPU would choose.
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PacketPath {
+    /// One eight-lane AVX2 packet (x86-64 with AVX2 only).
+    Avx2,
+    /// Two four-lane SSE packets (x86-64 only).
+    Sse,
+    /// Two four-lane packets in plain arrays (every target).
+    Portable,
+}
+
+impl PacketPath {
+    /// Every path.
+    pub const ALL: [PacketPath; 3] = [PacketPath::Avx2, PacketPath::Sse, PacketPath::Portable];
+
+    /// Whether this CPU can take the path.
+    pub fn available(self) -> bool {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            PacketPath::Avx2 => simd::Avx8::detect().is_some(),
+            #[cfg(target_arch = "x86_64")]
+            PacketPath::Sse => true,
+            #[cfg(not(target_arch = "x86_64"))]
+            PacketPath::Avx2 | PacketPath::Sse => false,
+            PacketPath::Portable => true,
+        }
+    }
+}
+
+/// What [`KdTree::intersect8_on`] and [`KdTree::occluded8_on`] return.
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Traced<A> {
+    /// The answers, as the public calls give them.
+    pub answers: A,
+    /// Bit `i` set when ray `i` travelled in a packet rather than falling back to a single ray.
+    pub packed: u32,
+}
+
+impl KdTree {
+    /// The closest hits of four rays, with the watertight test: the same answers as four
+    /// calls of [`KdTree::intersect`], faster when the rays are coherent.
+    pub fn intersect4(&self, rays: &[Ray; LANES]) -> [Option<Hit>; LANES] {
+        self.intersect4_with::<Watertight>(rays)
+    }
+
+    /// Whether each of four rays hits anything: the same answers as [`KdTree::occluded`].
+    pub fn occluded4(&self, rays: &[Ray; LANES]) -> [bool; LANES] {
+        self.occluded4_with::<Watertight>(rays)
+    }
+
+    /// [`KdTree::intersect4`] with triangle test `T`.
+    pub fn intersect4_with<T: TriangleTest>(&self, rays: &[Ray; LANES]) -> [Option<Hit>; LANES] {
+        let mut out = [None; LANES];
+        four::<T, false>(self, rays, &mut out);
+        out
+    }
+
+    /// [`KdTree::occluded4`] with triangle test `T`.
+    pub fn occluded4_with<T: TriangleTest>(&self, rays: &[Ray; LANES]) -> [bool; LANES] {
+        let mut out = [None; LANES];
+        four::<T, true>(self, rays, &mut out);
+        out.map(|h| h.is_some())
+    }
+
+    /// The closest hits of eight rays, with the watertight test: the same answers as eight
+    /// calls of [`KdTree::intersect`], faster when the rays are coherent (neighbouring
+    /// pixels, say a 4×2 block). One AVX2 packet where the CPU has AVX2, two SSE packets
+    /// otherwise.
+    pub fn intersect8(&self, rays: &[Ray; WIDE_LANES]) -> [Option<Hit>; WIDE_LANES] {
+        self.intersect8_with::<Watertight>(rays)
+    }
+
+    /// Whether each of eight rays hits anything: the same answers as [`KdTree::occluded`].
+    pub fn occluded8(&self, rays: &[Ray; WIDE_LANES]) -> [bool; WIDE_LANES] {
+        self.occluded8_with::<Watertight>(rays)
+    }
+
+    /// [`KdTree::intersect8`] with triangle test `T`.
+    pub fn intersect8_with<T: TriangleTest>(
+        &self,
+        rays: &[Ray; WIDE_LANES],
+    ) -> [Option<Hit>; WIDE_LANES] {
+        let mut out = [None; WIDE_LANES];
+        eight::<T, false>(self, None, rays, &mut out);
+        out
+    }
+
+    /// [`KdTree::occluded8`] with triangle test `T`.
+    pub fn occluded8_with<T: TriangleTest>(&self, rays: &[Ray; WIDE_LANES]) -> [bool; WIDE_LANES] {
+        let mut out = [None; WIDE_LANES];
+        eight::<T, true>(self, None, rays, &mut out);
+        out.map(|h| h.is_some())
+    }
+
+    /// [`KdTree::intersect8_with`] on a given path, or `None` if this CPU cannot take it.
+    #[doc(hidden)]
+    pub fn intersect8_on<T: TriangleTest>(
+        &self,
+        path: PacketPath,
+        rays: &[Ray; WIDE_LANES],
+    ) -> Option<Traced<[Option<Hit>; WIDE_LANES]>> {
+        let mut out = [None; WIDE_LANES];
+        let packed = eight::<T, false>(self, Some(path), rays, &mut out)?;
+        Some(Traced {
+            answers: out,
+            packed,
+        })
+    }
+
+    /// [`KdTree::occluded8_with`] on a given path, or `None` if this CPU cannot take it.
+    #[doc(hidden)]
+    pub fn occluded8_on<T: TriangleTest>(
+        &self,
+        path: PacketPath,
+        rays: &[Ray; WIDE_LANES],
+    ) -> Option<Traced<[bool; WIDE_LANES]>> {
+        let mut out = [None; WIDE_LANES];
+        let packed = eight::<T, true>(self, Some(path), rays, &mut out)?;
+        Some(Traced {
+            answers: out.map(|h| h.is_some()),
+            packed,
+        })
+    }
+}
+
+/// Traces rays one by one, for packets that cannot travel together.
+#[inline(never)]
+fn singles<T: TriangleTest, const ANY_HIT: bool>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+) {
+    for (o, r) in out.iter_mut().zip(rays) {
+        *o = traverse::<T, ANY_HIT>(tree, r);
+    }
+}
+
+/// A four-lane packet with lane type `s`, or single rays if it cannot travel; true for the
+/// packet.
+#[inline(always)]
+fn with_fallback<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
+    s: L,
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+) -> bool {
+    let packed = trace::run::<L, T, ANY_HIT>(s, tree, rays, out);
+    if !packed {
+        singles::<T, ANY_HIT>(tree, rays, out);
+    }
+    packed
+}
+
+/// Four rays on this target's four-lane path: SSE on x86-64, plain lanes elsewhere.
+#[inline]
+fn four<T: TriangleTest, const ANY_HIT: bool>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        with_fallback::<_, T, ANY_HIT>(simd::Sse4, tree, rays, out)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        with_fallback::<_, T, ANY_HIT>(simd::Portable4, tree, rays, out)
+    }
+}
+
+/// Four rays in plain lanes, to test that path on any target.
+#[inline(never)]
+fn four_portable<T: TriangleTest, const ANY_HIT: bool>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+) -> bool {
+    with_fallback::<_, T, ANY_HIT>(simd::Portable4, tree, rays, out)
+}
+
+/// The eight-lane packet, compiled with AVX2 so that the lane operations inline into AVX
+/// instructions. False when the rays cannot travel together (nothing is written then).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn eight_avx2<T: TriangleTest, const ANY_HIT: bool>(
+    s: simd::Avx8,
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+) -> bool {
+    trace::run::<simd::Avx8, T, ANY_HIT>(s, tree, rays, out)
+}
+
+/// Eight rays on `path`, or on the best path this CPU has when `None`. Returns which rays
+/// travelled in packets (see [`Traced::packed`]), or `None` if the CPU cannot take `path`.
+#[inline]
+fn eight<T: TriangleTest, const ANY_HIT: bool>(
+    tree: &KdTree,
+    path: Option<PacketPath>,
+    rays: &[Ray; WIDE_LANES],
+    out: &mut [Option<Hit>; WIDE_LANES],
+) -> Option<u32> {
+    let halves = |f: fn(&KdTree, &[Ray], &mut [Option<Hit>]) -> bool,
+                  out: &mut [Option<Hit>; WIDE_LANES]| {
+        let (lo, hi) = out.split_at_mut(LANES);
+        let a = f(tree, &rays[..LANES], lo) as u32 * 0x0f;
+        let b = f(tree, &rays[LANES..], hi) as u32 * 0xf0;
+        a | b
+    };
+    #[cfg(target_arch = "x86_64")]
+    if matches!(path, None | Some(PacketPath::Avx2)) {
+        if let Some(s) = simd::Avx8::detect() {
+            // SAFETY: `s` exists, so the CPU has AVX2, all that `eight_avx2` needs.
+            if unsafe { eight_avx2::<T, ANY_HIT>(s, tree, rays, out) } {
+                return Some(0xff);
+            }
+            singles::<T, ANY_HIT>(tree, rays, out);
+            return Some(0);
+        }
+        if path.is_some() {
+            return None;
+        }
+    }
+    match path {
+        None => Some(halves(four::<T, ANY_HIT>, out)),
+        Some(PacketPath::Sse) if PacketPath::Sse.available() => {
+            Some(halves(four::<T, ANY_HIT>, out))
+        }
+        Some(PacketPath::Portable) => Some(halves(four_portable::<T, ANY_HIT>, out)),
+        Some(_) => None,
+    }
+}
+
+/// The AVX2 token for tests of that path. A CPU without AVX2 fails them, unless
+/// `KDTRACE_NO_AVX2=1` says that is expected, which is then reported.
+#[cfg(all(test, target_arch = "x86_64"))]
+pub(crate) fn avx2_for_tests() -> Option<simd::Avx8> {
+    let s = simd::Avx8::detect();
+    if s.is_none() {
+        assert!(
+            std::env::var("KDTRACE_NO_AVX2").is_ok_and(|v| v == "1"),
+            "this CPU has no AVX2, so the AVX2 path cannot be tested; \
+             set KDTRACE_NO_AVX2=1 to run the other tests anyway"
+        );
+        eprintln!("KDTRACE_NO_AVX2=1: the AVX2 path is NOT tested on this CPU");
+    }
+    s
+}

@@ -1,0 +1,492 @@
+//! The packet traversal itself, written once against [`Lanes`] and instantiated for each
+//! width.
+//!
+//! Each lane takes exactly the single-ray traversal's decisions (`traverse.rs`): the same
+//! entry and exit coordinates on the split axis compared with the split position give the same
+//! case, the same clamp gives the same crossing, and a lane takes part in a subtree exactly
+//! when the single ray would visit it. The packet only adds that lanes visit their leaves in
+//! step, and a lane with nothing to do in a subtree rides along masked out. So every lane
+//! meets the same triangles in the same order with the same `t_max`, and its answer is the
+//! single ray's bit for bit; the tests check that, not approximately.
+
+use super::simd::{Lanes, MAX_LANES};
+use crate::kdtree::{KdTree, MAX_DEPTH};
+use crate::triangle::{TriangleTest, Watertight};
+use crate::{Hit, Ray, Triangle, Vec3};
+use std::any::TypeId;
+use std::mem::MaybeUninit;
+
+/// At most one entry per level of the tree waits at a time.
+const STACK: usize = MAX_DEPTH as usize + 1;
+
+/// The watertight test's threshold for its `f64` recompute (`watertight.rs`). A lane past it
+/// is handed to the scalar test, so a larger value here would only send more lanes there;
+/// the leaf tests compare against the scalar test on ill-conditioned cases to keep it equal.
+const ILL_CONDITIONED: f32 = 131072.0 * f32::EPSILON;
+
+/// A far child waiting on the stack: the lanes that take part in it, each with its segment.
+#[derive(Clone, Copy)]
+struct Pending<L: Lanes> {
+    node: u32,
+    mask: L::M,
+    t_en: L::F,
+    t_ex: L::F,
+}
+
+/// Each lane's hit so far. `t` is the `t_max` its next triangle test gets: the ray's own
+/// limit until the first hit, then that hit's distance.
+struct Best {
+    t: [f32; MAX_LANES],
+    prim: [u32; MAX_LANES],
+    u: [f32; MAX_LANES],
+    v: [f32; MAX_LANES],
+    /// Bit `i`: lane `i` has a hit.
+    has: u32,
+}
+
+impl Best {
+    /// Offers lane `i` a hit with `t <= self.t[i]`, which it takes by the single-ray rule:
+    /// the first one, a closer one, or one as close on a lower-numbered triangle.
+    #[inline(always)]
+    fn offer(&mut self, i: usize, t: f32, prim: u32, u: f32, v: f32) -> bool {
+        let had = self.has >> i & 1 != 0;
+        if t < self.t[i] || !had || prim < self.prim[i] {
+            self.t[i] = t;
+            self.prim[i] = prim;
+            self.u[i] = u;
+            self.v[i] = v;
+            self.has |= 1 << i;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+/// The lanes whose bit is set, lowest first.
+struct SetBits(u32);
+
+impl Iterator for SetBits {
+    type Item = usize;
+    #[inline(always)]
+    fn next(&mut self) -> Option<usize> {
+        if self.0 == 0 {
+            return None;
+        }
+        let i = self.0.trailing_zeros() as usize;
+        self.0 &= self.0 - 1;
+        Some(i)
+    }
+}
+
+/// The watertight test's per-ray permutation, when all lanes share it, and each lane's
+/// shear: what `Watertight::prepare` computes, in lanes.
+struct Shear<L: Lanes> {
+    k: [usize; 3],
+    sx: L::F,
+    sy: L::F,
+    sz: L::F,
+}
+
+impl<L: Lanes> Shear<L> {
+    /// The shared permutation of the `valid` lanes, or `None` if they differ (then each lane
+    /// needs its own, and the leaves test lane by lane).
+    #[inline(always)]
+    fn new(s: L, rays: &[Ray], valid: u32) -> Option<Self> {
+        let mut k: Option<[usize; 3]> = None;
+        let mut sx = [0.0f32; MAX_LANES];
+        let mut sy = [0.0f32; MAX_LANES];
+        let mut sz = [0.0f32; MAX_LANES];
+        for i in SetBits(valid) {
+            let d = rays[i].dir;
+            // As `Watertight::prepare`, operation for operation.
+            let kz = d.abs().max_axis().index();
+            let mut kx = (kz + 1) % 3;
+            let mut ky = (kx + 1) % 3;
+            if d[kz] < 0.0 {
+                std::mem::swap(&mut kx, &mut ky);
+            }
+            if *k.get_or_insert([kx, ky, kz]) != [kx, ky, kz] {
+                return None;
+            }
+            sx[i] = d[kx] / d[kz];
+            sy[i] = d[ky] / d[kz];
+            sz[i] = 1.0 / d[kz];
+        }
+        Some(Shear {
+            k: k?,
+            sx: s.load(&sx),
+            sy: s.load(&sy),
+            sz: s.load(&sz),
+        })
+    }
+}
+
+/// Traces `rays` (`L::N` of them) as one packet into `out`, closest hits or (with
+/// `ANY_HIT`) any hit. Returns `false`, leaving `out` alone, when the rays cannot travel
+/// together: then the caller traces them singly.
+#[inline(always)]
+pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
+    s: L,
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+) -> bool {
+    let n = L::N;
+    debug_assert!(rays.len() == n && out.len() == n && n <= MAX_LANES);
+    // Per-lane constants, as the single-ray traversal's `RayConsts`. Lanes that take no part
+    // keep zeros, which compute harmlessly and are masked out.
+    let mut o = [[0.0f32; MAX_LANES]; 3];
+    let mut d = [[0.0f32; MAX_LANES]; 3];
+    let mut inv_d = [[0.0f32; MAX_LANES]; 3];
+    let mut tol = [[0.0f32; MAX_LANES]; 3];
+    let mut t_en = [0.0f32; MAX_LANES];
+    let mut t_ex = [0.0f32; MAX_LANES];
+    let mut t_min = [0.0f32; MAX_LANES];
+    let mut best = Best {
+        t: [0.0; MAX_LANES],
+        prim: [0; MAX_LANES],
+        u: [0.0; MAX_LANES],
+        v: [0.0; MAX_LANES],
+        has: 0,
+    };
+    let mut valid = 0u32;
+    let mut positive: Option<[bool; 3]> = None;
+    for (i, r) in rays.iter().enumerate() {
+        // A ray that misses the box has its answer (none) already, whatever its direction.
+        let Some((a, b)) = tree.bounds.clip_ray(r) else {
+            continue;
+        };
+        if !(r.origin.is_finite() && r.dir.is_finite()) || r.t_min.is_nan() || r.t_max.is_nan() {
+            return false;
+        }
+        // The near child is the same for every lane only if the direction signs agree.
+        let signs = [r.dir.x > 0.0, r.dir.y > 0.0, r.dir.z > 0.0];
+        if *positive.get_or_insert(signs) != signs {
+            return false;
+        }
+        let t_far = a.abs().max(b.abs());
+        for ax in 0..3 {
+            let dd = r.dir[ax];
+            let inv = 1.0 / dd;
+            // The single ray never divides by a zero component, and a subnormal one has an
+            // infinite inverse: both are left to it.
+            if dd == 0.0 || !inv.is_finite() {
+                return false;
+            }
+            o[ax][i] = r.origin[ax];
+            d[ax][i] = dd;
+            inv_d[ax][i] = inv;
+            tol[ax][i] = 16.0 * f32::EPSILON * (r.origin[ax].abs() + dd.abs() * t_far);
+        }
+        valid |= 1 << i;
+        t_en[i] = a;
+        t_ex[i] = b;
+        t_min[i] = r.t_min;
+        // f32::MAX, not ∞: a test must never report an infinite t as a hit.
+        best.t[i] = r.t_max.min(f32::MAX);
+    }
+    let Some(positive) = positive else {
+        out.fill(None);
+        return true;
+    };
+    // Padded to four so that the node's two axis bits index them with no bounds check.
+    let positive = [positive[0], positive[1], positive[2], false];
+
+    let shear = if TypeId::of::<T>() == TypeId::of::<Watertight>() {
+        Shear::new(s, rays, valid)
+    } else {
+        None
+    };
+    let mut pre: [Option<T::RayData>; MAX_LANES] = [None; MAX_LANES];
+    if shear.is_none() {
+        for i in SetBits(valid) {
+            pre[i] = Some(T::prepare(&rays[i]));
+        }
+    }
+
+    let (o, d, inv_d, tol) = (axes(s, &o), axes(s, &d), axes(s, &inv_d), axes(s, &tol));
+    let t_min = s.load(&t_min);
+    let mut t_best = s.load(&best.t);
+    let mut t_en = s.load(&t_en);
+    let mut t_ex = s.load(&t_ex);
+    let mut mask = s.mask(valid);
+    let mut has = s.mask(0);
+    let mut done = s.mask(0);
+
+    let nodes = tree.nodes.as_slice();
+    let prims = tree.leaf_prims.as_slice();
+    let tris = T::leaf_data(tree);
+    let vertices = tree.leaf_tris.as_slice();
+    // Uninitialised: entries are written before they are read, and clearing some kilobytes
+    // of lane vectors for every packet would cost more than a short trace.
+    let mut stack: [MaybeUninit<Pending<L>>; STACK] = [MaybeUninit::uninit(); STACK];
+    let mut sp = 0usize;
+    let mut cur = 0usize;
+    loop {
+        let mut node = nodes[cur];
+        while !node.is_leaf() {
+            let axis = node.axis() & 3;
+            let split = s.splat(node.split());
+            // The single ray's entry and exit coordinates on the axis, and its three cases.
+            let a = s.add(o[axis], s.mul(d[axis], t_en));
+            let b = s.add(o[axis], s.mul(d[axis], t_ex));
+            let lo = s.min(a, b);
+            let hi = s.max(b, a);
+            let below_only = s.le(hi, s.sub(split, tol[axis]));
+            let above_only = s.gt(lo, s.add(split, tol[axis]));
+            let below = node.below() as usize;
+            let (near, far, near_only, far_only) = if positive[axis] {
+                (below, below + 1, below_only, above_only)
+            } else {
+                (below + 1, below, above_only, below_only)
+            };
+            let want_far = s.and_not(mask, near_only);
+            let want_near = s.and_not(mask, far_only);
+            if s.bits(want_far) == 0 {
+                cur = near;
+            } else if s.bits(want_near) == 0 {
+                cur = far;
+            } else {
+                // Lanes crossing the plane split their segment at the crossing, clamped as
+                // the single ray clamps it; a lane on one side only keeps its whole segment
+                // for that side and sits out the other.
+                let both = s.and(want_near, want_far);
+                let t = s.mul(s.sub(split, o[axis]), inv_d[axis]);
+                let t = s.select(s.lt(t, t_en), t_en, s.select(s.gt(t, t_ex), t_ex, t));
+                stack[sp].write(Pending {
+                    node: far as u32,
+                    mask: want_far,
+                    t_en: s.select(both, t, t_en),
+                    t_ex,
+                });
+                sp += 1;
+                t_ex = s.select(both, t, t_ex);
+                mask = want_near;
+                cur = near;
+            }
+            node = nodes[cur];
+        }
+
+        let start = node.offset() as usize;
+        let end = start + node.count() as usize;
+        if start < end {
+            let changed = match &shear {
+                Some(sh) => leaf_watertight::<L, ANY_HIT>(
+                    s,
+                    sh,
+                    &o,
+                    t_min,
+                    rays,
+                    &vertices[start..end],
+                    &prims[start..end],
+                    mask,
+                    t_best,
+                    &mut best,
+                ),
+                None => leaf_scalar::<T, ANY_HIT>(
+                    s.bits(mask),
+                    &pre,
+                    rays,
+                    &tris[start..end],
+                    &prims[start..end],
+                    &mut best,
+                ),
+            };
+            if changed {
+                t_best = s.load(&best.t);
+                has = s.mask(best.has);
+            }
+        }
+        // The single ray's stopping rules: any hit for occlusion; for the closest hit, a hit
+        // up to this leaf's exit point, since every later leaf starts there.
+        let finished = if ANY_HIT {
+            has
+        } else {
+            s.and(mask, s.and(has, s.le(t_best, t_ex)))
+        };
+        done = s.or(done, finished);
+        if s.bits(done) == valid {
+            break;
+        }
+        // The next waiting subtree that some lane still visits: one that is not done and
+        // whose segment does not start beyond its hit so far.
+        let next = loop {
+            if sp == 0 {
+                break None;
+            }
+            sp -= 1;
+            // SAFETY: entries 0..sp were all written by the push above before `sp` passed
+            // them, and `Pending` is `Copy`, so reading one leaves it valid.
+            let p = unsafe { stack[sp].assume_init() };
+            let m = s.and_not(s.and(p.mask, s.le(p.t_en, t_best)), done);
+            if s.bits(m) != 0 {
+                break Some((p, m));
+            }
+        };
+        let Some((p, m)) = next else {
+            break;
+        };
+        cur = p.node as usize;
+        mask = m;
+        t_en = p.t_en;
+        t_ex = p.t_ex;
+    }
+
+    for (i, out) in out.iter_mut().enumerate() {
+        *out = (best.has >> i & 1 != 0).then(|| Hit {
+            t: best.t[i],
+            prim: best.prim[i],
+            u: best.u[i],
+            v: best.v[i],
+        });
+    }
+    true
+}
+
+/// Per-axis lane constants, padded to four so that the node's two axis bits index them with
+/// no bounds check. A function, not a closure: a closure would not be inlined into the AVX2
+/// code, and its lane operations would then be calls.
+#[inline(always)]
+fn axes<L: Lanes>(s: L, a: &[[f32; MAX_LANES]; 3]) -> [L::F; 4] {
+    [s.load(&a[0]), s.load(&a[1]), s.load(&a[2]), s.load(&a[0])]
+}
+
+/// The vertex `p` relative to the origins, sheared: the watertight test's
+/// `shear(p - ray.origin)`, and the unscaled depth.
+#[inline(always)]
+fn shear<L: Lanes>(s: L, sh: &Shear<L>, o: [L::F; 3], p: Vec3) -> (L::F, L::F, L::F) {
+    let [kx, ky, kz] = sh.k;
+    let x = s.sub(s.splat(p[kx]), o[0]);
+    let y = s.sub(s.splat(p[ky]), o[1]);
+    let z = s.sub(s.splat(p[kz]), o[2]);
+    (s.sub(x, s.mul(sh.sx, z)), s.sub(y, s.mul(sh.sy, z)), z)
+}
+
+/// A leaf for test `T`, lane by lane: each lane in `lanes` tests the triangles in order as
+/// the single ray does. Returns whether any lane's hit changed.
+#[inline(always)]
+fn leaf_scalar<T: TriangleTest, const ANY_HIT: bool>(
+    lanes: u32,
+    pre: &[Option<T::RayData>; MAX_LANES],
+    rays: &[Ray],
+    tris: &[T::Tri],
+    prims: &[u32],
+    best: &mut Best,
+) -> bool {
+    let mut changed = false;
+    for i in SetBits(lanes) {
+        let r = &rays[i];
+        let pre = pre[i].unwrap_or_else(|| T::prepare(r));
+        for (tri, &prim) in tris.iter().zip(prims) {
+            if let Some((t, u, v)) = T::intersect(&pre, r, tri, r.t_min, best.t[i])
+                && best.offer(i, t, prim, u, v)
+            {
+                changed = true;
+                if ANY_HIT {
+                    break;
+                }
+            }
+        }
+    }
+    changed
+}
+
+/// A leaf for the watertight test, one triangle against all lanes of `mask` at once: the
+/// scalar test's operations in its order, lane by lane. Lanes where the scalar test would
+/// leave its plain `f32` path (an edge function exactly zero, or an ill-conditioned hit) get
+/// the scalar test itself. Returns whether any lane's hit changed.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn leaf_watertight<L: Lanes, const ANY_HIT: bool>(
+    s: L,
+    sh: &Shear<L>,
+    o: &[L::F; 4],
+    t_min: L::F,
+    rays: &[Ray],
+    tris: &[Triangle],
+    prims: &[u32],
+    mask: L::M,
+    mut t_best: L::F,
+    best: &mut Best,
+) -> bool {
+    let [kx, ky, kz] = sh.k;
+    let o = [o[kx], o[ky], o[kz]];
+    let zero = s.splat(0.0);
+    let ill_conditioned = s.splat(ILL_CONDITIONED);
+    let one = s.splat(1.0);
+    let mut live = mask;
+    let mut changed = false;
+    for (tri, &prim) in tris.iter().zip(prims) {
+        let (ax, ay, a) = shear(s, sh, o, tri.v[0]);
+        let (bx, by, b) = shear(s, sh, o, tri.v[1]);
+        let (cx, cy, c) = shear(s, sh, o, tri.v[2]);
+        let u = s.sub(s.mul(cx, by), s.mul(cy, bx));
+        let v = s.sub(s.mul(ax, cy), s.mul(ay, cx));
+        let w = s.sub(s.mul(bx, ay), s.mul(by, ax));
+        let on_edge = s.or(s.or(s.eq(u, zero), s.eq(v, zero)), s.eq(w, zero));
+        let neg = s.or(s.or(s.lt(u, zero), s.lt(v, zero)), s.lt(w, zero));
+        let pos = s.or(s.or(s.gt(u, zero), s.gt(v, zero)), s.gt(w, zero));
+        let det = s.add(s.add(u, v), w);
+        let inside = s.and_not(
+            s.and_not(s.and_not(live, on_edge), s.and(neg, pos)),
+            s.eq(det, zero),
+        );
+        let on_edge = s.and(live, on_edge);
+        if s.bits(s.or(inside, on_edge)) == 0 {
+            continue;
+        }
+        let magnitude = s.add(
+            s.add(
+                s.add(
+                    s.add(
+                        s.add(s.abs(s.mul(cx, by)), s.abs(s.mul(cy, bx))),
+                        s.abs(s.mul(ax, cy)),
+                    ),
+                    s.abs(s.mul(ay, cx)),
+                ),
+                s.abs(s.mul(bx, ay)),
+            ),
+            s.abs(s.mul(by, ax)),
+        );
+        let ill = s.and(inside, s.le(s.abs(det), s.mul(ill_conditioned, magnitude)));
+        let inside = s.and_not(inside, ill);
+        let az = s.mul(sh.sz, a);
+        let bz = s.mul(sh.sz, b);
+        let cz = s.mul(sh.sz, c);
+        let t_scaled = s.add(s.add(s.mul(u, az), s.mul(v, bz)), s.mul(w, cz));
+        let inv = s.div(one, det);
+        let t = s.mul(t_scaled, inv);
+        let hit = s.and(inside, s.and(s.ge(t, t_min), s.le(t, t_best)));
+        let hit_bits = s.bits(hit);
+        let todo = hit_bits | s.bits(on_edge) | s.bits(ill);
+        if todo == 0 {
+            continue;
+        }
+        let (ts, us, vs) = (s.store(t), s.store(s.mul(v, inv)), s.store(s.mul(w, inv)));
+        let mut took = false;
+        for i in SetBits(todo) {
+            let found = if hit_bits >> i & 1 != 0 {
+                Some((ts[i], us[i], vs[i]))
+            } else {
+                let r = &rays[i];
+                Watertight::intersect(&Watertight::prepare(r), r, tri, r.t_min, best.t[i])
+            };
+            if let Some((t, u, v)) = found {
+                took |= best.offer(i, t, prim, u, v);
+            }
+        }
+        if took {
+            changed = true;
+            t_best = s.load(&best.t);
+            if ANY_HIT {
+                // A lane stops at its first hit, as the single ray returns there.
+                live = s.and_not(live, s.mask(best.has));
+                if s.bits(live) == 0 {
+                    break;
+                }
+            }
+        }
+    }
+    changed
+}
