@@ -90,34 +90,135 @@ struct Shear<L: Lanes> {
 
 impl<L: Lanes> Shear<L> {
     /// The shared permutation of the `valid` lanes, or `None` if they differ (then each lane
-    /// needs its own, and the leaves test lane by lane).
+    /// needs its own, and the leaves test lane by lane). `d` is the lanes' directions, whose
+    /// signs agree.
     #[inline(always)]
-    fn new(s: L, rays: &[Ray], valid: u32) -> Option<Self> {
-        let mut k: Option<[usize; 3]> = None;
-        let mut sx = [0.0f32; MAX_LANES];
-        let mut sy = [0.0f32; MAX_LANES];
-        let mut sz = [0.0f32; MAX_LANES];
-        for i in SetBits(valid) {
-            let d = rays[i].dir;
-            // As `Watertight::prepare`, operation for operation.
-            let kz = d.abs().max_axis().index();
-            let mut kx = (kz + 1) % 3;
-            let mut ky = (kx + 1) % 3;
-            if d[kz] < 0.0 {
-                std::mem::swap(&mut kx, &mut ky);
-            }
-            if *k.get_or_insert([kx, ky, kz]) != [kx, ky, kz] {
-                return None;
-            }
-            sx[i] = d[kx] / d[kz];
-            sy[i] = d[ky] / d[kz];
-            sz[i] = 1.0 / d[kz];
+    fn new(s: L, d: &[L::F; 4], valid: u32, positive: [bool; 4]) -> Option<Self> {
+        // `Watertight::prepare`'s `d.abs().max_axis()`: the first largest |component|.
+        let (x, y, z) = (s.abs(d[0]), s.abs(d[1]), s.abs(d[2]));
+        let x_max = s.bits(s.and(s.ge(x, y), s.ge(x, z))) & valid;
+        let y_max = s.bits(s.ge(y, z)) & valid & !x_max;
+        let kz = if x_max == valid {
+            0
+        } else if y_max == valid {
+            1
+        } else if x_max | y_max == 0 {
+            2
+        } else {
+            return None;
+        };
+        let (mut kx, mut ky) = ((kz + 1) % 3, (kz + 2) % 3);
+        // Keep the winding, as `prepare` does for a negative d[kz].
+        if !positive[kz] {
+            std::mem::swap(&mut kx, &mut ky);
         }
         Some(Shear {
-            k: k?,
-            sx: s.load(&sx),
-            sy: s.load(&sy),
-            sz: s.load(&sz),
+            k: [kx, ky, kz],
+            sx: s.div(d[kx], d[kz]),
+            sy: s.div(d[ky], d[kz]),
+            sz: s.div(s.splat(1.0), d[kz]),
+        })
+    }
+}
+
+/// A packet's lane constants, as the single-ray traversal's `RayConsts` and `clip_ray`
+/// compute them for each ray.
+struct Setup<L: Lanes> {
+    /// Bit `i`: ray `i` meets the tree's box and takes part.
+    valid: u32,
+    /// The direction signs, the same in every lane that takes part; padded to four so that
+    /// the node's two axis bits index them with no bounds check (so are the axis arrays).
+    positive: [bool; 4],
+    o: [L::F; 4],
+    d: [L::F; 4],
+    inv_d: [L::F; 4],
+    tol: [L::F; 4],
+    t_min: L::F,
+    /// The ray's `t_max`, as the first `t_max` of its triangle tests.
+    t_max: L::F,
+    t_en: L::F,
+    t_ex: L::F,
+}
+
+impl<L: Lanes> Setup<L> {
+    /// The constants of `rays`, or `None` when they cannot travel together.
+    ///
+    /// The box clip is `Aabb::clip_ray` in lanes. Its `f32::max`/`min` become the lanes'
+    /// `max`/`min`, which differ from them only on NaN (refused here) and possibly in the sign
+    /// of a zero result: that only reaches comparisons and `o + d·t`, where ±0 are equal.
+    #[inline(always)]
+    fn new(s: L, tree: &KdTree, rays: &[Ray]) -> Option<Self> {
+        let mut g = [[0.0f32; MAX_LANES]; 8];
+        for (i, r) in rays.iter().enumerate() {
+            let c = [
+                r.origin.x, r.origin.y, r.origin.z, r.dir.x, r.dir.y, r.dir.z, r.t_min, r.t_max,
+            ];
+            for (g, c) in g.iter_mut().zip(c) {
+                g[i] = c;
+            }
+        }
+        let all = (1u32 << L::N) - 1;
+        let (t_min, t_max) = (s.load(&g[6]), s.load(&g[7]));
+        if s.bits(s.and(s.eq(t_min, t_min), s.eq(t_max, t_max))) != all {
+            return None;
+        }
+        // A ray with an empty segment has its answer (none) already, whatever its direction:
+        // the renderer pads packets with such rays.
+        let live = s.le(t_min, t_max);
+        let live_bits = s.bits(live);
+        let inf = s.splat(f32::INFINITY);
+        let zero = s.splat(0.0);
+        let o: [L::F; 3] = std::array::from_fn(|a| s.load(&g[a]));
+        let d: [L::F; 3] = std::array::from_fn(|a| s.load(&g[3 + a]));
+        let mut t0 = t_min;
+        let mut t1 = t_max;
+        let mut inv_d = [zero; 3];
+        let (lo, hi) = (tree.bounds.min, tree.bounds.max);
+        for a in 0..3 {
+            let inv = s.div(s.splat(1.0), d[a]);
+            // Finite, nonzero components with a finite inverse (not subnormal): the single ray
+            // never divides by a zero one, and the others would make infinities and NaNs.
+            let ok = s.and(
+                s.and(s.lt(s.abs(o[a]), inf), s.lt(s.abs(d[a]), inf)),
+                s.and(s.lt(s.abs(inv), inf), s.gt(s.abs(d[a]), zero)),
+            );
+            if s.bits(ok) & live_bits != live_bits {
+                return None;
+            }
+            let tn = s.mul(s.sub(s.splat(lo[a]), o[a]), inv);
+            let tf = s.mul(s.sub(s.splat(hi[a]), o[a]), inv);
+            let swap = s.gt(tn, tf);
+            t0 = s.max(t0, s.select(swap, tf, tn));
+            t1 = s.min(t1, s.select(swap, tn, tf));
+            inv_d[a] = inv;
+        }
+        let valid = s.bits(s.le(t0, t1)) & live_bits;
+        let mut positive = [false; 4];
+        for a in 0..3 {
+            // The near child is the same for every lane only if the direction signs agree.
+            let pos = s.bits(s.gt(d[a], zero)) & valid;
+            if pos != 0 && pos != valid {
+                return None;
+            }
+            positive[a] = pos != 0;
+        }
+        let t_far = s.max(s.abs(t0), s.abs(t1));
+        let eps = s.splat(16.0 * f32::EPSILON);
+        let tol: [L::F; 3] =
+            std::array::from_fn(|a| s.mul(eps, s.add(s.abs(o[a]), s.mul(s.abs(d[a]), t_far))));
+        let pad = |v: [L::F; 3]| [v[0], v[1], v[2], v[0]];
+        Some(Setup {
+            valid,
+            positive,
+            o: pad(o),
+            d: pad(d),
+            inv_d: pad(inv_d),
+            tol: pad(tol),
+            t_min,
+            // f32::MAX, not ∞: a test must never report an infinite t as a hit.
+            t_max: s.min(t_max, s.splat(f32::MAX)),
+            t_en: t0,
+            t_ex: t1,
         })
     }
 }
@@ -132,69 +233,28 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
     rays: &[Ray],
     out: &mut [Option<Hit>],
 ) -> bool {
-    let n = L::N;
-    debug_assert!(rays.len() == n && out.len() == n && n <= MAX_LANES);
-    // Per-lane constants, as the single-ray traversal's `RayConsts`. Lanes that take no part
-    // keep zeros, which compute harmlessly and are masked out.
-    let mut o = [[0.0f32; MAX_LANES]; 3];
-    let mut d = [[0.0f32; MAX_LANES]; 3];
-    let mut inv_d = [[0.0f32; MAX_LANES]; 3];
-    let mut tol = [[0.0f32; MAX_LANES]; 3];
-    let mut t_en = [0.0f32; MAX_LANES];
-    let mut t_ex = [0.0f32; MAX_LANES];
-    let mut t_min = [0.0f32; MAX_LANES];
-    let mut best = Best {
-        t: [0.0; MAX_LANES],
-        prim: [0; MAX_LANES],
-        u: [0.0; MAX_LANES],
-        v: [0.0; MAX_LANES],
-        has: 0,
+    debug_assert!(rays.len() == L::N && out.len() == L::N && L::N <= MAX_LANES);
+    let Some(Setup {
+        valid,
+        positive,
+        o,
+        d,
+        inv_d,
+        tol,
+        t_min,
+        t_max,
+        mut t_en,
+        mut t_ex,
+    }) = Setup::new(s, tree, rays)
+    else {
+        return false;
     };
-    let mut valid = 0u32;
-    let mut positive: Option<[bool; 3]> = None;
-    for (i, r) in rays.iter().enumerate() {
-        // A ray that misses the box has its answer (none) already, whatever its direction.
-        let Some((a, b)) = tree.bounds.clip_ray(r) else {
-            continue;
-        };
-        if !(r.origin.is_finite() && r.dir.is_finite()) || r.t_min.is_nan() || r.t_max.is_nan() {
-            return false;
-        }
-        // The near child is the same for every lane only if the direction signs agree.
-        let signs = [r.dir.x > 0.0, r.dir.y > 0.0, r.dir.z > 0.0];
-        if *positive.get_or_insert(signs) != signs {
-            return false;
-        }
-        let t_far = a.abs().max(b.abs());
-        for ax in 0..3 {
-            let dd = r.dir[ax];
-            let inv = 1.0 / dd;
-            // The single ray never divides by a zero component, and a subnormal one has an
-            // infinite inverse: both are left to it.
-            if dd == 0.0 || !inv.is_finite() {
-                return false;
-            }
-            o[ax][i] = r.origin[ax];
-            d[ax][i] = dd;
-            inv_d[ax][i] = inv;
-            tol[ax][i] = 16.0 * f32::EPSILON * (r.origin[ax].abs() + dd.abs() * t_far);
-        }
-        valid |= 1 << i;
-        t_en[i] = a;
-        t_ex[i] = b;
-        t_min[i] = r.t_min;
-        // f32::MAX, not ∞: a test must never report an infinite t as a hit.
-        best.t[i] = r.t_max.min(f32::MAX);
-    }
-    let Some(positive) = positive else {
+    if valid == 0 {
         out.fill(None);
         return true;
-    };
-    // Padded to four so that the node's two axis bits index them with no bounds check.
-    let positive = [positive[0], positive[1], positive[2], false];
-
+    }
     let shear = if TypeId::of::<T>() == TypeId::of::<Watertight>() {
-        Shear::new(s, rays, valid)
+        Shear::new(s, &d, valid, positive)
     } else {
         None
     };
@@ -204,12 +264,14 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
             pre[i] = Some(T::prepare(&rays[i]));
         }
     }
-
-    let (o, d, inv_d, tol) = (axes(s, &o), axes(s, &d), axes(s, &inv_d), axes(s, &tol));
-    let t_min = s.load(&t_min);
-    let mut t_best = s.load(&best.t);
-    let mut t_en = s.load(&t_en);
-    let mut t_ex = s.load(&t_ex);
+    let mut best = Best {
+        t: s.store(t_max),
+        prim: [0; MAX_LANES],
+        u: [0.0; MAX_LANES],
+        v: [0.0; MAX_LANES],
+        has: 0,
+    };
+    let mut t_best = t_max;
     let mut mask = s.mask(valid);
     let mut has = s.mask(0);
     let mut done = s.mask(0);
@@ -342,14 +404,6 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
         });
     }
     true
-}
-
-/// Per-axis lane constants, padded to four so that the node's two axis bits index them with
-/// no bounds check. A function, not a closure: a closure would not be inlined into the AVX2
-/// code, and its lane operations would then be calls.
-#[inline(always)]
-fn axes<L: Lanes>(s: L, a: &[[f32; MAX_LANES]; 3]) -> [L::F; 4] {
-    [s.load(&a[0]), s.load(&a[1]), s.load(&a[2]), s.load(&a[0])]
 }
 
 /// The vertex `p` relative to the origins, sheared: the watertight test's
