@@ -168,8 +168,10 @@ impl<L: Lanes> Setup<L> {
         let live_bits = s.bits(live);
         let inf = s.splat(f32::INFINITY);
         let zero = s.splat(0.0);
-        let o: [L::F; 3] = std::array::from_fn(|a| s.load(&g[a]));
-        let d: [L::F; 3] = std::array::from_fn(|a| s.load(&g[3 + a]));
+        // No closures here or anywhere lane operations run: a closure is a function of its
+        // own, compiled without AVX2, so its lane operations would become calls.
+        let o = [s.load(&g[0]), s.load(&g[1]), s.load(&g[2]), s.load(&g[0])];
+        let d = [s.load(&g[3]), s.load(&g[4]), s.load(&g[5]), s.load(&g[3])];
         let mut t0 = t_min;
         let mut t1 = t_max;
         let mut inv_d = [zero; 3];
@@ -204,16 +206,17 @@ impl<L: Lanes> Setup<L> {
         }
         let t_far = s.max(s.abs(t0), s.abs(t1));
         let eps = s.splat(16.0 * f32::EPSILON);
-        let tol: [L::F; 3] =
-            std::array::from_fn(|a| s.mul(eps, s.add(s.abs(o[a]), s.mul(s.abs(d[a]), t_far))));
-        let pad = |v: [L::F; 3]| [v[0], v[1], v[2], v[0]];
+        let mut tol = [zero; 4];
+        for (tol, (&o, &d)) in tol.iter_mut().zip(o.iter().zip(&d)) {
+            *tol = s.mul(eps, s.add(s.abs(o), s.mul(s.abs(d), t_far)));
+        }
         Some(Setup {
             valid,
             positive,
-            o: pad(o),
-            d: pad(d),
-            inv_d: pad(inv_d),
-            tol: pad(tol),
+            o,
+            d,
+            inv_d: [inv_d[0], inv_d[1], inv_d[2], inv_d[0]],
+            tol,
             t_min,
             // f32::MAX, not ∞: a test must never report an infinite t as a hit.
             t_max: s.min(t_max, s.splat(f32::MAX)),
