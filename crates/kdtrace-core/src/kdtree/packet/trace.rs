@@ -337,18 +337,29 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
         let end = start + node.count() as usize;
         if start < end {
             let changed = match &shear {
-                Some(sh) => leaf_watertight::<L, ANY_HIT>(
-                    s,
-                    sh,
-                    &o,
-                    t_min,
-                    rays,
-                    &vertices[start..end],
-                    &prims[start..end],
-                    mask,
-                    t_best,
-                    &mut best,
-                ),
+                Some(sh) => {
+                    let leaf = Leaf {
+                        s,
+                        sh,
+                        o: &o,
+                        t_min,
+                        rays,
+                        tris: &vertices[start..end],
+                        prims: &prims[start..end],
+                        mask,
+                        t_best,
+                    };
+                    // The permutation as constants, so that the leaf loop picks the vertex
+                    // coordinates it needs with no run-time index.
+                    match sh.k {
+                        [1, 2, 0] => leaf_watertight::<L, 1, 2, 0, ANY_HIT>(leaf, &mut best),
+                        [2, 1, 0] => leaf_watertight::<L, 2, 1, 0, ANY_HIT>(leaf, &mut best),
+                        [2, 0, 1] => leaf_watertight::<L, 2, 0, 1, ANY_HIT>(leaf, &mut best),
+                        [0, 2, 1] => leaf_watertight::<L, 0, 2, 1, ANY_HIT>(leaf, &mut best),
+                        [0, 1, 2] => leaf_watertight::<L, 0, 1, 2, ANY_HIT>(leaf, &mut best),
+                        _ => leaf_watertight::<L, 1, 0, 2, ANY_HIT>(leaf, &mut best),
+                    }
+                }
                 None => leaf_scalar::<T, ANY_HIT>(
                     s.bits(mask),
                     &pre,
@@ -412,11 +423,15 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
 /// The vertex `p` relative to the origins, sheared: the watertight test's
 /// `shear(p - ray.origin)`, and the unscaled depth.
 #[inline(always)]
-fn shear<L: Lanes>(s: L, sh: &Shear<L>, o: [L::F; 3], p: Vec3) -> (L::F, L::F, L::F) {
-    let [kx, ky, kz] = sh.k;
-    let x = s.sub(s.splat(p[kx]), o[0]);
-    let y = s.sub(s.splat(p[ky]), o[1]);
-    let z = s.sub(s.splat(p[kz]), o[2]);
+fn shear<L: Lanes, const KX: usize, const KY: usize, const KZ: usize>(
+    s: L,
+    sh: &Shear<L>,
+    o: [L::F; 3],
+    p: Vec3,
+) -> (L::F, L::F, L::F) {
+    let x = s.sub(s.splat(p[KX]), o[0]);
+    let y = s.sub(s.splat(p[KY]), o[1]);
+    let z = s.sub(s.splat(p[KZ]), o[2]);
     (s.sub(x, s.mul(sh.sx, z)), s.sub(y, s.mul(sh.sy, z)), z)
 }
 
@@ -449,35 +464,57 @@ fn leaf_scalar<T: TriangleTest, const ANY_HIT: bool>(
     changed
 }
 
+/// What a watertight leaf test reads.
+struct Leaf<'a, L: Lanes> {
+    s: L,
+    sh: &'a Shear<L>,
+    o: &'a [L::F; 4],
+    t_min: L::F,
+    rays: &'a [Ray],
+    tris: &'a [Triangle],
+    prims: &'a [u32],
+    /// The lanes that visit the leaf.
+    mask: L::M,
+    /// Each lane's `t_max` so far, as in [`Best`].
+    t_best: L::F,
+}
+
 /// A leaf for the watertight test, one triangle against all lanes of `mask` at once: the
 /// scalar test's operations in its order, lane by lane. Lanes where the scalar test would
 /// leave its plain `f32` path (an edge function exactly zero, or an ill-conditioned hit) get
 /// the scalar test itself. Returns whether any lane's hit changed.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn leaf_watertight<L: Lanes, const ANY_HIT: bool>(
-    s: L,
-    sh: &Shear<L>,
-    o: &[L::F; 4],
-    t_min: L::F,
-    rays: &[Ray],
-    tris: &[Triangle],
-    prims: &[u32],
-    mask: L::M,
-    mut t_best: L::F,
+fn leaf_watertight<
+    L: Lanes,
+    const KX: usize,
+    const KY: usize,
+    const KZ: usize,
+    const ANY_HIT: bool,
+>(
+    leaf: Leaf<'_, L>,
     best: &mut Best,
 ) -> bool {
-    let [kx, ky, kz] = sh.k;
-    let o = [o[kx], o[ky], o[kz]];
+    let Leaf {
+        s,
+        sh,
+        o,
+        t_min,
+        rays,
+        tris,
+        prims,
+        mask,
+        mut t_best,
+    } = leaf;
+    let o = [o[KX], o[KY], o[KZ]];
     let zero = s.splat(0.0);
     let ill_conditioned = s.splat(ILL_CONDITIONED);
     let one = s.splat(1.0);
     let mut live = mask;
     let mut changed = false;
     for (tri, &prim) in tris.iter().zip(prims) {
-        let (ax, ay, a) = shear(s, sh, o, tri.v[0]);
-        let (bx, by, b) = shear(s, sh, o, tri.v[1]);
-        let (cx, cy, c) = shear(s, sh, o, tri.v[2]);
+        let (ax, ay, a) = shear::<L, KX, KY, KZ>(s, sh, o, tri.v[0]);
+        let (bx, by, b) = shear::<L, KX, KY, KZ>(s, sh, o, tri.v[1]);
+        let (cx, cy, c) = shear::<L, KX, KY, KZ>(s, sh, o, tri.v[2]);
         let u = s.sub(s.mul(cx, by), s.mul(cy, bx));
         let v = s.sub(s.mul(ax, cy), s.mul(ay, cx));
         let w = s.sub(s.mul(bx, ay), s.mul(by, ax));
