@@ -33,33 +33,66 @@ struct Pending<L: Lanes> {
     t_ex: L::F,
 }
 
-/// Each lane's hit so far. `t` is the `t_max` its next triangle test gets: the ray's own
-/// limit until the first hit, then that hit's distance.
-struct Best {
-    t: [f32; MAX_LANES],
+/// Each lane's hit so far, in lanes. `t` is the `t_max` its next triangle test gets: the
+/// ray's own limit until the first hit, then that hit's distance. Kept in vectors, not
+/// arrays, because the traversal compares `t` at every leaf and pop: a vector reloaded from
+/// lanes just written one by one would wait for the stores each time.
+struct Best<L: Lanes> {
+    t: L::F,
+    u: L::F,
+    v: L::F,
+    /// The lanes that have a hit.
+    has: L::M,
     prim: [u32; MAX_LANES],
-    u: [f32; MAX_LANES],
-    v: [f32; MAX_LANES],
-    /// Bit `i`: lane `i` has a hit.
-    has: u32,
 }
 
-impl Best {
-    /// Offers lane `i` a hit with `t <= self.t[i]`, which it takes by the single-ray rule:
+impl<L: Lanes> Best<L> {
+    /// Lane `i`'s `t`.
+    #[inline(always)]
+    fn t_of(&self, s: L, i: usize) -> f32 {
+        s.store(self.t)[i]
+    }
+
+    /// Offers lane `i` a hit with `t <= self.t_of(i)`, which it takes by the single-ray rule:
     /// the first one, a closer one, or one as close on a lower-numbered triangle.
     #[inline(always)]
-    fn offer(&mut self, i: usize, t: f32, prim: u32, u: f32, v: f32) -> bool {
-        let had = self.has >> i & 1 != 0;
-        if t < self.t[i] || !had || prim < self.prim[i] {
-            self.t[i] = t;
+    fn offer(&mut self, s: L, i: usize, t: f32, prim: u32, u: f32, v: f32) -> bool {
+        let had = s.bits(self.has) >> i & 1 != 0;
+        if t < self.t_of(s, i) || !had || prim < self.prim[i] {
+            let lane = s.mask(1 << i);
+            self.t = s.select(lane, s.splat(t), self.t);
+            self.u = s.select(lane, s.splat(u), self.u);
+            self.v = s.select(lane, s.splat(v), self.v);
+            self.has = s.or(self.has, lane);
             self.prim[i] = prim;
-            self.u[i] = u;
-            self.v[i] = v;
-            self.has |= 1 << i;
             true
         } else {
             false
         }
+    }
+
+    /// Offers the lanes of `hit` the hits `(t, u, v)` on triangle `prim`, each with
+    /// `t <= self.t`, by the rule of [`Best::offer`]; returns the lanes that took theirs.
+    #[inline(always)]
+    fn offer_lanes(&mut self, s: L, hit: L::M, t: L::F, u: L::F, v: L::F, prim: u32) -> u32 {
+        let mut take = s.bits(s.and(hit, s.or(s.lt(t, self.t), s.and_not(hit, self.has))));
+        // A tie with a hit already held goes to the lower triangle index.
+        for i in SetBits(s.bits(hit) & !take) {
+            if prim < self.prim[i] {
+                take |= 1 << i;
+            }
+        }
+        if take != 0 {
+            let m = s.mask(take);
+            self.t = s.select(m, t, self.t);
+            self.u = s.select(m, u, self.u);
+            self.v = s.select(m, v, self.v);
+            self.has = s.or(self.has, m);
+            for i in SetBits(take) {
+                self.prim[i] = prim;
+            }
+        }
+        take
     }
 }
 
@@ -268,15 +301,13 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
         }
     }
     let mut best = Best {
-        t: s.store(t_max),
+        t: t_max,
+        u: t_max,
+        v: t_max,
+        has: s.mask(0),
         prim: [0; MAX_LANES],
-        u: [0.0; MAX_LANES],
-        v: [0.0; MAX_LANES],
-        has: 0,
     };
-    let mut t_best = t_max;
     let mut mask = s.mask(valid);
-    let mut has = s.mask(0);
     let mut done = s.mask(0);
 
     let nodes = tree.nodes.as_slice();
@@ -336,7 +367,7 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
         let start = node.offset() as usize;
         let end = start + node.count() as usize;
         if start < end {
-            let changed = match &shear {
+            match &shear {
                 Some(sh) => {
                     let leaf = Leaf {
                         s,
@@ -347,7 +378,6 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
                         tris: &vertices[start..end],
                         prims: &prims[start..end],
                         mask,
-                        t_best,
                     };
                     // The permutation as constants, so that the leaf loop picks the vertex
                     // coordinates it needs with no run-time index.
@@ -360,7 +390,8 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
                         _ => leaf_watertight::<L, 1, 0, 2, ANY_HIT>(leaf, &mut best),
                     }
                 }
-                None => leaf_scalar::<T, ANY_HIT>(
+                None => leaf_scalar::<L, T, ANY_HIT>(
+                    s,
                     s.bits(mask),
                     &pre,
                     rays,
@@ -368,18 +399,14 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
                     &prims[start..end],
                     &mut best,
                 ),
-            };
-            if changed {
-                t_best = s.load(&best.t);
-                has = s.mask(best.has);
             }
         }
         // The single ray's stopping rules: any hit for occlusion; for the closest hit, a hit
         // up to this leaf's exit point, since every later leaf starts there.
         let finished = if ANY_HIT {
-            has
+            best.has
         } else {
-            s.and(mask, s.and(has, s.le(t_best, t_ex)))
+            s.and(mask, s.and(best.has, s.le(best.t, t_ex)))
         };
         done = s.or(done, finished);
         if s.bits(done) == valid {
@@ -395,7 +422,7 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
             // SAFETY: entries 0..sp were all written by the push above before `sp` passed
             // them, and `Pending` is `Copy`, so reading one leaves it valid.
             let p = unsafe { stack[sp].assume_init() };
-            let m = s.and_not(s.and(p.mask, s.le(p.t_en, t_best)), done);
+            let m = s.and_not(s.and(p.mask, s.le(p.t_en, best.t)), done);
             if s.bits(m) != 0 {
                 break Some((p, m));
             }
@@ -409,12 +436,18 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
         t_ex = p.t_ex;
     }
 
+    let (t, u, v, has) = (
+        s.store(best.t),
+        s.store(best.u),
+        s.store(best.v),
+        s.bits(best.has),
+    );
     for (i, out) in out.iter_mut().enumerate() {
-        *out = (best.has >> i & 1 != 0).then(|| Hit {
-            t: best.t[i],
+        *out = (has >> i & 1 != 0).then_some(Hit {
+            t: t[i],
             prim: best.prim[i],
-            u: best.u[i],
-            v: best.v[i],
+            u: u[i],
+            v: v[i],
         });
     }
     true
@@ -436,32 +469,29 @@ fn shear<L: Lanes, const KX: usize, const KY: usize, const KZ: usize>(
 }
 
 /// A leaf for test `T`, lane by lane: each lane in `lanes` tests the triangles in order as
-/// the single ray does. Returns whether any lane's hit changed.
+/// the single ray does.
 #[inline(always)]
-fn leaf_scalar<T: TriangleTest, const ANY_HIT: bool>(
+fn leaf_scalar<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
+    s: L,
     lanes: u32,
     pre: &[Option<T::RayData>; MAX_LANES],
     rays: &[Ray],
     tris: &[T::Tri],
     prims: &[u32],
-    best: &mut Best,
-) -> bool {
-    let mut changed = false;
+    best: &mut Best<L>,
+) {
     for i in SetBits(lanes) {
         let r = &rays[i];
         let pre = pre[i].unwrap_or_else(|| T::prepare(r));
         for (tri, &prim) in tris.iter().zip(prims) {
-            if let Some((t, u, v)) = T::intersect(&pre, r, tri, r.t_min, best.t[i])
-                && best.offer(i, t, prim, u, v)
+            if let Some((t, u, v)) = T::intersect(&pre, r, tri, r.t_min, best.t_of(s, i))
+                && best.offer(s, i, t, prim, u, v)
+                && ANY_HIT
             {
-                changed = true;
-                if ANY_HIT {
-                    break;
-                }
+                break;
             }
         }
     }
-    changed
 }
 
 /// What a watertight leaf test reads.
@@ -475,14 +505,12 @@ struct Leaf<'a, L: Lanes> {
     prims: &'a [u32],
     /// The lanes that visit the leaf.
     mask: L::M,
-    /// Each lane's `t_max` so far, as in [`Best`].
-    t_best: L::F,
 }
 
 /// A leaf for the watertight test, one triangle against all lanes of `mask` at once: the
 /// scalar test's operations in its order, lane by lane. Lanes where the scalar test would
 /// leave its plain `f32` path (an edge function exactly zero, or an ill-conditioned hit) get
-/// the scalar test itself. Returns whether any lane's hit changed.
+/// the scalar test itself.
 #[inline(always)]
 fn leaf_watertight<
     L: Lanes,
@@ -492,8 +520,8 @@ fn leaf_watertight<
     const ANY_HIT: bool,
 >(
     leaf: Leaf<'_, L>,
-    best: &mut Best,
-) -> bool {
+    best: &mut Best<L>,
+) {
     let Leaf {
         s,
         sh,
@@ -503,14 +531,12 @@ fn leaf_watertight<
         tris,
         prims,
         mask,
-        mut t_best,
     } = leaf;
     let o = [o[KX], o[KY], o[KZ]];
     let zero = s.splat(0.0);
     let ill_conditioned = s.splat(ILL_CONDITIONED);
     let one = s.splat(1.0);
     let mut live = mask;
-    let mut changed = false;
     for (tri, &prim) in tris.iter().zip(prims) {
         let (ax, ay, a) = shear::<L, KX, KY, KZ>(s, sh, o, tri.v[0]);
         let (bx, by, b) = shear::<L, KX, KY, KZ>(s, sh, o, tri.v[1]);
@@ -551,36 +577,26 @@ fn leaf_watertight<
         let t_scaled = s.add(s.add(s.mul(u, az), s.mul(v, bz)), s.mul(w, cz));
         let inv = s.div(one, det);
         let t = s.mul(t_scaled, inv);
-        let hit = s.and(inside, s.and(s.ge(t, t_min), s.le(t, t_best)));
-        let hit_bits = s.bits(hit);
-        let todo = hit_bits | s.bits(on_edge) | s.bits(ill);
-        if todo == 0 {
+        let hit = s.and(inside, s.and(s.ge(t, t_min), s.le(t, best.t)));
+        let scalar = s.bits(on_edge) | s.bits(ill);
+        if s.bits(hit) | scalar == 0 {
             continue;
         }
-        let (ts, us, vs) = (s.store(t), s.store(s.mul(v, inv)), s.store(s.mul(w, inv)));
-        let mut took = false;
-        for i in SetBits(todo) {
-            let found = if hit_bits >> i & 1 != 0 {
-                Some((ts[i], us[i], vs[i]))
-            } else {
-                let r = &rays[i];
-                Watertight::intersect(&Watertight::prepare(r), r, tri, r.t_min, best.t[i])
-            };
-            if let Some((t, u, v)) = found {
-                took |= best.offer(i, t, prim, u, v);
+        let took = best.offer_lanes(s, hit, t, s.mul(v, inv), s.mul(w, inv), prim) != 0;
+        let mut took_scalar = false;
+        for i in SetBits(scalar) {
+            let r = &rays[i];
+            let pre = Watertight::prepare(r);
+            if let Some((t, u, v)) = Watertight::intersect(&pre, r, tri, r.t_min, best.t_of(s, i)) {
+                took_scalar |= best.offer(s, i, t, prim, u, v);
             }
         }
-        if took {
-            changed = true;
-            t_best = s.load(&best.t);
-            if ANY_HIT {
-                // A lane stops at its first hit, as the single ray returns there.
-                live = s.and_not(live, s.mask(best.has));
-                if s.bits(live) == 0 {
-                    break;
-                }
+        if ANY_HIT && (took || took_scalar) {
+            // A lane stops at its first hit, as the single ray returns there.
+            live = s.and_not(live, best.has);
+            if s.bits(live) == 0 {
+                break;
             }
         }
     }
-    changed
 }
