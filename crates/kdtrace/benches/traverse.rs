@@ -1,5 +1,5 @@
 //! Traversal on the shared reference ray sets (`../shared/bench/rays/closeup/`): closest hit
-//! for camera and diffuse rays, any hit for shadow rays, single rays and 4-ray packets, one
+//! for camera and diffuse rays, any hit for shadow rays, single rays and 8-ray packets, one
 //! thread, on trees from `sah-full` and from the default rule.
 //!
 //! `cargo bench -p kdtrace --bench traverse`. Throughput is reported in rays (elements).
@@ -59,13 +59,16 @@ fn single(tree: &KdTree, rays: &[Ray], occlusion: bool) -> usize {
 
 fn packets(tree: &KdTree, rays: &[Ray], occlusion: bool) -> usize {
     let mut hits = 0;
-    let mut chunks = rays.chunks_exact(4);
-    for four in &mut chunks {
-        let four: &[Ray; 4] = four.try_into().expect("four rays");
+    let mut chunks = rays.chunks_exact(8);
+    for eight in &mut chunks {
+        let eight: &[Ray; 8] = eight.try_into().expect("eight rays");
         hits += if occlusion {
-            tree.occluded4(four).iter().filter(|&&h| h).count()
+            tree.occluded8(eight).iter().filter(|&&h| h).count()
         } else {
-            tree.intersect4(four).iter().filter(|h| h.is_some()).count()
+            tree.intersect8(eight)
+                .iter()
+                .filter(|h| h.is_some())
+                .count()
         };
     }
     hits + single(tree, chunks.remainder(), occlusion)

@@ -24,6 +24,15 @@ use rayon::prelude::*;
 /// the cores stay busy to the end and the progress bar moves.
 pub const TILE_SIZE: u32 = 32;
 
+/// Width of the pixel block traced as one packet, [`KdTree::intersect8`]'s eight rays: four
+/// wide and two high keeps the rays closer together than eight in a row. The tile side is a
+/// multiple of both.
+const BLOCK_W: u32 = 4;
+/// Height of the pixel block.
+const BLOCK_H: u32 = 2;
+/// Rays per packet.
+const BLOCK: usize = (BLOCK_W * BLOCK_H) as usize;
+
 /// A ray that takes no part in a packet: its segment is empty.
 const NO_RAY: Ray = Ray {
     origin: Vec3::ZERO,
@@ -89,40 +98,41 @@ pub fn render(
             let w = (x1 - x0) as usize;
             let mut acc = vec![Vec3::ZERO; w * (y1 - y0) as usize];
             let mut samples = Vec::with_capacity(settings.spp as usize);
-            let mut quad_samples: [Vec<(f32, f32)>; 4] = Default::default();
-            // 2×2 pixel quads: the four camera rays of one sample index, then their shadow
+            let mut block_samples: [Vec<(f32, f32)>; BLOCK] = Default::default();
+            // 4×2 pixel blocks: the eight camera rays of one sample index, then their shadow
             // rays, go through the tree as packets (coherent rays share traversal steps).
-            for qy in (y0..y1).step_by(2) {
-                for qx in (x0..x1).step_by(2) {
-                    let px: [(u32, u32); 4] =
-                        [(qx, qy), (qx + 1, qy), (qx, qy + 1), (qx + 1, qy + 1)];
+            for by in (y0..y1).step_by(BLOCK_H as usize) {
+                for bx in (x0..x1).step_by(BLOCK_W as usize) {
+                    let px: [(u32, u32); BLOCK] = std::array::from_fn(|lane| {
+                        (bx + lane as u32 % BLOCK_W, by + lane as u32 / BLOCK_W)
+                    });
                     let inside = px.map(|(x, y)| x < x1 && y < y1);
                     for (lane, &(x, y)) in px.iter().enumerate() {
                         let mut rng = sampling::Pcg32::for_pixel(x, y);
                         sampling::pixel_samples(&mut rng, settings.spp, &mut samples);
-                        quad_samples[lane].clone_from(&samples);
+                        block_samples[lane].clone_from(&samples);
                     }
                     #[expect(
                         clippy::needless_range_loop,
-                        reason = "s picks the same sample of four pixels' lists"
+                        reason = "s picks the same sample of eight pixels' lists"
                     )]
                     for s in 0..settings.spp as usize {
-                        let cam: [Ray; 4] = std::array::from_fn(|lane| {
+                        let cam: [Ray; BLOCK] = std::array::from_fn(|lane| {
                             let (x, y) = px[lane];
-                            let (dx, dy) = quad_samples[lane][s];
                             if inside[lane] {
+                                let (dx, dy) = block_samples[lane][s];
                                 camera.ray(x as f32 + dx, y as f32 + dy)
                             } else {
                                 NO_RAY
                             }
                         });
-                        let hits = tree.intersect4(&cam);
-                        let surf: [shading::Surface; 4] = std::array::from_fn(|lane| {
+                        let hits = tree.intersect8(&cam);
+                        let surf: [shading::Surface; BLOCK] = std::array::from_fn(|lane| {
                             shading::surface(scene, lighting, &cam[lane], hits[lane])
                         });
                         let shadows = surf.map(|s| s.shadow.unwrap_or(NO_RAY));
-                        let occluded = tree.occluded4(&shadows);
-                        for lane in 0..4 {
+                        let occluded = tree.occluded8(&shadows);
+                        for lane in 0..BLOCK {
                             if !inside[lane] {
                                 continue;
                             }

@@ -84,7 +84,7 @@ pub fn background(dir: Vec3) -> Vec3 {
 }
 
 /// What a camera ray sees, before its shadow ray is answered: shading is split in two so that
-/// four camera rays and then their four shadow rays can each go through the tree as a packet.
+/// a block of camera rays and then their shadow rays can each go through the tree as a packet.
 #[derive(Clone, Copy, Debug)]
 pub struct Surface {
     /// The colour without the light's direct contribution (ambient, emission, sky

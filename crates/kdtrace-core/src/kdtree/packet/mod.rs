@@ -289,3 +289,125 @@ pub(crate) fn avx2_for_tests() -> Option<simd::Avx8> {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    //! The watertight leaf's hand-over to the scalar test: packets whose lanes meet edge
+    //! functions exactly zero and ill-conditioned triangles, on every path, answer as single
+    //! rays do, and the hand-over does happen.
+
+    use super::*;
+    use crate::{BuildOptions, Triangle, Vec3};
+
+    fn same(a: Option<Hit>, b: Option<Hit>) -> bool {
+        match (a, b) {
+            (None, None) => true,
+            (Some(a), Some(b)) => {
+                a.prim == b.prim
+                    && [a.t, a.u, a.v].map(f32::to_bits) == [b.t, b.u, b.v].map(f32::to_bits)
+            }
+            _ => false,
+        }
+    }
+
+    /// Traces each packet on every path this CPU has (failing without AVX2 unless told, see
+    /// `avx2_for_tests`), checks the answers against single rays, and returns the lanes
+    /// handed to the scalar test (on an edge, ill-conditioned) and the lanes that travelled
+    /// in packets.
+    fn check(tree: &KdTree, packets: &[[Ray; 8]]) -> ((usize, usize), u32) {
+        #[cfg(target_arch = "x86_64")]
+        let _ = avx2_for_tests();
+        let before = trace::SCALAR_LANES.with(|c| c.get());
+        let mut packed = 0;
+        for path in PacketPath::ALL {
+            if !path.available() {
+                continue;
+            }
+            for rays in packets {
+                let got = tree
+                    .intersect8_on::<Watertight>(path, rays)
+                    .expect("available");
+                let occ = tree
+                    .occluded8_on::<Watertight>(path, rays)
+                    .expect("available");
+                for (i, r) in rays.iter().enumerate() {
+                    let want = tree.intersect(r);
+                    assert!(
+                        same(want, got.answers[i]),
+                        "{path:?} {r:?}: {want:?} {got:?}"
+                    );
+                    assert_eq!(occ.answers[i], tree.occluded(r), "{path:?} {r:?}");
+                }
+                packed += got.packed.count_ones();
+            }
+        }
+        let after = trace::SCALAR_LANES.with(|c| c.get());
+        ((after.0 - before.0, after.1 - before.1), packed)
+    }
+
+    /// Eight parallel rays, each aimed exactly at a vertex (or edge midpoint) of a grid in
+    /// z = 0, with dyadic coordinates so that the sheared vertices are exact and the edge
+    /// functions of the triangles there come out exactly zero.
+    #[test]
+    fn rays_through_vertices_take_the_scalar_test() {
+        let n = 8;
+        let mut grid = Vec::new();
+        let p = |i: usize, j: usize| Vec3::new(i as f32 / n as f32, j as f32 / n as f32, 0.0);
+        for i in 0..n {
+            for j in 0..n {
+                grid.push(Triangle::new(p(i, j), p(i + 1, j), p(i, j + 1)));
+                grid.push(Triangle::new(p(i + 1, j), p(i + 1, j + 1), p(i, j + 1)));
+            }
+        }
+        let tree = KdTree::build(&grid, &BuildOptions::default());
+        let d = Vec3::new(1.0 / 64.0, 3.0 / 128.0, -1.0);
+        let mut packets = Vec::new();
+        for j in 1..n {
+            for step in [1.0, 0.5] {
+                packets.push(std::array::from_fn(|l| {
+                    let target =
+                        Vec3::new((0.5 + l as f32 * step) / n as f32, j as f32 / n as f32, 0.0);
+                    Ray::new(target - d, d)
+                }));
+            }
+        }
+        let (scalar, packed) = check(&tree, &packets);
+        assert!(packed > 0, "no packet travelled");
+        assert!(scalar.0 > 0, "no lane met an exactly zero edge function");
+    }
+
+    /// Slivers (one vertex almost on the opposite edge) seen by coherent rays: their
+    /// determinant is a small part of its terms, so the scalar test recomputes in f64.
+    #[test]
+    fn slivers_take_the_scalar_test() {
+        let mut tris = Vec::new();
+        for k in 0..200 {
+            let x = (k % 20) as f32 * 0.1;
+            let y = (k / 20) as f32 * 0.1;
+            let thin = 1e-4 * (1 + k % 7) as f32;
+            tris.push(Triangle::new(
+                Vec3::new(x, y, 0.0),
+                Vec3::new(x + 0.1, y + 0.09, 0.01),
+                Vec3::new(x + 0.05, y + 0.045 + thin, 0.005),
+            ));
+        }
+        let tree = KdTree::build(&tris, &BuildOptions::default());
+        let eye = Vec3::new(1.03, 0.51, 2.0);
+        let mut packets = Vec::new();
+        for py in 0..100 {
+            for px in 0..50 {
+                packets.push(std::array::from_fn(|l| {
+                    let target = Vec3::new(
+                        (px * 4 + l % 4) as f32 * 0.0105,
+                        (py * 2 + l / 4) as f32 * 0.00505,
+                        0.0,
+                    );
+                    Ray::new(eye, target - eye)
+                }));
+            }
+        }
+        let (scalar, packed) = check(&tree, &packets);
+        assert!(packed > 0, "no packet travelled");
+        assert!(scalar.1 > 0, "no lane met an ill-conditioned triangle");
+    }
+}

@@ -24,6 +24,15 @@ const STACK: usize = MAX_DEPTH as usize + 1;
 /// the leaf tests compare against the scalar test on ill-conditioned cases to keep it equal.
 const ILL_CONDITIONED: f32 = 131072.0 * f32::EPSILON;
 
+#[cfg(test)]
+thread_local! {
+    /// Lanes the watertight leaf handed to the scalar test on this thread, for an edge
+    /// function exactly zero and for an ill-conditioned hit: the tests count them to show
+    /// that both hand-overs happen.
+    pub(super) static SCALAR_LANES: std::cell::Cell<(usize, usize)> =
+        const { std::cell::Cell::new((0, 0)) };
+}
+
 /// A far child waiting on the stack: the lanes that take part in it, each with its segment.
 #[derive(Clone, Copy)]
 struct Pending<L: Lanes> {
@@ -583,6 +592,14 @@ fn leaf_watertight<
             continue;
         }
         let took = best.offer_lanes(s, hit, t, s.mul(v, inv), s.mul(w, inv), prim) != 0;
+        #[cfg(test)]
+        SCALAR_LANES.with(|c| {
+            let (edges, ills) = c.get();
+            c.set((
+                edges + s.bits(on_edge).count_ones() as usize,
+                ills + s.bits(ill).count_ones() as usize,
+            ));
+        });
         let mut took_scalar = false;
         for i in SetBits(scalar) {
             let r = &rays[i];
