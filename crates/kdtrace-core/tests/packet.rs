@@ -10,13 +10,26 @@ mod common;
 use common::{Rng, all_options, closed_blob, flat_grid, soup};
 use kdtrace_core::kdtree::packet::PacketPath;
 use kdtrace_core::triangle::{TestFn, TestKind, TriangleTest, Watertight, dispatch};
-use kdtrace_core::{Hit, KdTree, Ray, Triangle, Vec3};
+use kdtrace_core::{BuildOptions, Hit, KdTree, Ray, Triangle, Vec3};
+use std::sync::OnceLock;
 
 fn scene(rng: &mut Rng) -> Vec<Triangle> {
     let mut t = closed_blob(rng, 30, 40);
     t.extend(soup(rng, 500));
     t.extend(flat_grid(8, 1, -0.95));
     t
+}
+
+/// The scene's tree from every builder, built once for all the tests.
+fn trees() -> &'static [(BuildOptions, KdTree)] {
+    static TREES: OnceLock<Vec<(BuildOptions, KdTree)>> = OnceLock::new();
+    TREES.get_or_init(|| {
+        let tris = scene(&mut Rng(99));
+        all_options()
+            .into_iter()
+            .map(|opts| (opts, KdTree::build(&tris, &opts)))
+            .collect()
+    })
 }
 
 /// Bit-identical hits: a packet must not even round differently.
@@ -120,10 +133,8 @@ const KINDS: [(&str, MakePacket, usize); 6] = [
 fn check_path<T: TriangleTest>(path: PacketPath, packets_per_kind: usize) -> usize {
     assert!(path.available(), "{path:?} is not available on this CPU");
     let mut rng = Rng(99);
-    let tris = scene(&mut rng);
     let mut packed_total = 0;
-    for opts in all_options() {
-        let tree = KdTree::build(&tris, &opts);
+    for (opts, tree) in trees() {
         for (kind, make, min_packed) in KINDS {
             let mut packed = 0;
             let mut hits = 0;
@@ -238,9 +249,7 @@ fn every_triangle_test_answers_like_single_rays() {
 #[test]
 fn public_calls_answer_like_single_rays() {
     let mut rng = Rng(7);
-    let tris = scene(&mut rng);
-    for opts in all_options() {
-        let tree = KdTree::build(&tris, &opts);
+    for (_, tree) in trees() {
         for k in 0..2000 {
             let (kind, make, _) = KINDS[k % KINDS.len()];
             let rays = make(&mut rng);
