@@ -1,6 +1,6 @@
 //! The kd-tree: build options ([`options`]), the packed node ([`node`]), the builders
-//! (`build/`), single-ray traversal (`traverse.rs`), 4-ray packets ([`packet`]) and statistics
-//! ([`stats`]).
+//! (`build/`), single-ray traversal (`traverse.rs`), 4- and 8-ray SIMD packets ([`packet`]) and
+//! statistics ([`stats`]).
 //!
 //! The tree stores, besides its nodes, a copy of the triangles in the order the leaves read
 //! them (a triangle referenced by several leaves is stored once per leaf), so that a leaf's
