@@ -3,7 +3,8 @@
 //! for coherent packets (camera and shadow rays), packets with lanes missing the box or cut
 //! short by `t_max`, and the packets that must fall back to single rays.
 //!
-//! A CPU without AVX2 fails the AVX2 tests unless `KDTRACE_NO_AVX2=1` says that is expected.
+//! An x86-64 CPU without AVX2 fails the AVX2 tests unless `KDTRACE_NO_AVX2=1` says that is
+//! expected; other targets have only the plain-lane path.
 
 mod common;
 
@@ -200,6 +201,7 @@ fn check_path<T: TriangleTest>(path: PacketPath, packets_per_kind: usize) -> usi
     packed_total
 }
 
+#[cfg(target_arch = "x86_64")]
 #[test]
 fn avx2_packets_answer_like_single_rays() {
     if !PacketPath::Avx2.available() {
