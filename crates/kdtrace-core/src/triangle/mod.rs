@@ -43,7 +43,7 @@ pub use watertight::{Watertight, WatertightRay};
 use crate::{Aabb, Hit, KdTree, Ray, Triangle, Vec3};
 
 /// A ray/triangle intersection test.
-pub trait TriangleTest {
+pub trait TriangleTest: 'static {
     /// Per-ray data computed once before the ray meets any triangle.
     type RayData: Copy;
 
