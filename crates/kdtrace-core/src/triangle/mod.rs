@@ -38,6 +38,9 @@ pub mod watertight4;
 pub use moller_trumbore::MollerTrumbore;
 pub use plucker::Plucker;
 pub use wald::{WaldProjection, WaldRay, WaldTri};
+/// The watertight test's threshold for its `f64` recompute, shared with the packet leaves,
+/// which hand lanes past it to the scalar test.
+pub(crate) use watertight::ILL_CONDITIONED as WATERTIGHT_ILL_CONDITIONED;
 pub use watertight::{Watertight, WatertightRay};
 
 use crate::{Aabb, Hit, KdTree, Ray, Triangle, Vec3};

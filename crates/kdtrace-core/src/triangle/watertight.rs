@@ -13,7 +13,7 @@ use crate::{Hit, KdTree, Ray, Triangle, Vec3};
 pub struct Watertight;
 
 /// `|det| / magnitude` below which a hit is measured again in `f64` (see `intersect`).
-pub(super) const ILL_CONDITIONED: f32 = 131072.0 * f32::EPSILON;
+pub(crate) const ILL_CONDITIONED: f32 = 131072.0 * f32::EPSILON;
 
 /// The per-ray permutation and shear of [`Watertight`].
 #[derive(Clone, Copy, Debug)]

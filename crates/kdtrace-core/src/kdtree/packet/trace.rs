@@ -11,18 +11,15 @@
 
 use super::simd::{Lanes, MAX_LANES};
 use crate::kdtree::{KdTree, MAX_DEPTH};
+use crate::triangle::WATERTIGHT_ILL_CONDITIONED as ILL_CONDITIONED;
+use crate::triangle::watertight4::{BLOCK, Tri4};
 use crate::triangle::{TriangleTest, Watertight};
-use crate::{Hit, Ray, Triangle, Vec3};
+use crate::{Hit, Ray, Vec3};
 use std::any::TypeId;
 use std::mem::MaybeUninit;
 
 /// At most one entry per level of the tree waits at a time.
 const STACK: usize = MAX_DEPTH as usize + 1;
-
-/// The watertight test's threshold for its `f64` recompute (`watertight.rs`). A lane past it
-/// is handed to the scalar test, so a larger value here would only send more lanes there;
-/// the leaf tests compare against the scalar test on ill-conditioned cases to keep it equal.
-const ILL_CONDITIONED: f32 = 131072.0 * f32::EPSILON;
 
 #[cfg(test)]
 thread_local! {
@@ -322,104 +319,129 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
     let nodes = tree.nodes.as_slice();
     let prims = tree.leaf_prims.as_slice();
     let tris = T::leaf_data(tree);
-    let vertices = tree.leaf_tris.as_slice();
+    let blocks = tree.leaf_blocks();
     // Uninitialised: entries are written before they are read, and clearing some kilobytes
     // of lane vectors for every packet would cost more than a short trace.
     let mut stack: [MaybeUninit<Pending<L>>; STACK] = [MaybeUninit::uninit(); STACK];
     let mut sp = 0usize;
     let mut cur = 0usize;
-    loop {
-        let mut node = nodes[cur];
-        while !node.is_leaf() {
-            let axis = node.axis() & 3;
-            let split = s.splat(node.split());
-            // The single ray's entry and exit coordinates on the axis, and its three cases.
-            let a = s.add(o[axis], s.mul(d[axis], t_en));
-            let b = s.add(o[axis], s.mul(d[axis], t_ex));
-            let lo = s.min(a, b);
-            let hi = s.max(b, a);
-            let below_only = s.le(hi, s.sub(split, tol[axis]));
-            let above_only = s.gt(lo, s.add(split, tol[axis]));
-            let below = node.below() as usize;
-            let (near, far, near_only, far_only) = if positive[axis] {
-                (below, below + 1, below_only, above_only)
-            } else {
-                (below + 1, below, above_only, below_only)
-            };
-            let want_far = s.and_not(mask, near_only);
-            let want_near = s.and_not(mask, far_only);
-            if s.bits(want_far) == 0 {
-                cur = near;
-            } else if s.bits(want_near) == 0 {
-                cur = far;
-            } else {
-                // Lanes crossing the plane split their segment at the crossing, clamped as
-                // the single ray clamps it; a lane on one side only keeps its whole segment
-                // for that side and sits out the other.
-                let both = s.and(want_near, want_far);
-                let t = s.mul(s.sub(split, o[axis]), inv_d[axis]);
-                let t = s.select(s.lt(t, t_en), t_en, s.select(s.gt(t, t_ex), t_ex, t));
-                stack[sp].write(Pending {
-                    node: far as u32,
-                    mask: want_far,
-                    t_en: s.select(both, t, t_en),
-                    t_ex,
-                });
-                sp += 1;
-                t_ex = s.select(both, t, t_ex);
-                mask = want_near;
-                cur = near;
-            }
-            node = nodes[cur];
-        }
-
-        let start = node.offset() as usize;
-        let end = start + node.count() as usize;
-        if start < end {
-            match &shear {
-                Some(sh) => {
-                    let leaf = Leaf {
-                        s,
-                        sh,
-                        o: &o,
-                        t_min,
-                        rays,
-                        tris: &vertices[start..end],
-                        prims: &prims[start..end],
-                        mask,
-                    };
-                    // The permutation as constants, so that the leaf loop picks the vertex
-                    // coordinates it needs with no run-time index.
-                    match sh.k {
-                        [1, 2, 0] => leaf_watertight::<L, 1, 2, 0, ANY_HIT>(leaf, &mut best),
-                        [2, 1, 0] => leaf_watertight::<L, 2, 1, 0, ANY_HIT>(leaf, &mut best),
-                        [2, 0, 1] => leaf_watertight::<L, 2, 0, 1, ANY_HIT>(leaf, &mut best),
-                        [0, 2, 1] => leaf_watertight::<L, 0, 2, 1, ANY_HIT>(leaf, &mut best),
-                        [0, 1, 2] => leaf_watertight::<L, 0, 1, 2, ANY_HIT>(leaf, &mut best),
-                        _ => leaf_watertight::<L, 1, 0, 2, ANY_HIT>(leaf, &mut best),
+    'trace: loop {
+        'leaf: {
+            let mut node = nodes[cur];
+            while !node.is_leaf() {
+                let axis = node.axis() & 3;
+                let split = s.splat(node.split());
+                // The single ray's entry and exit coordinates on the axis, and its three cases.
+                let a = s.add(o[axis], s.mul(d[axis], t_en));
+                let b = s.add(o[axis], s.mul(d[axis], t_ex));
+                let lo = s.min(a, b);
+                let hi = s.max(b, a);
+                let below_only = s.le(hi, s.sub(split, tol[axis]));
+                let above_only = s.gt(lo, s.add(split, tol[axis]));
+                let below = node.below() as usize;
+                let (near, far, near_only, far_only) = if positive[axis] {
+                    (below, below + 1, below_only, above_only)
+                } else {
+                    (below + 1, below, above_only, below_only)
+                };
+                let want_far = s.and_not(mask, near_only);
+                let want_near = s.and_not(mask, far_only);
+                let near_empty = node.child_is_empty(near - below);
+                let far_empty = node.child_is_empty(far - below);
+                if near_empty || far_empty {
+                    // An empty child is not visited, as the single ray skips it: lanes crossing
+                    // the plane keep the part of their segment on the other side.
+                    let both = s.and(want_near, want_far);
+                    let t = s.mul(s.sub(split, o[axis]), inv_d[axis]);
+                    let t = s.select(s.lt(t, t_en), t_en, s.select(s.gt(t, t_ex), t_ex, t));
+                    if far_empty {
+                        if near_empty || s.bits(want_near) == 0 {
+                            break 'leaf;
+                        }
+                        t_ex = s.select(both, t, t_ex);
+                        mask = want_near;
+                        cur = near;
+                    } else {
+                        if s.bits(want_far) == 0 {
+                            break 'leaf;
+                        }
+                        t_en = s.select(both, t, t_en);
+                        mask = want_far;
+                        cur = far;
                     }
+                } else if s.bits(want_far) == 0 {
+                    cur = near;
+                } else if s.bits(want_near) == 0 {
+                    cur = far;
+                } else {
+                    // Lanes crossing the plane split their segment at the crossing, clamped as
+                    // the single ray clamps it; a lane on one side only keeps its whole segment
+                    // for that side and sits out the other.
+                    let both = s.and(want_near, want_far);
+                    let t = s.mul(s.sub(split, o[axis]), inv_d[axis]);
+                    let t = s.select(s.lt(t, t_en), t_en, s.select(s.gt(t, t_ex), t_ex, t));
+                    stack[sp].write(Pending {
+                        node: far as u32,
+                        mask: want_far,
+                        t_en: s.select(both, t, t_en),
+                        t_ex,
+                    });
+                    sp += 1;
+                    t_ex = s.select(both, t, t_ex);
+                    mask = want_near;
+                    cur = near;
                 }
-                None => leaf_scalar::<L, T, ANY_HIT>(
-                    s,
-                    s.bits(mask),
-                    &pre,
-                    rays,
-                    &tris[start..end],
-                    &prims[start..end],
-                    &mut best,
-                ),
+                node = nodes[cur];
             }
-        }
-        // The single ray's stopping rules: any hit for occlusion; for the closest hit, a hit
-        // up to this leaf's exit point, since every later leaf starts there.
-        let finished = if ANY_HIT {
-            best.has
-        } else {
-            s.and(mask, s.and(best.has, s.le(best.t, t_ex)))
-        };
-        done = s.or(done, finished);
-        if s.bits(done) == valid {
-            break;
+
+            let start = node.offset() as usize;
+            let end = start + node.count() as usize;
+            if start < end {
+                match &shear {
+                    Some(sh) => {
+                        let leaf = Leaf {
+                            s,
+                            sh,
+                            o: &o,
+                            t_min,
+                            rays,
+                            blocks: &blocks[start / BLOCK..end.div_ceil(BLOCK)],
+                            prims: &prims[start..end],
+                            mask,
+                        };
+                        // The permutation as constants, so that the leaf loop picks the vertex
+                        // coordinates it needs with no run-time index.
+                        match sh.k {
+                            [1, 2, 0] => leaf_watertight::<L, 1, 2, 0, ANY_HIT>(leaf, &mut best),
+                            [2, 1, 0] => leaf_watertight::<L, 2, 1, 0, ANY_HIT>(leaf, &mut best),
+                            [2, 0, 1] => leaf_watertight::<L, 2, 0, 1, ANY_HIT>(leaf, &mut best),
+                            [0, 2, 1] => leaf_watertight::<L, 0, 2, 1, ANY_HIT>(leaf, &mut best),
+                            [0, 1, 2] => leaf_watertight::<L, 0, 1, 2, ANY_HIT>(leaf, &mut best),
+                            _ => leaf_watertight::<L, 1, 0, 2, ANY_HIT>(leaf, &mut best),
+                        }
+                    }
+                    None => leaf_scalar::<L, T, ANY_HIT>(
+                        s,
+                        s.bits(mask),
+                        &pre,
+                        rays,
+                        &tris[start..end],
+                        &prims[start..end],
+                        &mut best,
+                    ),
+                }
+            }
+            // The single ray's stopping rules: any hit for occlusion; for the closest hit, a hit
+            // up to this leaf's exit point, since every later leaf starts there.
+            let finished = if ANY_HIT {
+                best.has
+            } else {
+                s.and(mask, s.and(best.has, s.le(best.t, t_ex)))
+            };
+            done = s.or(done, finished);
+            if s.bits(done) == valid {
+                break 'trace;
+            }
         }
         // The next waiting subtree that some lane still visits: one that is not done and
         // whose segment does not start beyond its hit so far.
@@ -510,7 +532,8 @@ struct Leaf<'a, L: Lanes> {
     o: &'a [L::F; 4],
     t_min: L::F,
     rays: &'a [Ray],
-    tris: &'a [Triangle],
+    /// The leaf's triangle blocks; it starts at the first one's first lane.
+    blocks: &'a [Tri4],
     prims: &'a [u32],
     /// The lanes that visit the leaf.
     mask: L::M,
@@ -537,7 +560,7 @@ fn leaf_watertight<
         o,
         t_min,
         rays,
-        tris,
+        blocks,
         prims,
         mask,
     } = leaf;
@@ -546,7 +569,8 @@ fn leaf_watertight<
     let ill_conditioned = s.splat(ILL_CONDITIONED);
     let one = s.splat(1.0);
     let mut live = mask;
-    for (tri, &prim) in tris.iter().zip(prims) {
+    for (j, &prim) in prims.iter().enumerate() {
+        let tri = &blocks[j / BLOCK].lane(j % BLOCK);
         let (ax, ay, a) = shear::<L, KX, KY, KZ>(s, sh, o, tri.v[0]);
         let (bx, by, b) = shear::<L, KX, KY, KZ>(s, sh, o, tri.v[1]);
         let (cx, cy, c) = shear::<L, KX, KY, KZ>(s, sh, o, tri.v[2]);
