@@ -221,12 +221,48 @@ fn t_agrees(a: f64, b: f64) -> bool {
 pub enum Verdict {
     /// Equal to brute force with the same triangle test.
     Same,
-    /// Different from the f32 brute force, but equal to the exact (f64) answer: the f32 test
-    /// erred near an edge or on a sliver, and the tree, testing that triangle only in the
-    /// cells its box overlaps, did not repeat the error.
+    /// Different from the f32 brute force, but equal to the exact (f64) answer, or to brute
+    /// force over the triangles the ray can reach (`brute_reachable`): the f32 test erred
+    /// near an edge or on a sliver, and the tree, testing that triangle only in the cells its
+    /// box overlaps, did not repeat the error.
     Exact,
     /// Wrong.
     Wrong(String),
+}
+
+/// Brute force with test `T` over only the triangles `ray` can touch at all.
+///
+/// On an axis where the ray's direction is zero its coordinate is exactly the origin's, and a
+/// triangle whose box does not hold that coordinate cannot be hit. A test that is not
+/// watertight may still report a hit on it by rounding, next to a shared edge it lets the ray
+/// through; brute force sees that hit, while the tree, which never puts the triangle in the
+/// cells the ray lies in, cannot (seen on a ray lying in a split plane just below a triangle,
+/// with the Wald test).
+fn brute_reachable<T: TriangleTest>(tris: &[Triangle], ray: &Ray) -> Option<Hit> {
+    let pre = T::prepare(ray);
+    let mut best: Option<Hit> = None;
+    let mut t_max = ray.t_max.min(f32::MAX);
+    for (i, tri) in tris.iter().enumerate() {
+        let b = tri.bounds();
+        let outside = (0..3)
+            .any(|a| ray.dir[a] == 0.0 && (ray.origin[a] < b.min[a] || ray.origin[a] > b.max[a]));
+        if outside {
+            continue;
+        }
+        if let Some((t, u, v)) =
+            T::intersect(&pre, ray, &T::prepare_triangle(tri), ray.t_min, t_max)
+            && best.is_none_or(|b| t < b.t)
+        {
+            best = Some(Hit {
+                t,
+                prim: i as u32,
+                u,
+                v,
+            });
+            t_max = t;
+        }
+    }
+    best
 }
 
 /// Compares the tree's closest and any hit with brute force.
@@ -257,6 +293,15 @@ pub fn verdict<T: TriangleTest>(tree: &KdTree, tris: &[Triangle], ray: &Ray) -> 
         _ => false,
     };
     if exact_ok && occluded == got.is_some() {
+        return Verdict::Exact;
+    }
+    let reachable = brute_reachable::<T>(tris, ray);
+    let reachable_ok = match (reachable, got) {
+        (None, None) => true,
+        (Some(w), Some(g)) => t_agrees(w.t as f64, g.t as f64),
+        _ => false,
+    };
+    if reachable_ok && occluded == got.is_some() {
         return Verdict::Exact;
     }
     Verdict::Wrong(format!(

@@ -205,7 +205,23 @@ fn lerp(a: Vec3, b: Vec3, t: f32) -> Vec3 {
 }
 
 /// One linear channel value as an 8-bit sRGB value, clamped to `[0, 1]` first (NaN gives 0).
+///
+/// The same answers as evaluating the sRGB curve with `powf` ([`encode_srgb_exact`]), from
+/// tables: a pixel costs three of these, and `powf` was a tenth of a frame's time.
 pub fn encode_srgb(c: f32) -> u8 {
+    let c = if c.is_nan() { 0.0 } else { c.clamp(0.0, 1.0) };
+    let t = srgb_tables();
+    let mut code = t.bucket[(c * BUCKETS as f32) as usize] as usize;
+    // A bucket is narrower than the step between two codes, so this runs at most once or
+    // twice.
+    while code < 255 && c >= t.threshold[code] {
+        code += 1;
+    }
+    code as u8
+}
+
+/// [`encode_srgb`] by the formula.
+pub fn encode_srgb_exact(c: f32) -> u8 {
     let c = if c.is_nan() { 0.0 } else { c.clamp(0.0, 1.0) };
     let s = if c <= 0.003_130_8 {
         12.92 * c
@@ -215,9 +231,66 @@ pub fn encode_srgb(c: f32) -> u8 {
     (s * 255.0 + 0.5) as u8
 }
 
+/// Buckets of the first lookup: the sRGB curve's steepest step (near 0, 1/(12.92·255)) is
+/// wider than 1/4096.
+const BUCKETS: usize = 4096;
+
+struct SrgbTables {
+    /// `threshold[k]`: the smallest value in `[0, 1]` that encodes to more than `k`.
+    threshold: [f32; 255],
+    /// The code of each bucket's lowest value (index `BUCKETS` holds 1.0).
+    bucket: [u8; BUCKETS + 1],
+}
+
+fn srgb_tables() -> &'static SrgbTables {
+    static TABLES: std::sync::OnceLock<SrgbTables> = std::sync::OnceLock::new();
+    TABLES.get_or_init(|| {
+        // The curve is monotone, and non-negative f32s are ordered as their bit patterns:
+        // bisect over the patterns for the first value reaching each code.
+        let threshold = std::array::from_fn(|k| {
+            let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if encode_srgb_exact(f32::from_bits(mid)) as usize > k {
+                    hi = mid;
+                } else {
+                    lo = mid + 1;
+                }
+            }
+            f32::from_bits(lo)
+        });
+        let bucket =
+            std::array::from_fn(|i| encode_srgb_exact((i as f32 / BUCKETS as f32).min(1.0)));
+        SrgbTables { threshold, bucket }
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The tables give the formula's answer: on every value near a code boundary or a bucket
+    /// boundary, and on a dense sweep of the rest.
+    #[test]
+    fn srgb_tables_equal_the_formula() {
+        let t = srgb_tables();
+        let mut values: Vec<f32> = (0..=1.0f32.to_bits())
+            .step_by(997)
+            .map(f32::from_bits)
+            .collect();
+        for &x in t.threshold.iter().chain(
+            &(0..=BUCKETS)
+                .map(|i| i as f32 / BUCKETS as f32)
+                .collect::<Vec<_>>(),
+        ) {
+            for d in -3i32..=3 {
+                values.push(f32::from_bits((x.to_bits() as i32 + d).max(0) as u32));
+            }
+        }
+        for x in values {
+            assert_eq!(encode_srgb(x), encode_srgb_exact(x), "at {x:e}");
+        }
+    }
 
     #[test]
     fn srgb_endpoints_and_clamping() {
