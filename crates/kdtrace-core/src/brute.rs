@@ -13,11 +13,20 @@ pub fn intersect(tris: &[Triangle], ray: &Ray) -> Option<Hit> {
 
 /// The closest hit over all triangles with triangle test `T`. Ties go to the lower index.
 pub fn intersect_with<T: TriangleTest>(tris: &[Triangle], ray: &Ray) -> Option<Hit> {
+    intersect_among::<T>(tris, ray, |_| true)
+}
+
+/// [`intersect_with`] over only the triangles `keep` accepts (numbered as in `tris`).
+pub fn intersect_among<T: TriangleTest>(
+    tris: &[Triangle],
+    ray: &Ray,
+    keep: impl Fn(&Triangle) -> bool,
+) -> Option<Hit> {
     let pre = T::prepare(ray);
     let mut best: Option<Hit> = None;
     // f32::MAX, not ∞: a test must never report an infinite t as a hit.
     let mut t_max = ray.t_max.min(f32::MAX);
-    for (i, tri) in tris.iter().enumerate() {
+    for (i, tri) in tris.iter().enumerate().filter(|(_, t)| keep(t)) {
         if let Some((t, u, v)) =
             T::intersect(&pre, ray, &T::prepare_triangle(tri), ray.t_min, t_max)
             && best.is_none_or(|b| t < b.t)

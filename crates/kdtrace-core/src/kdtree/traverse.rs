@@ -18,6 +18,16 @@
 //! - A coordinate within rounding distance of the plane counts as on both sides (`tol`), so
 //!   that cells thinner than the rounding of `o + t·d` (the builders make such cells around
 //!   vertices) are never skipped.
+//!
+//! An empty child (flagged in its parent, see [`node`](super::node)) is never entered: a ray
+//! that would go only there pops the stack, and one crossing into it from its sibling just
+//! narrows its segment. Leaves are tested by [`TriangleTest::test_leaf`], four triangles at a
+//! time for the default watertight test.
+//!
+//! Tried and measured worse: choosing the child without branches (the node loads then wait
+//! for every comparison, where a predicted branch lets the next load start early: half the
+//! speed), a breadth-first treelet layout of the nodes (no fewer simulated cache misses), and
+//! prefetching a pushed node's children or triangles (no gain).
 
 use super::{KdTree, MAX_DEPTH};
 use crate::triangle::TriangleTest;

@@ -239,30 +239,11 @@ pub enum Verdict {
 /// cells the ray lies in, cannot (seen on a ray lying in a split plane just below a triangle,
 /// with the Wald test).
 fn brute_reachable<T: TriangleTest>(tris: &[Triangle], ray: &Ray) -> Option<Hit> {
-    let pre = T::prepare(ray);
-    let mut best: Option<Hit> = None;
-    let mut t_max = ray.t_max.min(f32::MAX);
-    for (i, tri) in tris.iter().enumerate() {
+    brute::intersect_among::<T>(tris, ray, |tri| {
         let b = tri.bounds();
-        let outside = (0..3)
-            .any(|a| ray.dir[a] == 0.0 && (ray.origin[a] < b.min[a] || ray.origin[a] > b.max[a]));
-        if outside {
-            continue;
-        }
-        if let Some((t, u, v)) =
-            T::intersect(&pre, ray, &T::prepare_triangle(tri), ray.t_min, t_max)
-            && best.is_none_or(|b| t < b.t)
-        {
-            best = Some(Hit {
-                t,
-                prim: i as u32,
-                u,
-                v,
-            });
-            t_max = t;
-        }
-    }
-    best
+        (0..3)
+            .all(|a| ray.dir[a] != 0.0 || (ray.origin[a] >= b.min[a] && ray.origin[a] <= b.max[a]))
+    })
 }
 
 /// Compares the tree's closest and any hit with brute force.
