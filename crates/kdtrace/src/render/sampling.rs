@@ -55,30 +55,64 @@ impl Pcg32 {
 /// stratifies both axes.
 pub fn pixel_samples(rng: &mut Pcg32, spp: u32, out: &mut Vec<(f32, f32)>) {
     out.clear();
-    let k = spp.isqrt();
-    if k * k == spp {
-        let inv = 1.0 / k as f32;
-        for j in 0..k {
-            for i in 0..k {
-                out.push((
-                    (i as f32 + rng.next_f32()) * inv,
-                    (j as f32 + rng.next_f32()) * inv,
-                ));
-            }
+    out.resize(spp as usize, (0.0, 0.0));
+    Sampler::new(spp).fill(rng, out);
+}
+
+/// [`pixel_samples`] for many pixels: the pattern is chosen once and the scratch space kept.
+#[derive(Clone, Debug)]
+pub struct Sampler {
+    spp: u32,
+    /// The side of the jittered grid, 0 for N-rooks.
+    grid: u32,
+    /// Scratch for the N-rooks shuffle.
+    rows: Vec<u32>,
+}
+
+impl Sampler {
+    /// The sampler of `spp` samples per pixel.
+    pub fn new(spp: u32) -> Self {
+        let k = spp.isqrt();
+        Sampler {
+            spp,
+            grid: if k * k == spp { k } else { 0 },
+            rows: Vec::new(),
         }
-        return;
     }
-    let inv = 1.0 / spp as f32;
-    for i in 0..spp {
-        out.push(((i as f32 + rng.next_f32()) * inv, 0.0));
-    }
-    // Fisher-Yates over the row indices.
-    let mut rows: Vec<u32> = (0..spp).collect();
-    for i in (1..spp).rev() {
-        rows.swap(i as usize, rng.below(i + 1) as usize);
-    }
-    for (s, row) in out.iter_mut().zip(rows) {
-        s.1 = (row as f32 + rng.next_f32()) * inv;
+
+    /// Fills `out` (of length `spp`) with [`pixel_samples`]' samples from `rng`.
+    pub fn fill(&mut self, rng: &mut Pcg32, out: &mut [(f32, f32)]) {
+        assert_eq!(out.len(), self.spp as usize);
+        let k = self.grid;
+        if k > 0 {
+            let inv = 1.0 / k as f32;
+            let mut cells = out.iter_mut();
+            for j in 0..k {
+                for i in 0..k {
+                    let x = (i as f32 + rng.next_f32()) * inv;
+                    let y = (j as f32 + rng.next_f32()) * inv;
+                    if let Some(cell) = cells.next() {
+                        *cell = (x, y);
+                    }
+                }
+            }
+            return;
+        }
+        let spp = self.spp;
+        let inv = 1.0 / spp as f32;
+        for (i, s) in out.iter_mut().enumerate() {
+            *s = ((i as f32 + rng.next_f32()) * inv, 0.0);
+        }
+        // Fisher-Yates over the row indices.
+        let rows = &mut self.rows;
+        rows.clear();
+        rows.extend(0..spp);
+        for i in (1..spp).rev() {
+            rows.swap(i as usize, rng.below(i + 1) as usize);
+        }
+        for (s, &row) in out.iter_mut().zip(rows.iter()) {
+            s.1 = (row as f32 + rng.next_f32()) * inv;
+        }
     }
 }
 

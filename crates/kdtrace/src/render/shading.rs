@@ -100,6 +100,15 @@ pub struct Surface {
 }
 
 impl Surface {
+    /// A placeholder for lanes that see nothing: black, no shadow ray.
+    pub const NONE: Surface = Surface {
+        unlit: Vec3::ZERO,
+        direct: Vec3::ZERO,
+        shadow: None,
+        haze: 1.0,
+        sky: Vec3::ZERO,
+    };
+
     /// The final colour, given whether the shadow ray reached the light.
     pub fn colour(&self, lit: bool) -> Vec3 {
         let c = if lit {
@@ -207,17 +216,43 @@ fn lerp(a: Vec3, b: Vec3, t: f32) -> Vec3 {
 /// One linear channel value as an 8-bit sRGB value, clamped to `[0, 1]` first (NaN gives 0).
 ///
 /// The same answers as evaluating the sRGB curve with `powf` ([`encode_srgb_exact`]), from
-/// tables: a pixel costs three of these, and `powf` was a tenth of a frame's time.
+/// tables: a pixel costs three of these, and `powf` was a tenth of a frame's time. Loops over
+/// many values should take an [`SrgbEncoder`] once instead.
 pub fn encode_srgb(c: f32) -> u8 {
-    let c = if c.is_nan() { 0.0 } else { c.clamp(0.0, 1.0) };
-    let t = srgb_tables();
-    let mut code = t.bucket[(c * BUCKETS as f32) as usize] as usize;
-    // A bucket is narrower than the step between two codes, so this runs at most once or
-    // twice.
-    while code < 255 && c >= t.threshold[code] {
-        code += 1;
+    SrgbEncoder::new().encode(c)
+}
+
+/// [`encode_srgb`] with the tables looked up once.
+#[derive(Clone, Copy)]
+pub struct SrgbEncoder {
+    tables: &'static SrgbTables,
+}
+
+impl Default for SrgbEncoder {
+    fn default() -> Self {
+        Self::new()
     }
-    code as u8
+}
+
+impl SrgbEncoder {
+    /// The encoder (the tables are built on first use).
+    pub fn new() -> Self {
+        SrgbEncoder {
+            tables: srgb_tables(),
+        }
+    }
+
+    /// [`encode_srgb`]`(c)`.
+    #[inline]
+    pub fn encode(&self, c: f32) -> u8 {
+        let c = if c.is_nan() { 0.0 } else { c.clamp(0.0, 1.0) };
+        let t = self.tables;
+        let code = t.bucket[(c * BUCKETS as f32) as usize];
+        // A bucket is narrower than the step between two codes, so it spans at most two
+        // (`srgb_tables_equal_the_formula` checks this on the tables); threshold[255] is
+        // infinite, so code 255 stays.
+        code + u8::from(c >= t.threshold[code as usize])
+    }
 }
 
 /// [`encode_srgb`] by the formula.
@@ -236,8 +271,9 @@ pub fn encode_srgb_exact(c: f32) -> u8 {
 const BUCKETS: usize = 4096;
 
 struct SrgbTables {
-    /// `threshold[k]`: the smallest value in `[0, 1]` that encodes to more than `k`.
-    threshold: [f32; 255],
+    /// `threshold[k]`: the smallest value in `[0, 1]` that encodes to more than `k`; infinity for
+    /// `k = 255`.
+    threshold: [f32; 256],
     /// The code of each bucket's lowest value (index `BUCKETS` holds 1.0).
     bucket: [u8; BUCKETS + 1],
 }
@@ -248,6 +284,9 @@ fn srgb_tables() -> &'static SrgbTables {
         // The curve is monotone, and non-negative f32s are ordered as their bit patterns:
         // bisect over the patterns for the first value reaching each code.
         let threshold = std::array::from_fn(|k| {
+            if k == 255 {
+                return f32::INFINITY;
+            }
             let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
             while lo < hi {
                 let mid = lo + (hi - lo) / 2;
@@ -274,11 +313,16 @@ mod tests {
     #[test]
     fn srgb_tables_equal_the_formula() {
         let t = srgb_tables();
+        // The code rises by at most one across a bucket (the code is monotone and reaches the
+        // next bucket's code at its top), which is all `encode` steps.
+        for w in t.bucket.windows(2) {
+            assert!(w[1] - w[0] <= 1, "a bucket spans {} codes", w[1] - w[0] + 1);
+        }
         let mut values: Vec<f32> = (0..=1.0f32.to_bits())
             .step_by(997)
             .map(f32::from_bits)
             .collect();
-        for &x in t.threshold.iter().chain(
+        for &x in t.threshold[..255].iter().chain(
             &(0..=BUCKETS)
                 .map(|i| i as f32 / BUCKETS as f32)
                 .collect::<Vec<_>>(),
