@@ -88,70 +88,90 @@ pub fn render(
         .collect();
     let bar = progress_bar(settings.progress, tiles.len() as u64);
 
+    let spp = settings.spp as usize;
+    let encoder = shading::SrgbEncoder::new();
     let done: Vec<(u64, Vec<u8>)> = tiles
         .par_iter()
-        .map(|&(x0, y0)| {
-            let x1 = (x0 + TILE_SIZE).min(width);
-            let y1 = (y0 + TILE_SIZE).min(height);
-            let mut rays = 0u64;
-            let mut pixels = Vec::with_capacity(((x1 - x0) * (y1 - y0) * 3) as usize);
-            let w = (x1 - x0) as usize;
-            let mut acc = vec![Vec3::ZERO; w * (y1 - y0) as usize];
-            let mut samples = Vec::with_capacity(settings.spp as usize);
-            let mut block_samples: [Vec<(f32, f32)>; BLOCK] = Default::default();
-            // 4×2 pixel blocks: the eight camera rays of one sample index, then their shadow
-            // rays, go through the tree as packets (coherent rays share traversal steps).
-            for by in (y0..y1).step_by(BLOCK_H as usize) {
-                for bx in (x0..x1).step_by(BLOCK_W as usize) {
-                    let px: [(u32, u32); BLOCK] = std::array::from_fn(|lane| {
-                        (bx + lane as u32 % BLOCK_W, by + lane as u32 / BLOCK_W)
-                    });
-                    let inside = px.map(|(x, y)| x < x1 && y < y1);
-                    for (lane, &(x, y)) in px.iter().enumerate() {
-                        let mut rng = sampling::Pcg32::for_pixel(x, y);
-                        sampling::pixel_samples(&mut rng, settings.spp, &mut samples);
-                        block_samples[lane].clone_from(&samples);
-                    }
-                    #[expect(
-                        clippy::needless_range_loop,
-                        reason = "s picks the same sample of eight pixels' lists"
-                    )]
-                    for s in 0..settings.spp as usize {
-                        let cam: [Ray; BLOCK] = std::array::from_fn(|lane| {
-                            let (x, y) = px[lane];
-                            if inside[lane] {
-                                let (dx, dy) = block_samples[lane][s];
-                                camera.ray(x as f32 + dx, y as f32 + dy)
+        .map_init(
+            || sampling::Sampler::new(settings.spp),
+            |sampler, &(x0, y0)| {
+                let x1 = (x0 + TILE_SIZE).min(width);
+                let y1 = (y0 + TILE_SIZE).min(height);
+                let mut rays = 0u64;
+                let w = (x1 - x0) as usize;
+                let mut acc = vec![Vec3::ZERO; w * (y1 - y0) as usize];
+                // Lane l's samples are block_samples[l * spp..][..spp].
+                let mut block_samples = vec![(0.0f32, 0.0f32); BLOCK * spp];
+                // 4×2 pixel blocks: the eight camera rays of one sample index, then their shadow
+                // rays, go through the tree as packets (coherent rays share traversal steps).
+                for by in (y0..y1).step_by(BLOCK_H as usize) {
+                    for bx in (x0..x1).step_by(BLOCK_W as usize) {
+                        let px: [(u32, u32); BLOCK] = std::array::from_fn(|lane| {
+                            (bx + lane as u32 % BLOCK_W, by + lane as u32 / BLOCK_W)
+                        });
+                        let inside = px.map(|(x, y)| x < x1 && y < y1);
+                        for ((&(x, y), &inside), samples) in px
+                            .iter()
+                            .zip(&inside)
+                            .zip(block_samples.chunks_exact_mut(spp))
+                        {
+                            if inside {
+                                let mut rng = sampling::Pcg32::for_pixel(x, y);
+                                sampler.fill(&mut rng, samples);
+                            }
+                        }
+                        for s in 0..spp {
+                            let mut cam = [NO_RAY; BLOCK];
+                            for lane in 0..BLOCK {
+                                if inside[lane] {
+                                    let (x, y) = px[lane];
+                                    let (dx, dy) = block_samples[lane * spp + s];
+                                    cam[lane] = camera.ray(x as f32 + dx, y as f32 + dy);
+                                }
+                            }
+                            let hits = tree.intersect8(&cam);
+                            let mut surf = [shading::Surface::NONE; BLOCK];
+                            let mut shadows = [NO_RAY; BLOCK];
+                            let mut any_shadow = false;
+                            for lane in 0..BLOCK {
+                                if inside[lane] {
+                                    surf[lane] =
+                                        shading::surface(scene, lighting, &cam[lane], hits[lane]);
+                                    if let Some(shadow) = surf[lane].shadow {
+                                        shadows[lane] = shadow;
+                                        any_shadow = true;
+                                    }
+                                }
+                            }
+                            // Empty segments hit nothing: a packet of them need not be traced.
+                            let occluded = if any_shadow {
+                                tree.occluded8(&shadows)
                             } else {
-                                NO_RAY
+                                [false; BLOCK]
+                            };
+                            for lane in 0..BLOCK {
+                                if !inside[lane] {
+                                    continue;
+                                }
+                                let has_shadow = surf[lane].shadow.is_some();
+                                rays += 1 + has_shadow as u64;
+                                let lit = has_shadow && !occluded[lane];
+                                let (x, y) = px[lane];
+                                let i = (y - y0) as usize * w + (x - x0) as usize;
+                                acc[i] = acc[i] + surf[lane].colour(lit);
                             }
-                        });
-                        let hits = tree.intersect8(&cam);
-                        let surf: [shading::Surface; BLOCK] = std::array::from_fn(|lane| {
-                            shading::surface(scene, lighting, &cam[lane], hits[lane])
-                        });
-                        let shadows = surf.map(|s| s.shadow.unwrap_or(NO_RAY));
-                        let occluded = tree.occluded8(&shadows);
-                        for lane in 0..BLOCK {
-                            if !inside[lane] {
-                                continue;
-                            }
-                            rays += 1 + surf[lane].shadow.is_some() as u64;
-                            let lit = surf[lane].shadow.is_some() && !occluded[lane];
-                            let (x, y) = px[lane];
-                            let i = (y - y0) as usize * w + (x - x0) as usize;
-                            acc[i] = acc[i] + surf[lane].colour(lit);
                         }
                     }
                 }
-            }
-            for c in &acc {
-                let c = *c / settings.spp as f32;
-                pixels.extend([c.x, c.y, c.z].map(shading::encode_srgb));
-            }
-            bar.inc(1);
-            (rays, pixels)
-        })
+                let mut pixels = Vec::with_capacity(acc.len() * 3);
+                for c in &acc {
+                    let c = *c / settings.spp as f32;
+                    pixels.extend([c.x, c.y, c.z].map(|v| encoder.encode(v)));
+                }
+                bar.inc(1);
+                (rays, pixels)
+            },
+        )
         .collect();
     bar.finish_and_clear();
 
