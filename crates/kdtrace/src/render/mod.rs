@@ -135,8 +135,13 @@ pub fn render(
                             let mut any_shadow = false;
                             for lane in 0..BLOCK {
                                 if inside[lane] {
-                                    surf[lane] =
-                                        shading::surface(scene, lighting, &cam[lane], hits[lane]);
+                                    shading::surface_into(
+                                        &mut surf[lane],
+                                        scene,
+                                        lighting,
+                                        &cam[lane],
+                                        hits[lane],
+                                    );
                                     if let Some(shadow) = surf[lane].shadow {
                                         shadows[lane] = shadow;
                                         any_shadow = true;

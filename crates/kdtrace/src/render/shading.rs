@@ -122,15 +122,30 @@ impl Surface {
 
 /// Shades the hit (or miss) of camera ray `ray`, leaving its shadow ray to the caller.
 pub fn surface(scene: &Scene, lighting: &Lighting, ray: &Ray, hit: Option<Hit>) -> Surface {
+    let mut out = Surface::NONE;
+    surface_into(&mut out, scene, lighting, ray, hit);
+    out
+}
+
+/// [`surface`] written into `out`: a block's surfaces are made in place rather than returned
+/// and copied (the copy's wide loads of narrowly stored fields stalled the render loop).
+pub fn surface_into(
+    out: &mut Surface,
+    scene: &Scene,
+    lighting: &Lighting,
+    ray: &Ray,
+    hit: Option<Hit>,
+) {
     let sky = background(ray.dir);
     let Some(hit) = hit else {
-        return Surface {
+        *out = Surface {
             unlit: sky,
             direct: Vec3::ZERO,
             shadow: None,
             haze: 1.0,
             sky,
         };
+        return;
     };
     let prim = hit.prim as usize;
     let tri = &scene.triangles[prim];
@@ -200,13 +215,13 @@ pub fn surface(scene: &Scene, lighting: &Lighting, ray: &Ray, hit: Option<Hit>) 
         Some(d) if d > 0.0 => (-hit.t / d).exp(),
         _ => 1.0,
     };
-    Surface {
+    *out = Surface {
         unlit,
         direct,
         shadow,
         haze,
         sky,
-    }
+    };
 }
 
 fn lerp(a: Vec3, b: Vec3, t: f32) -> Vec3 {
