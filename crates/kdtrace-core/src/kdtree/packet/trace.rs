@@ -318,7 +318,6 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
 
     let nodes = tree.nodes.as_slice();
     let prims = tree.leaf_prims.as_slice();
-    let tris = T::leaf_data(tree);
     let blocks = tree.leaf_blocks();
     // Uninitialised: entries are written before they are read, and clearing some kilobytes
     // of lane vectors for every packet would cost more than a short trace.
@@ -425,7 +424,9 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
                         s.bits(mask),
                         &pre,
                         rays,
-                        &tris[start..end],
+                        // Fetched here, not once up front: for the watertight test it
+                        // is built on first use, and its blocks above serve instead.
+                        &T::leaf_data(tree)[start..end],
                         &prims[start..end],
                         &mut best,
                     ),
