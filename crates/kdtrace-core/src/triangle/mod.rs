@@ -581,10 +581,8 @@ pub(super) mod tests {
         }
     }
 
-    /// Needles, slivers and grazing rays: every test's hits lie in the triangle's box, up to
-    /// rounding, and have barycentrics in the triangle.
-    #[test]
-    fn hits_lie_in_the_box() {
+    /// Needles, slivers, random triangles and grazing rays.
+    fn hard_cases() -> Vec<(Triangle, Ray)> {
         let mut rng = Rng(0xb0c5_1d3a_5eed_0003);
         let mut cases = Vec::new();
         for i in 0..200_000 {
@@ -616,10 +614,74 @@ pub(super) mod tests {
             let o = target - d * rng.range(0.5, 3.0);
             cases.push((tri, Ray::new(o, d)));
         }
+        cases
+    }
+
+    /// Needles, slivers and grazing rays: every test's hits lie in the triangle's box, up to
+    /// rounding, and have barycentrics in the triangle.
+    #[test]
+    fn hits_lie_in_the_box() {
+        let cases = hard_cases();
         for &kind in TestKind::ALL {
             let (hits, bad) = dispatch(kind, BoxCheck(&cases));
             assert!(hits > 10_000, "{kind}: only {hits} hits");
             assert_eq!(bad, 0, "{kind}: {bad} of {hits} hits outside the box");
+        }
+    }
+
+    struct RangeCheck<'a>(&'a [(Triangle, Ray)]);
+
+    impl TestFn<(usize, usize)> for RangeCheck<'_> {
+        /// Returns (hits, hits whose answer changed with `t_max`).
+        fn call<T: TriangleTest>(self) -> (usize, usize) {
+            let (mut hits, mut bad) = (0, 0);
+            for (tri, ray) in self.0 {
+                let pre = T::prepare(ray);
+                let data = T::prepare_triangle(tri);
+                let Some(h) = T::intersect(&pre, ray, &data, 0.0, f32::MAX) else {
+                    continue;
+                };
+                hits += 1;
+                let bits =
+                    |x: Option<(f32, f32, f32)>| x.map(|(t, u, v)| [t, u, v].map(f32::to_bits));
+                let same = [h.0, h.0 * 1.5 + 1.0].iter().all(|&t_max| {
+                    bits(T::intersect(&pre, ray, &data, 0.0, t_max)) == bits(Some(h))
+                });
+                let below = h.0 > 0.0 && T::intersect(&pre, ray, &data, 0.0, h.0 * 0.5).is_some();
+                if !same || below {
+                    if bad < 5 {
+                        eprintln!("{tri:?} {ray:?} -> {h:?}");
+                    }
+                    bad += 1;
+                }
+            }
+            (hits, bad)
+        }
+    }
+
+    /// A test's answer depends on `t_max` only by the final range check: a tree passes the
+    /// best distance so far, brute force the ray's own, and they must agree about each
+    /// triangle. (Möller–Trumbore once judged a needle's garbage `t` against `t_max` before
+    /// recomputing it in f64, and a tree missed a hit brute force found.)
+    #[test]
+    fn answers_depend_on_t_max_only_by_range() {
+        let mut cases = hard_cases();
+        // The needle of that failure, and the ray that hit it at t = 1.
+        cases.push((
+            Triangle::new(
+                Vec3::new(0.169_943_96, -0.820_561_8, -0.294_351_3),
+                Vec3::new(-9.382_555e-16, -0.9, 7.868_05e-8),
+                Vec3::new(-3.934_028e-8, -0.9, 6.813_929e-8),
+            ),
+            Ray::new(
+                Vec3::new(-0.241_110_71, -2.537_573_8, -1.755_865_9),
+                Vec3::new(0.304_901_72, 1.667_392_1, 1.645_376_8),
+            ),
+        ));
+        for &kind in TestKind::ALL {
+            let (hits, bad) = dispatch(kind, RangeCheck(&cases));
+            assert!(hits > 10_000, "{kind}: only {hits} hits");
+            assert_eq!(bad, 0, "{kind}: {bad} of {hits} hits change with t_max");
         }
     }
 }

@@ -43,18 +43,20 @@ impl TriangleTest for MollerTrumbore {
             return None;
         }
         let t = e2.dot(q) * inv;
-        if !(t >= t_min && t <= t_max) {
-            return None;
-        }
         // On a sliver or a degenerate triangle, det is mostly rounding noise and (t, u, v) can
         // name a point anywhere on the ray. A zero-area triangle whose first edge repeats the
         // second has det = e·(d × e), which rounds to anything: as the sine of the angle at v0
         // is then zero, |det| is rounding-small against the edges, so decide again in f64
         // (about one random hit in ten thousand). Any other garbage, as on a needle
         // whose sharp vertex is not v0, must at least lie in the triangle's box. Only hits pay
-        // for either.
+        // for either. The f64 decision comes before the range check: judged on the garbage
+        // `t`, the answer would depend on `t_max`, so a tree (which passes the best distance
+        // so far) and brute force could disagree about the same triangle.
         if det.abs() <= DEGENERATE * super::l1(e1) * super::l1(e2) * super::l1(ray.dir) {
             return super::precise(ray, tri, t_min, t_max);
+        }
+        if !(t >= t_min && t <= t_max) {
+            return None;
         }
         super::inside_box(ray.at(t), tri).then_some((t, u, v))
     }
