@@ -108,11 +108,15 @@ impl KdTree {
     /// in the gaps between leaves). Built on the first call.
     pub fn leaf_triangles(&self) -> &[Triangle] {
         // Sequential, as `wald_data` explains.
-        self.leaf_tris.get_or_init(|| {
-            (0..self.leaf_prims.len())
-                .map(|i| self.leaf_blocks[i / BLOCK].lane(i % BLOCK))
-                .collect()
-        })
+        self.leaf_tris.get_or_init(|| self.unpacked().collect())
+    }
+
+    /// The triangles of `leaf_blocks` one by one, in leaf order.
+    fn unpacked(&self) -> impl Iterator<Item = Triangle> + '_ {
+        self.leaf_blocks
+            .iter()
+            .flat_map(|b| (0..BLOCK).map(move |lane| b.lane(lane)))
+            .take(self.leaf_prims.len())
     }
 
     /// The triangles in leaf order, four to a block: entry `i` is lane `i % 4` of block `i / 4`.
@@ -131,9 +135,8 @@ impl KdTree {
     /// that calls this again on the same thread, and re-entering a `OnceLock` deadlocks.
     pub(crate) fn wald_data(&self) -> &[crate::triangle::WaldTri] {
         self.wald.get_or_init(|| {
-            self.leaf_triangles()
-                .iter()
-                .map(crate::triangle::WaldTri::new)
+            self.unpacked()
+                .map(|t| crate::triangle::WaldTri::new(&t))
                 .collect()
         })
     }

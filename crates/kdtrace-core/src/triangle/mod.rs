@@ -93,17 +93,27 @@ pub trait TriangleTest: 'static {
         let prims = &tree.leaf_prims()[start..start + count];
         for (tri, &prim) in tris.iter().zip(prims) {
             if let Some((t, u, v)) = Self::intersect(pre, ray, tri, ray.t_min, *t_best)
-                && (t < *t_best || best.is_none_or(|b| prim < b.prim))
+                && keep_closest(best, t_best, Hit { t, prim, u, v })
+                && ANY_HIT
             {
-                *best = Some(Hit { t, prim, u, v });
-                *t_best = t;
-                if ANY_HIT {
-                    return true;
-                }
+                return true;
             }
         }
         false
     }
+}
+
+/// Keeps `hit` in `best` when it is closer than `t_best`, or as close and of a lower triangle
+/// index (brute force's tie rule), and says whether it did: what every leaf test does with a
+/// hit, whatever order it finds them in.
+#[inline(always)]
+pub(crate) fn keep_closest(best: &mut Option<Hit>, t_best: &mut f32, hit: Hit) -> bool {
+    let keep = hit.t <= *t_best && (hit.t < *t_best || best.is_none_or(|b| hit.prim < b.prim));
+    if keep {
+        *best = Some(hit);
+        *t_best = hit.t;
+    }
+    keep
 }
 
 /// Implements the [`TriangleTest`] data hooks for a test that reads the vertices themselves.

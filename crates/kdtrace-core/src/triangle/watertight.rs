@@ -134,19 +134,16 @@ impl TriangleTest for Watertight {
             while mask != 0 {
                 let i = mask.trailing_zeros() as usize;
                 mask &= mask - 1;
-                let (t, prim) = (h.t[i], prims[b * BLOCK + i]);
-                // The one-by-one test would have been given the t_best of the lanes before.
-                if t <= *t_best && (t < *t_best || best.is_none_or(|b| prim < b.prim)) {
-                    *best = Some(Hit {
-                        t,
-                        prim,
-                        u: h.u[i],
-                        v: h.v[i],
-                    });
-                    *t_best = t;
-                    if ANY_HIT {
-                        return true;
-                    }
+                // Lanes in order: the one-by-one test would have been given the t_best of the
+                // lanes before, which `keep_closest` compares against.
+                let hit = Hit {
+                    t: h.t[i],
+                    prim: prims[b * BLOCK + i],
+                    u: h.u[i],
+                    v: h.v[i],
+                };
+                if super::keep_closest(best, t_best, hit) && ANY_HIT {
+                    return true;
                 }
             }
         }
