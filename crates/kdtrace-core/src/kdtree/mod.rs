@@ -18,6 +18,7 @@ mod traverse;
 pub use node::Node;
 pub use options::{BuildOptions, SahCosts, SplitMethod};
 pub use stats::TreeStats;
+pub use traverse::Kernel;
 
 use crate::triangle::watertight4::{BLOCK, Tri4};
 use crate::triangle::{TriangleTest, Watertight};
@@ -163,6 +164,19 @@ impl KdTree {
     #[inline]
     pub fn occluded_with<T: TriangleTest>(&self, ray: &Ray) -> bool {
         traverse::traverse::<T, true>(self, ray).is_some()
+    }
+
+    /// [`KdTree::intersect_with`] on traversal kernel `kernel` (the portable one where the
+    /// CPU cannot run it): every kernel gives the same answers, bit for bit.
+    #[inline]
+    pub fn intersect_on<T: TriangleTest>(&self, ray: &Ray, kernel: Kernel) -> Option<Hit> {
+        traverse::traverse_on::<T, false>(self, ray, kernel)
+    }
+
+    /// [`KdTree::occluded_with`] on traversal kernel `kernel`, as [`KdTree::intersect_on`].
+    #[inline]
+    pub fn occluded_on<T: TriangleTest>(&self, ray: &Ray, kernel: Kernel) -> bool {
+        traverse::traverse_on::<T, true>(self, ray, kernel).is_some()
     }
 
     /// Node counts, depth, references, memory and SAH cost of the tree.

@@ -28,11 +28,83 @@
 //! for every comparison, where a predicted branch lets the next load start early: half the
 //! speed), a breadth-first treelet layout of the nodes (no fewer simulated cache misses), and
 //! prefetching a pushed node's children or triangles (no gain).
+//!
+//! The loop is compiled twice ([`Kernel`]): for the target's baseline (SSE2 on x86-64, so the
+//! default build runs on any x86-64 CPU), and with AVX2, FMA, BMI and LZCNT, where leaves take
+//! eight triangles a test ([`TriangleTest::test_leaf_avx2`]); the AVX2 copy is chosen at run
+//! time where the CPU has it. Both give the same answers, bit for bit.
 
 use super::{KdTree, MAX_DEPTH};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
 use std::mem::MaybeUninit;
+use std::sync::atomic::{AtomicU8, Ordering};
+
+/// Which compiled copy of the single-ray traversal loop runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Kernel {
+    /// Compiled for the target's baseline: runs on every CPU of the target.
+    Portable,
+    /// Compiled with AVX2, FMA, BMI1, BMI2 and LZCNT, leaves tested eight triangles at once
+    /// where the test can (x86-64 CPUs that have all of these).
+    Avx2,
+}
+
+/// What [`Kernel::best`] found: 0 not yet looked, else `1 + cpu_has_avx2 + 2·disabled`.
+static DETECTED: AtomicU8 = AtomicU8::new(0);
+
+impl Kernel {
+    /// Every kernel, for loops in tests and benchmarks.
+    pub const ALL: &'static [Kernel] = &[Kernel::Portable, Kernel::Avx2];
+
+    /// The kernel's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Portable => "portable",
+            Kernel::Avx2 => "avx2",
+        }
+    }
+
+    #[inline]
+    fn detected() -> u8 {
+        let d = DETECTED.load(Ordering::Relaxed);
+        if d != 0 {
+            return d;
+        }
+        #[cfg(target_arch = "x86_64")]
+        let cpu = std::is_x86_feature_detected!("avx2")
+            && std::is_x86_feature_detected!("fma")
+            && std::is_x86_feature_detected!("bmi1")
+            && std::is_x86_feature_detected!("bmi2")
+            && std::is_x86_feature_detected!("lzcnt");
+        #[cfg(not(target_arch = "x86_64"))]
+        let cpu = false;
+        let off = std::env::var("KDTRACE_NO_AVX2").is_ok_and(|v| v == "1");
+        let d = 1 + cpu as u8 + 2 * off as u8;
+        DETECTED.store(d, Ordering::Relaxed);
+        d
+    }
+
+    /// Whether this CPU can run the kernel.
+    #[inline]
+    pub fn available(self) -> bool {
+        match self {
+            Kernel::Portable => true,
+            Kernel::Avx2 => Kernel::detected() & 1 == 0,
+        }
+    }
+
+    /// The kernel that [`KdTree::intersect`] and the other single-ray queries use: AVX2 where
+    /// the CPU has it, unless the environment sets `KDTRACE_NO_AVX2=1` (read once).
+    #[inline]
+    pub fn best() -> Kernel {
+        if Kernel::detected() == 2 {
+            Kernel::Avx2
+        } else {
+            Kernel::Portable
+        }
+    }
+}
 
 /// A node waiting on the stack, with the part of the ray that crosses it.
 #[derive(Clone, Copy)]
@@ -84,9 +156,42 @@ impl RayConsts {
     }
 }
 
-/// The closest hit (or, with `ANY_HIT`, the first hit found) of `ray` in `tree`.
+/// The closest hit (or, with `ANY_HIT`, the first hit found) of `ray` in `tree`, on the best
+/// kernel.
 #[inline]
 pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
+    tree: &KdTree,
+    ray: &Ray,
+) -> Option<Hit> {
+    traverse_on::<T, ANY_HIT>(tree, ray, Kernel::best())
+}
+
+/// [`traverse`] on `kernel`, or on the portable one where the CPU cannot run `kernel`.
+#[inline]
+pub(super) fn traverse_on<T: TriangleTest, const ANY_HIT: bool>(
+    tree: &KdTree,
+    ray: &Ray,
+    kernel: Kernel,
+) -> Option<Hit> {
+    #[cfg(target_arch = "x86_64")]
+    if kernel == Kernel::Avx2 && Kernel::Avx2.available() {
+        // SAFETY: the CPU has every feature `walk_avx2` is compiled with, just checked.
+        return unsafe { walk_avx2::<T, ANY_HIT>(tree, ray) };
+    }
+    let _ = kernel;
+    walk::<T, ANY_HIT, false>(tree, ray)
+}
+
+/// The loop compiled with AVX2 and its companions, leaves by `test_leaf_avx2`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+fn walk_avx2<T: TriangleTest, const ANY_HIT: bool>(tree: &KdTree, ray: &Ray) -> Option<Hit> {
+    walk::<T, ANY_HIT, true>(tree, ray)
+}
+
+/// The traversal loop; `AVX2` only where the caller is compiled with AVX2 on a CPU that has it.
+#[inline(always)]
+fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
     tree: &KdTree,
     ray: &Ray,
 ) -> Option<Hit> {
@@ -166,15 +271,24 @@ pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
                 node = nodes[cur];
             }
 
-            if T::test_leaf::<ANY_HIT>(
-                &pre,
-                ray,
-                tree,
-                node.offset() as usize,
-                node.count() as usize,
-                &mut best,
-                &mut t_best,
-            ) {
+            let (start, count) = (node.offset() as usize, node.count() as usize);
+            let done = if AVX2 {
+                // SAFETY: `AVX2` is set only by `walk_avx2`, which runs only on CPUs with AVX2.
+                unsafe {
+                    T::test_leaf_avx2::<ANY_HIT>(
+                        &pre,
+                        ray,
+                        tree,
+                        start,
+                        count,
+                        &mut best,
+                        &mut t_best,
+                    )
+                }
+            } else {
+                T::test_leaf::<ANY_HIT>(&pre, ray, tree, start, count, &mut best, &mut t_best)
+            };
+            if done {
                 return best;
             }
             // A hit up to this leaf's exit point is the closest: every later leaf starts there.

@@ -33,7 +33,9 @@ mod moller_trumbore;
 mod plucker;
 mod wald;
 mod watertight;
-pub mod watertight4;
+/// The four-lane watertight test and the tree's [`Tri4`](watertight4::Tri4) blocks (kept at
+/// this path for its users).
+pub use watertight::lanes4 as watertight4;
 
 pub use moller_trumbore::MollerTrumbore;
 pub use plucker::Plucker;
@@ -100,6 +102,25 @@ pub trait TriangleTest: 'static {
             }
         }
         false
+    }
+
+    /// [`TriangleTest::test_leaf`] as the traversal kernel compiled for AVX2 calls it: a test
+    /// may override it with wider lanes, with the same answers. The default is `test_leaf`.
+    ///
+    /// # Safety
+    ///
+    /// The CPU must have AVX2.
+    #[inline(always)]
+    unsafe fn test_leaf_avx2<const ANY_HIT: bool>(
+        pre: &Self::RayData,
+        ray: &Ray,
+        tree: &KdTree,
+        start: usize,
+        count: usize,
+        best: &mut Option<Hit>,
+        t_best: &mut f32,
+    ) -> bool {
+        Self::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
     }
 }
 

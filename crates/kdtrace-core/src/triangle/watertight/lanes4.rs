@@ -1,16 +1,16 @@
-//! The watertight test on four triangles at once, for the leaves of the kd-tree.
+//! The watertight test on four triangles at once, for the leaves of the kd-tree (also
+//! reachable as `triangle::watertight4`).
 //!
 //! A leaf's triangles are stored in blocks of four, one coordinate of four triangles per
 //! 16-byte lane group ([`Tri4`]), so that one ray is tested against four triangles with SSE
 //! instructions (part of every x86-64 CPU, so no run-time detection is needed). The lanes
-//! perform exactly the operations of the scalar [`Watertight`] test in the same order, so the
+//! perform exactly the operations of the scalar [`Watertight`](super::Watertight) test in the same order, so the
 //! answers are bit for bit the same; a lane that needs the scalar test's special paths (an
 //! edge function rounding to zero, an ill-conditioned determinant) is handed to the scalar
 //! test itself. On other architectures every lane goes to the scalar test.
 
-use super::TriangleTest;
-use super::watertight::{ILL_CONDITIONED, Watertight, WatertightRay};
-use crate::{Ray, Triangle, Vec3};
+use super::scalar::{self, ILL_CONDITIONED, WatertightRay};
+use crate::{Hit, KdTree, Ray, Triangle, Vec3};
 
 /// Lanes of a [`Tri4`].
 pub const BLOCK: usize = 4;
@@ -19,7 +19,7 @@ pub const BLOCK: usize = 4;
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(16))]
 pub struct Tri4 {
-    v: [[[f32; BLOCK]; 3]; 3],
+    pub(super) v: [[[f32; BLOCK]; 3]; 3],
 }
 
 impl Tri4 {
@@ -87,7 +87,7 @@ fn scalar_lanes(
         let i = lanes_mask.trailing_zeros() as usize;
         lanes_mask &= lanes_mask - 1;
         h.mask &= !(1 << i);
-        if let Some((t, u, v)) = Watertight::intersect(r, ray, &blk.lane(i), t_min, t_max) {
+        if let Some((t, u, v)) = scalar::intersect(r, ray, &blk.lane(i), t_min, t_max) {
             h.mask |= 1 << i;
             h.t[i] = t;
             h.u[i] = u;
@@ -97,7 +97,7 @@ fn scalar_lanes(
 }
 
 /// The watertight test of `ray` (prepared as `r`) on the first `lanes` triangles of `blk`,
-/// accepting `t_min <= t <= t_max`: the same answers as [`Watertight::intersect`] on each.
+/// accepting `t_min <= t <= t_max`: the same answers as the scalar test on each.
 #[inline(always)]
 pub fn intersect4(
     r: &WatertightRay,
@@ -122,6 +122,62 @@ pub fn intersect4(
         scalar_lanes(r, ray, blk, (1 << lanes) - 1, t_min, t_max, &mut h);
         h
     }
+}
+
+/// Tests one leaf of `tree` (entries `start..start + count` of its leaf order, `start` a
+/// multiple of four) four triangles at a time, as [`TriangleTest::test_leaf`](
+/// crate::triangle::TriangleTest::test_leaf) says.
+#[inline(always)]
+pub(super) fn test_leaf<const ANY_HIT: bool>(
+    pre: &WatertightRay,
+    ray: &Ray,
+    tree: &KdTree,
+    start: usize,
+    count: usize,
+    best: &mut Option<Hit>,
+    t_best: &mut f32,
+) -> bool {
+    debug_assert!(start.is_multiple_of(BLOCK));
+    let blocks = &tree.leaf_blocks()[start / BLOCK..(start + count).div_ceil(BLOCK)];
+    let prims = &tree.leaf_prims()[start..start + count];
+    for (b, blk) in blocks.iter().enumerate() {
+        let lanes = (count - b * BLOCK).min(BLOCK);
+        let h = intersect4(pre, ray, blk, lanes, ray.t_min, *t_best);
+        if keep_lanes::<ANY_HIT>(h.mask, &h.t, &h.u, &h.v, &prims[b * BLOCK..], best, t_best) {
+            return true;
+        }
+    }
+    false
+}
+
+/// Keeps the hits of the lanes in `mask` (distances `t`, barycentrics `u`, `v`, triangles
+/// `prims`) as the one-by-one test would: lanes in order, each given the `t_best` of the
+/// lanes before, which `keep_closest` compares against. With `ANY_HIT`, true at the first
+/// kept hit.
+#[inline(always)]
+pub(super) fn keep_lanes<const ANY_HIT: bool>(
+    mut mask: u32,
+    t: &[f32],
+    u: &[f32],
+    v: &[f32],
+    prims: &[u32],
+    best: &mut Option<Hit>,
+    t_best: &mut f32,
+) -> bool {
+    while mask != 0 {
+        let i = mask.trailing_zeros() as usize;
+        mask &= mask - 1;
+        let hit = Hit {
+            t: t[i],
+            prim: prims[i],
+            u: u[i],
+            v: v[i],
+        };
+        if crate::triangle::keep_closest(best, t_best, hit) && ANY_HIT {
+            return true;
+        }
+    }
+    false
 }
 
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
@@ -293,14 +349,14 @@ mod tests {
                 _ => base,
             };
             let ray = Ray::new(origin, target - origin);
-            let pre = Watertight::prepare(&ray);
+            let pre = scalar::prepare(&ray);
             let lanes = 1 + case % 4;
             let blk = Tri4::pack(&tris[..lanes]);
             let t_max = if case % 5 == 0 { r(0.0, 2.0) } else { f32::MAX };
             let h = intersect4(&pre, &ray, &blk, lanes, 1e-4, t_max);
             for (i, tri) in tris.iter().enumerate() {
                 let want = if i < lanes {
-                    Watertight::intersect(&pre, &ray, tri, 1e-4, t_max)
+                    scalar::intersect(&pre, &ray, tri, 1e-4, t_max)
                 } else {
                     None
                 };
