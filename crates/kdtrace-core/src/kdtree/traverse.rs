@@ -33,6 +33,10 @@
 //! default build runs on any x86-64 CPU), and with AVX2, FMA, BMI and LZCNT, where leaves take
 //! eight triangles a test ([`TriangleTest::test_leaf_avx2`]); the AVX2 copy is chosen at run
 //! time where the CPU has it. Both give the same answers, bit for bit.
+//!
+//! Also tried and measured no better on the close-up ray files (one thread, against Embree in
+//! the same process): computing the segment's end coordinates on all axes once per segment
+//! instead of at each node (median ratio 0.427 against 0.428).
 
 use super::{KdTree, MAX_DEPTH};
 use crate::triangle::TriangleTest;

@@ -7,7 +7,9 @@
 //! (no fused multiply-adds: Rust never contracts, and the intrinsics below are separate
 //! multiplies and adds), so the answers are bit for bit the scalar test's; lanes that need its
 //! special paths are handed to it. Everything here runs only on CPUs with AVX2: the callers are
-//! the traversal kernel compiled for it, entered after a run-time check.
+//! the traversal kernel compiled for it, entered after a run-time check. They are called, not
+//! forced inline (a `#[target_feature]` function cannot be): inlining them into the kernel, by
+//! making them plain `#[inline(always)]` functions, measured no faster.
 
 use super::lanes4::{BLOCK, Tri4, keep_lanes};
 use super::scalar::{self, ILL_CONDITIONED, WatertightRay};
