@@ -1,5 +1,5 @@
 //! The kd-tree: build options ([`options`]), the packed node ([`node`]), the builders
-//! (`build/`), single-ray traversal (`traverse.rs`), 4- and 8-ray SIMD packets ([`packet`]) and
+//! (`builders/`), single-ray traversal (`traverse.rs`), 4- and 8-ray SIMD packets ([`packet`]) and
 //! statistics ([`stats`]).
 //!
 //! The tree stores, besides its nodes, a copy of the triangles in the order the leaves read
@@ -8,7 +8,7 @@
 //! them in blocks of four, coordinate-major ([`Tri4`]); each leaf starts a block. The other
 //! tests read one record per triangle, built on their first use.
 
-mod build;
+mod builders;
 pub mod node;
 pub mod options;
 pub mod packet;
@@ -57,15 +57,15 @@ impl KdTree {
             .filter(|t| t.v.iter().all(|p| p.is_finite()))
             .fold(Aabb::EMPTY, |b, t| b.union(&t.bounds()));
         let bounds = enlarge(tight);
-        let root = build::build(tris, bounds, opts);
-        let flat = build::flatten(root);
+        let root = builders::build(tris, bounds, opts);
+        let flat = builders::flatten(root);
         let leaf_blocks = flat
             .leaf_prims
             .chunks(BLOCK)
             .map(|c| {
                 let mut blk = Tri4::EMPTY;
                 for (lane, &p) in c.iter().enumerate() {
-                    if p != build::PAD {
+                    if p != builders::PAD {
                         blk.set_lane(lane, &tris[p as usize]);
                     }
                 }

@@ -141,7 +141,7 @@ pub(super) fn clip_to_box(tri: &Triangle, lo: [f64; 3], hi: [f64; 3]) -> Option<
 /// coordinates, about 1e-6 of the scene's scale for the rays one meets; the tolerances are
 /// an order of magnitude above that, and far below any feature the SAH cares about.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(in crate::kdtree::build) struct Margins {
+pub(in crate::kdtree::builders) struct Margins {
     /// How far the cell is grown before clipping: a triangle closer to the cell than this
     /// is kept. 2^-15 (3e-5) of the scale.
     pub keep: f64,
@@ -184,7 +184,7 @@ pub(super) fn clipped_bounds(tri: &Triangle, cell: &Aabb, m: &Margins) -> Option
 ///
 /// The triangle is clipped to the cell once, and that polygon to each half, which costs
 /// about half of clipping twice.
-pub(in crate::kdtree::build) fn clipped_pair(
+pub(in crate::kdtree::builders) fn clipped_pair(
     tri: &Triangle,
     cell: &Aabb,
     axis: usize,
