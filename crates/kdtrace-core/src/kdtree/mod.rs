@@ -43,6 +43,8 @@ pub struct KdTree {
     /// The box rays are clipped to: the triangles' bounds, slightly enlarged.
     bounds: Aabb,
     triangle_count: usize,
+    /// Leaves the reference cap made (see [`TreeStats::ref_cap_leaves`]).
+    capped_leaves: usize,
     options: BuildOptions,
     /// `leaf_tris` as [`WaldProjection`](crate::triangle::WaldProjection) records, built on
     /// first use so that trees never queried with that test do not pay for it.
@@ -57,8 +59,8 @@ impl KdTree {
             .filter(|t| t.v.iter().all(|p| p.is_finite()))
             .fold(Aabb::EMPTY, |b, t| b.union(&t.bounds()));
         let bounds = enlarge(tight);
-        let root = builders::build(tris, bounds, opts);
-        let flat = builders::flatten(root);
+        let built = builders::build(tris, bounds, opts);
+        let flat = builders::flatten(built.root);
         let leaf_blocks = flat
             .leaf_prims
             .chunks(BLOCK)
@@ -79,6 +81,7 @@ impl KdTree {
             leaf_tris: std::sync::OnceLock::new(),
             bounds,
             triangle_count: tris.len(),
+            capped_leaves: built.capped_leaves,
             options: *opts,
             wald: std::sync::OnceLock::new(),
         }
@@ -182,6 +185,8 @@ fn enlarge(b: Aabb) -> Aabb {
         e.x.max(e.y)
             .max(e.z)
             .max(b.min.abs().max(b.max.abs()).max_elem());
-    let pad = Vec3::splat(scale * 1e-6 + f32::MIN_POSITIVE);
+    // `max`, not `+`: an absolute term would make the box, and so the tree, differ in shape
+    // between a scene and the same scene scaled by a power of two.
+    let pad = Vec3::splat((scale * 1e-6).max(f32::MIN_POSITIVE));
     Aabb::new(b.min - pad, b.max + pad)
 }

@@ -24,6 +24,12 @@ pub struct TreeStats {
     pub mean_leaf_tris: f64,
     /// Triangle references: the sum of the leaves' triangle counts.
     pub tri_refs: usize,
+    /// The most references any build may make: 8 × `triangles`. Where splits would
+    /// duplicate triangles past it (many large triangles overlapping), nodes become leaves.
+    pub ref_cap: usize,
+    /// Leaves made because splitting them would have broken [`TreeStats::ref_cap`]; 0 on
+    /// ordinary meshes.
+    pub ref_cap_leaves: usize,
     /// Triangles the tree was built over.
     pub triangles: usize,
     /// Bytes of the tree: nodes, leaf triangle indices and leaf-ordered triangle copies.
@@ -37,9 +43,12 @@ pub struct TreeStats {
 pub(super) fn compute(tree: &KdTree) -> TreeStats {
     let mut s = TreeStats {
         triangles: tree.triangle_count,
+        ref_cap: super::builders::budget::CAP_FACTOR * tree.triangle_count,
+        ref_cap_leaves: tree.capped_leaves,
         ..Default::default()
     };
-    let root_area = tree.bounds.surface_area() as f64;
+    // In f64: in f32 the areas of a scene near 1e30 overflow, near 1e-30 underflow.
+    let root_area = super::builders::area64(&tree.bounds);
     let costs = SahCosts::REPORT;
     let mut stack: Vec<(u32, Aabb, u32)> = vec![(0, tree.bounds, 0)];
     let mut cost = 0.0f64;
@@ -47,7 +56,7 @@ pub(super) fn compute(tree: &KdTree) -> TreeStats {
         let n = tree.nodes[i as usize];
         s.nodes += 1;
         let rel = if root_area > 0.0 {
-            b.surface_area() as f64 / root_area
+            super::builders::area64(&b) / root_area
         } else {
             1.0
         };

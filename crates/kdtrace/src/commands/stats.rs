@@ -26,6 +26,8 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
             "max_depth": s.max_depth,
             "mean_leaf_tris": s.mean_leaf_tris,
             "tri_refs": s.tri_refs,
+            "ref_cap": s.ref_cap,
+            "ref_cap_leaves": s.ref_cap_leaves,
             "bytes": s.bytes,
             "bytes_per_triangle": s.bytes_per_triangle,
             "build_ms": build_ms,
@@ -42,6 +44,10 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
         println!("max depth          {}", s.max_depth);
         println!("mean leaf tris     {:.2}", s.mean_leaf_tris);
         println!("triangle refs      {}", s.tri_refs);
+        println!(
+            "reference cap      {} ({} leaves made by it)",
+            s.ref_cap, s.ref_cap_leaves
+        );
         println!(
             "bytes              {} ({:.1} per triangle)",
             s.bytes, s.bytes_per_triangle

@@ -5,14 +5,19 @@
 //!
 //! The per-node rules (the median rules and the paper's SAH variants) only choose a plane:
 //! they implement [`SplitRule`], and [`top_down`] does the rest (classifying triangles,
-//! recursing, building large subtrees in parallel).
+//! recursing, building large subtrees in parallel). Every builder keeps to the reference cap
+//! of [`budget`].
 
+pub(crate) mod budget;
 mod object_median;
 mod sah;
 mod sah_binned;
 mod sah_full;
 mod spatial_median;
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use self::budget::Budget;
 use super::node::{MAX_CHILD, MAX_PACKED, Node};
 use super::options::{BuildOptions, SplitMethod};
 use crate::triangle::watertight4::BLOCK;
@@ -61,37 +66,77 @@ pub(crate) trait SplitRule: Sync {
 /// Subtrees with more triangles than this are built on another thread.
 const PARALLEL_MIN: usize = 4096;
 
+/// A finished build: the tree, and what the statistics report of how it was made.
+pub(crate) struct Built {
+    pub root: BuildNode,
+    /// Leaves made because a split would have broken the reference cap ([`budget`]).
+    pub capped_leaves: usize,
+}
+
+/// Counts the leaves the reference cap forces; the count is the same whatever the thread
+/// count, as the leaves are.
+#[derive(Default)]
+pub(crate) struct CapCounter(AtomicUsize);
+
+impl CapCounter {
+    /// One more leaf forced by the cap.
+    pub fn hit(&self) {
+        self.0.fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn total(&self) -> usize {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// The surface area of `b` in `f64`: in `f32` the area of a box near 1e-30 underflows to zero
+/// and near 1e30 overflows to infinity, and the SAH then sees one leaf as the best tree.
+#[inline]
+pub(crate) fn area64(b: &Aabb) -> f64 {
+    if b.is_empty() {
+        return 0.0;
+    }
+    let [x, y, z] = b.extent().to_array().map(f64::from);
+    2.0 * (x * y + y * z + z * x)
+}
+
 /// Builds the tree for `tris` inside `root`, the box the traversal clips rays to.
-pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> BuildNode {
+pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built {
     // Triangles that cannot be hit (non-finite vertices) are left out of the tree.
     let prims: Vec<u32> = (0..tris.len() as u32)
         .filter(|&i| tris[i as usize].v.iter().all(|p| p.is_finite()))
         .collect();
     let depth_limit = opts.depth_limit(prims.len());
+    let budget = Budget::root(tris.len());
+    let capped = CapCounter::default();
     // The top-down rules read every triangle's box; sah-full and sah-binned keep their own,
     // clipped to each node.
     let prim_bounds = || -> Vec<Aabb> { tris.iter().map(Triangle::bounds).collect() };
-    match opts.split {
+    let root = match opts.split {
         SplitMethod::SpatialMedian => {
             let rule = spatial_median::SpatialMedian {
                 leaf_size: opts.leaf_size as usize,
                 depth_limit,
             };
-            top_down(&rule, &prim_bounds(), root, prims, 0)
+            top_down(&rule, &prim_bounds(), root, prims, 0, budget, &capped)
         }
         SplitMethod::ObjectMedian => {
             let rule = object_median::ObjectMedian {
                 leaf_size: opts.leaf_size as usize,
                 depth_limit,
             };
-            top_down(&rule, &prim_bounds(), root, prims, 0)
+            top_down(&rule, &prim_bounds(), root, prims, 0, budget, &capped)
         }
         SplitMethod::Sah | SplitMethod::SahInterval | SplitMethod::SahSampled => {
             let rule = sah::LongestAxisSah::new(opts, depth_limit);
-            top_down(&rule, &prim_bounds(), root, prims, 0)
+            top_down(&rule, &prim_bounds(), root, prims, 0, budget, &capped)
         }
-        SplitMethod::SahFull => sah_full::build(tris, prims, root, opts),
-        SplitMethod::SahBinned => sah_binned::build(tris, prims, root, opts),
+        SplitMethod::SahFull => sah_full::build(tris, prims, root, opts, budget, &capped),
+        SplitMethod::SahBinned => sah_binned::build(tris, prims, root, opts, budget, &capped),
+    };
+    Built {
+        root,
+        capped_leaves: capped.total(),
     }
 }
 
@@ -108,6 +153,8 @@ pub(crate) fn top_down<R: SplitRule>(
     bounds: Aabb,
     prims: Vec<u32>,
     depth: u32,
+    budget: Budget,
+    capped: &CapCounter,
 ) -> BuildNode {
     let view = NodeView {
         bounds,
@@ -123,17 +170,22 @@ pub(crate) fn top_down<R: SplitRule>(
     if below.len() == prims.len() && above.len() == prims.len() {
         return BuildNode::Leaf(prims);
     }
+    if !budget.allows(below.len(), above.len()) {
+        capped.hit();
+        return BuildNode::Leaf(prims);
+    }
+    let (budget_lo, budget_hi) = budget.split(below.len(), above.len());
     drop(prims);
     let (lo, hi) = bounds.split(crate::Axis::from_index(split.axis), split.pos);
     let (l, r) = if below.len() + above.len() > PARALLEL_MIN {
         rayon::join(
-            || top_down(rule, prim_bounds, lo, below, depth + 1),
-            || top_down(rule, prim_bounds, hi, above, depth + 1),
+            || top_down(rule, prim_bounds, lo, below, depth + 1, budget_lo, capped),
+            || top_down(rule, prim_bounds, hi, above, depth + 1, budget_hi, capped),
         )
     } else {
         (
-            top_down(rule, prim_bounds, lo, below, depth + 1),
-            top_down(rule, prim_bounds, hi, above, depth + 1),
+            top_down(rule, prim_bounds, lo, below, depth + 1, budget_lo, capped),
+            top_down(rule, prim_bounds, hi, above, depth + 1, budget_hi, capped),
         )
     };
     BuildNode::Inner {

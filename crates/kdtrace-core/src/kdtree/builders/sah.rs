@@ -14,7 +14,7 @@
 //! triangles, O(N) a candidate: so its sample rate trades build time against tree quality,
 //! and at rate 1 it builds `sah-interval`'s tree, slowly.
 
-use super::{NodeView, Split, SplitRule, object_median::key_point_median};
+use super::{NodeView, Split, SplitRule, area64, object_median::key_point_median};
 use crate::kdtree::options::{BuildOptions, SahCosts, SplitMethod};
 use crate::splitmix::SplitMix64;
 
@@ -107,15 +107,17 @@ impl SplitRule for LongestAxisSah {
         } else {
             count_all(node, axis, &cands)
         };
-        let area = node.bounds.surface_area();
-        let leaf_cost = self.costs.intersection * n as f32;
-        let mut best: Option<(f32, f32)> = None;
+        // In f64: f32 areas underflow or overflow at extreme scales (see `area64`).
+        let area = area64(&node.bounds);
+        let (ct, ci) = (
+            f64::from(self.costs.traversal),
+            f64::from(self.costs.intersection),
+        );
+        let leaf_cost = ci * n as f64;
+        let mut best: Option<(f64, f32)> = None;
         for (&c, &(below, above)) in cands.iter().zip(&counts) {
             let (lo, hi) = node.bounds.split(crate::Axis::from_index(axis), c);
-            let cost = self.costs.traversal
-                + self.costs.intersection
-                    * (lo.surface_area() * below as f32 + hi.surface_area() * above as f32)
-                    / area;
+            let cost = ct + ci * (area64(&lo) * below as f64 + area64(&hi) * above as f64) / area;
             if best.is_none_or(|(bc, _)| cost < bc) {
                 best = Some((cost, c));
             }
@@ -164,21 +166,16 @@ fn count_each(node: &NodeView, axis: usize, cands: &[f32]) -> Vec<(u32, u32)> {
         .collect()
 }
 
-/// A per-node random stream: seeded from the build seed and the node's box, so the draws do
-/// not depend on the order in which threads reach the nodes.
+/// A per-node random stream: seeded from the build seed and the node's triangles, so the
+/// draws do not depend on the order in which threads reach the nodes, nor (unlike a seed
+/// from the node's box) on the scene's scale.
 struct NodeRng(SplitMix64);
 
 impl NodeRng {
     fn new(seed: u64, node: &NodeView) -> Self {
         let mut h = seed ^ 0x9E37_79B9_7F4A_7C15;
-        for v in node
-            .bounds
-            .min
-            .to_array()
-            .into_iter()
-            .chain(node.bounds.max.to_array())
-        {
-            h = (h ^ v.to_bits() as u64).wrapping_mul(0x100_0000_01B3);
+        for &p in node.prims {
+            h = (h ^ u64::from(p)).wrapping_mul(0x100_0000_01B3);
         }
         h ^= (node.prims.len() as u64) << 32 | node.depth as u64;
         NodeRng(SplitMix64::new(h))

@@ -12,8 +12,9 @@
 //! nodes see tight boxes and cut off the empty space around the surface. The cost has the
 //! empty-space bonus, and the build ends by cost. Subtrees are built in parallel.
 
-use super::BuildNode;
+use super::budget::Budget;
 use super::sah_full::clip::{Margins, clipped_pair};
+use super::{BuildNode, CapCounter};
 use crate::kdtree::options::{BuildOptions, SahCosts};
 use crate::{Aabb, Axis, Triangle};
 
@@ -38,6 +39,7 @@ struct Ctx<'a> {
     costs: SahCosts,
     depth_limit: u32,
     margins: Margins,
+    capped: &'a CapCounter,
 }
 
 pub(crate) fn build(
@@ -45,12 +47,15 @@ pub(crate) fn build(
     prims: Vec<u32>,
     root: Aabb,
     opts: &BuildOptions,
+    budget: Budget,
+    capped: &CapCounter,
 ) -> BuildNode {
     let ctx = Ctx {
         tris,
         costs: opts.costs,
         depth_limit: opts.depth_limit(prims.len()),
         margins: Margins::for_scene(&root),
+        capped,
     };
     let refs = prims
         .into_iter()
@@ -59,18 +64,18 @@ pub(crate) fn build(
             b: tris[prim as usize].bounds(),
         })
         .collect();
-    node(&ctx, refs, root, 0)
+    node(&ctx, refs, root, 0, budget)
 }
 
 /// A chosen plane and its cost.
 #[derive(Clone, Copy)]
 struct Plane {
-    cost: f32,
+    cost: f64,
     axis: usize,
     pos: f32,
 }
 
-fn node(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32) -> BuildNode {
+fn node(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32, budget: Budget) -> BuildNode {
     let n = refs.len();
     let leaf = |refs: Vec<Ref>| BuildNode::Leaf(refs.iter().map(|r| r.prim).collect());
     if n == 0 || depth >= ctx.depth_limit {
@@ -81,23 +86,30 @@ fn node(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32) -> BuildNode {
     } else {
         best_binned(ctx, &refs, &bounds)
     };
-    let Some(plane) = best.filter(|p| p.cost < ctx.costs.intersection * n as f32) else {
+    let leaf_cost = f64::from(ctx.costs.intersection) * n as f64;
+    let Some(plane) = best.filter(|p| p.cost < leaf_cost) else {
         return leaf(refs);
     };
     let (lo, hi) = bounds.split(Axis::from_index(plane.axis), plane.pos);
-    let (below, above) = partition(ctx, refs, plane);
+    let (below, above) = partition(ctx, &refs, plane);
     if below.len() == n && above.len() == n {
         return leaf(below);
     }
+    if !budget.allows(below.len(), above.len()) {
+        ctx.capped.hit();
+        return leaf(refs);
+    }
+    drop(refs);
+    let (budget_lo, budget_hi) = budget.split(below.len(), above.len());
     let (l, r) = if n > PARALLEL_MIN {
         rayon::join(
-            || node(ctx, below, lo, depth + 1),
-            || node(ctx, above, hi, depth + 1),
+            || node(ctx, below, lo, depth + 1, budget_lo),
+            || node(ctx, above, hi, depth + 1, budget_hi),
         )
     } else {
         (
-            node(ctx, below, lo, depth + 1),
-            node(ctx, above, hi, depth + 1),
+            node(ctx, below, lo, depth + 1, budget_lo),
+            node(ctx, above, hi, depth + 1, budget_hi),
         )
     };
     BuildNode::Inner {
@@ -109,10 +121,10 @@ fn node(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32) -> BuildNode {
 
 /// Sends each reference below (`min <= pos`) and above (`max > pos`) the plane, as
 /// `classify` does; a straddling triangle is clipped to each child's box.
-fn partition(ctx: &Ctx, refs: Vec<Ref>, p: Plane) -> (Vec<Ref>, Vec<Ref>) {
+fn partition(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
     let mut below = Vec::with_capacity(refs.len());
     let mut above = Vec::with_capacity(refs.len());
-    for r in refs {
+    for &r in refs {
         let (min, max) = (r.b.min[p.axis], r.b.max[p.axis]);
         match (min <= p.pos, max > p.pos) {
             (true, false) => below.push(r),
@@ -133,26 +145,29 @@ fn partition(ctx: &Ctx, refs: Vec<Ref>, p: Plane) -> (Vec<Ref>, Vec<Ref>) {
     (below, above)
 }
 
-/// The SAH cost of cutting `bounds` at `pos` on `axis`, from the boxes' areas in closed form.
+/// The SAH cost of cutting `bounds` at `pos` on `axis`, from the boxes' areas in closed form,
+/// in `f64` (see [`area64`](super::area64)).
 #[inline]
 fn cost(
     c: &SahCosts,
     bounds: &Aabb,
-    inv_area: f32,
+    inv_area: f64,
     axis: usize,
     pos: f32,
     nb: usize,
     na: usize,
-) -> f32 {
-    let e = bounds.extent();
+) -> f64 {
+    let e = bounds.extent().to_array().map(f64::from);
     let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
     let cap = e[u] * e[v];
     let ring = e[u] + e[v];
-    let area_b = 2.0 * (cap + (pos - bounds.min[axis]) * ring);
-    let area_a = 2.0 * (cap + (bounds.max[axis] - pos) * ring);
-    let s = c.traversal + c.intersection * (area_b * nb as f32 + area_a * na as f32) * inv_area;
+    let pos = f64::from(pos);
+    let area_b = 2.0 * (cap + (pos - f64::from(bounds.min[axis])) * ring);
+    let area_a = 2.0 * (cap + (f64::from(bounds.max[axis]) - pos) * ring);
+    let s = f64::from(c.traversal)
+        + f64::from(c.intersection) * (area_b * nb as f64 + area_a * na as f64) * inv_area;
     if nb == 0 || na == 0 {
-        s * (1.0 - c.empty_bonus)
+        s * (1.0 - f64::from(c.empty_bonus))
     } else {
         s
     }
@@ -165,7 +180,7 @@ fn consider(best: &mut Option<Plane>, cand: Plane) {
 }
 
 fn best_binned(ctx: &Ctx, refs: &[Ref], b: &Aabb) -> Option<Plane> {
-    let inv_area = 1.0 / b.surface_area();
+    let inv_area = 1.0 / super::area64(b);
     let n = refs.len();
     let mut best = None;
     for axis in 0..3 {
@@ -198,7 +213,7 @@ fn best_binned(ctx: &Ctx, refs: &[Ref], b: &Aabb) -> Option<Plane> {
 }
 
 fn best_exact(ctx: &Ctx, refs: &[Ref], b: &Aabb) -> Option<Plane> {
-    let inv_area = 1.0 / b.surface_area();
+    let inv_area = 1.0 / super::area64(b);
     let n = refs.len();
     let gap = 2.0 * ctx.margins.clearance;
     let mut best = None;

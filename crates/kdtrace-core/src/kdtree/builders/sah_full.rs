@@ -33,7 +33,8 @@ use std::sync::Mutex;
 use self::clip::Margins;
 use self::events::{Event, Kind};
 use self::sweep::{Candidates, Plane};
-use super::BuildNode;
+use super::budget::Budget;
+use super::{BuildNode, CapCounter};
 use crate::kdtree::options::{BuildOptions, SahCosts};
 use crate::{Aabb, Axis, Triangle};
 
@@ -51,6 +52,7 @@ struct Ctx<'a> {
     costs: SahCosts,
     depth_limit: u32,
     margins: Margins,
+    capped: &'a CapCounter,
     /// Scratch space lent to whichever thread splits a node, so that a build allocates about
     /// one per thread, not one per task or node.
     scratch: Mutex<Vec<Scratch>>,
@@ -102,6 +104,8 @@ struct Node {
     depth: u32,
     /// The candidate planes, when the parent already knew them (see [`Candidates`]).
     candidates: Option<Candidates>,
+    /// The references the subtree may hold.
+    budget: Budget,
 }
 
 /// Builds the Wald–Havran SAH tree over triangles `prims` of `tris` inside `root`.
@@ -113,6 +117,8 @@ pub(crate) fn build(
     prims: Vec<u32>,
     root: Aabb,
     opts: &BuildOptions,
+    budget: Budget,
+    capped: &CapCounter,
 ) -> BuildNode {
     if prims.is_empty() || root.is_empty() {
         return BuildNode::Leaf(prims);
@@ -122,6 +128,7 @@ pub(crate) fn build(
         costs: opts.costs,
         depth_limit: opts.depth_limit(prims.len()),
         margins: Margins::for_scene(&root),
+        capped,
         scratch: Mutex::new(Vec::new()),
     };
     let node = Node {
@@ -130,6 +137,7 @@ pub(crate) fn build(
         n: prims.len(),
         depth: 0,
         candidates: None,
+        budget,
     };
     subdivide(&ctx, node)
 }
@@ -223,12 +231,13 @@ fn leaf(events: &[Event], n: usize) -> BuildNode {
 fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let (k, p) = (plane.axis, plane.pos);
     let (lo, hi) = node.bounds.split(Axis::from_index(k), p);
-    let child = |bounds, events, n, candidates| Node {
+    let child = |bounds, events, n, candidates, budget| Node {
         bounds,
         events,
         n,
         depth: node.depth + 1,
         candidates,
+        budget,
     };
     // Cutting off empty space moves every triangle, whole, to one side: the events and the
     // candidate planes are the child's as they stand. With the empty bonus, most splits of
@@ -238,13 +247,13 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
         let known = Some(std::mem::take(&mut scratch.candidates));
         let (below, above) = if plane.below == 0 {
             (
-                child(lo, Vec::new(), 0, None),
-                child(hi, node.events, node.n, known),
+                child(lo, Vec::new(), 0, None, Budget::root(0)),
+                child(hi, node.events, node.n, known, node.budget),
             )
         } else {
             (
-                child(lo, node.events, node.n, known),
-                child(hi, Vec::new(), 0, None),
+                child(lo, node.events, node.n, known, node.budget),
+                child(hi, Vec::new(), 0, None, Budget::root(0)),
             )
         };
         return Step::Split(k, p, below, above);
@@ -295,6 +304,11 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let kept_above = clipped.iter().filter(|c| c.2.is_some()).count();
     let n_below = plane.below - straddling.len() + kept_below;
     let n_above = plane.above - straddling.len() + kept_above;
+    if !node.budget.allows(n_below, n_above) {
+        ctx.capped.hit();
+        return Step::Leaf(leaf(&node.events, node.n));
+    }
+    let (budget_below, budget_above) = node.budget.split(n_below, n_above);
     new_below.clear();
     new_above.clear();
     for axis in 0..3 {
@@ -314,8 +328,8 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     Step::Split(
         k,
         p,
-        child(lo, below, n_below, None),
-        child(hi, above, n_above, None),
+        child(lo, below, n_below, None, budget_below),
+        child(hi, above, n_above, None, budget_above),
     )
 }
 
@@ -410,7 +424,16 @@ mod tests {
     }
 
     fn build_all(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> BuildNode {
-        build(tris, (0..tris.len() as u32).collect(), root, opts)
+        let n = tris.len();
+        let capped = CapCounter::default();
+        build(
+            tris,
+            (0..n as u32).collect(),
+            root,
+            opts,
+            Budget::root(n),
+            &capped,
+        )
     }
 
     /// The triangles of each leaf, with the leaf's box, depth first.
