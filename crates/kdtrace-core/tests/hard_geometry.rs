@@ -148,9 +148,13 @@ fn long_thin_triangles_spanning_the_scene() {
     check_every_builder("long thin", &tris);
 }
 
+/// A tree's shape: per node (leaf?, axis, first child or leaf offset, leaf count), the leaf
+/// triangles, and the planes relative to the root box.
+type Shape = (Vec<(bool, usize, u32, u32)>, Vec<u32>, Vec<f64>);
+
 /// The shape of a tree: every node's kind, axis, children and leaf contents, and its planes
 /// relative to the root box.
-fn shape(tree: &KdTree) -> (Vec<(bool, usize, u32, u32)>, Vec<u32>, Vec<f64>) {
+fn shape(tree: &KdTree) -> Shape {
     let b = tree.bounds();
     let nodes = tree
         .nodes()

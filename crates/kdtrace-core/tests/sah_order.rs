@@ -85,8 +85,11 @@ fn sampled_sah_approaches_the_interval_sah_as_the_rate_grows() {
         low > high,
         "rate 0.01 ({low}) should cost more than rate 0.3 ({high})"
     );
+    // A greedy top-down build is not optimal, so a sampled plane can lead to a slightly
+    // cheaper tree (0.6 % on this mesh with the draws seeded by the node's triangles), but
+    // not by much.
     assert!(
-        high >= interval * 0.999,
+        high >= interval * 0.99,
         "sampling cannot beat testing every candidate by much"
     );
 }

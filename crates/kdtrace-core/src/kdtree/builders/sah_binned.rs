@@ -1,70 +1,65 @@
 //! Binned SAH over all three axes (Popov et al., "Experiences with streaming construction of
 //! SAH kd-trees", 2006; Shevtsov et al., "Highly parallel fast kd-tree construction for
-//! interactive ray tracing of dynamic scenes", 2007), with perfect splits.
+//! interactive ray tracing of dynamic scenes", 2007), with perfect splits: the top of the
+//! `sah-binned` and `sah-full` trees.
 //!
-//! Each axis of a large node is cut into [`BINS`] equal bins; one pass over the node's
-//! triangle references counts, per bin, the boxes that start and end in it, and a sweep over
-//! the bin boundaries gives every candidate plane's SAH cost in O(N + bins). Below
-//! [`EXACT_BELOW`] references, where binning's error matters most and sorting is cheap,
-//! every box bound is a candidate instead. A reference carries the box of the part of its
-//! triangle inside the node: triangles that straddle a chosen plane are clipped to each child
-//! (Sutherland–Hodgman, made conservative: `sah_full`'s `clip`), as in `sah-full`, so deep
-//! nodes see tight boxes and cut off the empty space around the surface. The cost has the
-//! empty-space bonus, and the build ends by cost. Subtrees are built in parallel.
+//! Each axis of a node is cut into [`BINS`] equal bins; one pass over the node's triangle
+//! references counts, per bin and axis, the boxes that start and end in it, and a sweep over
+//! the bin boundaries gives every candidate plane's SAH cost in O(N + bins). A reference
+//! carries the box of the part of its triangle inside the node: triangles that straddle a
+//! chosen plane are clipped to each child (Sutherland–Hodgman, made conservative:
+//! `sah_full`'s `clip`). Large nodes bin and partition their references on all threads
+//! (integer counts merged, chunk lists joined in order, so the result is the one thread's),
+//! and subtrees are rayon tasks. A subtree small enough is handed to Wald & Havran's exact
+//! sweep (`sah_full`), where binning's error matters most and the sorting is cheap: Mitsuba
+//! 0.6's `gkdtree.h` scheme.
 
 use super::budget::Budget;
 use super::sah_full::clip::{Margins, clipped_pair};
 use super::{BuildNode, CapCounter};
-use crate::kdtree::options::{BuildOptions, SahCosts};
+use crate::kdtree::options::SahCosts;
 use crate::{Aabb, Axis, Triangle};
 
 /// Bins per axis for large nodes.
 const BINS: usize = 64;
 
-/// Nodes with fewer references than this try every box bound instead of bins.
-const EXACT_BELOW: usize = 64;
-
 /// Subtrees with more references than this are built on another thread.
 const PARALLEL_MIN: usize = 2048;
 
+/// Nodes with more references than this bin and partition them on all threads, in chunks of
+/// this many: at the top of the tree, where there are fewer subtrees than threads.
+const PARALLEL_PASS_MIN: usize = 32 * 1024;
+
 /// A triangle reference in a node: the triangle and the box of its part inside the node.
 #[derive(Clone, Copy)]
-struct Ref {
-    prim: u32,
-    b: Aabb,
+pub(super) struct Ref {
+    pub prim: u32,
+    pub b: Aabb,
 }
 
-struct Ctx<'a> {
-    tris: &'a [Triangle],
-    costs: SahCosts,
-    depth_limit: u32,
-    margins: Margins,
-    capped: &'a CapCounter,
+/// What a subtree small enough for another builder gets: its references, box, depth and
+/// budget.
+pub(super) type Handoff<'a> = &'a (dyn Fn(Vec<Ref>, Aabb, u32, Budget) -> BuildNode + Sync);
+
+pub(super) struct Ctx<'a> {
+    pub tris: &'a [Triangle],
+    pub costs: SahCosts,
+    pub depth_limit: u32,
+    pub margins: Margins,
+    pub capped: &'a CapCounter,
+    /// Subtrees of at most `.0` references are built by `.1` (the exact sweep).
+    pub handoff: (usize, Handoff<'a>),
 }
 
-pub(crate) fn build(
-    tris: &[Triangle],
-    prims: Vec<u32>,
-    root: Aabb,
-    opts: &BuildOptions,
-    budget: Budget,
-    capped: &CapCounter,
-) -> BuildNode {
-    let ctx = Ctx {
-        tris,
-        costs: opts.costs,
-        depth_limit: opts.depth_limit(prims.len()),
-        margins: Margins::for_scene(&root),
-        capped,
-    };
-    let refs = prims
+/// The root's references: every triangle with its own box.
+pub(super) fn root_refs(tris: &[Triangle], prims: Vec<u32>) -> Vec<Ref> {
+    prims
         .into_iter()
         .map(|prim| Ref {
             prim,
             b: tris[prim as usize].bounds(),
         })
-        .collect();
-    node(&ctx, refs, root, 0, budget)
+        .collect()
 }
 
 /// A chosen plane and its cost.
@@ -75,23 +70,34 @@ struct Plane {
     pos: f32,
 }
 
-fn node(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32, budget: Budget) -> BuildNode {
+/// Builds the subtree of the node `bounds` holding `refs`.
+pub(super) fn node(
+    ctx: &Ctx,
+    refs: Vec<Ref>,
+    bounds: Aabb,
+    depth: u32,
+    budget: Budget,
+) -> BuildNode {
     let n = refs.len();
+    let (at_most, exact) = ctx.handoff;
+    if n <= at_most {
+        return exact(refs, bounds, depth, budget);
+    }
     let leaf = |refs: Vec<Ref>| BuildNode::Leaf(refs.iter().map(|r| r.prim).collect());
     if n == 0 || depth >= ctx.depth_limit {
         return leaf(refs);
     }
-    let best = if n < EXACT_BELOW {
-        best_exact(ctx, &refs, &bounds)
-    } else {
-        best_binned(ctx, &refs, &bounds)
-    };
+    let best = best_binned(ctx, &refs, &bounds);
     let leaf_cost = f64::from(ctx.costs.intersection) * n as f64;
     let Some(plane) = best.filter(|p| p.cost < leaf_cost) else {
         return leaf(refs);
     };
     let (lo, hi) = bounds.split(Axis::from_index(plane.axis), plane.pos);
-    let (below, above) = partition(ctx, &refs, plane);
+    let (below, above) = if n > PARALLEL_PASS_MIN {
+        partition_parallel(ctx, &refs, plane)
+    } else {
+        partition(ctx, &refs, plane)
+    };
     if below.len() == n && above.len() == n {
         return leaf(below);
     }
@@ -119,11 +125,30 @@ fn node(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32, budget: Budget) -> 
     }
 }
 
+/// [`partition`] on chunks in parallel, the chunks' lists joined in order: the same lists.
+fn partition_parallel(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
+    use rayon::prelude::*;
+    let parts: Vec<(Vec<Ref>, Vec<Ref>)> = refs
+        .par_chunks(PARALLEL_PASS_MIN)
+        .map(|c| partition(ctx, c, p))
+        .collect();
+    let (mut below, mut above) = (Vec::new(), Vec::new());
+    below.reserve_exact(parts.iter().map(|x| x.0.len()).sum());
+    above.reserve_exact(parts.iter().map(|x| x.1.len()).sum());
+    for (b, a) in &parts {
+        below.extend_from_slice(b);
+        above.extend_from_slice(a);
+    }
+    (below, above)
+}
+
 /// Sends each reference below (`min <= pos`) and above (`max > pos`) the plane, as
 /// `classify` does; a straddling triangle is clipped to each child's box.
 fn partition(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
-    let mut below = Vec::with_capacity(refs.len());
-    let mut above = Vec::with_capacity(refs.len());
+    // Most references go to one side; a side that outgrows its guess grows as usual.
+    let guess = refs.len() / 2 + refs.len() / 8;
+    let mut below = Vec::with_capacity(guess);
+    let mut above = Vec::with_capacity(guess);
     for &r in refs {
         let (min, max) = (r.b.min[p.axis], r.b.max[p.axis]);
         match (min <= p.pos, max > p.pos) {
@@ -179,81 +204,75 @@ fn consider(best: &mut Option<Plane>, cand: Plane) {
     }
 }
 
+/// Per axis and bin, how many reference boxes start and end in it.
+#[derive(Clone)]
+struct Bins {
+    starts: [[u32; BINS]; 3],
+    ends: [[u32; BINS]; 3],
+}
+
+impl Bins {
+    const EMPTY: Bins = Bins {
+        starts: [[0; BINS]; 3],
+        ends: [[0; BINS]; 3],
+    };
+
+    /// Counts `refs` into the bins of box `b`, `scale` bins per unit on each axis: one pass
+    /// for all three axes.
+    fn count(refs: &[Ref], lo: [f32; 3], scale: [f32; 3]) -> Bins {
+        let mut bins = Bins::EMPTY;
+        // A float-to-int `as` saturates: a bound rounding below the box goes to bin 0.
+        let bin = |x: f32, a: usize| (((x - lo[a]) * scale[a]) as usize).min(BINS - 1);
+        for r in refs {
+            for a in 0..3 {
+                bins.starts[a][bin(r.b.min[a], a)] += 1;
+                bins.ends[a][bin(r.b.max[a], a)] += 1;
+            }
+        }
+        bins
+    }
+
+    fn add(mut self, o: &Bins) -> Bins {
+        for a in 0..3 {
+            for j in 0..BINS {
+                self.starts[a][j] += o.starts[a][j];
+                self.ends[a][j] += o.ends[a][j];
+            }
+        }
+        self
+    }
+}
+
 fn best_binned(ctx: &Ctx, refs: &[Ref], b: &Aabb) -> Option<Plane> {
     let inv_area = 1.0 / super::area64(b);
     let n = refs.len();
+    let (lo, hi) = (b.min.to_array(), b.max.to_array());
+    let ext: [f32; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
+    // Also zero for a NaN extent; such an axis is skipped below.
+    let scale = ext.map(|e| if e > 0.0 { BINS as f32 / e } else { 0.0 });
+    let bins = if n > PARALLEL_PASS_MIN {
+        use rayon::prelude::*;
+        // Integer counts: the merge order cannot change the sums.
+        refs.par_chunks(PARALLEL_PASS_MIN)
+            .map(|c| Bins::count(c, lo, scale))
+            .reduce(|| Bins::EMPTY, |x, y| x.add(&y))
+    } else {
+        Bins::count(refs, lo, scale)
+    };
     let mut best = None;
     for axis in 0..3 {
-        let (lo, hi) = (b.min[axis], b.max[axis]);
-        let ext = hi - lo;
-        // Also skips a NaN extent.
-        if ext.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+        if scale[axis] == 0.0 {
             continue;
-        }
-        let scale = BINS as f32 / ext;
-        let bin = |x: f32| (((x - lo) * scale) as usize).min(BINS - 1);
-        let mut starts = [0u32; BINS];
-        let mut ends = [0u32; BINS];
-        for r in refs {
-            starts[bin(r.b.min[axis])] += 1;
-            ends[bin(r.b.max[axis])] += 1;
         }
         let (mut nb, mut ended) = (0usize, 0usize);
         for j in 1..BINS {
-            nb += starts[j - 1] as usize;
-            ended += ends[j - 1] as usize;
-            let pos = lo + ext * (j as f32 / BINS as f32);
-            if pos > lo && pos < hi {
+            nb += bins.starts[axis][j - 1] as usize;
+            ended += bins.ends[axis][j - 1] as usize;
+            let pos = lo[axis] + ext[axis] * (j as f32 / BINS as f32);
+            if pos > lo[axis] && pos < hi[axis] {
                 let c = cost(&ctx.costs, b, inv_area, axis, pos, nb, n - ended);
                 consider(&mut best, Plane { cost: c, axis, pos });
             }
-        }
-    }
-    best
-}
-
-fn best_exact(ctx: &Ctx, refs: &[Ref], b: &Aabb) -> Option<Plane> {
-    let inv_area = 1.0 / super::area64(b);
-    let n = refs.len();
-    let gap = 2.0 * ctx.margins.clearance;
-    let mut best = None;
-    let mut mins = Vec::with_capacity(n);
-    let mut maxs = Vec::with_capacity(n);
-    for axis in 0..3 {
-        let (lo, hi) = (b.min[axis], b.max[axis]);
-        mins.clear();
-        maxs.clear();
-        mins.extend(refs.iter().map(|r| r.b.min[axis]));
-        maxs.extend(refs.iter().map(|r| r.b.max[axis]));
-        mins.sort_unstable_by(f32::total_cmp);
-        maxs.sort_unstable_by(f32::total_cmp);
-        // A plane on a box's maximum keeps that box below only; a plane on a box's minimum
-        // would keep it on both sides (below takes `min <= pos`), so starts are tried a
-        // clearance lower, where the box goes above only: Wald & Havran's clean cut at a
-        // triangle boundary, from either side. A plane is only tried where no other bound
-        // lies within half that of it: the triangle tests are fuzzy by a rounding error at
-        // edges, and a ray lying in a plane that close to a triangle may hit it or not.
-        let clear = |pos: f32| {
-            let p = f64::from(pos);
-            let crowded = |v: &[f32]| {
-                let i = v.partition_point(|&x| x < pos);
-                let under = i.checked_sub(1).map(|k| p - f64::from(v[k]));
-                let over = v[i..].iter().find(|&&x| x > pos).map(|&x| f64::from(x) - p);
-                under.is_some_and(|g| g < 0.5 * gap) || over.is_some_and(|g| g < 0.5 * gap)
-            };
-            !crowded(&mins) && !crowded(&maxs)
-        };
-        let starts = mins.iter().map(|&m| (f64::from(m) - gap) as f32);
-        let mut last = f32::NAN;
-        for pos in starts.chain(maxs.iter().copied()) {
-            if pos == last || !(pos > lo && pos < hi) || !clear(pos) {
-                continue;
-            }
-            last = pos;
-            let below = mins.partition_point(|&m| m <= pos);
-            let above = n - maxs.partition_point(|&m| m <= pos);
-            let c = cost(&ctx.costs, b, inv_area, axis, pos, below, above);
-            consider(&mut best, Plane { cost: c, axis, pos });
         }
     }
     best

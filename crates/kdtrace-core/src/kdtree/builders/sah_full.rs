@@ -34,12 +34,27 @@ use self::clip::Margins;
 use self::events::{Event, Kind};
 use self::sweep::{Candidates, Plane};
 use super::budget::Budget;
-use super::{BuildNode, CapCounter};
+use super::{BuildNode, CapCounter, sah_binned};
 use crate::kdtree::options::{BuildOptions, SahCosts};
 use crate::{Aabb, Axis, Triangle};
 
 /// Nodes with more triangles than this have their children built in parallel.
 const PARALLEL_MIN: usize = 4096;
+
+/// `sah-full`: nodes with more references than this are split by binning (Mitsuba 0.6's
+/// `gkdtree.h` scheme): its planes, chosen in O(N) and on all threads, are nearly as good
+/// where a node holds this many, and each subtree below sorts its own events, a sort of
+/// fewer elements than the root's. Bunny, instructions of the build on one thread and SAH
+/// cost against sweeping from the root: 16384 −4 % and −0.5 %, 4096 −8 % and +0.6 %, 1024
+/// −13 % and +0.8 %. 4096 keeps the cost within 1 % of the sweep's on the bunny, teapot
+/// and spot (+0.6, +0.2, +0.1 %).
+pub(crate) const FULL_SWEEP_BELOW: usize = 4096;
+
+/// `sah-binned`: the same with the sweep only below this many references. Against 256 it
+/// builds the bunny with 5 % fewer instructions, for a 0.7 % higher SAH cost; against the
+/// binned builder's former per-node exact search below 64 references, 33 % fewer, at a
+/// 0.2 % lower cost.
+pub(crate) const BINNED_SWEEP_BELOW: usize = 64;
 
 /// Where a triangle goes, written per triangle while a node is split.
 const BELOW: u8 = 0;
@@ -119,6 +134,7 @@ pub(crate) fn build(
     opts: &BuildOptions,
     budget: Budget,
     capped: &CapCounter,
+    sweep_below: usize,
 ) -> BuildNode {
     if prims.is_empty() || root.is_empty() {
         return BuildNode::Leaf(prims);
@@ -131,15 +147,34 @@ pub(crate) fn build(
         capped,
         scratch: Mutex::new(Vec::new()),
     };
-    let node = Node {
-        bounds: root,
-        events: events::root_events(tris, &prims),
-        n: prims.len(),
-        depth: 0,
-        candidates: None,
-        budget,
+    let sweep = |events, n, bounds, depth, budget| {
+        let node = Node {
+            bounds,
+            events,
+            n,
+            depth,
+            candidates: None,
+            budget,
+        };
+        subdivide(&ctx, node)
     };
-    subdivide(&ctx, node)
+    if prims.len() <= sweep_below {
+        let events = events::root_events(tris, &prims);
+        return sweep(events, prims.len(), root, 0, budget);
+    }
+    let handoff = |refs: Vec<sah_binned::Ref>, bounds, depth, budget| {
+        let events = events::sorted_events(refs.len(), |i| (refs[i].prim, refs[i].b));
+        sweep(events, refs.len(), bounds, depth, budget)
+    };
+    let top = sah_binned::Ctx {
+        tris,
+        costs: ctx.costs,
+        depth_limit: ctx.depth_limit,
+        margins: ctx.margins,
+        capped,
+        handoff: (sweep_below, &handoff),
+    };
+    sah_binned::node(&top, sah_binned::root_refs(tris, prims), root, 0, budget)
 }
 
 /// Builds the subtree of `node`; the children of large nodes in parallel.
@@ -433,6 +468,7 @@ mod tests {
             opts,
             Budget::root(n),
             &capped,
+            FULL_SWEEP_BELOW,
         )
     }
 

@@ -103,13 +103,21 @@ pub(super) fn push_axis(prim: u32, b: &Aabb, axis: usize, out: &mut Vec<Event>) 
 }
 
 /// The root's sorted event list, from the triangles' own boxes (they lie inside the root).
-///
-/// This is the build's one O(N log N) sort; the three axes are sorted in parallel.
 pub(super) fn root_events(tris: &[Triangle], prims: &[u32]) -> Vec<Event> {
+    sorted_events(prims.len(), |i| {
+        let p = prims[i];
+        (p, tris[p as usize].bounds())
+    })
+}
+
+/// The sorted event list of the `n` triangles `item(0..n)` (each a triangle and its box in
+/// the node): the one O(N log N) sort of a subtree; the three axes are sorted in parallel.
+pub(super) fn sorted_events(n: usize, item: impl Fn(usize) -> (u32, Aabb) + Sync) -> Vec<Event> {
     let axis_events = |axis: usize| {
-        let mut v = Vec::with_capacity(2 * prims.len());
-        for &p in prims {
-            push_axis(p, &tris[p as usize].bounds(), axis, &mut v);
+        let mut v = Vec::with_capacity(2 * n);
+        for i in 0..n {
+            let (p, b) = item(i);
+            push_axis(p, &b, axis, &mut v);
         }
         // Ties within the axis are broken by triangle, so the order is total.
         v.sort_unstable_by_key(axis_key);
