@@ -71,6 +71,8 @@ fn stats_json_has_every_key_for_every_split() {
             "max_depth",
             "mean_leaf_tris",
             "tri_refs",
+            "ref_cap",
+            "ref_cap_leaves",
             "bytes",
             "build_ms",
             "sah_cost",
@@ -79,6 +81,7 @@ fn stats_json_has_every_key_for_every_split() {
         }
         assert_eq!(j["triangles"], 8);
         assert!(j["tri_refs"].as_u64().unwrap() >= 8, "{j}");
+        assert_eq!(j["ref_cap"], 64, "8 references per triangle");
     }
 }
 
