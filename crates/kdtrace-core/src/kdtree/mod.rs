@@ -1,5 +1,5 @@
 //! The kd-tree: build options ([`options`]), the packed node ([`node`]), the builders
-//! (`build/`), single-ray traversal (`traverse.rs`), 4- and 8-ray SIMD packets ([`packet`]) and
+//! (`builders/`), single-ray traversal (`traverse.rs`), 4- and 8-ray SIMD packets ([`packet`]) and
 //! statistics ([`stats`]).
 //!
 //! The tree stores, besides its nodes, a copy of the triangles in the order the leaves read
@@ -8,7 +8,7 @@
 //! them in blocks of four, coordinate-major ([`Tri4`]); each leaf starts a block. The other
 //! tests read one record per triangle, built on their first use.
 
-mod build;
+mod builders;
 pub mod node;
 pub mod options;
 pub mod packet;
@@ -44,6 +44,8 @@ pub struct KdTree {
     /// The box rays are clipped to: the triangles' bounds, slightly enlarged.
     bounds: Aabb,
     triangle_count: usize,
+    /// Leaves the reference cap made (see [`TreeStats::ref_cap_leaves`]).
+    capped_leaves: usize,
     options: BuildOptions,
     /// `leaf_tris` as [`WaldProjection`](crate::triangle::WaldProjection) records, built on
     /// first use so that trees never queried with that test do not pay for it.
@@ -58,15 +60,15 @@ impl KdTree {
             .filter(|t| t.v.iter().all(|p| p.is_finite()))
             .fold(Aabb::EMPTY, |b, t| b.union(&t.bounds()));
         let bounds = enlarge(tight);
-        let root = build::build(tris, bounds, opts);
-        let flat = build::flatten(root);
+        let built = builders::build(tris, bounds, opts);
+        let flat = builders::flatten(built.root);
         let leaf_blocks = flat
             .leaf_prims
             .chunks(BLOCK)
             .map(|c| {
                 let mut blk = Tri4::EMPTY;
                 for (lane, &p) in c.iter().enumerate() {
-                    if p != build::PAD {
+                    if p != builders::PAD {
                         blk.set_lane(lane, &tris[p as usize]);
                     }
                 }
@@ -80,6 +82,7 @@ impl KdTree {
             leaf_tris: std::sync::OnceLock::new(),
             bounds,
             triangle_count: tris.len(),
+            capped_leaves: built.capped_leaves,
             options: *opts,
             wald: std::sync::OnceLock::new(),
         }
@@ -196,6 +199,8 @@ fn enlarge(b: Aabb) -> Aabb {
         e.x.max(e.y)
             .max(e.z)
             .max(b.min.abs().max(b.max.abs()).max_elem());
-    let pad = Vec3::splat(scale * 1e-6 + f32::MIN_POSITIVE);
+    // `max`, not `+`: an absolute term would make the box, and so the tree, differ in shape
+    // between a scene and the same scene scaled by a power of two.
+    let pad = Vec3::splat((scale * 1e-6).max(f32::MIN_POSITIVE));
     Aabb::new(b.min - pad, b.max + pad)
 }
