@@ -22,6 +22,8 @@
 //! assert!(tree.occluded(&ray));
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod brute;
 pub mod geometry;
 pub mod kdtree;

@@ -231,15 +231,15 @@ pub struct BenchArgs {
     /// Camera framings to bench, in order [default: closeup,wide]. `interior` needs an eye,
     /// look-at and light: from --eye/--look-at/--light, else from the model's preset (sibenik).
     #[arg(long, value_enum, value_delimiter = ',')]
-    pub frame: Vec<crate::commands::bench::FrameName>,
+    pub frame: Vec<FrameName>,
     /// Interior framing: camera position (overrides the model's preset).
-    #[arg(long, value_parser = crate::commands::bench::parse_point, allow_hyphen_values = true)]
+    #[arg(long, value_parser = parse_point, allow_hyphen_values = true)]
     pub eye: Option<[f64; 3]>,
     /// Interior framing: point the camera looks at (overrides the model's preset).
-    #[arg(long, value_parser = crate::commands::bench::parse_point, allow_hyphen_values = true)]
+    #[arg(long, value_parser = parse_point, allow_hyphen_values = true)]
     pub look_at: Option<[f64; 3]>,
     /// Interior framing: the point light of the shadow rays (overrides the model's preset).
-    #[arg(long, value_parser = crate::commands::bench::parse_point, allow_hyphen_values = true)]
+    #[arg(long, value_parser = parse_point, allow_hyphen_values = true)]
     pub light: Option<[f64; 3]>,
     /// Image width in pixels (camera rays).
     #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u32).range(1..))]
@@ -257,12 +257,18 @@ pub struct BenchArgs {
     /// Also run Embree 3 and the `bvh` crate on the same rays (needs the `peers` feature).
     #[arg(long)]
     pub peers: bool,
-    /// Bench this `.rays` file instead of generated camera rays.
+    /// Bench these `.rays` files (repeat the option for several) instead of generated camera
+    /// rays. A file named `*shadow*.rays` is traced as any-hit (shadow) queries, any other as
+    /// closest hits.
     #[arg(long)]
-    pub rays: Option<PathBuf>,
-    /// With --rays: any-hit (shadow) queries instead of closest hits.
+    pub rays: Vec<PathBuf>,
+    /// With --rays: every file as any-hit (shadow) queries, whatever its name.
     #[arg(long, requires = "rays")]
     pub occlusion: bool,
+    /// With --rays: the orders to trace the batch rows in, to measure them against each other
+    /// (singles, given, sorted, sorted-packets, morton, morton-packets) [default: given, the library's].
+    #[arg(long, requires = "rays", value_delimiter = ',', hide = true)]
+    pub batch_order: Vec<String>,
     /// Print one JSON object on stdout instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -281,6 +287,47 @@ pub fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
     for (o, p) in out.iter_mut().zip(&parts) {
         *o = p
             .parse::<f32>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{p:?} is not a finite number"))?;
+    }
+    Ok(out)
+}
+
+/// A camera framing of `kdtrace bench` (exact definitions in `shared/bench/rays/README.md` and
+/// `shared/bench/rays/closeup/README.md`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FrameName {
+    /// The model as large as fits in 95 % of the image's width or height.
+    Closeup,
+    /// The camera 1.6 diagonals away: the model is small in the frame.
+    Wide,
+    /// A camera inside an architectural model, placed exactly (`--eye`, `--look-at`,
+    /// `--light`, or the model's preset).
+    Interior,
+}
+
+impl FrameName {
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            FrameName::Closeup => "closeup",
+            FrameName::Wide => "wide",
+            FrameName::Interior => "interior",
+        }
+    }
+}
+
+/// Parses `x,y,z` in `f64`, so that a point given in decimal is used as written.
+pub fn parse_point(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err(format!("expected x,y,z, got {s:?}"));
+    }
+    let mut out = [0.0f64; 3];
+    for (o, p) in out.iter_mut().zip(&parts) {
+        *o = p
+            .parse::<f64>()
             .ok()
             .filter(|v| v.is_finite())
             .ok_or_else(|| format!("{p:?} is not a finite number"))?;

@@ -2,7 +2,12 @@
 //!
 //! The application around [`kdtrace_core`]: mesh loading ([`mesh`]), the `.rays` / `.hits`
 //! files of `shared/bench/FORMAT.md` ([`rayfile`]), the renderer ([`render`]), the built-in
-//! default scene ([`scene`]) and the `kdtrace` command line ([`cli`], [`commands`]).
+//! default scene ([`scene`]), the interface every tracer answers through ([`tracer`]: ours and
+//! the peers of `bench --peers`) and the `kdtrace` command line ([`cli`], [`commands`]).
+//!
+//! Imports go one way: `main` → [`commands`] → [`cli`] (the parsed arguments), [`tracer`],
+//! `peers` and the rest → [`kdtrace_core`]. `cli` imports no command, and the peers only the
+//! tracer interface they implement.
 
 pub mod cli;
 pub mod commands;
@@ -13,3 +18,4 @@ pub mod peers;
 pub mod rayfile;
 pub mod render;
 pub mod scene;
+pub mod tracer;

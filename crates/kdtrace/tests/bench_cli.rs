@@ -197,41 +197,140 @@ fn bench_interior_framing_takes_an_explicit_camera() {
     assert!(stderr(&o).contains("--frame interior"), "{}", stderr(&o));
 }
 
-#[test]
-fn bench_rays_file_runs_for_at_least_a_second() {
-    let dir = tempfile::tempdir().unwrap();
-    let model = write_model(dir.path());
-    let rays: Vec<Ray> = (0..500)
+/// Writes two ray files in `dir`: 500 camera-like rays down onto the mesh
+/// (`probe-primary.rays`), and 300 shadow rays from the ground towards a light above the
+/// sphere (`probe-shadow.rays`), most of them blocked.
+fn write_ray_files(dir: &Path) -> (PathBuf, PathBuf) {
+    let primary: Vec<Ray> = (0..500)
         .map(|i| {
             let x = (i % 25) as f32 / 12.0 - 1.0;
             let y = (i / 25) as f32 / 10.0 - 0.5;
             Ray::new(Vec3::new(x, y, 5.0), Vec3::new(0.0, 0.0, -1.0))
         })
         .collect();
-    let file = dir.path().join("probe.rays");
-    rayfile::write_rays(&file, &rays).unwrap();
-    for occlusion in [false, true] {
-        let mut args = vec![
-            "bench",
-            model.to_str().unwrap(),
-            "--rays",
-            file.to_str().unwrap(),
-            "--json",
-        ];
-        if occlusion {
-            args.push("--occlusion");
-        }
-        let j = json(&kdtrace(&args));
-        assert_eq!(j["rays"], 500);
-        assert!(j["passes"].as_u64().unwrap() >= 1, "{j}");
-        assert!(j["seconds"].as_f64().unwrap() >= 1.0, "{j}");
-        assert!(j["mrays_per_s"].as_f64().unwrap() > 0.0, "{j}");
-        assert!(j["hits"].as_u64().unwrap() > 100, "{j}");
-        assert_eq!(j["occlusion"], occlusion);
-        for key in ["triangles", "build_ms", "split", "threads"] {
-            assert!(!j[key].is_null(), "{key} missing in {j}");
-        }
+    let light = Vec3::new(0.0, 4.0, 0.0);
+    let shadow: Vec<Ray> = (0..300)
+        .map(|i| {
+            let p = Vec3::new(
+                (i % 20) as f32 / 20.0 - 0.5,
+                -0.5,
+                (i / 20) as f32 / 15.0 - 0.5,
+            );
+            Ray::segment(p, light - p, 1e-3, 1.0)
+        })
+        .collect();
+    let (a, b) = (
+        dir.join("probe-primary.rays"),
+        dir.join("probe-shadow.rays"),
+    );
+    rayfile::write_rays(&a, &primary).unwrap();
+    rayfile::write_rays(&b, &shadow).unwrap();
+    (a, b)
+}
+
+#[test]
+fn bench_rays_files_report_single_rays_and_the_batch_per_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = write_model(dir.path());
+    let (primary, shadow) = write_ray_files(dir.path());
+    let args = [
+        "bench",
+        model.to_str().unwrap(),
+        "--rays",
+        primary.to_str().unwrap(),
+        "--rays",
+        shadow.to_str().unwrap(),
+        "--threads",
+        "2",
+        "--min-time",
+        "0.2",
+        "--json",
+    ];
+    let j = json(&kdtrace(&args));
+    for key in ["triangles", "build_ms", "split", "threads", "isect"] {
+        assert!(!j[key].is_null(), "{key} missing in {j}");
     }
+    let files = j["files"].as_array().expect("one entry per file");
+    assert_eq!(files.len(), 2);
+    // The shadow file is any-hit by its name, the other closest-hit.
+    for (f, (rays, occlusion)) in files.iter().zip([(500, false), (300, true)]) {
+        assert_eq!(f["rays"], rays, "{f}");
+        assert_eq!(f["occlusion"], occlusion, "{f}");
+        assert!(f["hits"].as_u64().unwrap() > rays / 4, "{f}");
+        assert!(f["mrays_per_s"].as_f64().unwrap() > 0.0, "{f}");
+        assert!(f["batch_mrays_per_s"].as_f64().unwrap() > 0.0, "{f}");
+        assert!(f["seconds"].as_f64().unwrap() >= 0.2, "{f}");
+        let runs = f["runs"].as_array().unwrap();
+        let tracers: Vec<(&str, u64)> = runs
+            .iter()
+            .map(|r| {
+                (
+                    r["tracer"].as_str().unwrap(),
+                    r["threads"].as_u64().unwrap(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            tracers,
+            [("kdtrace", 1), ("batch", 1), ("kdtrace", 2), ("batch", 2)]
+        );
+        for r in runs {
+            // The batch answers exactly as single rays do.
+            assert_eq!(r["mismatches"], 0, "{r}");
+            assert_eq!(r["hits"], f["hits"], "{r}");
+        }
+        let ratios = f["ratios"].as_array().unwrap();
+        assert!(
+            ratios
+                .iter()
+                .any(|r| r["of"] == "batch" && r["over"] == "kdtrace" && r["threads"] == 1),
+            "{f}"
+        );
+    }
+
+    // `--occlusion` makes every file any-hit; the text form has a row per tracer and file.
+    let o = kdtrace(&[
+        "bench",
+        model.to_str().unwrap(),
+        "--rays",
+        primary.to_str().unwrap(),
+        "--rays",
+        shadow.to_str().unwrap(),
+        "--occlusion",
+        "--threads",
+        "1",
+        "--min-time",
+        "0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    for want in ["probe-primary.rays", "probe-shadow.rays", "batch/kdtrace"] {
+        assert!(text.contains(want), "{want} missing:\n{text}");
+    }
+    assert_eq!(text.matches("any-hit").count(), 2, "{text}");
+    assert!(!text.contains("closest"), "{text}");
+}
+
+#[test]
+fn bench_rays_refuses_a_bad_file_before_timing_anything() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = write_model(dir.path());
+    let (primary, _) = write_ray_files(dir.path());
+    let bad = dir.path().join("bad.rays");
+    std::fs::write(&bad, b"KDRAYS1\n").unwrap();
+    let o = kdtrace(&[
+        "bench",
+        model.to_str().unwrap(),
+        "--rays",
+        primary.to_str().unwrap(),
+        "--rays",
+        bad.to_str().unwrap(),
+        "--min-time",
+        "0",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("bad.rays"), "{}", stderr(&o));
+    assert!(stdout(&o).is_empty(), "nothing benched: {}", stdout(&o));
 }
 
 #[cfg(not(feature = "peers"))]
@@ -288,5 +387,62 @@ fn bench_peers_trace_the_same_sets() {
                 "{theirs}"
             );
         }
+    }
+}
+
+#[cfg(feature = "peers")]
+#[test]
+fn bench_peers_on_ray_files_give_the_ratios() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = write_model(dir.path());
+    let (primary, shadow) = write_ray_files(dir.path());
+    let o = kdtrace(&[
+        "bench",
+        model.to_str().unwrap(),
+        "--peers",
+        "--rays",
+        primary.to_str().unwrap(),
+        "--rays",
+        shadow.to_str().unwrap(),
+        "--threads",
+        "1",
+        "--min-time",
+        "0",
+        "--json",
+    ]);
+    let j = json(&o);
+    let names: Vec<&str> = j["peers"]
+        .as_array()
+        .expect("the peers")
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["embree", "bvh"]);
+    for f in j["files"].as_array().unwrap() {
+        let tracers: Vec<&str> = f["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["tracer"].as_str().unwrap())
+            .collect();
+        assert_eq!(tracers, ["kdtrace", "batch", "embree", "bvh"]);
+        let rays = f["rays"].as_u64().unwrap();
+        for r in f["runs"].as_array().unwrap() {
+            assert!(r["mismatches"].as_u64().unwrap() * 100 <= rays, "{r}");
+        }
+        let pairs: Vec<(&str, &str)> = f["ratios"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| (r["of"].as_str().unwrap(), r["over"].as_str().unwrap()))
+            .collect();
+        assert_eq!(
+            pairs,
+            [
+                ("kdtrace", "embree"),
+                ("batch", "embree"),
+                ("kdtrace", "bvh")
+            ]
+        );
     }
 }

@@ -1,6 +1,7 @@
 //! Every builder's tree against the reference answers of every ray set in shared/bench/rays/
 //! (an independent tracer, Embree), by FORMAT.md's comparison rule: at most 1 ray in 10,000
-//! may disagree.
+//! may disagree. For the default rule and `sah-full`, the batch API must also give exactly the
+//! single-ray answers on every set.
 
 mod common;
 
@@ -49,6 +50,28 @@ fn every_builder_matches_the_reference_on_every_set() {
                         }
                     })
                     .collect();
+                if matches!(split, SplitMethod::Sah | SplitMethod::SahFull) {
+                    let same = if set.occlusion {
+                        let mut occ = vec![false; rays.len()];
+                        tree.occluded_batch(rays, &mut occ);
+                        occ.iter().zip(&ours).all(|(&o, h)| o == h.is_hit())
+                    } else {
+                        let mut hits = vec![None; rays.len()];
+                        tree.intersect_batch(rays, &mut hits);
+                        hits.iter().zip(&ours).all(|(b, h)| {
+                            let b: HitRecord = (*b).into();
+                            [b.t, b.u, b.v].map(f32::to_bits) == [h.t, h.u, h.v].map(f32::to_bits)
+                                && b.prim == h.prim
+                        })
+                    };
+                    if !same {
+                        failures.push(format!(
+                            "{} on {}: the batch answers differ from single rays",
+                            split.name(),
+                            set.rays.display()
+                        ));
+                    }
+                }
                 let bad = rayfile::mismatches(&ours, reference, set.occlusion);
                 let allowed = rays.len() / 10_000;
                 println!(

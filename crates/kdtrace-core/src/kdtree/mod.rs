@@ -1,6 +1,6 @@
 //! The kd-tree: build options ([`options`]), the packed node ([`node`]), the builders
-//! (`build/`), single-ray traversal (`traverse.rs`), 4- and 8-ray SIMD packets ([`packet`]) and
-//! statistics ([`stats`]).
+//! (`build/`), single-ray traversal (`traverse.rs`), 4- and 8-ray SIMD packets ([`packet`]), batches of
+//! rays on a rayon pool ([`batch`]) and statistics ([`stats`]).
 //!
 //! The tree stores, besides its nodes, a copy of the triangles in the order the leaves read
 //! them (a triangle referenced by several leaves is stored once per leaf), so that a leaf's
@@ -8,6 +8,7 @@
 //! them in blocks of four, coordinate-major ([`Tri4`]); each leaf starts a block. The other
 //! tests read one record per triangle, built on their first use.
 
+pub mod batch;
 mod build;
 pub mod node;
 pub mod options;

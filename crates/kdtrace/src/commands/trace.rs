@@ -66,7 +66,9 @@ pub fn run(args: &TraceArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Every ray of a file through the tree with one triangle test, chosen once for the batch.
+/// Every ray of a file through the tree's batch API ([`KdTree::intersect_batch_with`],
+/// [`KdTree::occluded_batch_with`]) with one triangle test, chosen once for the batch. Runs
+/// on the pool it is called in.
 struct TraceAll<'a> {
     tree: &'a KdTree,
     rays: &'a [kdtrace_core::Ray],
@@ -75,13 +77,15 @@ struct TraceAll<'a> {
 
 impl TestFn<Vec<HitRecord>> for TraceAll<'_> {
     fn call<T: TriangleTest>(self) -> Vec<HitRecord> {
-        let tree = self.tree;
+        let (tree, rays) = (self.tree, self.rays);
         if self.occlusion {
-            self.rays
+            let mut occluded = vec![false; rays.len()];
+            tree.occluded_batch_with::<T>(rays, &mut occluded);
+            occluded
                 .par_iter()
-                .with_min_len(256)
-                .map(|r| {
-                    if tree.occluded_with::<T>(r) {
+                .zip(rays)
+                .map(|(&o, r)| {
+                    if o {
                         // Only `t` matters for occlusion (FORMAT.md): any finite value.
                         HitRecord {
                             t: r.t_min.max(0.0),
@@ -93,11 +97,9 @@ impl TestFn<Vec<HitRecord>> for TraceAll<'_> {
                 })
                 .collect()
         } else {
-            self.rays
-                .par_iter()
-                .with_min_len(256)
-                .map(|r| tree.intersect_with::<T>(r).into())
-                .collect()
+            let mut hits = vec![None; rays.len()];
+            tree.intersect_batch_with::<T>(rays, &mut hits);
+            hits.par_iter().map(|&h| h.into()).collect()
         }
     }
 }

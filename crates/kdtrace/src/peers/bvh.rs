@@ -24,8 +24,8 @@ use kdtrace_core::triangle::{MollerTrumbore, TriangleTest};
 use kdtrace_core::{Ray, Triangle};
 use nalgebra::{Point3, Vector3};
 
-use crate::commands::bench::Tracer;
 use crate::rayfile::{HitRecord, MISS};
+use crate::tracer::Tracer;
 
 /// The `bvh` version this peer is written against (Cargo.toml's requirement).
 pub const VERSION: &str = "0.13";

@@ -16,8 +16,8 @@ use embree3::{
 };
 use kdtrace_core::{Ray, Triangle, Vec3};
 
-use crate::commands::bench::Tracer;
 use crate::rayfile::{HitRecord, MISS};
+use crate::tracer::Tracer;
 
 /// An Embree scene of one triangle mesh, ready for queries from any thread.
 pub struct Embree {

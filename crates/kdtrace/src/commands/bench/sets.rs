@@ -412,7 +412,8 @@ mod tests {
 
     #[test]
     fn interior_preset_matches_the_reference_rays() {
-        let preset = super::super::interior_preset("sibenik").expect("sibenik has a preset");
+        let preset =
+            crate::commands::bench::interior_preset("sibenik").expect("sibenik has a preset");
         check(
             "sibenik/sibenik.obj",
             |_, _| Framing::given(preset.eye, preset.look_at, preset.light),

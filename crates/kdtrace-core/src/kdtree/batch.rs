@@ -1,0 +1,431 @@
+//! Batches of rays: many queries in one call, on the caller's rayon pool, answered in the
+//! caller's order.
+//!
+//! A batch is cut into chunks of [`BATCH_CHUNK`] rays, which the pool's workers take in turn
+//! (`par_chunks`: whatever pool the call runs in, `rayon::current_num_threads` workers). In a
+//! chunk, each run of eight consecutive rays goes through the tree as one eight-ray packet
+//! ([`KdTree::intersect8`]), which takes single rays itself when its rays cannot travel
+//! together (direction signs that differ, a zero component). Callers that produce coherent
+//! rays side by side (camera rays of neighbouring pixels, shadow rays from them towards one
+//! light) get packets; incoherent rays cost about what single rays do.
+//!
+//! Reordering the incoherent rays first, so that rays from nearby origins in one direction
+//! octant meet in a packet, was measured and does not pay (so the batch keeps the caller's
+//! order): on the shared close-up ray files, sorting by origin cell (Morton order, 512³ cells)
+//! and octant, or by a 6D Morton code of origin and direction, gave packets to under a tenth
+//! of the diffuse rays and made them slower, not faster, than single rays; the sort itself
+//! also costs. The orders measured stay here, hidden ([`BatchOrder`]), for `kdtrace bench
+//! --rays FILE --batch-order ...` to measure again on other scenes.
+//!
+//! Packets answer as single rays do, bit for bit (see [`packet`](super::packet)), so a batch
+//! gives exactly the answers of one [`KdTree::intersect`] or [`KdTree::occluded`] per ray,
+//! whatever the order it traces them in.
+
+use super::KdTree;
+use super::packet::WIDE_LANES;
+use crate::triangle::{TriangleTest, Watertight};
+use crate::{Hit, Ray, Vec3};
+use rayon::prelude::*;
+use std::marker::PhantomData;
+
+/// Rays a worker takes at a time (and the span within which the sorting orders reorder):
+/// enough to amortize rayon's bookkeeping, few enough that the workers finish together.
+pub const BATCH_CHUNK: usize = 4096;
+
+/// For the sorting orders: the mean resultant length of eight unit directions above which
+/// they travel as a packet. 0.95 keeps the eight within about 25° of their mean; camera and
+/// shadow rays of neighbouring pixels are at 0.999 and more, diffuse rays rarely reach it.
+const COHERENT: f32 = 0.95;
+
+/// How a batch orders its rays; [`BatchOrder::Given`] is what the public calls use. The others
+/// are there to be measured against it (`kdtrace bench --rays FILE --batch-order NAME,...`).
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BatchOrder {
+    /// Every ray alone, in the caller's order.
+    Singles,
+    /// Every run of eight as a packet, in the caller's order.
+    Given,
+    /// Coherent runs (one octant, a narrow cone) as given; the rest sorted by origin cell and
+    /// octant, then coherent runs of the sorted rays as packets and the others alone.
+    Sorted,
+    /// As `Sorted`, but every run of the sorted rays as a packet.
+    SortedPackets,
+    /// Every ray sorted by a 6D Morton code of origin and direction (nine bits a coordinate)
+    /// and octant; coherent runs of eight as packets, the others alone.
+    Morton,
+    /// As `Morton`, every run of eight as a packet.
+    MortonPackets,
+}
+
+impl BatchOrder {
+    /// Every order.
+    pub const ALL: [BatchOrder; 6] = [
+        BatchOrder::Singles,
+        BatchOrder::Given,
+        BatchOrder::Sorted,
+        BatchOrder::SortedPackets,
+        BatchOrder::Morton,
+        BatchOrder::MortonPackets,
+    ];
+
+    /// Its name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            BatchOrder::Singles => "singles",
+            BatchOrder::Given => "given",
+            BatchOrder::Sorted => "sorted",
+            BatchOrder::SortedPackets => "sorted-packets",
+            BatchOrder::Morton => "morton",
+            BatchOrder::MortonPackets => "morton-packets",
+        }
+    }
+}
+
+impl KdTree {
+    /// The closest hit of every ray, into `out` (`out[i]` for `rays[i]`), with the watertight
+    /// test: the answers of [`KdTree::intersect`] on each ray, computed in parallel on the
+    /// current rayon pool and in packets where the rays allow (see the [`batch`](crate::kdtree::batch)
+    /// module).
+    ///
+    /// # Panics
+    ///
+    /// If `out` is not as long as `rays`.
+    pub fn intersect_batch(&self, rays: &[Ray], out: &mut [Option<Hit>]) {
+        self.intersect_batch_with::<Watertight>(rays, out)
+    }
+
+    /// Whether each ray hits anything, into `out`: the answers of [`KdTree::occluded`],
+    /// computed as [`KdTree::intersect_batch`] computes its own.
+    ///
+    /// # Panics
+    ///
+    /// If `out` is not as long as `rays`.
+    pub fn occluded_batch(&self, rays: &[Ray], out: &mut [bool]) {
+        self.occluded_batch_with::<Watertight>(rays, out)
+    }
+
+    /// [`KdTree::intersect_batch`] with triangle test `T`.
+    pub fn intersect_batch_with<T: TriangleTest>(&self, rays: &[Ray], out: &mut [Option<Hit>]) {
+        run::<Closest<T>>(self, BatchOrder::Given, rays, out)
+    }
+
+    /// [`KdTree::occluded_batch`] with triangle test `T`.
+    pub fn occluded_batch_with<T: TriangleTest>(&self, rays: &[Ray], out: &mut [bool]) {
+        run::<AnyHit<T>>(self, BatchOrder::Given, rays, out)
+    }
+
+    /// [`KdTree::intersect_batch_with`] in a given order, to measure the orders.
+    #[doc(hidden)]
+    pub fn intersect_batch_ordered<T: TriangleTest>(
+        &self,
+        order: BatchOrder,
+        rays: &[Ray],
+        out: &mut [Option<Hit>],
+    ) {
+        run::<Closest<T>>(self, order, rays, out)
+    }
+
+    /// [`KdTree::occluded_batch_with`] in a given order, to measure the orders.
+    #[doc(hidden)]
+    pub fn occluded_batch_ordered<T: TriangleTest>(
+        &self,
+        order: BatchOrder,
+        rays: &[Ray],
+        out: &mut [bool],
+    ) {
+        run::<AnyHit<T>>(self, order, rays, out)
+    }
+}
+
+/// A kind of query: what one ray and one packet of eight answer.
+trait Query {
+    type Out: Copy + Send;
+    fn one(tree: &KdTree, ray: &Ray) -> Self::Out;
+    fn eight(tree: &KdTree, rays: &[Ray; WIDE_LANES]) -> [Self::Out; WIDE_LANES];
+}
+
+/// Closest hits with test `T`.
+struct Closest<T>(PhantomData<fn() -> T>);
+
+impl<T: TriangleTest> Query for Closest<T> {
+    type Out = Option<Hit>;
+    #[inline]
+    fn one(tree: &KdTree, ray: &Ray) -> Option<Hit> {
+        tree.intersect_with::<T>(ray)
+    }
+    #[inline]
+    fn eight(tree: &KdTree, rays: &[Ray; WIDE_LANES]) -> [Option<Hit>; WIDE_LANES] {
+        tree.intersect8_with::<T>(rays)
+    }
+}
+
+/// Any hit with test `T`.
+struct AnyHit<T>(PhantomData<fn() -> T>);
+
+impl<T: TriangleTest> Query for AnyHit<T> {
+    type Out = bool;
+    #[inline]
+    fn one(tree: &KdTree, ray: &Ray) -> bool {
+        tree.occluded_with::<T>(ray)
+    }
+    #[inline]
+    fn eight(tree: &KdTree, rays: &[Ray; WIDE_LANES]) -> [bool; WIDE_LANES] {
+        tree.occluded8_with::<T>(rays)
+    }
+}
+
+/// The whole batch, chunk by chunk on the current pool.
+fn run<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q::Out]) {
+    assert_eq!(
+        rays.len(),
+        out.len(),
+        "a batch needs one answer slot per ray"
+    );
+    rays.par_chunks(BATCH_CHUNK)
+        .zip(out.par_chunks_mut(BATCH_CHUNK))
+        .for_each(|(r, o)| chunk::<Q>(tree, order, r, o));
+}
+
+/// One chunk, on one worker.
+fn chunk<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q::Out]) {
+    match order {
+        BatchOrder::Singles => {
+            for (o, r) in out.iter_mut().zip(rays) {
+                *o = Q::one(tree, r);
+            }
+            return;
+        }
+        BatchOrder::Given => {
+            for (o, r) in out.chunks_mut(WIDE_LANES).zip(rays.chunks(WIDE_LANES)) {
+                match <&[Ray; WIDE_LANES]>::try_from(r) {
+                    Ok(eight) => o.copy_from_slice(&Q::eight(tree, eight)),
+                    Err(_) => {
+                        for (o, r) in o.iter_mut().zip(r) {
+                            *o = Q::one(tree, r);
+                        }
+                    }
+                }
+            }
+            return;
+        }
+        BatchOrder::Morton | BatchOrder::MortonPackets => {
+            let keys = Keys::new(tree);
+            let mut all: Vec<(u64, u32)> = rays
+                .iter()
+                .enumerate()
+                .map(|(i, r)| (keys.six_d(r), i as u32))
+                .collect();
+            all.sort_unstable();
+            let all_packets = order == BatchOrder::MortonPackets;
+            sorted_runs::<Q>(
+                tree,
+                rays,
+                out,
+                all.iter().map(|e| e.1),
+                all.len(),
+                all_packets,
+            );
+            return;
+        }
+        BatchOrder::Sorted | BatchOrder::SortedPackets => {}
+    }
+    // The coherent runs as given; the others' places gathered for sorting.
+    let mut rest: Vec<u64> = Vec::new();
+    for (k, (o, r)) in out
+        .chunks_mut(WIDE_LANES)
+        .zip(rays.chunks(WIDE_LANES))
+        .enumerate()
+    {
+        match <&[Ray; WIDE_LANES]>::try_from(r) {
+            Ok(eight) if coherent(eight.iter()) => o.copy_from_slice(&Q::eight(tree, eight)),
+            _ => rest.extend((k * WIDE_LANES..k * WIDE_LANES + r.len()).map(|i| i as u64)),
+        }
+    }
+    if rest.is_empty() {
+        return;
+    }
+    let keys = Keys::new(tree);
+    for e in &mut rest {
+        *e |= u64::from(keys.origin(&rays[*e as usize])) << 32;
+    }
+    rest.sort_unstable();
+    let all_packets = order == BatchOrder::SortedPackets;
+    let n = rest.len();
+    sorted_runs::<Q>(
+        tree,
+        rays,
+        out,
+        rest.iter().map(|&e| index(e) as u32),
+        n,
+        all_packets,
+    );
+}
+
+/// Traces the rays at `places` (a permutation of some of the chunk's, `n` of them) in that
+/// order: each run of eight as a packet if it is coherent or `all_packets`, else ray by ray.
+fn sorted_runs<Q: Query>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Q::Out],
+    mut places: impl Iterator<Item = u32>,
+    n: usize,
+    all_packets: bool,
+) {
+    for _ in 0..n / WIDE_LANES {
+        let at: [usize; WIDE_LANES] =
+            std::array::from_fn(|_| places.next().expect("n places") as usize);
+        let eight: [Ray; WIDE_LANES] = at.map(|i| rays[i]);
+        if all_packets || coherent(eight.iter()) {
+            for (&i, a) in at.iter().zip(Q::eight(tree, &eight)) {
+                out[i] = a;
+            }
+        } else {
+            for (&i, r) in at.iter().zip(&eight) {
+                out[i] = Q::one(tree, r);
+            }
+        }
+    }
+    for i in places {
+        out[i as usize] = Q::one(tree, &rays[i as usize]);
+    }
+}
+
+/// The ray's place in its chunk, from a sort entry (key above, place below).
+#[inline]
+fn index(entry: u64) -> usize {
+    (entry & 0xffff_ffff) as usize
+}
+
+/// The direction's octant: a bit per axis, set where the component is negative.
+#[inline]
+fn octant(d: Vec3) -> u32 {
+    u32::from(d.x.is_sign_negative())
+        | u32::from(d.y.is_sign_negative()) << 1
+        | u32::from(d.z.is_sign_negative()) << 2
+}
+
+/// Whether rays can travel as one packet to advantage: one octant, no zero direction
+/// component (the packet would fall back to single rays), and directions in a narrow cone.
+fn coherent<'a>(rays: impl Iterator<Item = &'a Ray>) -> bool {
+    let mut first = None;
+    let mut sum = Vec3::ZERO;
+    let mut n = 0;
+    for r in rays {
+        let d = r.dir;
+        if d.x == 0.0 || d.y == 0.0 || d.z == 0.0 || !d.is_finite() {
+            return false;
+        }
+        let oct = octant(d);
+        if *first.get_or_insert(oct) != oct {
+            return false;
+        }
+        sum = sum + d.normalized();
+        n += 1;
+    }
+    sum.length() >= COHERENT * n as f32
+}
+
+/// The sort keys of a tree's box: an origin maps to a cell of a regular grid over the box
+/// (points outside clamp to its faces, NaN to a corner), a cell to its Morton code.
+struct Keys {
+    min: Vec3,
+    scale: Vec3,
+}
+
+impl Keys {
+    fn new(tree: &KdTree) -> Keys {
+        let b = tree.bounds();
+        let e = b.max - b.min;
+        let inv = |x: f32| if x > 0.0 { 1.0 / x } else { 0.0 };
+        Keys {
+            min: b.min,
+            scale: Vec3::new(inv(e.x), inv(e.y), inv(e.z)),
+        }
+    }
+
+    /// The origin's cell in a grid of `2^bits` cells a side, per axis.
+    #[inline]
+    fn cell(&self, p: Vec3, bits: u32) -> [u32; 3] {
+        let n = (1u32 << bits) as f32;
+        let q = (p - self.min).mul_elem(self.scale) * n;
+        // `as` saturates: below 0 and NaN give 0, above the box the top cell after `min`.
+        [q.x, q.y, q.z].map(|c| (c as u32).min((1 << bits) - 1))
+    }
+
+    /// The origin's Morton code on a 512³ grid, then the octant: rays from one cell and of
+    /// one octant come together, and the cells come in Morton order, so the nodes and
+    /// triangles around one place are read for all its rays at once.
+    #[inline]
+    fn origin(&self, r: &Ray) -> u32 {
+        let [x, y, z] = self.cell(r.origin, 9);
+        (spread3(x) | spread3(y) << 1 | spread3(z) << 2) << 3 | octant(r.dir)
+    }
+
+    /// A 6D Morton code of the origin's cell on a 512³ grid and the unit direction's on a
+    /// 512³ grid over [-1, 1]³, the origin's bit first on each level, then the octant.
+    #[inline]
+    fn six_d(&self, r: &Ray) -> u64 {
+        let [x, y, z] = self.cell(r.origin, 9);
+        let o = spread3(x) | spread3(y) << 1 | spread3(z) << 2;
+        let d = r.dir.normalized();
+        let q = |c: f32| (((c + 1.0) * 256.0) as u32).min(511);
+        let dm = spread3(q(d.x)) | spread3(q(d.y)) << 1 | spread3(q(d.z)) << 2;
+        (spread2(o) << 1 | spread2(dm)) << 3 | u64::from(octant(r.dir))
+    }
+}
+
+/// The low 30 bits of `v`, a zero bit between each: one half of a 2-way interleave.
+#[inline]
+fn spread2(v: u32) -> u64 {
+    let mut x = u64::from(v & 0x3fff_ffff);
+    x = (x | x << 16) & 0x0000_ffff_0000_ffff;
+    x = (x | x << 8) & 0x00ff_00ff_00ff_00ff;
+    x = (x | x << 4) & 0x0f0f_0f0f_0f0f_0f0f;
+    x = (x | x << 2) & 0x3333_3333_3333_3333;
+    (x | x << 1) & 0x5555_5555_5555_5555
+}
+
+/// The low ten bits of `v`, two zero bits between each: one axis of a 3D Morton code.
+#[inline]
+fn spread3(v: u32) -> u32 {
+    let mut x = v & 0x3ff;
+    x = (x | x << 16) & 0x0300_00ff;
+    x = (x | x << 8) & 0x0300_f00f;
+    x = (x | x << 4) & 0x030c_30c3;
+    (x | x << 2) & 0x0924_9249
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread3_interleaves() {
+        assert_eq!(spread3(0b1), 0b1);
+        assert_eq!(spread3(0b11), 0b1001);
+        assert_eq!(spread3(0x3ff), 0x0924_9249);
+    }
+
+    #[test]
+    fn coherence_rule() {
+        let o = Vec3::ZERO;
+        let par: Vec<Ray> = (0..8)
+            .map(|i| Ray::new(o, Vec3::new(1.0, 0.5 + i as f32 * 0.01, 0.3)))
+            .collect();
+        assert!(coherent(par.iter()));
+        let mut mixed = par.clone();
+        mixed[3].dir.y = -0.5;
+        assert!(!coherent(mixed.iter()));
+        let mut zero = par.clone();
+        zero[5].dir.z = 0.0;
+        assert!(!coherent(zero.iter()));
+        let wide: Vec<Ray> = (0..8)
+            .map(|i| {
+                let a = i as f32 * 0.2;
+                Ray::new(o, Vec3::new(a.cos(), a.sin(), 0.1) + Vec3::splat(0.01))
+            })
+            .collect();
+        assert!(!coherent(wide.iter()));
+    }
+}
