@@ -44,7 +44,7 @@ fn rays(rng: &mut Rng, tree: &KdTree) -> Vec<Ray> {
             out.push(Ray::new(p, rng.dir()));
         }
     }
-    out.extend((0..1500).map(|_| common::ray(rng)));
+    out.extend((0..2500).map(|_| common::ray(rng)));
     // Zero components, NaN, an empty segment: the packets fall back or skip these.
     out.push(Ray::new(eye, Vec3::new(0.0, 0.0, -1.0)));
     out.push(Ray::new(eye, Vec3::new(0.2, 0.0, -1.0)));
