@@ -115,10 +115,9 @@ fn pass<Tr: Tracer>(
     }
 }
 
-/// Rays per packet in the `packets` row: [`KdTree::intersect8`]'s, which takes AVX2 where the
+/// Rays per packet in the `packets` row: [`kdtrace_core::KdTree::intersect8`]'s, which takes AVX2 where the
 /// CPU has it and two SSE packets otherwise, and single rays where the rays cannot travel
 /// together.
-
 const PACKET: usize = kdtrace_core::kdtree::packet::WIDE_LANES;
 
 /// One pass of the packet traversal over `rays`, eight at a time (the last few singly).
@@ -172,8 +171,6 @@ fn packet_pass<T: TriangleTest>(
         }),
     }
 }
-
-/// The timing of a measurement.
 
 /// One pass of the batch API over `rays`, in `order`: on `pool`, or on `one` (a pool of one
 /// worker) for the one-thread runs, since the batch runs on whatever pool it is called in.
@@ -339,8 +336,6 @@ pub(super) fn mrays(rays: usize, seconds: f64) -> f64 {
         rays as f64 / seconds / 1e6
     }
 }
-
-/// One measurement of kdtrace on one set, as reported.
 
 /// The fraction of all cores' time spent busy over the next quarter second (Linux:
 /// `/proc/stat`), to tell a quiet machine from a busy one. The load average would lag a
