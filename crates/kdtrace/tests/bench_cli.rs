@@ -197,14 +197,15 @@ fn bench_interior_framing_takes_an_explicit_camera() {
     assert!(stderr(&o).contains("--frame interior"), "{}", stderr(&o));
 }
 
-/// Writes two ray files in `dir`: 500 camera-like rays down onto the mesh
+/// Writes two ray files in `dir`: 500 parallel camera-like rays onto the mesh
 /// (`probe-primary.rays`), and 300 shadow rays from the ground towards a light above the
 /// sphere (`probe-shadow.rays`), most of them blocked.
 fn write_ray_files(dir: &Path) -> (PathBuf, PathBuf) {
     let primary: Vec<Ray> = (0..500)
         .map(|i| {
             let x = (i % 25) as f32 / 12.0 - 1.0;
-            let y = (i / 25) as f32 / 10.0 - 0.5;
+            // Not 0.5: a ray in the ground's plane is an edge case the peers answer otherwise.
+            let y = (i / 25) as f32 / 10.0 - 0.45;
             Ray::new(Vec3::new(x, y, 5.0), Vec3::new(0.0, 0.0, -1.0))
         })
         .collect();
