@@ -9,15 +9,17 @@
 //! tests read one record per triangle, built on their first use.
 
 mod build;
+pub mod counters;
 pub mod node;
 pub mod options;
 pub mod packet;
 pub mod stats;
 mod traverse;
 
+pub use counters::{Counter, Counts, NoCount};
 pub use node::Node;
 pub use options::{BuildOptions, SahCosts, SplitMethod};
-pub use stats::TreeStats;
+pub use stats::{LeafHistograms, TreeStats};
 
 use crate::triangle::watertight4::{BLOCK, Tri4};
 use crate::triangle::{TriangleTest, Watertight};
@@ -156,18 +158,36 @@ impl KdTree {
     /// [`KdTree::intersect`] with triangle test `T`.
     #[inline]
     pub fn intersect_with<T: TriangleTest>(&self, ray: &Ray) -> Option<Hit> {
-        traverse::traverse::<T, false>(self, ray)
+        traverse::traverse::<T, NoCount, false>(self, ray, &mut NoCount)
+    }
+
+    /// [`KdTree::intersect`], adding the traversal steps and triangle tests it took to
+    /// `counts`: the same answer, for measuring a tree by what its rays do.
+    #[inline]
+    pub fn intersect_counted(&self, ray: &Ray, counts: &mut Counts) -> Option<Hit> {
+        traverse::traverse::<Watertight, Counts, false>(self, ray, counts)
+    }
+
+    /// [`KdTree::occluded`], adding the steps and tests it took to `counts`.
+    #[inline]
+    pub fn occluded_counted(&self, ray: &Ray, counts: &mut Counts) -> bool {
+        traverse::traverse::<Watertight, Counts, true>(self, ray, counts).is_some()
     }
 
     /// [`KdTree::occluded`] with triangle test `T`.
     #[inline]
     pub fn occluded_with<T: TriangleTest>(&self, ray: &Ray) -> bool {
-        traverse::traverse::<T, true>(self, ray).is_some()
+        traverse::traverse::<T, NoCount, true>(self, ray, &mut NoCount).is_some()
     }
 
     /// Node counts, depth, references, memory and SAH cost of the tree.
     pub fn stats(&self) -> TreeStats {
         stats::compute(self)
+    }
+
+    /// The leaves counted by triangle count and by depth.
+    pub fn leaf_histograms(&self) -> LeafHistograms {
+        stats::leaf_histograms(self)
     }
 }
 

@@ -84,3 +84,34 @@ pub(super) fn compute(tree: &KdTree) -> TreeStats {
     s.sah_cost = cost;
     s
 }
+
+/// How a tree's leaves are spread over triangle counts and depths.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct LeafHistograms {
+    /// `sizes[n]`: leaves holding exactly `n` triangles (empty leaves at 0).
+    pub sizes: Vec<usize>,
+    /// `depths[d]`: leaves at depth `d` (the root is depth 0).
+    pub depths: Vec<usize>,
+}
+
+pub(super) fn leaf_histograms(tree: &KdTree) -> LeafHistograms {
+    let mut h = LeafHistograms::default();
+    let bump = |v: &mut Vec<usize>, i: usize| {
+        if v.len() <= i {
+            v.resize(i + 1, 0);
+        }
+        v[i] += 1;
+    };
+    let mut stack: Vec<(u32, usize)> = vec![(0, 0)];
+    while let Some((i, depth)) = stack.pop() {
+        let n = tree.nodes[i as usize];
+        if n.is_leaf() {
+            bump(&mut h.sizes, n.count() as usize);
+            bump(&mut h.depths, depth);
+        } else {
+            stack.push((n.below(), depth + 1));
+            stack.push((n.below() + 1, depth + 1));
+        }
+    }
+    h
+}

@@ -29,6 +29,7 @@
 //! speed), a breadth-first treelet layout of the nodes (no fewer simulated cache misses), and
 //! prefetching a pushed node's children or triangles (no gain).
 
+use super::counters::Counter;
 use super::{KdTree, MAX_DEPTH};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
@@ -84,11 +85,13 @@ impl RayConsts {
     }
 }
 
-/// The closest hit (or, with `ANY_HIT`, the first hit found) of `ray` in `tree`.
+/// The closest hit (or, with `ANY_HIT`, the first hit found) of `ray` in `tree`, telling
+/// `counter` of every inner node and leaf visited.
 #[inline]
-pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
+pub(super) fn traverse<T: TriangleTest, C: Counter, const ANY_HIT: bool>(
     tree: &KdTree,
     ray: &Ray,
+    counter: &mut C,
 ) -> Option<Hit> {
     let d = ray.dir;
     let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
@@ -109,6 +112,7 @@ pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
         'leaf: {
             let mut node = nodes[cur];
             while !node.is_leaf() {
+                counter.step();
                 let axis = node.axis() & 3;
                 let split = node.split();
                 let a = rc.o[axis] + rc.d[axis] * t_en;
@@ -166,6 +170,7 @@ pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
                 node = nodes[cur];
             }
 
+            counter.leaf(node.count() as usize);
             if T::test_leaf::<ANY_HIT>(
                 &pre,
                 ray,

@@ -174,7 +174,7 @@ fn singles<T: TriangleTest, const ANY_HIT: bool>(
     out: &mut [Option<Hit>],
 ) {
     for (o, r) in out.iter_mut().zip(rays) {
-        *o = traverse::<T, ANY_HIT>(tree, r);
+        *o = traverse::<T, super::NoCount, ANY_HIT>(tree, r, &mut super::NoCount);
     }
 }
 
