@@ -26,6 +26,11 @@ pub enum Command {
     Stats(StatsArgs),
     /// Measure tracing speed (Mrays/s) on camera, shadow and diffuse rays, or on a `.rays` file.
     Bench(BenchArgs),
+    /// Sweep a build option (or every split rule): build time, render time, SAH cost, steps
+    /// and tests per ray, as a table, a CSV and a chart.
+    Sweep(crate::commands::sweep::SweepArgs),
+    /// Fit the SAH's traversal and intersection costs to this machine by timing rays.
+    Calibrate(crate::commands::calibrate::CalibrateArgs),
 }
 
 /// Parses a split rule by its name (the library's [`SplitMethod::name`]), listing the names
@@ -162,6 +167,14 @@ pub struct RenderArgs {
     /// Vertical field of view in degrees.
     #[arg(long, default_value_t = 45.0)]
     pub fov: f32,
+    /// Instead of shading, colour each pixel by what its one central ray cost: traversal
+    /// steps or triangle tests; a colour bar is added at the right, `mean X max Y` printed.
+    #[arg(long, value_enum)]
+    pub heatmap: Option<crate::render::heatmap::HeatKind>,
+    /// With --heatmap: the count at the top of the colour scale (default: the largest), to
+    /// compare heat maps on one scale.
+    #[arg(long, requires = "heatmap", value_parser = clap::value_parser!(u64).range(1..))]
+    pub heatmap_max: Option<u64>,
     /// Tree build options.
     #[command(flatten)]
     pub build: BuildArgs,
@@ -207,6 +220,9 @@ pub struct StatsArgs {
     /// the median of --repeat builds); --split is then ignored.
     #[arg(long)]
     pub compare: bool,
+    /// Also print histograms of leaf sizes and leaf depths (arrays in --json).
+    #[arg(long)]
+    pub histogram: bool,
     /// Builds per rule for --compare.
     #[arg(long, default_value_t = 5)]
     pub repeat: u32,

@@ -9,6 +9,8 @@ fn main() -> ExitCode {
         Command::Trace(args) => kdtrace::commands::trace::run(&args),
         Command::Stats(args) => kdtrace::commands::stats::run(&args),
         Command::Bench(args) => kdtrace::commands::bench::run(&args),
+        Command::Sweep(args) => kdtrace::commands::sweep::run(&args),
+        Command::Calibrate(args) => kdtrace::commands::calibrate::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,8 +1,10 @@
 //! One module per subcommand: each loads what it needs, runs, and reports.
 
 pub mod bench;
+pub mod calibrate;
 pub mod render;
 pub mod stats;
+pub mod sweep;
 pub mod trace;
 
 /// A rayon pool with `threads` workers (all cores when `None`).

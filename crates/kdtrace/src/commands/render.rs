@@ -56,6 +56,9 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
             args.height,
         ),
     }?;
+    if let Some(kind) = args.heatmap {
+        return heatmap(args, kind, &tree, &camera, &name, build_time);
+    }
     let lighting = if default_scene {
         scene::default_lighting(&bounds)
     } else {
@@ -91,6 +94,30 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
             0.0
         }
     );
+    println!("wrote:     {}", args.output.display());
+    Ok(())
+}
+
+/// `--heatmap`: the count of one ray per pixel as colours, its mean and maximum on stderr.
+fn heatmap(
+    args: &RenderArgs,
+    kind: render::heatmap::HeatKind,
+    tree: &KdTree,
+    camera: &Camera,
+    name: &str,
+    build_time: std::time::Duration,
+) -> anyhow::Result<()> {
+    let map = render::heatmap::CountMap::trace(tree, camera);
+    let image = map.image(kind, args.heatmap_max)?;
+    render::write_png(&image, &args.output)?;
+    eprintln!(
+        "mean {:.2} max {} {}",
+        map.mean(kind),
+        map.max(kind),
+        kind.unit()
+    );
+    println!("scene:     {name}, {} triangles", tree.triangle_count());
+    println!("build:     {:.1} ms", build_time.as_secs_f64() * 1e3);
     println!("wrote:     {}", args.output.display());
     Ok(())
 }

@@ -6,6 +6,7 @@
 //! depend on the thread count.
 
 pub mod camera;
+pub mod heatmap;
 pub mod image;
 pub mod sampling;
 pub mod scene;

@@ -1,0 +1,376 @@
+//! `kdtrace sweep`: the build-time / render-time trade-off of one build option, or of every
+//! split rule, measured on one model and written as a table, a CSV and a chart.
+
+use crate::lab::measure::{Bench, CSV_HEADER, Row};
+use crate::lab::params::{Param, Span};
+use crate::lab::plot::{self, Format, SplitChart, SweepChart};
+use crate::render::Scene;
+use anyhow::{Context, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use kdtrace_core::{BuildOptions, SplitMethod};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+/// `kdtrace sweep`: build the tree for each setting and render the frames with it, `--repeat`
+/// times each, and report median build, render and total time, SAH cost, size and the mean
+/// traversal steps and triangle tests per camera ray. Give one build option a range
+/// (`--sample-rate 0.005..1`) to sweep it over `--steps` values, log-spaced when the range
+/// starts above 0; or `--split all` to compare every rule at one setting.
+#[derive(Clone, Debug, Args)]
+pub struct SweepArgs {
+    /// The mesh (.obj or .ply).
+    pub model: PathBuf,
+    /// Split-plane rule, or `all` for every rule side by side.
+    #[arg(long, default_value = "sah-sampled", value_parser = split_or_all())]
+    pub split: SplitChoice,
+    /// sah-sampled: probability that a split candidate is tested: V or MIN..MAX in (0, 1].
+    #[arg(long, value_parser = |s: &str| Span::parse(Param::SampleRate, s))]
+    pub sample_rate: Option<Span>,
+    /// sah-sampled: nodes with fewer triangles test every candidate: N or MIN..MAX.
+    #[arg(long, value_parser = |s: &str| Span::parse(Param::ExhaustiveBelow, s))]
+    pub exhaustive_below: Option<Span>,
+    /// SAH cost of a traversal step: V or MIN..MAX.
+    #[arg(long, value_parser = |s: &str| Span::parse(Param::CostTraversal, s))]
+    pub cost_traversal: Option<Span>,
+    /// SAH cost of a ray/triangle test: V or MIN..MAX.
+    #[arg(long, value_parser = |s: &str| Span::parse(Param::CostIntersection, s))]
+    pub cost_intersection: Option<Span>,
+    /// sah-full, sah-binned: bonus for cutting off empty space: V or MIN..MAX in [0, 1).
+    #[arg(long, value_parser = |s: &str| Span::parse(Param::EmptyBonus, s))]
+    pub empty_bonus: Option<Span>,
+    /// Median rules: largest leaf: N or MIN..MAX.
+    #[arg(long, value_parser = |s: &str| Span::parse(Param::LeafSize, s))]
+    pub leaf_size: Option<Span>,
+    /// sah-sampled: random seed.
+    #[arg(long, default_value_t = BuildOptions::default().seed)]
+    pub seed: u64,
+    /// Settings in the swept range.
+    #[arg(long, default_value_t = 12, value_parser = parse_positive("--steps"))]
+    pub steps: usize,
+    /// Frames rendered from each tree: a camera orbit around the model.
+    #[arg(long, default_value_t = 1, value_parser = parse_positive("--frames"))]
+    pub frames: usize,
+    /// Builds and renders per setting; the medians are reported.
+    #[arg(long, default_value_t = 3, value_parser = parse_positive("--repeat"))]
+    pub repeat: usize,
+    /// Frame width in pixels.
+    #[arg(long, default_value_t = 1024, value_parser = parse_positive("--width"))]
+    pub width: usize,
+    /// Frame height in pixels.
+    #[arg(long, default_value_t = 768, value_parser = parse_positive("--height"))]
+    pub height: usize,
+    /// Samples per pixel.
+    #[arg(long, default_value_t = 16, value_parser = parse_positive("--spp"))]
+    pub spp: usize,
+    /// Write the rows as CSV here.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Draw the chart here (.svg or .png).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+/// `--split`: one rule, or all of them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SplitChoice {
+    /// One rule.
+    One(SplitMethod),
+    /// Every rule in [`SplitMethod::ALL`].
+    All,
+}
+
+fn split_or_all() -> impl clap::builder::TypedValueParser<Value = SplitChoice> {
+    use clap::builder::TypedValueParser;
+    let names = SplitMethod::ALL
+        .iter()
+        .map(|m| m.name())
+        .chain(std::iter::once("all"));
+    clap::builder::PossibleValuesParser::new(names)
+        .map(|n| SplitMethod::from_name(&n).map_or(SplitChoice::All, SplitChoice::One))
+}
+
+fn parse_positive(flag: &'static str) -> impl Fn(&str) -> Result<usize, String> + Clone {
+    move |s: &str| match s.parse::<usize>() {
+        Ok(0) => Err(format!("{flag} must be at least 1")),
+        Ok(n) if n <= 1 << 16 => Ok(n),
+        Ok(n) => Err(format!("{flag} {n} is too large")),
+        Err(_) => Err(format!("{s:?} is not a whole number")),
+    }
+}
+
+impl SweepArgs {
+    fn spans(&self) -> Vec<(Param, Span)> {
+        let given = [
+            self.sample_rate,
+            self.exhaustive_below,
+            self.cost_traversal,
+            self.cost_intersection,
+            self.empty_bonus,
+            self.leaf_size,
+        ];
+        Param::ALL
+            .into_iter()
+            .zip(given)
+            .filter_map(|(p, s)| s.map(|s| (p, s)))
+            .collect()
+    }
+}
+
+/// What a sweep runs: the build options of each row, and the swept option if any.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// One entry per row, lowest value first: its name in the CSV, the value, the options.
+    pub settings: Vec<(String, f64, BuildOptions)>,
+    /// The swept option and its range, or `None` for `--split all` and single settings.
+    pub swept: Option<(Param, Span)>,
+}
+
+/// Checks the arguments and works out the settings, before anything is loaded.
+pub fn plan(args: &SweepArgs) -> anyhow::Result<Plan> {
+    let spans = args.spans();
+    let ranges: Vec<&(Param, Span)> = spans.iter().filter(|(_, s)| s.is_range()).collect();
+    if ranges.len() > 1 {
+        bail!(
+            "{} and {} are both ranges: sweep one option at a time",
+            ranges[0].0.flag(),
+            ranges[1].0.flag()
+        );
+    }
+    for out in [&args.csv, &args.plot].into_iter().flatten() {
+        check_output(out)?;
+    }
+    if let Some(p) = &args.plot {
+        Format::of(p)?;
+    }
+    let mut base = BuildOptions::default();
+    base.seed = args.seed;
+    for (p, s) in &spans {
+        p.apply(&mut base, s.lo);
+    }
+    match args.split {
+        SplitChoice::All => {
+            if let Some((p, _)) = ranges.first() {
+                bail!(
+                    "--split all compares the rules at one setting: give {} one value, not a range",
+                    p.flag()
+                );
+            }
+            let settings = SplitMethod::ALL
+                .iter()
+                .map(|&m| {
+                    (
+                        m.name().to_string(),
+                        f64::NAN,
+                        BuildOptions { split: m, ..base },
+                    )
+                })
+                .collect();
+            Ok(Plan {
+                settings,
+                swept: None,
+            })
+        }
+        SplitChoice::One(split) => {
+            base.split = split;
+            for (p, _) in &spans {
+                if !p.applies_to(split) {
+                    bail!(
+                        "{} does not change what --split {} builds",
+                        p.flag(),
+                        split.name()
+                    );
+                }
+            }
+            let swept = ranges.first().map(|&&(p, s)| (p, s));
+            let settings = match swept {
+                Some((p, s)) => s
+                    .values(args.steps, p.is_integer())
+                    .into_iter()
+                    .map(|v| {
+                        let mut o = base;
+                        p.apply(&mut o, v);
+                        (format!("{v}"), v, o)
+                    })
+                    .collect(),
+                None => vec![(split.name().to_string(), f64::NAN, base)],
+            };
+            Ok(Plan { settings, swept })
+        }
+    }
+}
+
+/// An output file must be a file name in a directory that exists: found out before the work.
+fn check_output(path: &Path) -> anyhow::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if path.file_name().is_none() || path.is_dir() {
+        bail!(
+            "{}: the output must be a file name, not a directory",
+            path.display()
+        );
+    }
+    if !dir.is_dir() {
+        bail!(
+            "cannot write {}: no directory {}",
+            path.display(),
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// Runs `kdtrace sweep`.
+pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
+    let plan = plan(args)?;
+    for (flag, v, max) in [
+        (
+            "--width",
+            args.width,
+            crate::commands::render::MAX_SIDE as usize,
+        ),
+        (
+            "--height",
+            args.height,
+            crate::commands::render::MAX_SIDE as usize,
+        ),
+        ("--spp", args.spp, crate::commands::render::MAX_SPP as usize),
+    ] {
+        if v > max {
+            bail!("{flag} {v} is out of range: give 1 to {max}");
+        }
+    }
+    let mesh = crate::mesh::load(&args.model)?;
+    let bench = Bench::new(
+        Scene::from_mesh(&mesh),
+        args.frames as u32,
+        (args.width as u32, args.height as u32),
+        args.spp as u32,
+        args.repeat,
+    )
+    .with_context(|| args.model.display().to_string())?;
+    drop(mesh);
+
+    let ticks = plan.settings.len() as u64 * 2 * args.repeat as u64;
+    let bar = progress_bar(ticks);
+    let mut rows = Vec::with_capacity(plan.settings.len());
+    for (name, value, opts) in &plan.settings {
+        bar.set_message(name.clone());
+        let mut row = bench.measure(opts, name.clone(), &|| bar.inc(1));
+        row.value = *value;
+        rows.push(row);
+    }
+    bar.finish_and_clear();
+
+    let what = match plan.swept {
+        Some((p, _)) => p.flag().trim_start_matches("--").to_string(),
+        None => "split".to_string(),
+    };
+    println!(
+        "{}: {} triangles, {} frame(s) of {}×{} at {} spp, medians of {}",
+        args.model.display(),
+        bench.triangles().len(),
+        args.frames,
+        args.width,
+        args.height,
+        args.spp,
+        args.repeat
+    );
+    println!(
+        "{what:>16} {:>10} {:>10} {:>10} {:>9} {:>9} {:>11} {:>8} {:>8}",
+        "build ms", "render ms", "total ms", "SAH cost", "nodes", "bytes", "steps", "tests"
+    );
+    for r in &rows {
+        println!(
+            "{:>16} {:>10.1} {:>10.1} {:>10.1} {:>9.1} {:>9} {:>11} {:>8.2} {:>8.2}",
+            r.param,
+            r.build_ms,
+            r.render_ms,
+            r.total_ms,
+            r.sah_cost,
+            r.nodes,
+            r.bytes,
+            r.steps_per_ray,
+            r.tests_per_ray
+        );
+    }
+    if let Some(best) = rows.iter().min_by(|a, b| a.total_ms.total_cmp(&b.total_ms)) {
+        println!(
+            "least total: {:.1} ms at {what} {}",
+            best.total_ms, best.param
+        );
+    }
+
+    if let Some(path) = &args.csv {
+        write_csv(path, &rows)?;
+        println!("wrote:     {}", path.display());
+    }
+    if let Some(path) = &args.plot {
+        let stem = args
+            .model
+            .file_stem()
+            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        let frames = if args.frames == 1 {
+            "1 frame".to_string()
+        } else {
+            format!("{} frames", args.frames)
+        };
+        let setting = format!(
+            "{stem}: {frames} of {}×{}, {} spp, median of {}",
+            args.width, args.height, args.spp, args.repeat
+        );
+        match plan.swept {
+            Some((p, span)) => plot::save(
+                &SweepChart {
+                    rows: &rows,
+                    x_label: p.flag().to_string(),
+                    log_x: span.is_log(),
+                    title: format!("{} — {setting}", rows_split(&plan)),
+                },
+                path,
+            )?,
+            None => plot::save(
+                &SplitChart {
+                    rows: &rows,
+                    title: setting,
+                },
+                path,
+            )?,
+        }
+        println!("wrote:     {}", path.display());
+    }
+    Ok(())
+}
+
+fn rows_split(plan: &Plan) -> &'static str {
+    plan.settings.first().map_or("", |s| s.2.split.name())
+}
+
+/// Writes the header and one line per row, atomically.
+pub fn write_csv(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
+    let mut text = String::from(CSV_HEADER);
+    text.push('\n');
+    for r in rows {
+        text.push_str(&r.csv());
+        text.push('\n');
+    }
+    crate::output::write_atomic(path, |mut f| {
+        std::io::Write::write_all(&mut f, text.as_bytes())
+    })
+    .with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn progress_bar(len: u64) -> ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
+    if let Ok(style) =
+        ProgressStyle::with_template("sweeping {bar:40} {pos}/{len} {msg} {elapsed} (eta {eta})")
+    {
+        bar.set_style(style);
+    }
+    bar
+}
