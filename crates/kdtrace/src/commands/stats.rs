@@ -15,8 +15,9 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
     let tree = KdTree::build(&tris, &args.build.options());
     let build_ms = start.elapsed().as_secs_f64() * 1e3;
     let s = tree.stats();
+    let hist = args.histogram.then(|| tree.leaf_histograms());
     if args.json {
-        let j = serde_json::json!({
+        let mut j = serde_json::json!({
             "model": args.model.display().to_string(),
             "split": args.build.split_name(),
             "triangles": s.triangles,
@@ -31,6 +32,10 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
             "build_ms": build_ms,
             "sah_cost": s.sah_cost,
         });
+        if let Some(h) = &hist {
+            j["leaf_sizes"] = serde_json::json!(h.sizes);
+            j["leaf_depths"] = serde_json::json!(h.depths);
+        }
         println!("{j}");
     } else {
         println!("model              {}", args.model.display());
@@ -48,6 +53,12 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
         );
         println!("build ms           {build_ms:.1}");
         println!("SAH cost           {:.2}", s.sah_cost);
+        if let Some(h) = &hist {
+            println!();
+            print!("{}", histogram("triangles per leaf", &h.sizes));
+            println!();
+            print!("{}", histogram("leaf depth", &h.depths));
+        }
     }
     Ok(())
 }
@@ -95,4 +106,32 @@ fn compare(args: &StatsArgs, tris: &[kdtrace_core::Triangle]) -> anyhow::Result<
         );
     }
     Ok(())
+}
+
+/// Width in characters of the longest bar of a text histogram.
+const BAR_WIDTH: usize = 50;
+
+/// `counts[i]` leaves have value `i`, as a text histogram titled `what`: one line per value
+/// up to 32 values, beyond that in bins of equal width, each line its range, count and a bar.
+pub fn histogram(what: &str, counts: &[usize]) -> String {
+    let bins = counts.len().div_ceil(32).max(1);
+    let rows: Vec<(usize, usize, usize)> = counts
+        .chunks(bins)
+        .enumerate()
+        .map(|(i, c)| (i * bins, i * bins + c.len() - 1, c.iter().sum()))
+        .collect();
+    let top = rows.iter().map(|r| r.2).max().unwrap_or(0).max(1);
+    let total: usize = counts.iter().sum();
+    let mut out = format!("{what} (leaves: {total})\n");
+    for (lo, hi, n) in rows {
+        let range = if lo == hi {
+            format!("{lo}")
+        } else {
+            format!("{lo}-{hi}")
+        };
+        // A non-empty bin always shows at least one mark.
+        let len = (n * BAR_WIDTH).div_ceil(top);
+        out.push_str(&format!("{range:>9} {n:>9} {}\n", "#".repeat(len)));
+    }
+    out
 }

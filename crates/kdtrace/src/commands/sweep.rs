@@ -49,7 +49,7 @@ pub struct SweepArgs {
     #[arg(long, default_value_t = 12, value_parser = parse_positive("--steps"))]
     pub steps: usize,
     /// Frames rendered from each tree: a camera orbit around the model.
-    #[arg(long, default_value_t = 1, value_parser = parse_positive("--frames"))]
+    #[arg(long, default_value_t = 4, value_parser = parse_positive("--frames"))]
     pub frames: usize,
     /// Builds and renders per setting; the medians are reported.
     #[arg(long, default_value_t = 3, value_parser = parse_positive("--repeat"))]
@@ -190,7 +190,7 @@ pub fn plan(args: &SweepArgs) -> anyhow::Result<Plan> {
                     .map(|v| {
                         let mut o = base;
                         p.apply(&mut o, v);
-                        (format!("{v}"), v, o)
+                        (crate::lab::plot::short(v), v, o)
                     })
                     .collect(),
                 None => vec![(split.name().to_string(), f64::NAN, base)],

@@ -63,6 +63,8 @@ pub trait Chart {
 /// Writes `chart` to `path` as its ending says, atomically.
 pub fn save(chart: &impl Chart, path: &Path) -> anyhow::Result<()> {
     let (w, h) = CHART_SIZE;
+    // Both backends lay text out with the font's metrics.
+    register_fonts();
     match Format::of(path)? {
         Format::Svg => {
             let mut svg = String::new();
@@ -77,7 +79,6 @@ pub fn save(chart: &impl Chart, path: &Path) -> anyhow::Result<()> {
             .with_context(|| format!("cannot write {}", path.display()))
         }
         Format::Png => {
-            register_fonts();
             let mut img = Image::new(w, h);
             {
                 let root = BitMapBackend::with_buffer(&mut img.data, (w, h)).into_drawing_area();
@@ -126,7 +127,8 @@ impl Chart for SweepChart<'_> {
             (x0, x1) = (x0 - 0.5, x1 + 0.5);
         }
         let pad = (x1 - x0) * 0.03;
-        let t_max = self.rows.iter().map(|r| r.total_ms).fold(0.0, f64::max) * 1.12;
+        // Headroom above the highest total for the legend.
+        let t_max = self.rows.iter().map(|r| r.total_ms).fold(0.0, f64::max) * 1.45;
         let costs: Vec<f64> = self.rows.iter().map(|r| r.sah_cost).collect();
         let (c0, c1) = bounds(&costs);
         let cpad = ((c1 - c0) * 0.1).max(c1 * 0.01);
@@ -134,8 +136,8 @@ impl Chart for SweepChart<'_> {
             .caption(&self.title, (FONT, 16))
             .margin(8)
             .x_label_area_size(36)
-            .y_label_area_size(52)
-            .right_y_label_area_size(56)
+            .y_label_area_size(64)
+            .right_y_label_area_size(60)
             .build_cartesian_2d(x0 - pad..x1 + pad, 0.0..t_max.max(1e-3))
             .map_err(err)?
             .set_secondary_coord(x0 - pad..x1 + pad, (c0 - cpad)..(c1 + cpad));
@@ -148,6 +150,7 @@ impl Chart for SweepChart<'_> {
                 if log_x { " (log scale)" } else { "" }
             ))
             .y_desc("time (ms)")
+            .y_label_formatter(&|y| short(*y))
             .x_label_formatter(&|x| {
                 if log_x {
                     short(10f64.powf(*x))
@@ -163,6 +166,7 @@ impl Chart for SweepChart<'_> {
         chart
             .configure_secondary_axes()
             .y_desc("SAH cost")
+            .y_label_formatter(&|y| short(*y))
             .label_style((FONT, 12).into_font().color(&COST))
             .axis_desc_style((FONT, 13).into_font().color(&COST))
             .draw()
@@ -251,15 +255,15 @@ impl Chart for SplitChart<'_> {
     {
         root.fill(&WHITE).map_err(err)?;
         let n = self.rows.len();
-        let t_max = self.rows.iter().map(|r| r.total_ms).fold(0.0, f64::max) * 1.25;
+        let t_max = self.rows.iter().map(|r| r.total_ms).fold(0.0, f64::max) * 1.4;
         let c_max = self.rows.iter().map(|r| r.sah_cost).fold(0.0, f64::max) * 1.25;
         let names: Vec<String> = self.rows.iter().map(|r| r.param.clone()).collect();
         let mut chart = ChartBuilder::on(root)
             .caption(&self.title, (FONT, 16))
             .margin(8)
             .x_label_area_size(48)
-            .y_label_area_size(56)
-            .right_y_label_area_size(56)
+            .y_label_area_size(64)
+            .right_y_label_area_size(60)
             .build_cartesian_2d(-0.5..n as f64 - 0.5, 0.0..t_max.max(1e-3))
             .map_err(err)?
             .set_secondary_coord(-0.5..n as f64 - 0.5, 0.0..c_max.max(1e-3));
@@ -276,6 +280,7 @@ impl Chart for SplitChart<'_> {
                 }
             })
             .y_desc("time (ms)")
+            .y_label_formatter(&|y| short(*y))
             .label_style((FONT, 11))
             .axis_desc_style((FONT, 13))
             .light_line_style(RGBColor(235, 235, 235))
@@ -284,6 +289,7 @@ impl Chart for SplitChart<'_> {
         chart
             .configure_secondary_axes()
             .y_desc("SAH cost")
+            .y_label_formatter(&|y| short(*y))
             .label_style((FONT, 12).into_font().color(&COST))
             .axis_desc_style((FONT, 13).into_font().color(&COST))
             .draw()
@@ -335,8 +341,8 @@ fn bounds(v: &[f64]) -> (f64, f64) {
     if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) }
 }
 
-/// A number in at most three significant digits, for axis labels.
-fn short(v: f64) -> String {
+/// A number in three significant digits (all of its integer digits), for labels.
+pub fn short(v: f64) -> String {
     if v == 0.0 {
         return "0".into();
     }
