@@ -143,8 +143,10 @@ pub fn plan(args: &SweepArgs) -> anyhow::Result<Plan> {
     if let Some(p) = &args.plot {
         Format::of(p)?;
     }
-    let mut base = BuildOptions::default();
-    base.seed = args.seed;
+    let mut base = BuildOptions {
+        seed: args.seed,
+        ..BuildOptions::default()
+    };
     for (p, s) in &spans {
         p.apply(&mut base, s.lo);
     }

@@ -14,6 +14,8 @@ pub struct Fit {
 
 /// Fits `ys` by the columns of `xs` (one row per sample) in the least-squares sense. `None`
 /// when there are fewer samples than columns or the columns are linearly dependent.
+// The elimination reads two rows of the matrix at once, which index loops say most plainly.
+#[allow(clippy::needless_range_loop)]
 pub fn least_squares(xs: &[Vec<f64>], ys: &[f64]) -> Option<Fit> {
     let k = xs.first()?.len();
     if xs.len() < k || xs.len() != ys.len() || k == 0 {
@@ -27,13 +29,15 @@ pub fn least_squares(xs: &[Vec<f64>], ys: &[f64]) -> Option<Fit> {
     if scale.iter().any(|&s| s == 0.0) {
         return None;
     }
+    // The normal equations, augmented with the right-hand side in column k.
     let mut a = vec![vec![0.0; k + 1]; k];
     for (r, &y) in xs.iter().zip(ys) {
-        for i in 0..k {
-            for j in 0..k {
-                a[i][j] += r[i] / scale[i] * r[j] / scale[j];
+        let z: Vec<f64> = r.iter().zip(&scale).map(|(x, s)| x / s).collect();
+        for (row, &zi) in a.iter_mut().zip(&z) {
+            for (cell, &zj) in row.iter_mut().zip(&z) {
+                *cell += zi * zj;
             }
-            a[i][k] += r[i] / scale[i] * y;
+            row[k] += zi * y;
         }
     }
     // Gaussian elimination with partial pivoting.
