@@ -26,7 +26,7 @@ pub fn least_squares(xs: &[Vec<f64>], ys: &[f64]) -> Option<Fit> {
     let scale: Vec<f64> = (0..k)
         .map(|j| xs.iter().map(|r| r[j] * r[j]).sum::<f64>().sqrt())
         .collect();
-    if scale.iter().any(|&s| s == 0.0) {
+    if scale.contains(&0.0) {
         return None;
     }
     // The normal equations, augmented with the right-hand side in column k.

@@ -94,6 +94,9 @@ fn err<E: std::error::Error + Send + Sync + 'static>(e: DrawingAreaErrorKind<E>)
     anyhow::anyhow!("drawing the chart: {e}")
 }
 
+/// One column of a [`Row`], as a chart's series reads it.
+type Column = fn(&Row) -> f64;
+
 /// Colours of the series, one per quantity, the same in both charts.
 const BUILD: RGBColor = RGBColor(31, 119, 180);
 const RENDER: RGBColor = RGBColor(255, 127, 14);
@@ -171,7 +174,7 @@ impl Chart for SweepChart<'_> {
             .axis_desc_style((FONT, 13).into_font().color(&COST))
             .draw()
             .map_err(err)?;
-        let series: [(&str, RGBColor, fn(&Row) -> f64, u32); 3] = [
+        let series: [(&str, RGBColor, Column, u32); 3] = [
             ("build", BUILD, |r| r.build_ms, 2),
             ("render", RENDER, |r| r.render_ms, 2),
             ("build + render", TOTAL, |r| r.total_ms, 3),
@@ -294,7 +297,7 @@ impl Chart for SplitChart<'_> {
             .axis_desc_style((FONT, 13).into_font().color(&COST))
             .draw()
             .map_err(err)?;
-        let bars: [(&str, RGBColor, fn(&Row) -> f64); 3] = [
+        let bars: [(&str, RGBColor, Column); 3] = [
             ("build (ms)", BUILD, |r| r.build_ms),
             ("render (ms)", RENDER, |r| r.render_ms),
             ("build + render (ms)", TOTAL, |r| r.total_ms),
