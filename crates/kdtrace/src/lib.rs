@@ -3,7 +3,8 @@
 //! The application around [`kdtrace_core`]: mesh loading ([`mesh`]), the `.rays` / `.hits`
 //! files of `shared/bench/FORMAT.md` ([`rayfile`]), the renderer ([`render`]), the built-in
 //! default scene ([`scene`]), the interface every tracer answers through ([`tracer`]: ours and
-//! the peers of `bench --peers`) and the `kdtrace` command line ([`cli`], [`commands`]).
+//! the peers of `bench --peers`), the sweeps and fits of `kdtrace sweep` and `calibrate`
+//! ([`lab`]) and the `kdtrace` command line ([`cli`], [`commands`]).
 //!
 //! Imports go one way: `main` → [`commands`] → [`cli`] (the parsed arguments), [`tracer`],
 //! `peers` and the rest → [`kdtrace_core`]. `cli` imports no command, and the peers only the
@@ -11,6 +12,7 @@
 
 pub mod cli;
 pub mod commands;
+pub mod lab;
 pub mod mesh;
 pub mod output;
 #[cfg(feature = "peers")]

@@ -10,15 +10,17 @@
 
 pub mod batch;
 mod builders;
+pub mod counters;
 pub mod node;
 pub mod options;
 pub mod packet;
 pub mod stats;
 mod traverse;
 
+pub use counters::{Counter, Counts, NoCount};
 pub use node::Node;
 pub use options::{BuildOptions, SahCosts, SplitMethod};
-pub use stats::TreeStats;
+pub use stats::{LeafHistograms, TreeStats};
 pub use traverse::Kernel;
 
 use crate::triangle::watertight4::{BLOCK, Tri4};
@@ -161,31 +163,49 @@ impl KdTree {
     /// [`KdTree::intersect`] with triangle test `T`.
     #[inline]
     pub fn intersect_with<T: TriangleTest>(&self, ray: &Ray) -> Option<Hit> {
-        traverse::traverse::<T, false>(self, ray)
+        traverse::traverse::<T, NoCount, false>(self, ray, &mut NoCount)
+    }
+
+    /// [`KdTree::intersect`], adding the traversal steps and triangle tests it took to
+    /// `counts`: the same answer, for measuring a tree by what its rays do.
+    #[inline]
+    pub fn intersect_counted(&self, ray: &Ray, counts: &mut Counts) -> Option<Hit> {
+        traverse::traverse::<Watertight, Counts, false>(self, ray, counts)
+    }
+
+    /// [`KdTree::occluded`], adding the steps and tests it took to `counts`.
+    #[inline]
+    pub fn occluded_counted(&self, ray: &Ray, counts: &mut Counts) -> bool {
+        traverse::traverse::<Watertight, Counts, true>(self, ray, counts).is_some()
     }
 
     /// [`KdTree::occluded`] with triangle test `T`.
     #[inline]
     pub fn occluded_with<T: TriangleTest>(&self, ray: &Ray) -> bool {
-        traverse::traverse::<T, true>(self, ray).is_some()
+        traverse::traverse::<T, NoCount, true>(self, ray, &mut NoCount).is_some()
     }
 
     /// [`KdTree::intersect_with`] on traversal kernel `kernel` (the portable one where the
     /// CPU cannot run it): every kernel gives the same answers, bit for bit.
     #[inline]
     pub fn intersect_on<T: TriangleTest>(&self, ray: &Ray, kernel: Kernel) -> Option<Hit> {
-        traverse::traverse_on::<T, false>(self, ray, kernel)
+        traverse::traverse_on::<T, NoCount, false>(self, ray, kernel, &mut NoCount)
     }
 
     /// [`KdTree::occluded_with`] on traversal kernel `kernel`, as [`KdTree::intersect_on`].
     #[inline]
     pub fn occluded_on<T: TriangleTest>(&self, ray: &Ray, kernel: Kernel) -> bool {
-        traverse::traverse_on::<T, true>(self, ray, kernel).is_some()
+        traverse::traverse_on::<T, NoCount, true>(self, ray, kernel, &mut NoCount).is_some()
     }
 
     /// Node counts, depth, references, memory and SAH cost of the tree.
     pub fn stats(&self) -> TreeStats {
         stats::compute(self)
+    }
+
+    /// The leaves counted by triangle count and by depth.
+    pub fn leaf_histograms(&self) -> LeafHistograms {
+        stats::leaf_histograms(self)
     }
 }
 

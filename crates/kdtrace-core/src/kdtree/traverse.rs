@@ -38,6 +38,7 @@
 //! the same process): computing the segment's end coordinates on all axes once per segment
 //! instead of at each node (median ratio 0.427 against 0.428).
 
+use super::counters::Counter;
 use super::{KdTree, MAX_DEPTH};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
@@ -161,43 +162,50 @@ impl RayConsts {
 }
 
 /// The closest hit (or, with `ANY_HIT`, the first hit found) of `ray` in `tree`, on the best
-/// kernel.
+/// kernel, telling `counter` of every inner node and leaf visited.
 #[inline]
-pub(super) fn traverse<T: TriangleTest, const ANY_HIT: bool>(
+pub(super) fn traverse<T: TriangleTest, C: Counter, const ANY_HIT: bool>(
     tree: &KdTree,
     ray: &Ray,
+    counter: &mut C,
 ) -> Option<Hit> {
-    traverse_on::<T, ANY_HIT>(tree, ray, Kernel::best())
+    traverse_on::<T, C, ANY_HIT>(tree, ray, Kernel::best(), counter)
 }
 
 /// [`traverse`] on `kernel`, or on the portable one where the CPU cannot run `kernel`.
 #[inline]
-pub(super) fn traverse_on<T: TriangleTest, const ANY_HIT: bool>(
+pub(super) fn traverse_on<T: TriangleTest, C: Counter, const ANY_HIT: bool>(
     tree: &KdTree,
     ray: &Ray,
     kernel: Kernel,
+    counter: &mut C,
 ) -> Option<Hit> {
     #[cfg(target_arch = "x86_64")]
     if kernel == Kernel::Avx2 && Kernel::Avx2.available() {
         // SAFETY: the CPU has every feature `walk_avx2` is compiled with, just checked.
-        return unsafe { walk_avx2::<T, ANY_HIT>(tree, ray) };
+        return unsafe { walk_avx2::<T, C, ANY_HIT>(tree, ray, counter) };
     }
     let _ = kernel;
-    walk::<T, ANY_HIT, false>(tree, ray)
+    walk::<T, C, ANY_HIT, false>(tree, ray, counter)
 }
 
 /// The loop compiled with AVX2 and its companions, leaves by `test_leaf_avx2`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
-fn walk_avx2<T: TriangleTest, const ANY_HIT: bool>(tree: &KdTree, ray: &Ray) -> Option<Hit> {
-    walk::<T, ANY_HIT, true>(tree, ray)
+fn walk_avx2<T: TriangleTest, C: Counter, const ANY_HIT: bool>(
+    tree: &KdTree,
+    ray: &Ray,
+    counter: &mut C,
+) -> Option<Hit> {
+    walk::<T, C, ANY_HIT, true>(tree, ray, counter)
 }
 
 /// The traversal loop; `AVX2` only where the caller is compiled with AVX2 on a CPU that has it.
 #[inline(always)]
-fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
+fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
     tree: &KdTree,
     ray: &Ray,
+    counter: &mut C,
 ) -> Option<Hit> {
     let d = ray.dir;
     let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
@@ -218,6 +226,7 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
         'leaf: {
             let mut node = nodes[cur];
             while !node.is_leaf() {
+                counter.step();
                 let axis = node.axis() & 3;
                 let split = node.split();
                 let a = rc.o[axis] + rc.d[axis] * t_en;
@@ -276,6 +285,7 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
             }
 
             let (start, count) = (node.offset() as usize, node.count() as usize);
+            counter.leaf(count);
             let done = if AVX2 {
                 // SAFETY: `AVX2` is set only by `walk_avx2`, which runs only on CPUs with AVX2.
                 unsafe {
