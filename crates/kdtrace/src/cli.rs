@@ -26,11 +26,18 @@ pub enum Command {
     Stats(StatsArgs),
     /// Measure tracing speed (Mrays/s) on camera, shadow and diffuse rays, or on a `.rays` file.
     Bench(BenchArgs),
+    /// Write a generated test mesh (terrain or blobs) as binary PLY.
+    Gen(GenArgs),
+    /// Measure every builder on generated meshes of growing size: the README's scale table.
+    Scale(crate::commands::scale::ScaleArgs),
+    /// Internal to `kdtrace scale`: time one Embree build in this process.
+    #[command(hide = true)]
+    EmbreeBuild(crate::commands::scale::EmbreeBuildArgs),
 }
 
 /// Parses a split rule by its name (the library's [`SplitMethod::name`]), listing the names
 /// in `--help` and in the error for an unknown one.
-fn split_parser() -> impl clap::builder::TypedValueParser<Value = SplitMethod> {
+pub fn split_parser() -> impl clap::builder::TypedValueParser<Value = SplitMethod> {
     clap::builder::PossibleValuesParser::new(SplitMethod::ALL.iter().map(|m| m.name()))
         .map(|name| SplitMethod::from_name(&name).expect("a listed name"))
 }
@@ -269,6 +276,23 @@ pub struct BenchArgs {
     /// Tree build options.
     #[command(flatten)]
     pub build: BuildArgs,
+}
+
+/// `kdtrace gen`.
+#[derive(Clone, Debug, Args)]
+pub struct GenArgs {
+    /// What to make.
+    #[arg(value_enum)]
+    pub shape: crate::generate::Shape,
+    /// Exactly this many triangles.
+    #[arg(long)]
+    pub triangles: usize,
+    /// Output file (.ply).
+    #[arg(short, long)]
+    pub output: std::path::PathBuf,
+    /// Random seed: the same seed and count give the same file.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 /// Parses `x,y,z`.

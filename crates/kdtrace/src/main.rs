@@ -9,6 +9,9 @@ fn main() -> ExitCode {
         Command::Trace(args) => kdtrace::commands::trace::run(&args),
         Command::Stats(args) => kdtrace::commands::stats::run(&args),
         Command::Bench(args) => kdtrace::commands::bench::run(&args),
+        Command::Gen(args) => kdtrace::commands::generate::run(&args),
+        Command::Scale(args) => kdtrace::commands::scale::run(&args),
+        Command::EmbreeBuild(args) => kdtrace::commands::scale::embree_build(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,7 +1,9 @@
 //! One module per subcommand: each loads what it needs, runs, and reports.
 
 pub mod bench;
+pub mod generate;
 pub mod render;
+pub mod scale;
 pub mod stats;
 pub mod trace;
 

@@ -14,9 +14,11 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
     let start = Instant::now();
     let tree = KdTree::build(&tris, &args.build.options());
     let build_ms = start.elapsed().as_secs_f64() * 1e3;
+    // Read before the statistics walk, whose own allocations are not the build's.
+    let peak_rss = peak_rss_bytes();
     let s = tree.stats();
     if args.json {
-        let j = serde_json::json!({
+        let mut j = serde_json::json!({
             "model": args.model.display().to_string(),
             "split": args.build.split_name(),
             "triangles": s.triangles,
@@ -31,6 +33,10 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
             "build_ms": build_ms,
             "sah_cost": s.sah_cost,
         });
+        match &peak_rss {
+            Ok(bytes) => j["peak_rss_bytes"] = (*bytes).into(),
+            Err(why) => j["peak_rss_note"] = why.as_str().into(),
+        }
         println!("{j}");
     } else {
         println!("model              {}", args.model.display());
@@ -46,10 +52,32 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
             "bytes              {} ({:.1} per triangle)",
             s.bytes, s.bytes_per_triangle
         );
+        match &peak_rss {
+            Ok(bytes) => println!(
+                "peak RSS           {bytes} ({:.1} MiB, the process's high-water mark after the build)",
+                *bytes as f64 / (1u64 << 20) as f64
+            ),
+            Err(why) => println!("peak RSS           {why}"),
+        }
         println!("build ms           {build_ms:.1}");
         println!("SAH cost           {:.2}", s.sah_cost);
     }
     Ok(())
+}
+
+/// The process's peak resident set size so far, in bytes: `VmHWM` of `/proc/self/status`
+/// (Linux), the high-water mark of its physical memory, the loaded mesh included. Where the
+/// system does not tell it, why not.
+pub fn peak_rss_bytes() -> Result<u64, String> {
+    let status = std::fs::read_to_string("/proc/self/status")
+        .map_err(|e| format!("not available: /proc/self/status cannot be read ({e})"))?;
+    let kib = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().strip_suffix("kB"))
+        .and_then(|v| v.trim().parse::<u64>().ok())
+        .ok_or("not available: /proc/self/status has no VmHWM line")?;
+    Ok(kib * 1024)
 }
 
 /// `--compare`: every split rule on the same triangles, as a Markdown table.

@@ -15,6 +15,7 @@ use embree3::{
     IntersectContext, RayHit, Scene,
 };
 use kdtrace_core::{Ray, Triangle, Vec3};
+use std::time::Instant;
 
 use crate::commands::bench::Tracer;
 use crate::rayfile::{HitRecord, MISS};
@@ -31,46 +32,34 @@ impl Embree {
     /// `indices[i]`, so Embree's `primID` is our triangle number), built with up to
     /// `threads` build threads.
     pub fn new(positions: &[Vec3], indices: &[[u32; 3]], threads: usize) -> anyhow::Result<Self> {
-        let device = Device::with_config(Config {
-            threads: u32::try_from(threads).unwrap_or(0),
-            ..Config::default()
-        })
-        .map_err(|e| anyhow!("cannot create an Embree device: {e}"))?;
-        let version = device
-            .get_property(DeviceProperty::VERSION)
-            .map(|v| format!("{}.{}.{}", v / 10000, v / 100 % 100, v % 100))
-            .unwrap_or_else(|_| "unknown".to_string());
-
-        let mut geometry = device
-            .create_geometry(GeometryKind::TRIANGLE)
-            .map_err(|e| anyhow!("cannot create an Embree triangle geometry: {e}"))?;
-        // Stride 16 (x, y, z, unused): Embree may read the last vertex with a 16-byte load.
-        let vertices = positions.iter().map(|p| [p.x, p.y, p.z, 0.0]);
-        geometry
-            .set_new_buffer::<[f32; 4]>(
-                BufferUsage::VERTEX,
-                0,
-                Format::FLOAT3,
-                16,
-                positions.len().max(1),
-            )
-            .map_err(|e| anyhow!("Embree vertex buffer: {e}"))?
-            .iter_mut()
-            .zip(vertices)
-            .for_each(|(dst, src)| *dst = src);
-        geometry
-            .set_new_buffer::<[u32; 3]>(BufferUsage::INDEX, 0, Format::UINT3, 12, indices.len())
-            .map_err(|e| anyhow!("Embree index buffer: {e}"))?
-            .copy_from_slice(indices);
-        let geometry = geometry.commit();
-
-        let mut scene = device
-            .create_scene()
-            .map_err(|e| anyhow!("cannot create an Embree scene: {e}"))?;
-        scene.set_build_quality(BuildQuality::HIGH);
-        scene.attach_geometry(&geometry);
+        let (device, version) = device(threads)?;
+        let mut scene = uncommitted_scene(&device, positions, indices, BuildQuality::HIGH)?;
         scene.commit();
         Ok(Embree { scene, version })
+    }
+
+    /// The same scene at build `quality`, and the time of the build alone in milliseconds:
+    /// the scene's commit, after the buffers are filled and after Embree's worker threads
+    /// have started (a one-triangle scene is committed first on the same device), so that
+    /// the time compares with a kd-tree build over triangles already in memory.
+    pub fn timed_build(
+        positions: &[Vec3],
+        indices: &[[u32; 3]],
+        threads: usize,
+        quality: BuildQuality,
+    ) -> anyhow::Result<(Self, f64)> {
+        let (device, version) = device(threads)?;
+        let warm_up = [
+            Vec3::ZERO,
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+        ];
+        uncommitted_scene(&device, &warm_up, &[[0, 1, 2]], quality)?.commit();
+        let mut scene = uncommitted_scene(&device, positions, indices, quality)?;
+        let start = Instant::now();
+        scene.commit();
+        let ms = start.elapsed().as_secs_f64() * 1e3;
+        Ok((Embree { scene, version }, ms))
     }
 
     /// A scene over `tris`, each with its own three vertices.
@@ -86,6 +75,59 @@ impl Embree {
     pub fn version(&self) -> &str {
         &self.version
     }
+}
+
+/// A device with up to `threads` build threads (0: all cores), and Embree's version.
+fn device(threads: usize) -> anyhow::Result<(Device, String)> {
+    let device = Device::with_config(Config {
+        threads: u32::try_from(threads).unwrap_or(0),
+        ..Config::default()
+    })
+    .map_err(|e| anyhow!("cannot create an Embree device: {e}"))?;
+    let version = device
+        .get_property(DeviceProperty::VERSION)
+        .map(|v| format!("{}.{}.{}", v / 10000, v / 100 % 100, v % 100))
+        .unwrap_or_else(|_| "unknown".to_string());
+    Ok((device, version))
+}
+
+/// A scene of one triangle geometry over `indices` of `positions`, at build `quality`, with
+/// its buffers filled but not yet built.
+fn uncommitted_scene(
+    device: &Device,
+    positions: &[Vec3],
+    indices: &[[u32; 3]],
+    quality: BuildQuality,
+) -> anyhow::Result<Scene<'static>> {
+    let mut geometry = device
+        .create_geometry(GeometryKind::TRIANGLE)
+        .map_err(|e| anyhow!("cannot create an Embree triangle geometry: {e}"))?;
+    // Stride 16 (x, y, z, unused): Embree may read the last vertex with a 16-byte load.
+    let vertices = positions.iter().map(|p| [p.x, p.y, p.z, 0.0]);
+    geometry
+        .set_new_buffer::<[f32; 4]>(
+            BufferUsage::VERTEX,
+            0,
+            Format::FLOAT3,
+            16,
+            positions.len().max(1),
+        )
+        .map_err(|e| anyhow!("Embree vertex buffer: {e}"))?
+        .iter_mut()
+        .zip(vertices)
+        .for_each(|(dst, src)| *dst = src);
+    geometry
+        .set_new_buffer::<[u32; 3]>(BufferUsage::INDEX, 0, Format::UINT3, 12, indices.len())
+        .map_err(|e| anyhow!("Embree index buffer: {e}"))?
+        .copy_from_slice(indices);
+    let geometry = geometry.commit();
+
+    let mut scene = device
+        .create_scene()
+        .map_err(|e| anyhow!("cannot create an Embree scene: {e}"))?;
+    scene.set_build_quality(quality);
+    scene.attach_geometry(&geometry);
+    Ok(scene)
 }
 
 fn embree_ray(r: &Ray) -> embree3::Ray {
@@ -158,6 +200,24 @@ mod tests {
             .filter(|(a, b)| a != b)
             .count();
         assert!(differ <= 4, "{differ} occlusion answers differ");
+    }
+
+    #[test]
+    fn a_timed_medium_build_answers_as_the_high_one() {
+        let tris = sphere(24, 16);
+        let positions: Vec<Vec3> = tris.iter().flat_map(|t| t.v).collect();
+        let indices: Vec<[u32; 3]> = (0..tris.len() as u32)
+            .map(|i| [3 * i, 3 * i + 1, 3 * i + 2])
+            .collect();
+        let high = Embree::new(&positions, &indices, 1).unwrap();
+        let (medium, ms) =
+            Embree::timed_build(&positions, &indices, 2, BuildQuality::MEDIUM).unwrap();
+        assert!(ms.is_finite() && ms >= 0.0, "{ms}");
+        let rays = random_rays(2000, 3);
+        let a: Vec<HitRecord> = rays.iter().map(|r| high.closest(r)).collect();
+        let b: Vec<HitRecord> = rays.iter().map(|r| medium.closest(r)).collect();
+        assert!(a.iter().filter(|h| h.is_hit()).count() > 500);
+        assert!(mismatches(&a, &b, false) <= 2);
     }
 
     #[test]

@@ -1,0 +1,126 @@
+//! The scale report as Markdown: one table per scene, a row per size and builder.
+
+use super::{Report, Row, SceneReport, Status};
+use std::fmt::Write;
+
+/// A number of milliseconds: one decimal below 100, none above.
+fn ms(v: f64) -> String {
+    if v < 100.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.0}")
+    }
+}
+
+/// `1234567` as `1,234,567`.
+fn thousands(n: usize) -> String {
+    let digits = n.to_string();
+    let mut out = String::new();
+    for (i, c) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
+fn cell(v: Option<f64>, f: impl Fn(f64) -> String) -> String {
+    v.map_or_else(String::new, f)
+}
+
+/// The table row of `r`.
+fn row(r: &Row) -> String {
+    let name = match r.builder.strip_prefix("embree-") {
+        Some(q) => format!("Embree {}", q.to_uppercase()),
+        None => format!("`{}`", r.builder),
+    };
+    let note = match (r.status, &r.note) {
+        (Status::Ok, _) => String::new(),
+        (Status::Skipped, Some(n)) => format!("skipped: {n}"),
+        (_, Some(n)) => n.clone(),
+        (_, None) => String::new(),
+    };
+    let cells = [
+        thousands(r.triangles),
+        name,
+        cell(r.build_ms_1t, ms),
+        cell(r.build_ms_nt, ms),
+        cell(r.speedup(), |v| format!("{v:.2}")),
+        cell(r.ns_per_triangle(), |v| format!("{v:.0}")),
+        cell(r.ns_per_triangle_log2n(), |v| format!("{v:.1}")),
+        cell(r.bytes_per_triangle, |v| format!("{v:.0}")),
+        cell(r.peak_rss_bytes.map(|b| b as f64), |v| {
+            format!("{:.0}", v / (1u64 << 20) as f64)
+        }),
+        cell(r.camera_mrays, |v| format!("{v:.2}")),
+        cell(r.diffuse_mrays, |v| format!("{v:.2}")),
+        note.replace('|', "\\|"),
+    ];
+    format!("| {} |", cells.join(" | "))
+}
+
+fn scene_table(out: &mut String, report: &Report, s: &SceneReport) {
+    let n = report.threads;
+    let _ = writeln!(
+        out,
+        "**{}** (`kdtrace gen {} --seed {}`), {n} threads:\n",
+        s.scene, s.scene, s.seed
+    );
+    let _ = writeln!(
+        out,
+        "| triangles | builder | build ms 1T | build ms {n}T | {n}T speed-up | ns/tri | \
+         ns/(tri·log₂N) | bytes/tri | peak RSS MiB | camera Mrays/s | diffuse Mrays/s | note |"
+    );
+    let _ = writeln!(
+        out,
+        "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"
+    );
+    for r in &s.rows {
+        let _ = writeln!(out, "{}", row(r));
+    }
+    out.push('\n');
+}
+
+/// The whole report: what was run and how, then the tables.
+pub fn markdown(report: &Report) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "`{}`\n", report.command);
+    let load = match (report.load_before, report.load_after) {
+        (Some(a), Some(b)) => format!(" Load average {a:.2} before the run, {b:.2} after."),
+        _ => String::new(),
+    };
+    let _ = writeln!(
+        out,
+        "Every build in a process of its own. Build ms: the median of up to {} builds (one \
+         where a build takes over 2 s). ns/tri and ns/(tri·log₂N): the 1-thread build time over \
+         N and over N·log₂N (flat where the build is O(N) and O(N log N)). bytes/tri: the \
+         tree's (`stats`). Peak RSS: the {}-thread build's process, the loaded mesh included. \
+         Mrays/s: one thread, single rays, the {}×{} close-up camera rays and their diffuse \
+         bounce (`kdtrace bench --frame closeup`). Budget {} s per build; a child is killed \
+         after {:.0} s.{load}\n",
+        report.repeat,
+        report.threads,
+        report.width,
+        report.height,
+        report.max_seconds,
+        report.timeout_s,
+    );
+    for s in &report.scenes {
+        scene_table(&mut out, report, s);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thousands_are_grouped() {
+        assert_eq!(thousands(7), "7");
+        assert_eq!(thousands(1000), "1,000");
+        assert_eq!(thousands(10_000_000), "10,000,000");
+        assert_eq!(thousands(123_456), "123,456");
+    }
+}
