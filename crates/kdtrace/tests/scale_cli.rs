@@ -193,7 +193,9 @@ fn scale_at_tiny_sizes_gives_every_column_and_row() {
         .split_whitespace()
         .find(|w| w.ends_with("terrain-200-seed1.ply:") || w.ends_with("terrain-200-seed1.ply"))
         .unwrap_or_else(|| panic!("no mesh path in {err}"));
-    let folder = std::path::Path::new(mesh.trim_end_matches(':')).parent().unwrap();
+    let folder = std::path::Path::new(mesh.trim_end_matches(':'))
+        .parent()
+        .unwrap();
     assert!(!folder.exists(), "{} is left", folder.display());
 }
 

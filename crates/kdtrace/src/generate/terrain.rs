@@ -76,7 +76,7 @@ impl Generator for Terrain {
         let (a, b) = (at(c, r), at(c + 1, r));
         let (d, e) = (at(c, r + 1), at(c + 1, r + 1));
         // Counter-clockwise seen from above (+y): normals up.
-        if j % 2 == 0 { [a, d, b] } else { [b, d, e] }
+        if j.is_multiple_of(2) { [a, d, b] } else { [b, d, e] }
     }
 
     fn describe(&self) -> String {
@@ -127,10 +127,10 @@ mod tests {
             .filter(|&i| a.vertex(i) != b.vertex(i))
             .count();
         assert!(differ > a.vertex_count() / 2, "{differ}");
-        // Not flat: the heights span many cells.
+        // Not flat: the heights span a twentieth of the side at least.
         let ys: Vec<f32> = (0..a.vertex_count()).map(|i| a.vertex(i).y).collect();
         let span = ys.iter().copied().fold(f32::MIN, f32::max)
             - ys.iter().copied().fold(f32::MAX, f32::min);
-        assert!(span > 10.0 * a.cell as f32, "{span}");
+        assert!(span > 0.05 * SIDE as f32, "{span}");
     }
 }
