@@ -76,7 +76,11 @@ impl Generator for Terrain {
         let (a, b) = (at(c, r), at(c + 1, r));
         let (d, e) = (at(c, r + 1), at(c + 1, r + 1));
         // Counter-clockwise seen from above (+y): normals up.
-        if j.is_multiple_of(2) { [a, d, b] } else { [b, d, e] }
+        if j.is_multiple_of(2) {
+            [a, d, b]
+        } else {
+            [b, d, e]
+        }
     }
 
     fn describe(&self) -> String {

@@ -601,6 +601,18 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<()> {
         scenes: Vec::new(),
     };
 
+    // Markdown goes out as it is measured: a run cut short still leaves its rows.
+    let markdown = !args.json;
+    let emit = |text: &str| {
+        if markdown {
+            use std::io::Write;
+            // Not print!, which panics on a closed stdout: the run goes on, its progress on
+            // stderr.
+            let mut out = std::io::stdout().lock();
+            let _ = out.write_all(text.as_bytes()).and_then(|()| out.flush());
+        }
+    };
+    emit(&table::preamble(&report));
     let mut shapes = args.scenes.clone();
     shapes.dedup();
     for shape in shapes {
@@ -610,6 +622,7 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<()> {
             meshes: Vec::new(),
             rows: Vec::new(),
         };
+        emit(&table::scene_header(&report, &scene));
         for &n in &sizes {
             let path = dir
                 .path
@@ -652,6 +665,7 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<()> {
                 if let Some(note) = row.note.as_ref().filter(|_| row.status != Status::Skipped) {
                     progress(&format!("{} {n}: {}: {note}", shape.name(), b.name()));
                 }
+                emit(&format!("{}\n", table::row(&row)));
                 scene.rows.push(row);
             }
             if !dir.keep {
@@ -659,13 +673,13 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<()> {
                 let _ = std::fs::remove_file(&path);
             }
         }
+        emit("\n");
         report.scenes.push(scene);
     }
     report.load_after = load_average();
+    emit(&table::closing(&report));
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
-    } else {
-        print!("{}", table::markdown(&report));
     }
     Ok(())
 }

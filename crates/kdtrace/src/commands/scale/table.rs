@@ -1,7 +1,8 @@
-//! The scale report as Markdown: one table per scene, a row per size and builder.
+//! The scale report as Markdown: one table per scene, a row per size and builder, printed
+//! piece by piece as the run goes: [`preamble`], then per scene [`scene_header`] and a
+//! [`row`] per measurement, then [`closing`].
 
 use super::{Report, Row, SceneReport, Status};
-use std::fmt::Write;
 
 /// A number of milliseconds: one decimal below 100, none above.
 fn ms(v: f64) -> String {
@@ -30,7 +31,7 @@ fn cell(v: Option<f64>, f: impl Fn(f64) -> String) -> String {
 }
 
 /// The table row of `r`.
-fn row(r: &Row) -> String {
+pub fn row(r: &Row) -> String {
     let name = match r.builder.strip_prefix("embree-") {
         Some(q) => format!("Embree {}", q.to_uppercase()),
         None => format!("`{}`", r.builder),
@@ -60,56 +61,48 @@ fn row(r: &Row) -> String {
     format!("| {} |", cells.join(" | "))
 }
 
-fn scene_table(out: &mut String, report: &Report, s: &SceneReport) {
+/// The heading and header of a scene's table.
+pub fn scene_header(report: &Report, s: &SceneReport) -> String {
     let n = report.threads;
-    let _ = writeln!(
-        out,
-        "**{}** (`kdtrace gen {} --seed {}`), {n} threads:\n",
+    format!(
+        "**{}** (`kdtrace gen {} --seed {}`), {n} threads:\n\n\
+         | triangles | builder | build ms 1T | build ms {n}T | {n}T speed-up | ns/tri | \
+         ns/(tri·log₂N) | bytes/tri | peak RSS MiB | camera Mrays/s | diffuse Mrays/s | note |\n\
+         | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |\n",
         s.scene, s.scene, s.seed
-    );
-    let _ = writeln!(
-        out,
-        "| triangles | builder | build ms 1T | build ms {n}T | {n}T speed-up | ns/tri | \
-         ns/(tri·log₂N) | bytes/tri | peak RSS MiB | camera Mrays/s | diffuse Mrays/s | note |"
-    );
-    let _ = writeln!(
-        out,
-        "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"
-    );
-    for r in &s.rows {
-        let _ = writeln!(out, "{}", row(r));
-    }
-    out.push('\n');
+    )
 }
 
-/// The whole report: what was run and how, then the tables.
-pub fn markdown(report: &Report) -> String {
-    let mut out = String::new();
-    let _ = writeln!(out, "`{}`\n", report.command);
-    let load = match (report.load_before, report.load_after) {
-        (Some(a), Some(b)) => format!(" Load average {a:.2} before the run, {b:.2} after."),
-        _ => String::new(),
-    };
-    let _ = writeln!(
-        out,
-        "Every build in a process of its own. Build ms: the median of up to {} builds (one \
-         where a build takes over 2 s). ns/tri and ns/(tri·log₂N): the 1-thread build time over \
-         N and over N·log₂N (flat where the build is O(N) and O(N log N)). bytes/tri: the \
-         tree's (`stats`). Peak RSS: the {}-thread build's process, the loaded mesh included. \
-         Mrays/s: one thread, single rays, the {}×{} close-up camera rays and their diffuse \
-         bounce (`kdtrace bench --frame closeup`). Budget {} s per build; a child is killed \
-         after {:.0} s.{load}\n",
+/// What was run and how, before the tables.
+pub fn preamble(report: &Report) -> String {
+    let load = report
+        .load_before
+        .map(|a| format!(" Load average {a:.2} before the run."))
+        .unwrap_or_default();
+    format!(
+        "`{}`\n\nEvery build in a process of its own. Build ms: the median of up to {} builds \
+         (one where a build takes over 2 s). ns/tri and ns/(tri·log₂N): the 1-thread build \
+         time over N and over N·log₂N (flat where the build is O(N) and O(N log N)). \
+         bytes/tri: the tree's (`stats`). Peak RSS: the {}-thread build's process, the loaded \
+         mesh included. Mrays/s: one thread, single rays, the {}×{} close-up camera rays and \
+         their diffuse bounce (`kdtrace bench --frame closeup`). Budget {} s per build; a \
+         child is killed after {:.0} s.{load}\n\n",
+        report.command,
         report.repeat,
         report.threads,
         report.width,
         report.height,
         report.max_seconds,
         report.timeout_s,
-    );
-    for s in &report.scenes {
-        scene_table(&mut out, report, s);
-    }
-    out
+    )
+}
+
+/// The line after the tables.
+pub fn closing(report: &Report) -> String {
+    report
+        .load_after
+        .map(|b| format!("Load average {b:.2} after the run.\n"))
+        .unwrap_or_default()
 }
 
 #[cfg(test)]
