@@ -11,6 +11,9 @@ fn main() -> ExitCode {
         Command::Bench(args) => kdtrace::commands::bench::run(&args),
         Command::Sweep(args) => kdtrace::commands::sweep::run(&args),
         Command::Calibrate(args) => kdtrace::commands::calibrate::run(&args),
+        Command::Gen(args) => kdtrace::commands::generate::run(&args),
+        Command::Scale(args) => kdtrace::commands::scale::run(&args),
+        Command::EmbreeBuild(args) => kdtrace::commands::scale::embree_build(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

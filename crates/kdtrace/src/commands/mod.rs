@@ -2,7 +2,9 @@
 
 pub mod bench;
 pub mod calibrate;
+pub mod generate;
 pub mod render;
+pub mod scale;
 pub mod stats;
 pub mod sweep;
 pub mod trace;

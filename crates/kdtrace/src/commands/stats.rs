@@ -14,6 +14,8 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
     let start = Instant::now();
     let tree = KdTree::build(&tris, &args.build.options());
     let build_ms = start.elapsed().as_secs_f64() * 1e3;
+    // Read before the statistics walk, whose own allocations are not the build's.
+    let peak_rss = peak_rss_bytes();
     let s = tree.stats();
     let hist = args.histogram.then(|| tree.leaf_histograms());
     if args.json {
@@ -38,6 +40,10 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
             j["leaf_sizes"] = serde_json::json!(h.sizes);
             j["leaf_depths"] = serde_json::json!(h.depths);
         }
+        match &peak_rss {
+            Ok(bytes) => j["peak_rss_bytes"] = (*bytes).into(),
+            Err(why) => j["peak_rss_note"] = why.as_str().into(),
+        }
         println!("{j}");
     } else {
         println!("model              {}", args.model.display());
@@ -57,6 +63,13 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
             "bytes              {} ({:.1} per triangle)",
             s.bytes, s.bytes_per_triangle
         );
+        match &peak_rss {
+            Ok(bytes) => println!(
+                "peak RSS           {bytes} ({:.1} MiB, the process's high-water mark after the build)",
+                *bytes as f64 / (1u64 << 20) as f64
+            ),
+            Err(why) => println!("peak RSS           {why}"),
+        }
         println!("build ms           {build_ms:.1}");
         println!("SAH cost           {:.2}", s.sah_cost);
         if let Some(h) = &hist {
@@ -67,6 +80,21 @@ pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// The process's peak resident set size so far, in bytes: `VmHWM` of `/proc/self/status`
+/// (Linux), the high-water mark of its physical memory, the loaded mesh included. Where the
+/// system does not tell it, why not.
+pub fn peak_rss_bytes() -> Result<u64, String> {
+    let status = std::fs::read_to_string("/proc/self/status")
+        .map_err(|e| format!("not available: /proc/self/status cannot be read ({e})"))?;
+    let kib = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().strip_suffix("kB"))
+        .and_then(|v| v.trim().parse::<u64>().ok())
+        .ok_or("not available: /proc/self/status has no VmHWM line")?;
+    Ok(kib * 1024)
 }
 
 /// `--compare`: every split rule on the same triangles, as a Markdown table.
