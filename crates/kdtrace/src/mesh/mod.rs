@@ -7,6 +7,7 @@
 use kdtrace_core::{Triangle, Vec3};
 use std::path::{Path, PathBuf};
 
+mod lexer;
 mod mtl;
 mod obj;
 mod ply;

@@ -5,7 +5,7 @@
 //! in the wild carry many vendor statements and none of them changes the geometry. A value we
 //! do read that is malformed is an error naming the `.mtl` file and line.
 
-use super::obj::{Lines, keyword_and_rest, parse_f32, text, words};
+use super::lexer::{Lines, keyword_and_rest, parse_f32, text, words};
 use super::{LoadError, Material};
 use std::path::Path;
 

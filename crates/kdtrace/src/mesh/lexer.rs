@@ -1,0 +1,134 @@
+//! The lexer that OBJ and MTL files share: logical lines (CR stripped, backslash
+//! continuations joined, `#` comments cut), words, and the number parsers.
+
+/// Logical lines of an OBJ or MTL file: CR stripped, backslash continuations joined, `#`
+/// comments removed. A lending iterator, so that joined lines can live in a reused buffer.
+pub(crate) struct Lines<'a> {
+    rest: &'a [u8],
+    line_no: usize,
+    joined: Vec<u8>,
+}
+
+impl<'a> Lines<'a> {
+    pub(crate) fn new(bytes: &'a [u8]) -> Self {
+        Lines {
+            rest: bytes,
+            line_no: 0,
+            joined: Vec::new(),
+        }
+    }
+
+    /// The next logical line and the 1-based number of the physical line it starts on.
+    pub(crate) fn next_line(&mut self) -> Option<(usize, &[u8])> {
+        if self.rest.is_empty() {
+            return None;
+        }
+        self.line_no += 1;
+        let start = self.line_no;
+        let (first, continued) = self.take_physical();
+        if !continued {
+            return Some((start, strip_comment(first)));
+        }
+        // Continuations are rare, so only they pay for a copy.
+        self.joined.clear();
+        self.joined.extend_from_slice(first);
+        while !self.rest.is_empty() {
+            self.joined.push(b' ');
+            self.line_no += 1;
+            let (next, more) = self.take_physical();
+            self.joined.extend_from_slice(next);
+            if !more {
+                break;
+            }
+        }
+        Some((start, strip_comment(&self.joined)))
+    }
+
+    /// Splits off one physical line; the flag says it ended in a continuation backslash.
+    fn take_physical(&mut self) -> (&'a [u8], bool) {
+        let rest = self.rest;
+        let (mut line, after) = match rest.iter().position(|&b| b == b'\n') {
+            Some(i) => (&rest[..i], &rest[i + 1..]),
+            None => (rest, &rest[rest.len()..]),
+        };
+        self.rest = after;
+        if let [head @ .., b'\r'] = line {
+            line = head;
+        }
+        match line {
+            [head @ .., b'\\'] => (head, true),
+            _ => (line, false),
+        }
+    }
+}
+
+/// Cuts a line at the first `#` that starts a word: MTL files put comments after values
+/// (`Ka 0.63 0.065 0.05 # Red`), while a `#` inside a name (`usemtl mat#2`) is kept.
+pub(crate) fn strip_comment(line: &[u8]) -> &[u8] {
+    let mut prev_space = true;
+    for (i, &b) in line.iter().enumerate() {
+        if b == b'#' && prev_space {
+            return &line[..i];
+        }
+        prev_space = b.is_ascii_whitespace();
+    }
+    line
+}
+
+/// The whitespace-separated words of a line.
+pub(crate) fn words(line: &[u8]) -> impl Iterator<Item = &[u8]> {
+    line.split(|b| b.is_ascii_whitespace())
+        .filter(|w| !w.is_empty())
+}
+
+/// Splits a line into its keyword and the rest, the rest trimmed (for names, which may
+/// contain spaces).
+pub(crate) fn keyword_and_rest(line: &[u8]) -> (&[u8], &[u8]) {
+    let line = line.trim_ascii();
+    let end = line
+        .iter()
+        .position(|b| b.is_ascii_whitespace())
+        .unwrap_or(line.len());
+    (&line[..end], line[end..].trim_ascii())
+}
+
+/// A word as text for messages and names (OBJ files are not always valid UTF-8).
+pub(crate) fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// Parses a float with std's correctly rounded parser.
+pub(crate) fn parse_f32(word: &[u8]) -> Option<f32> {
+    std::str::from_utf8(word).ok()?.parse().ok()
+}
+
+/// Parses a signed decimal integer, `None` on anything else or on overflow.
+pub(crate) fn parse_index(word: &[u8]) -> Option<i64> {
+    let (neg, digits) = match word {
+        [b'-', rest @ ..] => (true, rest),
+        [b'+', rest @ ..] => (false, rest),
+        _ => (false, word),
+    };
+    if digits.is_empty() {
+        return None;
+    }
+    let mut value: i64 = 0;
+    for &d in digits {
+        if !d.is_ascii_digit() {
+            return None;
+        }
+        value = value.checked_mul(10)?.checked_add(i64::from(d - b'0'))?;
+    }
+    Some(if neg { -value } else { value })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn comment_only_at_word_start() {
+        assert_eq!(strip_comment(b"usemtl mat#2 # note"), b"usemtl mat#2 ");
+        assert_eq!(strip_comment(b"#all"), b"");
+    }
+}
