@@ -6,6 +6,7 @@
 
 pub mod cli;
 pub mod commands;
+pub mod fuzzing;
 pub mod mesh;
 pub mod output;
 #[cfg(feature = "peers")]

@@ -82,14 +82,23 @@ fn read_header(path: &Path, bytes: &[u8], magic: &[u8; 8], record: usize) -> any
     Ok(n as usize)
 }
 
+/// A whole file, the error naming it once (the OS's message says what went wrong).
+fn read(path: &Path) -> anyhow::Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: cannot read: {}", path.display(), e))
+}
+
 fn f32_at(b: &[u8], i: usize) -> f32 {
     f32::from_le_bytes(b[i..i + 4].try_into().expect("4 bytes"))
 }
 
 /// Reads a `.rays` file.
 pub fn read_rays(path: &Path) -> anyhow::Result<Vec<Ray>> {
-    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    let n = read_header(path, &bytes, RAYS_MAGIC, 32)?;
+    parse_rays(&read(path)?, path)
+}
+
+/// Parses the bytes of a `.rays` file; `path` names it in errors.
+pub fn parse_rays(bytes: &[u8], path: &Path) -> anyhow::Result<Vec<Ray>> {
+    let n = read_header(path, bytes, RAYS_MAGIC, 32)?;
     Ok(bytes[16..]
         .chunks_exact(32)
         .take(n)
@@ -107,8 +116,12 @@ pub fn read_rays(path: &Path) -> anyhow::Result<Vec<Ray>> {
 
 /// Reads a `.hits` file.
 pub fn read_hits(path: &Path) -> anyhow::Result<Vec<HitRecord>> {
-    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    let n = read_header(path, &bytes, HITS_MAGIC, 16)?;
+    parse_hits(&read(path)?, path)
+}
+
+/// Parses the bytes of a `.hits` file; `path` names it in errors.
+pub fn parse_hits(bytes: &[u8], path: &Path) -> anyhow::Result<Vec<HitRecord>> {
+    let n = read_header(path, bytes, HITS_MAGIC, 16)?;
     Ok(bytes[16..]
         .chunks_exact(16)
         .take(n)

@@ -3,7 +3,7 @@
 
 use crate::cli::RenderArgs;
 use crate::render::{self, Camera, Lighting, Scene, Settings};
-use crate::{mesh, scene};
+use crate::scene;
 use anyhow::{Context, bail};
 use kdtrace_core::{KdTree, Vec3};
 use std::io::IsTerminal;
@@ -20,7 +20,7 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     validate(args)?;
 
     let (mesh, name) = match &args.model {
-        Some(path) => (mesh::load(path)?, path.display().to_string()),
+        Some(path) => (super::load_model(path)?, path.display().to_string()),
         None => (
             scene::default_scene(),
             String::from("the built-in default scene"),

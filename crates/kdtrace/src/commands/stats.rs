@@ -6,7 +6,7 @@ use std::time::Instant;
 
 /// Runs `kdtrace stats`.
 pub fn run(args: &StatsArgs) -> anyhow::Result<()> {
-    let mesh = crate::mesh::load(&args.model)?;
+    let mesh = super::load_model(&args.model)?;
     let tris = mesh.triangles();
     if args.compare {
         return compare(args, &tris);

@@ -2,7 +2,6 @@
 
 use crate::cli::TraceArgs;
 use crate::rayfile::{self, HitRecord};
-use anyhow::Context;
 use kdtrace_core::KdTree;
 use kdtrace_core::triangle::{TestFn, TriangleTest, dispatch};
 use rayon::prelude::*;
@@ -10,7 +9,8 @@ use std::time::Instant;
 
 /// Runs `kdtrace trace`.
 pub fn run(args: &TraceArgs) -> anyhow::Result<()> {
-    let mesh = crate::mesh::load(&args.model)?;
+    super::check_output(&args.hits)?;
+    let mesh = super::load_model(&args.model)?;
     let rays = rayfile::read_rays(&args.rays)?;
     let tris = mesh.triangles();
     let pool = super::thread_pool(args.threads)?;
@@ -31,8 +31,7 @@ pub fn run(args: &TraceArgs) -> anyhow::Result<()> {
         )
     });
     let trace_ms = start.elapsed().as_secs_f64() * 1e3;
-    rayfile::write_hits(&args.hits, &hits)
-        .with_context(|| format!("writing {}", args.hits.display()))?;
+    rayfile::write_hits(&args.hits, &hits)?;
 
     let mrays = rays.len() as f64 / (trace_ms * 1e3);
     let hit_count = hits.iter().filter(|h| h.is_hit()).count();

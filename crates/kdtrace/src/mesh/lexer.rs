@@ -18,6 +18,11 @@ impl<'a> Lines<'a> {
         }
     }
 
+    /// The physical lines read so far.
+    pub(crate) fn lines_read(&self) -> usize {
+        self.line_no
+    }
+
     /// The next logical line and the 1-based number of the physical line it starts on.
     pub(crate) fn next_line(&mut self) -> Option<(usize, &[u8])> {
         if self.rest.is_empty() {
@@ -47,7 +52,7 @@ impl<'a> Lines<'a> {
     /// Splits off one physical line; the flag says it ended in a continuation backslash.
     fn take_physical(&mut self) -> (&'a [u8], bool) {
         let rest = self.rest;
-        let (mut line, after) = match rest.iter().position(|&b| b == b'\n') {
+        let (mut line, after) = match memchr::memchr(b'\n', rest) {
             Some(i) => (&rest[..i], &rest[i + 1..]),
             None => (rest, &rest[rest.len()..]),
         };
@@ -65,6 +70,10 @@ impl<'a> Lines<'a> {
 /// Cuts a line at the first `#` that starts a word: MTL files put comments after values
 /// (`Ka 0.63 0.065 0.05 # Red`), while a `#` inside a name (`usemtl mat#2`) is kept.
 pub(crate) fn strip_comment(line: &[u8]) -> &[u8] {
+    // Most lines have no `#` at all; finding that out with memchr is cheaper than the loop.
+    if memchr::memchr(b'#', line).is_none() {
+        return line;
+    }
     let mut prev_space = true;
     for (i, &b) in line.iter().enumerate() {
         if b == b'#' && prev_space {
@@ -97,9 +106,11 @@ pub(crate) fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
 }
 
-/// Parses a float with std's correctly rounded parser.
+/// Parses a float, correctly rounded (fast-float's Eisel–Lemire path, with its exact fallback
+/// for the rare inputs that path cannot decide): the reference answers were computed from
+/// correctly rounded coordinates, and a parser one ulp off moves hit distances.
 pub(crate) fn parse_f32(word: &[u8]) -> Option<f32> {
-    std::str::from_utf8(word).ok()?.parse().ok()
+    fast_float2::parse(word).ok()
 }
 
 /// Parses a signed decimal integer, `None` on anything else or on overflow.
@@ -120,6 +131,25 @@ pub(crate) fn parse_index(word: &[u8]) -> Option<i64> {
         value = value.checked_mul(10)?.checked_add(i64::from(d - b'0'))?;
     }
     Some(if neg { -value } else { value })
+}
+
+/// The first byte that no text file holds (a control character other than tab, line feed,
+/// vertical tab, form feed and carriage return), with its 1-based line, if there is one.
+///
+/// Bytes above 0x7f pass: OBJ and MTL names are often Latin-1 or UTF-8, and either is text.
+pub(crate) fn find_binary(bytes: &[u8]) -> Option<(usize, u8)> {
+    let at = bytes.iter().position(|&b| {
+        b < 0x20 && !matches!(b, b'\t' | b'\n' | 0x0b | 0x0c | b'\r') || b == 0x7f
+    })?;
+    let line = 1 + memchr::memchr_iter(b'\n', &bytes[..at]).count();
+    Some((line, bytes[at]))
+}
+
+/// The message for [`find_binary`]'s find.
+pub(crate) fn binary_message(byte: u8, format: &str) -> String {
+    format!(
+        "byte 0x{byte:02x} is not text: this is not a {format} file (a binary file, or a text file damaged)"
+    )
 }
 
 #[cfg(test)]

@@ -104,12 +104,14 @@ impl Mesh {
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
     /// The file could not be read.
-    #[error("{path}: {source}")]
+    // Not a `source`: the message already says what the OS said, and a chained source would
+    // print it twice.
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
         /// What the OS said.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file's contents are malformed.
     #[error("{path}{}: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
@@ -135,15 +137,91 @@ pub enum LoadError {
 /// stderr and its materials left out (faces using them get [`NONE`]), since a mesh without
 /// its colours is still worth rendering. Anything malformed in the geometry is an error.
 pub fn load(path: &Path) -> Result<Mesh, LoadError> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase());
-    match ext.as_deref() {
+    match extension(path).as_deref() {
         Some("obj") => obj::load(path),
         Some("ply") => ply::load(path),
         _ => Err(LoadError::UnknownFormat {
             path: path.to_path_buf(),
         }),
     }
+}
+
+/// Parses a mesh already in memory, in the format its extension names (as [`load`] does).
+/// `path` names the file in errors; an OBJ's `.mtl` libraries are looked for beside it.
+pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, LoadError> {
+    match extension(path).as_deref() {
+        Some("obj") => obj::parse(bytes, path),
+        Some("ply") => ply::parse(bytes, path),
+        _ => Err(LoadError::UnknownFormat {
+            path: path.to_path_buf(),
+        }),
+    }
+}
+
+/// [`parse`] for an OBJ file cut into chunks of about `chunk_bytes` (parsed in parallel, then
+/// joined): the answer must not depend on the cuts, which the tests and the fuzzer check by
+/// comparing tiny chunks with one whole chunk.
+pub fn parse_obj_in_chunks(
+    bytes: &[u8],
+    path: &Path,
+    chunk_bytes: usize,
+) -> Result<Mesh, LoadError> {
+    obj::parse_in_chunks(bytes, path, chunk_bytes)
+}
+
+/// Parses an `.mtl` file already in memory; `path` names it in errors.
+pub fn parse_mtl(bytes: &[u8], path: &Path) -> Result<Vec<Material>, LoadError> {
+    mtl::parse(bytes, path)
+}
+
+/// Reads a whole file; a directory is refused by name rather than by the OS's vaguer word.
+///
+/// Large files are memory-mapped: the parsers read them once, front to back, and a copy into
+/// a buffer would cost as much again as reading them.
+fn read_file(path: &Path) -> Result<FileBytes, LoadError> {
+    let io = |error| LoadError::Io {
+        path: path.to_path_buf(),
+        error,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let meta = file.metadata().map_err(io)?;
+    if meta.is_dir() {
+        return Err(io(std::io::Error::other("is a directory, not a file")));
+    }
+    if meta.len() < 1 << 16 || !meta.is_file() {
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(&mut &file, &mut bytes).map_err(io)?;
+        return Ok(FileBytes::Read(bytes));
+    }
+    // SAFETY: the map is only read, and lives no longer than the parse that borrows it. Were
+    // another process to truncate or rewrite the file meanwhile, the bytes read could change
+    // under us (or a read past the new end fault); that is the usual, accepted caveat of
+    // mapping files, as for every tool that maps its input. Every test that loads a file of
+    // 64 KiB or more (the shared models, the large-file test in `tests/loader.rs`) runs this.
+    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+    Ok(FileBytes::Mapped(map))
+}
+
+/// A file's bytes: read into memory, or mapped.
+enum FileBytes {
+    Read(Vec<u8>),
+    Mapped(memmap2::Mmap),
+}
+
+impl std::ops::Deref for FileBytes {
+    type Target = [u8];
+
+    fn deref(&self) -> &[u8] {
+        match self {
+            FileBytes::Read(v) => v,
+            FileBytes::Mapped(m) => m,
+        }
+    }
+}
+
+/// The file's extension in lower case.
+fn extension(path: &Path) -> Option<String> {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
 }

@@ -11,19 +11,22 @@ use std::path::Path;
 
 /// Reads the materials of one `.mtl` file, in file order.
 pub(super) fn load(path: &Path) -> Result<Vec<Material>, LoadError> {
-    let bytes = std::fs::read(path).map_err(|source| LoadError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes = super::read_file(path)?;
     parse(&bytes, path)
 }
 
-fn parse(bytes: &[u8], path: &Path) -> Result<Vec<Material>, LoadError> {
+pub(super) fn parse(bytes: &[u8], path: &Path) -> Result<Vec<Material>, LoadError> {
     let error = |line: usize, message: String| LoadError::Parse {
         path: path.to_path_buf(),
         line: Some(line),
         message,
     };
+    if let Some((line, byte)) = super::lexer::find_binary(bytes) {
+        return Err(error(
+            line,
+            super::lexer::binary_message(byte, "material (.mtl)"),
+        ));
+    }
     let mut materials: Vec<Material> = Vec::new();
     // Whether the current material has a `d`: `d` wins over `Tr` whatever their order, because
     // exporters that write both mean the same opacity and `Tr`'s sense varies between them.

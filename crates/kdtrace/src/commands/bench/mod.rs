@@ -553,7 +553,7 @@ impl TestFn<anyhow::Result<()>> for BenchCamera<'_> {
 
 /// The `--rays FILE` form, with triangle test `T`.
 fn bench_file<T: TriangleTest>(args: &BenchArgs, path: &Path) -> anyhow::Result<()> {
-    let mesh = crate::mesh::load(&args.model)?;
+    let mesh = super::load_model(&args.model)?;
     let tris = mesh.triangles();
     let rays = rayfile::read_rays(path)?;
     let pool = super::thread_pool(args.threads)?;
@@ -668,7 +668,7 @@ fn framings(
 
 /// The camera-set form, with triangle test `T`.
 fn bench_camera<T: TriangleTest>(args: &BenchArgs) -> anyhow::Result<()> {
-    let mesh = crate::mesh::load(&args.model)?;
+    let mesh = super::load_model(&args.model)?;
     let tris = mesh.triangles();
     if tris.is_empty() {
         bail!("{}: the mesh has no triangles", args.model.display());

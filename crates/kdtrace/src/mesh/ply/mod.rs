@@ -26,14 +26,11 @@ use std::path::Path;
 
 /// Loads a PLY file.
 pub(super) fn load(path: &Path) -> Result<Mesh, LoadError> {
-    let bytes = std::fs::read(path).map_err(|source| LoadError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes = crate::mesh::read_file(path)?;
     parse(&bytes, path)
 }
 
-fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, LoadError> {
+pub(super) fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, LoadError> {
     let header = Header::parse(bytes).map_err(|(line, message)| LoadError::Parse {
         path: path.to_path_buf(),
         line: Some(line),

@@ -1,0 +1,4 @@
+#![no_main]
+//! Fuzz target: the body is `kdtrace::fuzzing::rayfile`, which the tests also replay.
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| kdtrace::fuzzing::rayfile(data));
