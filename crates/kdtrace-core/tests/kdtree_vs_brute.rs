@@ -235,3 +235,76 @@ fn degenerate_rays_miss() {
         }
     }
 }
+
+/// The property test's long run, on request: `KDTRACE_LONG_RAYS` random rays (10^7 unless
+/// set) per builder, on meshes drawn as above, with the default triangle test, every answer
+/// checked against brute force (an excused ray is one equal to the exact f64 answer).
+/// `cargo test --release -p kdtrace-core --test kdtree_vs_brute -- --ignored long_run`;
+/// `KDTRACE_LONG_SEED` picks the draw (the run prints the one it used).
+#[test]
+#[ignore = "a long run: ask for it with --ignored"]
+fn long_run_against_brute_force() {
+    use kdtrace_core::triangle::Watertight;
+    let want: u64 = std::env::var("KDTRACE_LONG_RAYS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10_000_000);
+    let seed: u64 = std::env::var("KDTRACE_LONG_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0x5eed_1009);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    for &split in kdtrace_core::SplitMethod::ALL {
+        // Each thread draws its own meshes from its own seed; the counts add up.
+        let counts: Vec<(u64, u64)> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..threads as u64)
+                .map(|t| {
+                    s.spawn(move || {
+                        let mut rng = Rng(seed ^ (t + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+                        let (mut rays, mut excused) = (0u64, 0u64);
+                        let kinds = [Kind::Soup, Kind::Blob, Kind::Flat, Kind::Mixed];
+                        while rays < want.div_ceil(threads as u64) {
+                            let kind = kinds[rng.below(4)];
+                            let tris = mesh(kind, &mut rng);
+                            let tree =
+                                KdTree::build(&tris, &kdtrace_core::BuildOptions::new(split));
+                            let mut batch: Vec<Ray> = (0..400).map(|_| ray(&mut rng)).collect();
+                            for _ in 0..300 {
+                                let t = tris[rng.below(tris.len())];
+                                let (u, v) = (rng.f32(), rng.f32());
+                                let (u, v) = if u + v > 1.0 {
+                                    (1.0 - u, 1.0 - v)
+                                } else {
+                                    (u, v)
+                                };
+                                batch.push(ray_at(&mut rng, &t, u, v));
+                            }
+                            batch.extend(rays_in_split_planes(&mut rng, &tree, 300));
+                            for r in &batch {
+                                match verdict::<Watertight>(&tree, &tris, r) {
+                                    Verdict::Same => {}
+                                    Verdict::Exact => excused += 1,
+                                    Verdict::Wrong(e) => {
+                                        panic!("{split:?}, {kind:?}, seed {seed} thread {t}: {e}")
+                                    }
+                                }
+                            }
+                            rays += batch.len() as u64;
+                        }
+                        (rays, excused)
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        let rays: u64 = counts.iter().map(|c| c.0).sum();
+        let excused: u64 = counts.iter().map(|c| c.1).sum();
+        println!(
+            "{split:?}: {rays} rays equal to brute force ({excused} to the exact answer only), seed {seed}"
+        );
+        assert!(
+            excused <= rays / 1000,
+            "{split:?}: {excused} excused of {rays}"
+        );
+    }
+}

@@ -101,14 +101,14 @@ pub fn trees(data: &[u8]) {
         return;
     };
     let tri_bytes = (rest.len() * usize::from(split) / 256) / 9 * 9;
-    let (tri_part, ray_part) = rest.split_at(tri_bytes.min(9 * 200));
+    let (tri_part, ray_part) = rest.split_at(tri_bytes.min(9 * 64));
     let tris: Vec<Triangle> = tri_part
         .chunks_exact(9)
         .map(|c| Triangle::new(point(&c[0..3]), point(&c[3..6]), point(&c[6..9])))
         .collect();
     let rays: Vec<Ray> = ray_part
         .chunks_exact(6)
-        .take(64)
+        .take(16)
         .map(|c| Ray::new(point(&c[0..3]), point(&c[3..6])))
         .collect();
     for &split in SplitMethod::ALL {

@@ -137,13 +137,8 @@ pub enum LoadError {
 /// stderr and its materials left out (faces using them get [`NONE`]), since a mesh without
 /// its colours is still worth rendering. Anything malformed in the geometry is an error.
 pub fn load(path: &Path) -> Result<Mesh, LoadError> {
-    match extension(path).as_deref() {
-        Some("obj") => obj::load(path),
-        Some("ply") => ply::load(path),
-        _ => Err(LoadError::UnknownFormat {
-            path: path.to_path_buf(),
-        }),
-    }
+    // Read first, so that a missing file or a directory is reported as such, whatever its name.
+    parse(&read_file(path)?, path)
 }
 
 /// Parses a mesh already in memory, in the format its extension names (as [`load`] does).

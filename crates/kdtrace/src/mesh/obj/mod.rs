@@ -35,12 +35,6 @@ use std::path::{Path, PathBuf};
 /// costs vanish, small enough that two cores share a 100 MB file evenly.
 const CHUNK_BYTES: usize = 1 << 20;
 
-/// Loads an OBJ file and the `.mtl` libraries it names (resolved beside the `.obj`).
-pub(super) fn load(path: &Path) -> Result<Mesh, LoadError> {
-    let bytes = super::read_file(path)?;
-    parse(&bytes, path)
-}
-
 /// Parses an OBJ file's bytes; `path` names it in errors and locates its `.mtl` libraries.
 pub(super) fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, LoadError> {
     parse_in_chunks(bytes, path, CHUNK_BYTES)

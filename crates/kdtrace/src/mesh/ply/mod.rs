@@ -24,12 +24,6 @@ use binary::Binary;
 use header::{Element, Format, Header, Kind, Role, Scalar};
 use std::path::Path;
 
-/// Loads a PLY file.
-pub(super) fn load(path: &Path) -> Result<Mesh, LoadError> {
-    let bytes = crate::mesh::read_file(path)?;
-    parse(&bytes, path)
-}
-
 pub(super) fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, LoadError> {
     let header = Header::parse(bytes).map_err(|(line, message)| LoadError::Parse {
         path: path.to_path_buf(),
