@@ -138,9 +138,13 @@ pub(crate) fn parse_index(word: &[u8]) -> Option<i64> {
 ///
 /// Bytes above 0x7f pass: OBJ and MTL names are often Latin-1 or UTF-8, and either is text.
 pub(crate) fn find_binary(bytes: &[u8]) -> Option<(usize, u8)> {
-    let at = bytes.iter().position(|&b| {
-        b < 0x20 && !matches!(b, b'\t' | b'\n' | 0x0b | 0x0c | b'\r') || b == 0x7f
-    })?;
+    let bad = |b: u8| (b < 0x20 && !(b'\t'..=b'\r').contains(&b)) || b == 0x7f;
+    // Blocks of 64 with a branch-free test that the compiler vectorizes: this runs over every
+    // byte of every OBJ, so a byte-at-a-time search would cost as much as the parse of `v`.
+    let block = bytes
+        .chunks(64)
+        .position(|c| c.iter().fold(false, |any, &b| any | bad(b)))?;
+    let at = block * 64 + bytes[block * 64..].iter().position(|&b| bad(b))?;
     let line = 1 + memchr::memchr_iter(b'\n', &bytes[..at]).count();
     Some((line, bytes[at]))
 }

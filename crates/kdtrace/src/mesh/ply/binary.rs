@@ -1,7 +1,8 @@
 //! Binary PLY bodies of either byte order: records laid out as the header declares.
 
 use super::Source;
-use super::header::{Element, Kind, Scalar};
+use super::assemble::Builder;
+use super::header::{Element, Kind, Role, Scalar};
 
 pub(super) struct Binary<'a> {
     data: &'a [u8],
@@ -49,6 +50,100 @@ impl<'a> Binary<'a> {
             Scalar::F64 => f64::from_le_bytes(self.take()?),
             _ => self.read_int(ty)? as f64,
         })
+    }
+}
+
+/// A scalar of type `ty` at the start of `bytes`, as f64 (exact for every PLY type).
+fn decode(bytes: &[u8], ty: Scalar, big: bool) -> f64 {
+    macro_rules! get {
+        ($t:ty) => {{
+            let raw = bytes[..size_of::<$t>()].try_into().expect("sized slice");
+            if big {
+                <$t>::from_be_bytes(raw)
+            } else {
+                <$t>::from_le_bytes(raw)
+            }
+        }};
+    }
+    match ty {
+        Scalar::I8 => get!(i8).into(),
+        Scalar::U8 => get!(u8).into(),
+        Scalar::I16 => get!(i16).into(),
+        Scalar::U16 => get!(u16).into(),
+        Scalar::I32 => get!(i32).into(),
+        Scalar::U32 => get!(u32).into(),
+        Scalar::F32 => get!(f32).into(),
+        Scalar::F64 => get!(f64),
+    }
+}
+
+impl Binary<'_> {
+    /// A vertex element without list properties: fixed-size records, each property we read at
+    /// a fixed offset. `None` (the general path) when the records do not all fit in the file,
+    /// so that the truncation is reported at the instance where it happens.
+    fn vertices(
+        &mut self,
+        element: &Element,
+        b: &mut Builder,
+    ) -> Option<Result<(), (usize, String)>> {
+        let size = element.fixed_size()?;
+        let total = size.checked_mul(element.count)?;
+        let data = self.data.get(self.pos..self.pos.checked_add(total)?)?;
+        let mut fields = Vec::new();
+        let mut offset = 0;
+        for p in &element.props {
+            if let Role::Vertex(slot) = p.role {
+                fields.push((offset, p.ty, slot));
+            }
+            offset += p.ty.size();
+        }
+        if size == 0 {
+            return None;
+        }
+        for (i, record) in data.chunks_exact(size).enumerate() {
+            for &(offset, ty, slot) in &fields {
+                // One rounding, f64 (or integer) to f32, as the general path does.
+                b.vertex[slot] = decode(&record[offset..], ty, self.big_endian) as f32;
+            }
+            if let Err(e) = b.push_vertex() {
+                return Some(Err((i, e)));
+            }
+        }
+        self.pos += total;
+        Some(Ok(()))
+    }
+
+    /// A face element whose only property is `list uchar int|uint vertex_indices`, by far the
+    /// most common layout.
+    fn faces(&mut self, element: &Element, b: &mut Builder) -> Option<Result<(), (usize, String)>> {
+        let [p] = element.props.as_slice() else {
+            return None;
+        };
+        if p.list_count != Some(Scalar::U8) || !matches!(p.ty, Scalar::I32 | Scalar::U32) {
+            return None;
+        }
+        let truncated = || format!("property '{}': the file is truncated", p.name);
+        let mut pos = self.pos;
+        for i in 0..element.count {
+            let Some(&n) = self.data.get(pos) else {
+                return Some(Err((i, truncated())));
+            };
+            let n = usize::from(n);
+            let Some(list) = self.data.get(pos + 1..pos + 1 + 4 * n) else {
+                return Some(Err((i, truncated())));
+            };
+            b.indices.clear();
+            b.indices.extend(
+                list.chunks_exact(4)
+                    .map(|raw| decode(raw, p.ty, self.big_endian) as i64),
+            );
+            if let Err(e) = b.push_face() {
+                return Some(Err((i, e)));
+            }
+            pos += 1 + 4 * n;
+        }
+        self.pos = pos;
+        Some(Ok(()))
     }
 }
 
@@ -104,6 +199,14 @@ impl Source for Binary<'_> {
                 Ok(true)
             }
             None => Ok(false),
+        }
+    }
+
+    fn bulk(&mut self, element: &Element, b: &mut Builder) -> Option<Result<(), (usize, String)>> {
+        match element.kind {
+            Kind::Vertex => self.vertices(element, b),
+            Kind::Face => self.faces(element, b),
+            _ => None,
         }
     }
 

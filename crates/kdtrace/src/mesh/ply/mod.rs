@@ -60,6 +60,15 @@ trait Source {
     fn ensure(&self, n: usize, ty: Scalar) -> Result<(), String>;
     /// Skips all instances of an element at once if it can (binary, no lists).
     fn skip_element(&mut self, element: &Element) -> Result<bool, String>;
+    /// Reads every instance of an element in one loop if it can (binary records of the common
+    /// layouts); an error names the instance (its number) as the general path would.
+    fn bulk(
+        &mut self,
+        _element: &Element,
+        _b: &mut Builder,
+    ) -> Option<Result<(), (usize, String)>> {
+        None
+    }
     /// The current line, for ASCII.
     fn line(&self) -> Option<usize>;
     /// Checks what follows the last element.
@@ -123,6 +132,10 @@ fn read_body<S: Source>(
             .skip_element(element)
             .map_err(|e| (src.line(), format!("{} element: {e}", element.name)))?;
         if whole {
+            continue;
+        }
+        if let Some(r) = src.bulk(element, b) {
+            r.map_err(|(i, e)| (src.line(), format!("{} {i}: {e}", element.name)))?;
             continue;
         }
         for i in 0..element.count {
