@@ -13,6 +13,7 @@
 
 pub mod cli;
 pub mod commands;
+pub mod fuzzing;
 pub mod generate;
 pub mod lab;
 pub mod mesh;

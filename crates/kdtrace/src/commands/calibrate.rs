@@ -53,7 +53,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             defaults.split.name()
         );
     }
-    let mesh = crate::mesh::load(&args.model)?;
+    let mesh = crate::commands::load_model(&args.model)?;
     let scene = Scene::from_mesh(&mesh);
     drop(mesh);
     let tris = &scene.triangles;

@@ -244,7 +244,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             bail!("{flag} {v} is out of range: give 1 to {max}");
         }
     }
-    let mesh = crate::mesh::load(&args.model)?;
+    let mesh = crate::commands::load_model(&args.model)?;
     let bench = Bench::new(
         Scene::from_mesh(&mesh),
         args.frames as u32,

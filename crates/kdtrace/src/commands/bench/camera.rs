@@ -17,7 +17,7 @@ use crate::tracer::Kd;
 
 /// The camera-set form, with triangle test `T`.
 pub(super) fn bench_camera<T: TriangleTest>(args: &BenchArgs) -> anyhow::Result<()> {
-    let mesh = crate::mesh::load(&args.model)?;
+    let mesh = crate::commands::load_model(&args.model)?;
     let tris = mesh.triangles();
     if tris.is_empty() {
         bail!("{}: the mesh has no triangles", args.model.display());

@@ -134,7 +134,7 @@ fn is_shadow_file(path: &Path) -> bool {
 /// The ray-file form, with triangle test `T`.
 pub(super) fn bench_files<T: TriangleTest>(args: &BenchArgs) -> anyhow::Result<()> {
     let orders = batch_orders(&args.batch_order)?;
-    let mesh = crate::mesh::load(&args.model)?;
+    let mesh = crate::commands::load_model(&args.model)?;
     let tris = mesh.triangles();
     // Every file read before anything is timed, so that a bad one fails at once.
     let files: Vec<(&PathBuf, Vec<Ray>, Kind)> = args

@@ -43,7 +43,7 @@ pub fn embree_build(args: &EmbreeBuildArgs) -> anyhow::Result<()> {
     use crate::peers::embree::Embree;
     use embree3::BuildQuality;
 
-    let mesh = crate::mesh::load(&args.model)?;
+    let mesh = crate::commands::load_model(&args.model)?;
     let indices: Vec<[u32; 3]> = mesh.faces.iter().map(|f| f.v).collect();
     let quality = match args.quality {
         EmbreeQuality::High => BuildQuality::HIGH,
