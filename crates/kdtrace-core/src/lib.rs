@@ -24,11 +24,13 @@
 
 pub mod brute;
 pub mod geometry;
+pub mod instances;
 pub mod kdtree;
 pub mod splitmix;
 pub mod triangle;
 
 pub use geometry::{Aabb, Axis, Ray, Triangle, Vec3};
+pub use instances::{Affine, InstanceHit, Instances};
 pub use kdtree::{BuildOptions, KdTree, SahCosts, SplitMethod, TreeStats};
 
 /// The closest hit of a ray.

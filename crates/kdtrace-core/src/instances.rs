@@ -1,0 +1,554 @@
+//! Two-level ray casting: many placed copies (instances) of a few meshes.
+//!
+//! Each mesh has one kd-tree, built once in the mesh's own coordinates; an instance is a mesh
+//! number and an affine transform. A small bounding-volume hierarchy over the instances' world
+//! boxes (the top level) finds the instances a ray may hit; the ray is carried into each one's
+//! object space and traced through that mesh's tree. A thousand copies of a mesh therefore cost
+//! one tree plus a thousand [`Instance`] records and about two thousand top-level nodes.
+//!
+//! The ray is transformed without normalizing its direction, so a hit's `t` means the same
+//! point in both spaces and hits from different instances compare directly.
+
+use crate::{Aabb, Hit, KdTree, Ray, Vec3};
+
+/// An affine map `p ↦ M·p + t`, stored as the three rows of the 3×4 matrix `[M | t]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Affine {
+    /// Row `i` is `[M[i][0], M[i][1], M[i][2], t[i]]`.
+    pub rows: [[f32; 4]; 3],
+}
+
+impl Affine {
+    /// The identity map.
+    pub const IDENTITY: Affine = Affine {
+        rows: [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+        ],
+    };
+
+    /// A translation by `t`.
+    pub fn translate(t: Vec3) -> Affine {
+        let mut a = Affine::IDENTITY;
+        for i in 0..3 {
+            a.rows[i][3] = t[i];
+        }
+        a
+    }
+
+    /// A scaling by `s` along each axis.
+    pub fn scale(s: Vec3) -> Affine {
+        let mut a = Affine::IDENTITY;
+        for i in 0..3 {
+            a.rows[i][i] = s[i];
+        }
+        a
+    }
+
+    /// A rotation by `degrees` about `axis` (any non-zero length), counter-clockwise when the
+    /// axis points at the viewer (right-handed), by Rodrigues' formula.
+    pub fn rotate(axis: Vec3, degrees: f32) -> Affine {
+        let k = axis.normalized();
+        let (s, c) = degrees.to_radians().sin_cos();
+        let t = 1.0 - c;
+        Affine {
+            rows: [
+                [
+                    t * k.x * k.x + c,
+                    t * k.x * k.y - s * k.z,
+                    t * k.x * k.z + s * k.y,
+                    0.0,
+                ],
+                [
+                    t * k.x * k.y + s * k.z,
+                    t * k.y * k.y + c,
+                    t * k.y * k.z - s * k.x,
+                    0.0,
+                ],
+                [
+                    t * k.x * k.z - s * k.y,
+                    t * k.y * k.z + s * k.x,
+                    t * k.z * k.z + c,
+                    0.0,
+                ],
+            ],
+        }
+    }
+
+    /// `self ∘ other`: first `other`, then `self`.
+    pub fn then_after(&self, other: &Affine) -> Affine {
+        let (a, b) = (&self.rows, &other.rows);
+        let mut r = [[0.0f32; 4]; 3];
+        for i in 0..3 {
+            for j in 0..4 {
+                let mut v = if j == 3 { a[i][3] } else { 0.0 };
+                for k in 0..3 {
+                    v += a[i][k] * b[k][j];
+                }
+                r[i][j] = v;
+            }
+        }
+        Affine { rows: r }
+    }
+
+    /// The inverse map, or `None` when the matrix is singular (or not finite). Computed in
+    /// `f64` so that a scaled and rotated instance round-trips to rounding.
+    pub fn inverse(&self) -> Option<Affine> {
+        let m = |i: usize, j: usize| f64::from(self.rows[i][j]);
+        let cof = |i: usize, j: usize| {
+            let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
+            let (j1, j2) = ((j + 1) % 3, (j + 2) % 3);
+            m(i1, j1) * m(i2, j2) - m(i1, j2) * m(i2, j1)
+        };
+        let det = m(0, 0) * cof(0, 0) + m(0, 1) * cof(0, 1) + m(0, 2) * cof(0, 2);
+        if !(det.is_finite() && det.abs() > 1e-30) {
+            return None;
+        }
+        // inv(M)[i][j] = cof(j, i) / det.
+        let mut inv = [[0.0f64; 3]; 3];
+        for (i, row) in inv.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = cof(j, i) / det;
+            }
+        }
+        let mut rows = [[0.0f32; 4]; 3];
+        for i in 0..3 {
+            let mut t = 0.0;
+            for (k, &inv_ik) in inv[i].iter().enumerate() {
+                rows[i][k] = inv_ik as f32;
+                t -= inv_ik * m(k, 3);
+            }
+            rows[i][3] = t as f32;
+        }
+        let out = Affine { rows };
+        out.rows
+            .iter()
+            .flatten()
+            .all(|v| v.is_finite())
+            .then_some(out)
+    }
+
+    /// The image of point `p`.
+    #[inline]
+    pub fn point(&self, p: Vec3) -> Vec3 {
+        let r = &self.rows;
+        Vec3::new(
+            r[0][0] * p.x + r[0][1] * p.y + r[0][2] * p.z + r[0][3],
+            r[1][0] * p.x + r[1][1] * p.y + r[1][2] * p.z + r[1][3],
+            r[2][0] * p.x + r[2][1] * p.y + r[2][2] * p.z + r[2][3],
+        )
+    }
+
+    /// The image of direction `v` (the translation does not apply).
+    #[inline]
+    pub fn vector(&self, v: Vec3) -> Vec3 {
+        let r = &self.rows;
+        Vec3::new(
+            r[0][0] * v.x + r[0][1] * v.y + r[0][2] * v.z,
+            r[1][0] * v.x + r[1][1] * v.y + r[1][2] * v.z,
+            r[2][0] * v.x + r[2][1] * v.y + r[2][2] * v.z,
+        )
+    }
+
+    /// `v` multiplied by the transpose of the linear part: with `self` the inverse of a map,
+    /// this carries that map's surface normals (not normalized).
+    #[inline]
+    pub fn transpose_vector(&self, v: Vec3) -> Vec3 {
+        let r = &self.rows;
+        Vec3::new(
+            r[0][0] * v.x + r[1][0] * v.y + r[2][0] * v.z,
+            r[0][1] * v.x + r[1][1] * v.y + r[2][1] * v.z,
+            r[0][2] * v.x + r[1][2] * v.y + r[2][2] * v.z,
+        )
+    }
+
+    /// The determinant of the linear part: negative for a mirroring map, which turns the
+    /// winding of every triangle around.
+    pub fn determinant(&self) -> f32 {
+        let r = &self.rows;
+        r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+            - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+            + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0])
+    }
+
+    /// The world box of `b` under this map: the box around its eight transformed corners.
+    pub fn transform_box(&self, b: &Aabb) -> Aabb {
+        if b.is_empty() {
+            return Aabb::EMPTY;
+        }
+        (0..8).fold(Aabb::EMPTY, |acc, i| {
+            let c = Vec3::new(
+                if i & 1 == 0 { b.min.x } else { b.max.x },
+                if i & 2 == 0 { b.min.y } else { b.max.y },
+                if i & 4 == 0 { b.min.z } else { b.max.z },
+            );
+            acc.union_point(self.point(c))
+        })
+    }
+}
+
+/// One placed copy of a mesh.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Instance {
+    /// Which mesh (index into the trees given to the queries).
+    pub object: u32,
+    /// Object space to world space.
+    pub to_world: Affine,
+    /// World space to object space: the inverse of `to_world`.
+    pub to_object: Affine,
+    /// The world box of the mesh's tree under `to_world`.
+    pub bounds: Aabb,
+}
+
+/// The closest hit among instances.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InstanceHit {
+    /// Which instance, in the order given to [`Instances::build`].
+    pub instance: u32,
+    /// The hit in the instance's mesh: `prim` numbers that mesh's triangles, `t` is the
+    /// world ray's parameter.
+    pub hit: Hit,
+}
+
+/// Why instances could not be placed.
+#[derive(Clone, Debug, PartialEq)]
+pub enum InstanceError {
+    /// Instance `index` names a mesh that is not there.
+    NoSuchObject {
+        /// The instance.
+        index: usize,
+        /// The mesh it names.
+        object: u32,
+    },
+    /// Instance `index`'s transform cannot be inverted (a zero scale, say).
+    Singular {
+        /// The instance.
+        index: usize,
+    },
+}
+
+impl std::fmt::Display for InstanceError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            InstanceError::NoSuchObject { index, object } => {
+                write!(
+                    f,
+                    "instance {index} names mesh {object}, which does not exist"
+                )
+            }
+            InstanceError::Singular { index } => write!(
+                f,
+                "instance {index}'s transform is singular (a zero scale?) and cannot be traced"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for InstanceError {}
+
+/// Instances per top-level leaf: below this a split saves less than the box tests cost.
+const LEAF_INSTANCES: usize = 2;
+
+/// A top-level node: an interior node's children are `first` and `first + 1`; a leaf's
+/// instances are `order[first..first + count]`.
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    bounds: Aabb,
+    first: u32,
+    /// 0 for an interior node.
+    count: u32,
+}
+
+/// The top level: a bounding-volume hierarchy over instances' world boxes.
+#[derive(Clone, Debug)]
+pub struct Instances {
+    instances: Vec<Instance>,
+    nodes: Vec<Node>,
+    order: Vec<u32>,
+}
+
+impl Instances {
+    /// Places `(object, to_world)` instances of the meshes whose trees are `trees`, and builds
+    /// the hierarchy over them (median splits of the box centres on the widest axis).
+    pub fn build(trees: &[KdTree], placed: &[(u32, Affine)]) -> Result<Instances, InstanceError> {
+        let mut instances = Vec::with_capacity(placed.len());
+        for (index, &(object, to_world)) in placed.iter().enumerate() {
+            let tree = trees
+                .get(object as usize)
+                .ok_or(InstanceError::NoSuchObject { index, object })?;
+            let to_object = to_world
+                .inverse()
+                .ok_or(InstanceError::Singular { index })?;
+            let bounds = if tree.triangle_count() == 0 {
+                Aabb::EMPTY
+            } else {
+                to_world.transform_box(&tree.bounds())
+            };
+            instances.push(Instance {
+                object,
+                to_world,
+                to_object,
+                bounds,
+            });
+        }
+        let mut order: Vec<u32> = (0..instances.len() as u32)
+            .filter(|&i| !instances[i as usize].bounds.is_empty())
+            .collect();
+        let mut nodes = vec![Node {
+            bounds: Aabb::EMPTY,
+            first: 0,
+            count: 0,
+        }];
+        let n = order.len();
+        split(&instances, &mut order, 0, n, 0, &mut nodes);
+        Ok(Instances {
+            instances,
+            nodes,
+            order,
+        })
+    }
+
+    /// The instances, in the order given.
+    pub fn instances(&self) -> &[Instance] {
+        &self.instances
+    }
+
+    /// The world box of everything.
+    pub fn bounds(&self) -> Aabb {
+        self.nodes[0].bounds
+    }
+
+    /// Bytes held by the top level: instance records, nodes and the leaf order.
+    pub fn bytes(&self) -> usize {
+        self.instances.len() * std::mem::size_of::<Instance>()
+            + self.nodes.len() * std::mem::size_of::<Node>()
+            + self.order.len() * std::mem::size_of::<u32>()
+    }
+
+    /// The closest hit of `ray` among all instances; `trees` are the meshes' trees, as given
+    /// to [`Instances::build`].
+    pub fn intersect(&self, trees: &[KdTree], ray: &Ray) -> Option<InstanceHit> {
+        let mut best = None;
+        self.walk(*ray, |i, world: &mut Ray| {
+            let inst = &self.instances[i as usize];
+            let local = local_ray(inst, world);
+            if let Some(hit) = trees[inst.object as usize].intersect(&local) {
+                world.t_max = hit.t;
+                best = Some(InstanceHit { instance: i, hit });
+            }
+            false
+        });
+        best
+    }
+
+    /// Whether anything blocks `ray` (any hit, stopping at the first).
+    pub fn occluded(&self, trees: &[KdTree], ray: &Ray) -> bool {
+        let mut blocked = false;
+        self.walk(*ray, |i, world: &mut Ray| {
+            let inst = &self.instances[i as usize];
+            blocked = trees[inst.object as usize].occluded(&local_ray(inst, world));
+            blocked
+        });
+        blocked
+    }
+
+    /// Visits the instances whose boxes `ray` meets, nearer children first, while `visit`
+    /// (which may shorten the ray) returns false.
+    fn walk(&self, mut ray: Ray, mut visit: impl FnMut(u32, &mut Ray) -> bool) {
+        if self.order.is_empty() {
+            return;
+        }
+        let inv = [1.0 / ray.dir.x, 1.0 / ray.dir.y, 1.0 / ray.dir.z];
+        let mut stack = [0u32; 64];
+        let mut top = 1;
+        while top > 0 {
+            top -= 1;
+            let node = &self.nodes[stack[top] as usize];
+            if node.bounds.clip_ray_inv(&ray, inv).is_none() {
+                continue;
+            }
+            if node.count > 0 {
+                let leaf = &self.order[node.first as usize..(node.first + node.count) as usize];
+                for &i in leaf {
+                    if visit(i, &mut ray) {
+                        return;
+                    }
+                }
+                continue;
+            }
+            let (a, b) = (node.first, node.first + 1);
+            let near = |n: u32| {
+                self.nodes[n as usize]
+                    .bounds
+                    .clip_ray_inv(&ray, inv)
+                    .map_or(f32::INFINITY, |(t0, _)| t0)
+            };
+            // The far child goes on the stack first, so the near one is taken next.
+            let (first, second) = if near(a) <= near(b) { (a, b) } else { (b, a) };
+            if top + 2 <= stack.len() {
+                stack[top] = second;
+                stack[top + 1] = first;
+                top += 2;
+            }
+        }
+    }
+}
+
+fn local_ray(inst: &Instance, world: &Ray) -> Ray {
+    Ray::segment(
+        inst.to_object.point(world.origin),
+        inst.to_object.vector(world.dir),
+        world.t_min,
+        world.t_max,
+    )
+}
+
+/// Fills node `at` with `order[lo..hi]`, splitting recursively.
+fn split(
+    instances: &[Instance],
+    order: &mut [u32],
+    lo: usize,
+    hi: usize,
+    at: usize,
+    nodes: &mut Vec<Node>,
+) {
+    let part = &mut order[lo..hi];
+    let bounds = part
+        .iter()
+        .fold(Aabb::EMPTY, |b, &i| b.union(&instances[i as usize].bounds));
+    // Median splits halve the count, so the depth stays below 33 for any u32 count: the
+    // traversal's 64-entry stack cannot overflow.
+    if part.len() <= LEAF_INSTANCES {
+        nodes[at] = Node {
+            bounds,
+            first: lo as u32,
+            count: part.len() as u32,
+        };
+        return;
+    }
+    let centres = part.iter().fold(Aabb::EMPTY, |b, &i| {
+        b.union_point(instances[i as usize].bounds.centre())
+    });
+    let axis = centres.extent().max_axis();
+    let mid = part.len() / 2;
+    part.select_nth_unstable_by(mid, |&a, &b| {
+        let ca = instances[a as usize].bounds.centre()[axis];
+        let cb = instances[b as usize].bounds.centre()[axis];
+        ca.total_cmp(&cb)
+    });
+    let first = nodes.len();
+    let empty = Node {
+        bounds: Aabb::EMPTY,
+        first: 0,
+        count: 0,
+    };
+    nodes.push(empty);
+    nodes.push(empty);
+    nodes[at] = Node {
+        bounds,
+        first: first as u32,
+        count: 0,
+    };
+    split(instances, order, lo, lo + mid, first, nodes);
+    split(instances, order, lo + mid, hi, first + 1, nodes);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{BuildOptions, Triangle, brute};
+
+    fn tetra() -> Vec<Triangle> {
+        let p = [
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(0.0, 0.0, 1.0),
+        ];
+        vec![
+            Triangle::new(p[0], p[2], p[1]),
+            Triangle::new(p[0], p[1], p[3]),
+            Triangle::new(p[0], p[3], p[2]),
+            Triangle::new(p[1], p[2], p[3]),
+        ]
+    }
+
+    #[test]
+    fn inverse_round_trips() {
+        let a = Affine::translate(Vec3::new(1.0, -2.0, 3.0))
+            .then_after(&Affine::rotate(Vec3::new(1.0, 2.0, 0.5), 37.0))
+            .then_after(&Affine::scale(Vec3::new(2.0, 0.5, 3.0)));
+        let inv = a.inverse().unwrap();
+        let p = Vec3::new(0.3, -0.7, 2.0);
+        assert!((inv.point(a.point(p)) - p).length() < 1e-5);
+        assert!(Affine::scale(Vec3::new(1.0, 0.0, 1.0)).inverse().is_none());
+    }
+
+    /// Instanced answers equal brute force over the same triangles placed in world space.
+    #[test]
+    fn instances_answer_as_flattened_triangles() {
+        let tris = tetra();
+        let trees = vec![KdTree::build(&tris, &BuildOptions::default())];
+        let mut placed = Vec::new();
+        for i in 0..40 {
+            let f = i as f32;
+            let a = Affine::translate(Vec3::new(
+                (f * 0.77).sin() * 5.0,
+                f * 0.13,
+                (f * 1.3).cos() * 5.0,
+            ))
+            .then_after(&Affine::rotate(Vec3::new(f, 1.0, 0.3), f * 29.0))
+            .then_after(&Affine::scale(Vec3::splat(0.5 + (i % 3) as f32 * 0.4)));
+            placed.push((0, a));
+        }
+        let set = Instances::build(&trees, &placed).unwrap();
+        let world: Vec<Triangle> = placed
+            .iter()
+            .flat_map(|(_, a)| {
+                tris.iter()
+                    .map(|t| Triangle::new(a.point(t.v[0]), a.point(t.v[1]), a.point(t.v[2])))
+            })
+            .collect();
+        let mut checked = 0;
+        for k in 0..2000 {
+            let f = k as f32;
+            let o = Vec3::new((f * 0.31).sin() * 9.0, (f * 0.17).cos() * 4.0, 9.0);
+            let target = Vec3::new(
+                (f * 0.53).cos() * 5.0,
+                (f * 0.07).sin() * 3.0,
+                (f * 0.11).sin() * 5.0,
+            );
+            let ray = Ray::new(o, target - o);
+            let got = set.intersect(&trees, &ray);
+            let want = brute::intersect(&world, &ray);
+            assert_eq!(got.is_some(), want.is_some(), "ray {k}");
+            assert_eq!(set.occluded(&trees, &ray), want.is_some(), "ray {k}");
+            if let (Some(g), Some(w)) = (got, want) {
+                assert!((g.hit.t - w.t).abs() < 1e-4 * w.t.max(1.0), "ray {k}");
+                assert_eq!(g.instance * 4 + g.hit.prim, w.prim, "ray {k}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 200, "only {checked} rays hit");
+    }
+
+    #[test]
+    fn bad_instances_are_errors() {
+        let trees = vec![KdTree::build(&tetra(), &BuildOptions::default())];
+        assert!(matches!(
+            Instances::build(&trees, &[(1, Affine::IDENTITY)]),
+            Err(InstanceError::NoSuchObject {
+                index: 0,
+                object: 1
+            })
+        ));
+        assert!(matches!(
+            Instances::build(
+                &trees,
+                &[(0, Affine::IDENTITY), (0, Affine::scale(Vec3::ZERO))]
+            ),
+            Err(InstanceError::Singular { index: 1 })
+        ));
+    }
+}
