@@ -18,7 +18,7 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Render a mesh (or the built-in default scene) to a PNG.
+    /// Render a scene file, a mesh, or the built-in default scene.
     Render(RenderArgs),
     /// Trace a `.rays` file and write the answers as a `.hits` file.
     Trace(TraceArgs),
@@ -136,20 +136,34 @@ fn parse_bonus(s: &str) -> Result<f32, String> {
 /// `kdtrace render`.
 #[derive(Clone, Debug, Args)]
 pub struct RenderArgs {
-    /// The mesh (.obj or .ply); without it, the built-in default scene.
+    /// A scene file (.toml), or a mesh (.obj or .ply) for a quick preview; without it, the
+    /// built-in default scene.
     pub model: Option<PathBuf>,
-    /// Output PNG.
+    /// Output image: .png (8-bit sRGB) or, for scene files, .exr (linear float).
     #[arg(short, long, default_value = "kdtrace.png")]
     pub output: PathBuf,
-    /// Image width in pixels.
-    #[arg(long, default_value_t = 1024)]
-    pub width: u32,
-    /// Image height in pixels.
-    #[arg(long, default_value_t = 768)]
-    pub height: u32,
-    /// Jittered samples per pixel.
-    #[arg(long, default_value_t = 4)]
-    pub spp: u32,
+    /// Image width in pixels [default: 1024, or the scene file's].
+    #[arg(long)]
+    pub width: Option<u32>,
+    /// Image height in pixels [default: 768, or the scene file's].
+    #[arg(long)]
+    pub height: Option<u32>,
+    /// Samples per pixel [default: 4, or the scene file's].
+    #[arg(long)]
+    pub spp: Option<u32>,
+    /// Scene files: the integrator [default: the scene file's, else whitted].
+    #[arg(long, value_enum)]
+    pub integrator: Option<crate::render::integrators::Integrator>,
+    /// Scene files: render only the pixels x0 <= x < x1, y0 <= y < y1 of the frame, written as
+    /// an image of that size.
+    #[arg(long, value_parser = parse_crop)]
+    pub crop: Option<[u32; 4]>,
+    /// Scene files: PNG exposure in stops [default: the scene file's, else 0].
+    #[arg(long, allow_hyphen_values = true)]
+    pub exposure: Option<f32>,
+    /// Scene files: PNG tone mapping [default: the scene file's, else clamp].
+    #[arg(long, value_enum)]
+    pub tonemap: Option<crate::render::frame::ToneMap>,
     /// Camera position (default: framed from the model's bounding box).
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
     pub eye: Option<[f32; 3]>,
@@ -165,6 +179,24 @@ pub struct RenderArgs {
     /// Tree build options.
     #[command(flatten)]
     pub build: BuildArgs,
+}
+
+/// Parses `x0,y0,x1,y1`.
+pub fn parse_crop(s: &str) -> Result<[u32; 4], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 4 {
+        return Err(format!("expected x0,y0,x1,y1, got {s:?}"));
+    }
+    let mut out = [0u32; 4];
+    for (o, p) in out.iter_mut().zip(&parts) {
+        *o = p
+            .parse()
+            .map_err(|_| format!("{p:?} is not a pixel coordinate"))?;
+    }
+    if out[0] >= out[2] || out[1] >= out[3] {
+        return Err(format!("{s:?} is empty: need x0 < x1 and y0 < y1"));
+    }
+    Ok(out)
 }
 
 /// `kdtrace trace`.

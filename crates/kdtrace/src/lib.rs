@@ -13,3 +13,4 @@ pub mod peers;
 pub mod rayfile;
 pub mod render;
 pub mod scene;
+pub mod scenefile;

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod render;
+pub mod render_scene;
 pub mod stats;
 pub mod trace;
 

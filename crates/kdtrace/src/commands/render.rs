@@ -1,5 +1,5 @@
-//! `kdtrace render`: load a mesh (or build the default scene), build the tree, render, write a
-//! PNG, and report the times and ray throughput.
+//! `kdtrace render`: load a scene file, a mesh or the built-in default scene, build the trees,
+//! render, write the image, and report the times and ray throughput.
 
 use crate::cli::RenderArgs;
 use crate::render::{self, Camera, Lighting, Scene, Settings};
@@ -15,9 +15,47 @@ pub const MAX_SIDE: u32 = 16384;
 /// The most samples per pixel accepted; beyond this a render takes hours for no visible gain.
 pub const MAX_SPP: u32 = 4096;
 
+/// Image width of the mesh preview.
+pub const PREVIEW_WIDTH: u32 = 1024;
+/// Image height of the mesh preview.
+pub const PREVIEW_HEIGHT: u32 = 768;
+/// Samples per pixel of the mesh preview.
+pub const PREVIEW_SPP: u32 = 4;
+
 /// Runs `kdtrace render`.
 pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     validate(args)?;
+    let is_scene = args.model.as_ref().is_some_and(|p| {
+        p.extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case("toml"))
+    });
+    if is_scene {
+        return super::render_scene::run(args);
+    }
+    for (flag, given) in [
+        ("--integrator", args.integrator.is_some()),
+        ("--crop", args.crop.is_some()),
+        ("--exposure", args.exposure.is_some()),
+        ("--tonemap", args.tonemap.is_some()),
+    ] {
+        if given {
+            bail!("{flag} needs a scene file (.toml); the mesh preview has one fixed look");
+        }
+    }
+    let is_exr = args
+        .output
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+    if is_exr {
+        bail!(
+            "{}: the mesh preview writes PNG only; render a scene file (.toml) for EXR",
+            args.output.display()
+        );
+    }
+    let width = args.width.unwrap_or(PREVIEW_WIDTH);
+    let height = args.height.unwrap_or(PREVIEW_HEIGHT);
+    let spp = args.spp.unwrap_or(PREVIEW_SPP);
 
     let (mesh, name) = match &args.model {
         Some(path) => (mesh::load(path)?, path.display().to_string()),
@@ -44,7 +82,7 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         (true, None) => {
             let view = scene::default_view();
             let target = look_at.unwrap_or(view.look_at);
-            Camera::look_at(view.eye, target, up, args.fov, args.width, args.height)
+            Camera::look_at(view.eye, target, up, args.fov, width, height)
         }
         (_, eye) => Camera::frame(
             &bounds,
@@ -52,8 +90,8 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
             look_at,
             up,
             args.fov,
-            args.width,
-            args.height,
+            width,
+            height,
         ),
     }?;
     let lighting = if default_scene {
@@ -62,7 +100,7 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         Lighting::auto(&bounds)
     };
     let settings = Settings {
-        spp: args.spp,
+        spp,
         progress: std::io::stderr().is_terminal(),
     };
 
@@ -78,9 +116,9 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     println!(
         "render:    {:.1} ms ({}×{}, {} spp)",
         secs * 1e3,
-        args.width,
-        args.height,
-        args.spp
+        width,
+        height,
+        spp
     );
     println!(
         "rays:      {} ({:.2} Mrays/s)",
@@ -96,17 +134,18 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
 }
 
 /// Rejects arguments that cannot make an image, before any work is done.
-fn validate(args: &RenderArgs) -> anyhow::Result<()> {
+pub(crate) fn validate(args: &RenderArgs) -> anyhow::Result<()> {
     for (what, v) in [("--width", args.width), ("--height", args.height)] {
-        if !(1..=MAX_SIDE).contains(&v) {
+        if let Some(v) = v
+            && !(1..=MAX_SIDE).contains(&v)
+        {
             bail!("{what} {v} is out of range: give 1 to {MAX_SIDE} pixels");
         }
     }
-    if !(1..=MAX_SPP).contains(&args.spp) {
-        bail!(
-            "--spp {} is out of range: give 1 to {MAX_SPP} samples per pixel",
-            args.spp
-        );
+    if let Some(spp) = args.spp
+        && !(1..=MAX_SPP).contains(&spp)
+    {
+        bail!("--spp {spp} is out of range: give 1 to {MAX_SPP} samples per pixel");
     }
     if !(args.fov > 0.0 && args.fov < 180.0) {
         bail!(

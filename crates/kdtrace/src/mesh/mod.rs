@@ -29,6 +29,12 @@ pub struct Material {
     pub ke: [f32; 3],
     /// Opacity `d` (1 = opaque).
     pub d: f32,
+    /// Index of refraction `Ni`.
+    pub ni: f32,
+    /// The illumination model `illum`, if given.
+    pub illum: Option<u32>,
+    /// The diffuse texture `map_Kd`, resolved against the `.mtl` file's folder.
+    pub map_kd: Option<PathBuf>,
 }
 
 impl Default for Material {
@@ -40,6 +46,9 @@ impl Default for Material {
             ns: 1.0,
             ke: [0.0, 0.0, 0.0],
             d: 1.0,
+            ni: 1.0,
+            illum: None,
+            map_kd: None,
         }
     }
 }

@@ -1,7 +1,7 @@
 //! Wavefront MTL reader: the material fields the renderer uses.
 //!
-//! Only `newmtl`, `Kd`, `Ks`, `Ke`, `Ns`, `d` and `Tr` are read; every other statement
-//! (`Ka`, `Ni`, `illum`, `Tf`, `map_*`, PBR extensions, ...) is skipped, since material files
+//! Only `newmtl`, `Kd`, `Ks`, `Ke`, `Ns`, `Ni`, `d`, `Tr`, `illum` and `map_Kd` are read; every
+//! other statement (`Ka`, `Tf`, other `map_*`, PBR extensions, ...) is skipped, since material files
 //! in the wild carry many vendor statements and none of them changes the geometry. A value we
 //! do read that is malformed is an error naming the `.mtl` file and line.
 
@@ -95,6 +95,15 @@ fn parse(bytes: &[u8], path: &Path) -> Result<Vec<Material>, LoadError> {
             b"Ks" => m.ks = colour()?.unwrap_or(m.ks),
             b"Ke" => m.ke = colour()?.unwrap_or(m.ke),
             b"Ns" => m.ns = scalar()?,
+            b"Ni" => m.ni = scalar()?,
+            b"illum" => {
+                let v = scalar()?;
+                if v < 0.0 || v.fract() != 0.0 {
+                    return Err(error(line_no, format!("`illum` {v} is not a model number")));
+                }
+                m.illum = Some(v as u32);
+            }
+            b"map_Kd" => m.map_kd = Some(texture_path(rest, path)),
             b"d" => {
                 m.d = scalar()?;
                 has_d = true;
@@ -109,6 +118,30 @@ fn parse(bytes: &[u8], path: &Path) -> Result<Vec<Material>, LoadError> {
         }
     }
     Ok(materials)
+}
+
+/// The file named at the end of a `map_*` statement, after its options (`-o u v w`, `-bm 1`,
+/// ...), relative to the `.mtl` file's folder. Options take numbers, so the file name is what
+/// follows the last option's numeric arguments; names with spaces are kept whole.
+fn texture_path(rest: &[u8], mtl: &Path) -> std::path::PathBuf {
+    let ws: Vec<&[u8]> = words(rest).collect();
+    let mut i = 0;
+    while i < ws.len() && ws[i].first() == Some(&b'-') && parse_f32(ws[i]).is_none() {
+        i += 1;
+        // An option's arguments: numbers, or `on` / `off` for `-blendu`, `-clamp` ...
+        while i < ws.len()
+            && ws.len() - i > 1
+            && (parse_f32(ws[i]).is_some() || ws[i] == b"on" || ws[i] == b"off")
+        {
+            i += 1;
+        }
+    }
+    let name = ws[i.min(ws.len())..]
+        .iter()
+        .map(|w| text(w))
+        .collect::<Vec<_>>()
+        .join(" ");
+    mtl.parent().unwrap_or(Path::new(".")).join(name)
 }
 
 #[cfg(test)]
@@ -141,6 +174,15 @@ mod tests {
         assert_eq!(m[0].kd, Material::default().kd);
         assert_eq!(m[0].ks, [0.1, 0.2, 0.3]);
         assert_eq!(m[0].ke, [1.0, 2.0, 3.0]);
+        assert_eq!(m[0].map_kd, Some(std::path::PathBuf::from("diffuse.jpg")));
+        assert_eq!(m[0].illum, Some(2));
+    }
+
+    #[test]
+    fn texture_names_follow_their_options() {
+        let m = parse_str("newmtl a\nmap_Kd -s 1 1 1 -clamp on my tex.png\nNi 1.5\n").unwrap();
+        assert_eq!(m[0].map_kd, Some(std::path::PathBuf::from("my tex.png")));
+        assert_eq!(m[0].ni, 1.5);
     }
 
     #[test]

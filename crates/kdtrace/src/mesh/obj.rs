@@ -762,6 +762,7 @@ mod tests {
                     ns: 32.0,
                     ke: [0.0; 3],
                     d: 0.5, // d wins over a later Tr
+                    ..Material::default()
                 },
                 Material {
                     name: "lamp".into(),

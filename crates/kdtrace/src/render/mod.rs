@@ -1,15 +1,22 @@
-//! The renderer: a ray caster with one point light and hard shadows, on top of the kd-tree's
-//! closest-hit and any-hit queries.
+//! The renderers. [`render`] is the mesh preview: a ray caster with one point light and hard
+//! shadows, tracing 8-ray packets through one kd-tree. Scenes (several meshes, instances,
+//! materials, lights) go through [`world`] and [`frame`] with the [`integrators`].
 //!
 //! The image is cut into square tiles that rayon renders in parallel; each pixel averages `spp`
 //! stratified samples drawn from its own deterministic generator, so the output does not
 //! depend on the thread count.
 
 pub mod camera;
+pub mod frame;
 pub mod image;
+pub mod integrators;
+pub mod lights;
+pub mod material;
 pub mod sampling;
 pub mod scene;
 pub mod shading;
+pub mod texture;
+pub mod world;
 
 pub use camera::{Camera, CameraError};
 pub use image::{Image, WriteError, write_png};
@@ -193,7 +200,7 @@ pub fn render(
     Rendered { image, rays }
 }
 
-fn progress_bar(show: bool, tiles: u64) -> ProgressBar {
+pub(crate) fn progress_bar(show: bool, tiles: u64) -> ProgressBar {
     if !show {
         return ProgressBar::hidden();
     }

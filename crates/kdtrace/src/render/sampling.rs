@@ -27,6 +27,19 @@ impl Pcg32 {
         rng
     }
 
+    /// The generator of pixel `(x, y)` in a render seeded with `seed`: a different stream for
+    /// every seed, and for seed 0 the same as [`Pcg32::for_pixel`].
+    pub fn for_pixel_seeded(x: u32, y: u32, seed: u64) -> Self {
+        let mut rng = Pcg32::for_pixel(x, y);
+        if seed != 0 {
+            let mut z = seed.wrapping_mul(0x9E3779B97F4A7C15);
+            z = (z ^ (z >> 29)).wrapping_mul(0xBF58476D1CE4E5B9);
+            rng.state ^= z ^ (z >> 32);
+            rng.next_u32();
+        }
+        rng
+    }
+
     /// The next 32 random bits.
     pub fn next_u32(&mut self) -> u32 {
         let old = self.state;

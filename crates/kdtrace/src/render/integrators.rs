@@ -1,0 +1,268 @@
+//! The scene renderer's integrators: what radiance a camera ray brings back.
+//!
+//! - [`Integrator::Path`]: unidirectional path tracing with next-event estimation, the light
+//!   and BSDF samples combined by multiple importance sampling (power heuristic), and Russian
+//!   roulette. Depth is counted as Mitsuba 3 counts it: `max_depth` path segments, so 8 means at
+//!   most 7 scattering points.
+//! - [`Integrator::Whitted`]: direct light from every light with shadow rays, perfect mirror
+//!   reflection and refraction recursively to `max_depth`, and a constant ambient term.
+//! - [`Integrator::Ao`]: ambient occlusion, the unoccluded fraction of the cosine-weighted
+//!   hemisphere within `ao_distance`.
+
+use super::material::{Bsdf, Material, cosine_hemisphere, fresnel_dielectric, reflect, refract};
+use super::sampling::Pcg32;
+use super::world::{SurfaceHit, World, shadow_to, spawn};
+use kdtrace_core::{Ray, Vec3};
+
+/// Which integrator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Integrator {
+    /// Path tracing (physically based).
+    Path,
+    /// Whitted-style ray tracing (fast preview with shadows, mirrors and glass).
+    Whitted,
+    /// Ambient occlusion.
+    Ao,
+}
+
+/// The integrators' parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    /// Which integrator.
+    pub integrator: Integrator,
+    /// Longest path in segments (path); deepest recursion (whitted).
+    pub max_depth: u32,
+    /// Russian roulette starts after this many scattering points.
+    pub rr_depth: u32,
+    /// Occlusion radius of `ao`.
+    pub ao_distance: f32,
+    /// Ambient radiance of `whitted`, times the surface's albedo.
+    pub ambient: Vec3,
+}
+
+/// Default longest path: Mitsuba's default-free choice of the reference scenes (7 bounces).
+pub const DEFAULT_MAX_DEPTH: u32 = 8;
+/// Default depth at which Russian roulette starts, as in Mitsuba.
+pub const DEFAULT_RR_DEPTH: u32 = 5;
+
+/// Radiance along camera ray `ray`; `rays` counts the rays traced.
+pub fn radiance(world: &World, p: &Params, ray: &Ray, rng: &mut Pcg32, rays: &mut u64) -> Vec3 {
+    match p.integrator {
+        Integrator::Path => path(world, p, *ray, rng, rays),
+        Integrator::Whitted => whitted(world, p, ray, rng, 1, rays),
+        Integrator::Ao => ao(world, p, ray, rng, rays),
+    }
+}
+
+/// The shading frame of a hit, turned to face the outgoing direction: the shading and the
+/// geometric normal on `wo`'s side.
+fn facing(s: &SurfaceHit) -> (Vec3, Vec3) {
+    if s.front {
+        (s.ns, s.ng)
+    } else {
+        (-s.ns, -s.ng)
+    }
+}
+
+fn power_heuristic(a: f32, b: f32) -> f32 {
+    let (a2, b2) = (a * a, b * b);
+    if a2 + b2 > 0.0 { a2 / (a2 + b2) } else { 0.0 }
+}
+
+fn path(world: &World, p: &Params, mut ray: Ray, rng: &mut Pcg32, rays: &mut u64) -> Vec3 {
+    let mut l = Vec3::ZERO;
+    let mut beta = Vec3::splat(1.0);
+    // The previous scattering point and its BSDF density, for the MIS weight of emission found
+    // by chance; `None` after the camera and after a specular bounce.
+    let mut prev: Option<(Vec3, f32)> = None;
+    for depth in 1..=p.max_depth {
+        *rays += 1;
+        let Some(hit) = world.intersect(&ray) else {
+            l = l + beta.mul_elem(world.background.radiance(ray.dir.normalized()));
+            break;
+        };
+        let s = world.surface(&ray, &hit);
+        let m = &world.materials[s.material as usize];
+        let visible = s.front || world.two_sided(&s);
+        if visible && m.emission.max_elem() > 0.0 {
+            let w = match prev {
+                None => 1.0,
+                Some((from, pdf_bsdf)) => power_heuristic(
+                    pdf_bsdf,
+                    world.lights.pdf_hit(s.instance, s.prim, from, s.p),
+                ),
+            };
+            l = l + beta.mul_elem(m.emission) * w;
+        }
+        if depth == p.max_depth || !(visible || m.transmits()) {
+            break;
+        }
+        let wo = -ray.dir.normalized();
+        let (n, ng) = facing(&s);
+        if !m.is_delta() {
+            l = l + beta.mul_elem(next_event(world, m, &s, n, ng, wo, rng, rays));
+        }
+        let u = (rng.next_f32(), rng.next_f32());
+        let Some(bs) = m.sample(n, wo, s.front, u, rng.next_f32(), s.uv) else {
+            break;
+        };
+        // A shading normal can send a reflected ray below the true surface: it is absorbed.
+        if !m.transmits() && bs.wi.dot(ng) <= 0.0 {
+            break;
+        }
+        beta = beta.mul_elem(bs.weight);
+        prev = (bs.pdf > 0.0).then_some((s.p, bs.pdf));
+        ray = spawn(s.p, s.ng, bs.wi);
+        if depth >= p.rr_depth {
+            let q = beta.max_elem().min(0.95);
+            if !(rng.next_f32() < q) {
+                break;
+            }
+            beta = beta / q;
+        }
+    }
+    l
+}
+
+/// One light sample at a non-specular hit, weighted against the BSDF's density.
+#[allow(clippy::too_many_arguments)]
+fn next_event(
+    world: &World,
+    m: &Material,
+    s: &SurfaceHit,
+    n: Vec3,
+    ng: Vec3,
+    wo: Vec3,
+    rng: &mut Pcg32,
+    rays: &mut u64,
+) -> Vec3 {
+    let pick = rng.next_f32();
+    let u = (rng.next_f32(), rng.next_f32());
+    let Some(ls) = world.lights.sample(s.p, pick, u) else {
+        return Vec3::ZERO;
+    };
+    let cos = ls.wi.dot(n);
+    if cos <= 0.0 || ls.wi.dot(ng) <= 0.0 {
+        return Vec3::ZERO;
+    }
+    let f = m.eval(n, wo, ls.wi, s.uv);
+    if f.max_elem() <= 0.0 {
+        return Vec3::ZERO;
+    }
+    *rays += 1;
+    if world.occluded(&shadow_ray(s, &ls)) {
+        return Vec3::ZERO;
+    }
+    if ls.pdf == 0.0 {
+        f.mul_elem(ls.radiance) * cos
+    } else {
+        let w = power_heuristic(ls.pdf, m.pdf(n, wo, ls.wi));
+        f.mul_elem(ls.radiance) * (cos * w / ls.pdf)
+    }
+}
+
+fn shadow_ray(s: &SurfaceHit, ls: &super::lights::LightSample) -> Ray {
+    match ls.point {
+        Some(q) => shadow_to(s.p, s.ng, q),
+        None => spawn(s.p, s.ng, ls.wi),
+    }
+}
+
+/// Up to this many lights Whitted samples each one at every hit; beyond it, one picked by
+/// power (a mesh light of thousands of triangles would otherwise cost thousands of rays).
+const WHITTED_ALL_LIGHTS: usize = 16;
+
+fn whitted(
+    world: &World,
+    p: &Params,
+    ray: &Ray,
+    rng: &mut Pcg32,
+    depth: u32,
+    rays: &mut u64,
+) -> Vec3 {
+    *rays += 1;
+    let Some(hit) = world.intersect(ray) else {
+        return world.background.radiance(ray.dir.normalized());
+    };
+    let s = world.surface(ray, &hit);
+    let m = &world.materials[s.material as usize];
+    let visible = s.front || world.two_sided(&s);
+    let mut l = if visible { m.emission } else { Vec3::ZERO };
+    if !(visible || m.transmits()) {
+        return l;
+    }
+    let wo = -ray.dir.normalized();
+    let (n, ng) = facing(&s);
+    let deeper = depth < p.max_depth;
+    match &m.bsdf {
+        Bsdf::Mirror { ks } => {
+            if deeper {
+                let r = spawn(s.p, s.ng, reflect(wo, n));
+                l = l + ks.mul_elem(whitted(world, p, &r, rng, depth + 1, rays));
+            }
+        }
+        Bsdf::Glass { ior, tint } => {
+            if deeper {
+                let eta = if s.front { 1.0 / ior } else { *ior };
+                let f = fresnel_dielectric(wo.dot(n), eta);
+                let r = spawn(s.p, s.ng, reflect(wo, n));
+                l = l + whitted(world, p, &r, rng, depth + 1, rays) * f;
+                if let Some(t) = refract(wo, n, eta) {
+                    let tr = spawn(s.p, s.ng, t);
+                    let through = whitted(world, p, &tr, rng, depth + 1, rays);
+                    l = l + tint.mul_elem(through) * ((1.0 - f) * eta * eta);
+                }
+            }
+        }
+        Bsdf::Diffuse { .. } | Bsdf::Glossy { .. } => {
+            l = l + m.albedo(s.uv).mul_elem(p.ambient);
+            let lights = world.lights.all();
+            let mut add = |ls: Option<super::lights::LightSample>, rays: &mut u64| {
+                let Some(ls) = ls else { return };
+                let cos = ls.wi.dot(n);
+                if cos <= 0.0 || ls.wi.dot(ng) <= 0.0 {
+                    return;
+                }
+                let f = m.eval(n, wo, ls.wi, s.uv);
+                *rays += 1;
+                if f.max_elem() > 0.0 && !world.occluded(&shadow_ray(&s, &ls)) {
+                    let scale = if ls.pdf > 0.0 { cos / ls.pdf } else { cos };
+                    l = l + f.mul_elem(ls.radiance) * scale;
+                }
+            };
+            if lights.len() <= WHITTED_ALL_LIGHTS {
+                for i in 0..lights.len() {
+                    let u = (rng.next_f32(), rng.next_f32());
+                    add(world.lights.sample_one(i, s.p, u), rays);
+                }
+            } else {
+                let pick = rng.next_f32();
+                let u = (rng.next_f32(), rng.next_f32());
+                add(world.lights.sample(s.p, pick, u), rays);
+            }
+        }
+    }
+    l
+}
+
+fn ao(world: &World, p: &Params, ray: &Ray, rng: &mut Pcg32, rays: &mut u64) -> Vec3 {
+    *rays += 1;
+    let Some(hit) = world.intersect(ray) else {
+        return world.background.radiance(ray.dir.normalized());
+    };
+    let s = world.surface(ray, &hit);
+    let (n, ng) = facing(&s);
+    let wi = cosine_hemisphere(n, (rng.next_f32(), rng.next_f32()));
+    if wi.dot(ng) <= 0.0 {
+        return Vec3::ZERO;
+    }
+    let mut r = spawn(s.p, s.ng, wi);
+    r.t_max = p.ao_distance;
+    *rays += 1;
+    if world.occluded(&r) {
+        Vec3::ZERO
+    } else {
+        Vec3::splat(1.0)
+    }
+}

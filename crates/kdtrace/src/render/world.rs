@@ -1,0 +1,257 @@
+//! The world a scene file describes: meshes loaded and built once each, placed as instances
+//! (a two-level structure, [`kdtrace_core::Instances`]), their materials, the lights and the
+//! background.
+
+use super::lights::Lights;
+use super::material::Material;
+use kdtrace_core::{Aabb, Affine, InstanceHit, Instances, KdTree, Ray, Triangle, Vec3};
+
+/// One mesh, in its own coordinates, shared by all its instances.
+#[derive(Clone, Debug, Default)]
+pub struct Geometry {
+    /// The triangles.
+    pub triangles: Vec<Triangle>,
+    /// Per-corner shading normals, or `None` to shade with the face normals.
+    pub normals: Option<Vec<[Vec3; 3]>>,
+    /// Per-corner texture coordinates, where the mesh has them.
+    pub uvs: Option<Vec<[[f32; 2]; 3]>>,
+    /// Each triangle's index into [`World::materials`].
+    pub material: Vec<u32>,
+}
+
+impl Geometry {
+    /// Bytes held by the mesh's arrays.
+    pub fn bytes(&self) -> usize {
+        self.triangles.len() * std::mem::size_of::<Triangle>()
+            + self.normals.as_ref().map_or(0, |n| n.len() * 36)
+            + self.uvs.as_ref().map_or(0, |t| t.len() * 24)
+            + self.material.len() * 4
+    }
+}
+
+/// What an instance adds to its mesh.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Placement {
+    /// A material for every triangle instead of the mesh's own.
+    pub material: Option<u32>,
+    /// Whether both sides scatter and emit; when false (Mitsuba's convention) the side opposite
+    /// the winding normal is black and emits nothing.
+    pub two_sided: bool,
+}
+
+/// The background: the radiance of rays that leave the scene.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Background {
+    /// The same radiance in every direction.
+    Uniform(Vec3),
+    /// From `bottom` straight down to `top` straight up, linear in the direction's y.
+    Gradient {
+        /// Radiance looking up.
+        top: Vec3,
+        /// Radiance looking down.
+        bottom: Vec3,
+    },
+}
+
+impl Background {
+    /// The radiance arriving from direction `dir` (unit).
+    pub fn radiance(&self, dir: Vec3) -> Vec3 {
+        match *self {
+            Background::Uniform(c) => c,
+            Background::Gradient { top, bottom } => {
+                let t = 0.5 * (dir.y + 1.0);
+                bottom * (1.0 - t) + top * t
+            }
+        }
+    }
+}
+
+/// Everything the integrators need.
+#[derive(Debug)]
+pub struct World {
+    /// The meshes.
+    pub geometry: Vec<Geometry>,
+    /// One tree per mesh, over [`Geometry::triangles`].
+    pub trees: Vec<KdTree>,
+    /// The top level over the instances.
+    pub instances: Instances,
+    /// Per instance, in [`Instances::instances`]' order.
+    pub placements: Vec<Placement>,
+    /// The materials.
+    pub materials: Vec<Material>,
+    /// Point, directional and area lights.
+    pub lights: Lights,
+    /// What rays that hit nothing see.
+    pub background: Background,
+}
+
+/// A ray's hit, with what shading needs, in world space.
+#[derive(Clone, Copy, Debug)]
+pub struct SurfaceHit {
+    /// The point hit.
+    pub p: Vec3,
+    /// The unit geometric normal, from the winding, not flipped towards the ray.
+    pub ng: Vec3,
+    /// The unit shading normal, on the same side as `ng`.
+    pub ns: Vec3,
+    /// Whether the ray arrived on `ng`'s side.
+    pub front: bool,
+    /// The texture coordinate, where the mesh has them.
+    pub uv: Option<[f32; 2]>,
+    /// Index into [`World::materials`].
+    pub material: u32,
+    /// The instance hit.
+    pub instance: u32,
+    /// The triangle hit, in its mesh.
+    pub prim: u32,
+    /// The hit's ray parameter.
+    pub t: f32,
+}
+
+impl World {
+    /// Places instances `(mesh, to_world, placement)` of `geometry`, building one tree per mesh
+    /// with `opts` (in parallel), and collects the emissive triangles as area lights.
+    pub fn build(
+        geometry: Vec<Geometry>,
+        placed: &[(u32, Affine, Placement)],
+        materials: Vec<Material>,
+        mut lights: Lights,
+        background: Background,
+        opts: &kdtrace_core::BuildOptions,
+    ) -> Result<World, kdtrace_core::instances::InstanceError> {
+        use rayon::prelude::*;
+        let trees: Vec<KdTree> = geometry
+            .par_iter()
+            .map(|g| KdTree::build(&g.triangles, opts))
+            .collect();
+        let top: Vec<(u32, Affine)> = placed.iter().map(|&(o, a, _)| (o, a)).collect();
+        let instances = Instances::build(&trees, &top)?;
+        for (i, &(object, to_world, placement)) in placed.iter().enumerate() {
+            let g = &geometry[object as usize];
+            for (prim, tri) in g.triangles.iter().enumerate() {
+                let m = placement.material.unwrap_or(g.material[prim]);
+                let emission = materials[m as usize].emission;
+                if emission.max_elem() > 0.0 {
+                    let v = tri.v.map(|p| to_world.point(p));
+                    lights.add_triangle(v, emission, placement.two_sided, i as u32, prim as u32);
+                }
+            }
+        }
+        lights.finish(&instances.bounds());
+        Ok(World {
+            geometry,
+            trees,
+            instances,
+            placements: placed.iter().map(|&(_, _, p)| p).collect(),
+            materials,
+            lights,
+            background,
+        })
+    }
+
+    /// The world box of everything.
+    pub fn bounds(&self) -> Aabb {
+        self.instances.bounds()
+    }
+
+    /// Bytes of the meshes' trees and arrays, and of the top level.
+    pub fn bytes(&self) -> (usize, usize, usize) {
+        (
+            self.trees.iter().map(|t| t.stats().bytes).sum(),
+            self.geometry.iter().map(Geometry::bytes).sum(),
+            self.instances.bytes(),
+        )
+    }
+
+    /// The closest hit of `ray`.
+    pub fn intersect(&self, ray: &Ray) -> Option<InstanceHit> {
+        self.instances.intersect(&self.trees, ray)
+    }
+
+    /// Whether anything blocks `ray`.
+    pub fn occluded(&self, ray: &Ray) -> bool {
+        self.instances.occluded(&self.trees, ray)
+    }
+
+    /// The shading record of `hit`, found by `ray`.
+    pub fn surface(&self, ray: &Ray, hit: &InstanceHit) -> SurfaceHit {
+        let inst = &self.instances.instances()[hit.instance as usize];
+        let g = &self.geometry[inst.object as usize];
+        let prim = hit.hit.prim as usize;
+        let tri = &g.triangles[prim];
+        let (u, v) = (hit.hit.u, hit.hit.v);
+        let w = 1.0 - u - v;
+        // Normals go through the inverse transpose; a mirroring transform also reverses the
+        // winding, which decides the front.
+        let flip = if inst.to_world.determinant() < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        let to_world_normal = |n: Vec3| (inst.to_object.transpose_vector(n) * flip).normalized();
+        let ng = to_world_normal(tri.normal());
+        let ng = if ng.is_finite() {
+            ng
+        } else {
+            -ray.dir.normalized()
+        };
+        let ns = match &g.normals {
+            Some(ns) => {
+                let c = ns[prim];
+                let n = to_world_normal(c[0] * w + c[1] * u + c[2] * v);
+                if n.is_finite() && n.dot(ng) > 0.0 {
+                    n
+                } else {
+                    ng
+                }
+            }
+            None => ng,
+        };
+        let uv = g.uvs.as_ref().map(|t| {
+            let c = t[prim];
+            [
+                c[0][0] * w + c[1][0] * u + c[2][0] * v,
+                c[0][1] * w + c[1][1] * u + c[2][1] * v,
+            ]
+        });
+        let placement = &self.placements[hit.instance as usize];
+        SurfaceHit {
+            p: ray.at(hit.hit.t),
+            ng,
+            ns,
+            front: ray.dir.dot(ng) < 0.0,
+            uv,
+            material: placement.material.unwrap_or(g.material[prim]),
+            instance: hit.instance,
+            prim: hit.hit.prim,
+            t: hit.hit.t,
+        }
+    }
+
+    /// Whether the instance of `s` scatters and emits on both sides.
+    pub fn two_sided(&self, s: &SurfaceHit) -> bool {
+        self.placements[s.instance as usize].two_sided
+    }
+}
+
+/// How far to move a ray's origin off a surface at `p` so that it does not hit that surface
+/// again: relative to the coordinates' size, since `f32` rounding of the hit point is.
+pub fn offset_scale(p: Vec3) -> f32 {
+    1e-4 * (1.0 + p.abs().max_elem())
+}
+
+/// A ray leaving the surface at `p` (geometric normal `ng`) in direction `dir` (unit), started
+/// off the surface on `dir`'s side.
+pub fn spawn(p: Vec3, ng: Vec3, dir: Vec3) -> Ray {
+    let side = if dir.dot(ng) >= 0.0 { 1.0 } else { -1.0 };
+    Ray::new(p + ng * (offset_scale(p) * side), dir)
+}
+
+/// The shadow ray from the surface at `p` (normal `ng`) to point `q`: it ends just short of
+/// `q`, so that the light's own surface does not block it.
+pub fn shadow_to(p: Vec3, ng: Vec3, q: Vec3) -> Ray {
+    let d = q - p;
+    let side = if d.dot(ng) >= 0.0 { 1.0 } else { -1.0 };
+    let o = p + ng * (offset_scale(p) * side);
+    Ray::segment(o, q - o, 0.0, 1.0 - 1e-4)
+}
