@@ -41,7 +41,7 @@ pub struct Params {
     pub ambient: Vec3,
 }
 
-/// Default longest path: Mitsuba's default-free choice of the reference scenes (7 bounces).
+/// Default longest path, in segments: 8, at most 7 bounces, as the reference scenes use.
 pub const DEFAULT_MAX_DEPTH: u32 = 8;
 /// Default depth at which Russian roulette starts, as in Mitsuba.
 pub const DEFAULT_RR_DEPTH: u32 = 5;
