@@ -31,8 +31,8 @@ impl Affine {
     /// A translation by `t`.
     pub fn translate(t: Vec3) -> Affine {
         let mut a = Affine::IDENTITY;
-        for i in 0..3 {
-            a.rows[i][3] = t[i];
+        for (row, v) in a.rows.iter_mut().zip(t.to_array()) {
+            row[3] = v;
         }
         a
     }
@@ -40,8 +40,8 @@ impl Affine {
     /// A scaling by `s` along each axis.
     pub fn scale(s: Vec3) -> Affine {
         let mut a = Affine::IDENTITY;
-        for i in 0..3 {
-            a.rows[i][i] = s[i];
+        for (i, (row, v)) in a.rows.iter_mut().zip(s.to_array()).enumerate() {
+            row[i] = v;
         }
         a
     }
@@ -78,18 +78,14 @@ impl Affine {
 
     /// `self ∘ other`: first `other`, then `self`.
     pub fn then_after(&self, other: &Affine) -> Affine {
-        let (a, b) = (&self.rows, &other.rows);
-        let mut r = [[0.0f32; 4]; 3];
-        for i in 0..3 {
-            for j in 0..4 {
-                let mut v = if j == 3 { a[i][3] } else { 0.0 };
-                for k in 0..3 {
-                    v += a[i][k] * b[k][j];
-                }
-                r[i][j] = v;
-            }
-        }
-        Affine { rows: r }
+        let b = &other.rows;
+        let rows = self.rows.map(|a| {
+            std::array::from_fn(|j| {
+                let own = if j == 3 { a[3] } else { 0.0 };
+                own + a[0] * b[0][j] + a[1] * b[1][j] + a[2] * b[2][j]
+            })
+        });
+        Affine { rows }
     }
 
     /// The inverse map, or `None` when the matrix is singular (or not finite). Computed in
@@ -113,13 +109,13 @@ impl Affine {
             }
         }
         let mut rows = [[0.0f32; 4]; 3];
-        for i in 0..3 {
+        for (row, inv_row) in rows.iter_mut().zip(&inv) {
             let mut t = 0.0;
-            for (k, &inv_ik) in inv[i].iter().enumerate() {
-                rows[i][k] = inv_ik as f32;
+            for (k, &inv_ik) in inv_row.iter().enumerate() {
+                row[k] = inv_ik as f32;
                 t -= inv_ik * m(k, 3);
             }
-            rows[i][3] = t as f32;
+            row[3] = t as f32;
         }
         let out = Affine { rows };
         out.rows

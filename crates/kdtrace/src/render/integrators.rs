@@ -116,7 +116,7 @@ fn path(world: &World, p: &Params, mut ray: Ray, rng: &mut Pcg32, rays: &mut u64
         ray = spawn(s.p, s.ng, bs.wi);
         if depth >= p.rr_depth {
             let q = beta.max_elem().min(0.95);
-            if !(rng.next_f32() < q) {
+            if rng.next_f32() >= q {
                 break;
             }
             beta = beta / q;
