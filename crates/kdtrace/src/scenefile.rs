@@ -323,8 +323,19 @@ fn build(
                 match cache.get(&cache_key) {
                     Some(&o) => o,
                     None => {
-                        let loaded = mesh::load(&p)
+                        let mut loaded = mesh::load(&p)
                             .map_err(|e| src.at(Some(file.span()), &format!("{key}.file"), e))?;
+                        for name in &m.skip_materials {
+                            let Some(k) = loaded.materials.iter().position(|mm| &mm.name == name)
+                            else {
+                                return Err(src.at(
+                                    span,
+                                    &format!("{key}.skip_materials"),
+                                    format!("{} has no material '{name}'", p.display()),
+                                ));
+                            };
+                            loaded.faces.retain(|f| f.material != k as u32);
+                        }
                         let base = materials.len() as u32;
                         for mm in &loaded.materials {
                             let texture = match &mm.map_kd {

@@ -288,6 +288,11 @@ fn cornell_box_agrees_with_the_mitsuba_reference() {
 #[test]
 fn bad_scene_files_fail_cleanly() {
     let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("m.obj"),
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    )
+    .unwrap();
     let cases = [
         (
             "syntax.toml",
@@ -352,4 +357,27 @@ fn bad_scene_files_fail_cleanly() {
         assert_eq!(err.trim().lines().count(), 1, "{name}: not one line: {err}");
         assert!(!out.exists(), "{name}: wrote an image");
     }
+}
+
+/// `skip_materials` leaves out the faces of the named `.mtl` materials, and only those.
+#[test]
+fn skip_materials_drops_those_faces() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("m.mtl"),
+        "newmtl keep\nKd 1 0 0\nnewmtl drop\nKd 0 1 0\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("m.obj"),
+        "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl keep\nf 1 2 3\nusemtl drop\nf 1 3 2\nf 2 3 1\n",
+    )
+    .unwrap();
+    let s = load_text(
+        dir.path(),
+        "s.toml",
+        "[[mesh]]\nfile = \"m.obj\"\nskip_materials = [\"drop\"]\n",
+    )
+    .unwrap();
+    assert_eq!(s.world.geometry[0].triangles.len(), 1);
 }
