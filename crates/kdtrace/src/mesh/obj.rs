@@ -762,7 +762,9 @@ mod tests {
                     ns: 32.0,
                     ke: [0.0; 3],
                     d: 0.5, // d wins over a later Tr
-                    ..Material::default()
+                    ni: 1.5,
+                    illum: Some(2),
+                    map_kd: Some(dir.path().join("some texture.png")),
                 },
                 Material {
                     name: "lamp".into(),
