@@ -24,3 +24,4 @@ pub mod rayfile;
 pub mod render;
 pub mod scene;
 pub mod tracer;
+pub mod scenefile;

@@ -5,6 +5,7 @@ pub mod calibrate;
 pub mod generate;
 pub mod render;
 pub mod scale;
+pub mod render_scene;
 pub mod stats;
 pub mod sweep;
 pub mod trace;

@@ -160,6 +160,9 @@ fn materials_from_mtllib_and_usemtl() {
                 ns: 32.0,
                 ke: [0.0; 3],
                 d: 0.5, // d wins over a later Tr
+                ni: 1.5,
+                illum: Some(2),
+                map_kd: Some(dir.path().join("some texture.png")),
             },
             Material {
                 name: "lamp".into(),
