@@ -23,5 +23,5 @@ pub mod peers;
 pub mod rayfile;
 pub mod render;
 pub mod scene;
-pub mod tracer;
 pub mod scenefile;
+pub mod tracer;

@@ -8,34 +8,17 @@
 //! `ns = a·rays + b·steps + c·tests`; the SAH needs only the ratio, so the fitted traversal
 //! cost is `b / c` times the intersection cost, which stays as given.
 
-use crate::cli::BuildArgs;
+use crate::cli::lab::CalibrateArgs;
 use crate::lab::fit::least_squares;
 use crate::lab::measure::{median, orbit};
 use crate::render::Scene;
 use anyhow::{Context, bail};
-use clap::Args;
 use kdtrace_core::kdtree::Counts;
 use kdtrace_core::splitmix::SplitMix64;
 use kdtrace_core::{BuildOptions, KdTree, Ray, SplitMethod, Vec3};
 use rayon::prelude::*;
-use std::path::PathBuf;
-use std::time::Instant;
 
-/// `kdtrace calibrate`.
-#[derive(Clone, Debug, Args)]
-pub struct CalibrateArgs {
-    /// The mesh (.obj or .ply).
-    pub model: PathBuf,
-    /// Rays per batch timed together.
-    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=65536))]
-    pub batch: u32,
-    /// Timing passes over every batch; each batch keeps its fastest.
-    #[arg(long, default_value_t = 9, value_parser = clap::value_parser!(u32).range(1..=1000))]
-    pub repeat: u32,
-    /// Tree build options: the tree the fitted constants are tried on (an SAH rule).
-    #[command(flatten)]
-    pub build: BuildArgs,
-}
+use std::time::Instant;
 
 /// The traversal costs of the trees whose rays are timed: from far below to far above the
 /// default, so that the trees range from many steps and few tests to the reverse.

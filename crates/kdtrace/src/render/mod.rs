@@ -7,8 +7,8 @@
 //! depend on the thread count.
 
 pub mod camera;
-pub mod heatmap;
 pub mod frame;
+pub mod heatmap;
 pub mod image;
 pub mod integrators;
 pub mod lights;

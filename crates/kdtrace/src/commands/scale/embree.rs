@@ -2,44 +2,12 @@
 //! process, printed as one JSON object with the process's peak RSS, as `stats --json` prints
 //! a kd-tree's.
 
-use clap::{Args, ValueEnum};
-use std::path::PathBuf;
-
-/// Embree's build qualities that the scale table times.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum EmbreeQuality {
-    /// `RTC_BUILD_QUALITY_HIGH`: SAH with spatial splits (the bench's setting).
-    High,
-    /// `RTC_BUILD_QUALITY_MEDIUM`: Embree's default, binned SAH.
-    Medium,
-}
-
-impl EmbreeQuality {
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            EmbreeQuality::High => "high",
-            EmbreeQuality::Medium => "medium",
-        }
-    }
-}
-
-/// `kdtrace embree-build MODEL --quality Q --threads N`.
-#[derive(Clone, Debug, Args)]
-pub struct EmbreeBuildArgs {
-    /// The mesh (.obj or .ply).
-    pub model: PathBuf,
-    /// Build quality.
-    #[arg(long, value_enum)]
-    pub quality: EmbreeQuality,
-    /// Embree's build threads.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
-    pub threads: u32,
-}
+use crate::cli::scale::EmbreeBuildArgs;
 
 /// Runs `kdtrace embree-build`.
 #[cfg(feature = "peers")]
 pub fn embree_build(args: &EmbreeBuildArgs) -> anyhow::Result<()> {
+    use crate::cli::scale::EmbreeQuality;
     use crate::peers::embree::Embree;
     use embree3::BuildQuality;
 

@@ -24,13 +24,11 @@ mod child;
 mod embree;
 mod table;
 
-pub use embree::{EmbreeBuildArgs, EmbreeQuality, embree_build};
+pub use embree::embree_build;
 
-use crate::cli::split_parser;
-use crate::generate::Shape;
+use crate::cli::scale::{EmbreeQuality, ScaleArgs};
 use anyhow::{Context, bail};
 use child::Outcome;
-use clap::Args;
 use kdtrace_core::SplitMethod;
 use serde::Serialize;
 use serde_json::Value;
@@ -44,71 +42,6 @@ pub const QUICK_MS: f64 = 2000.0;
 const NO_PEERS: &str = "--peers needs the `peers` feature, and this kdtrace was built without \
                         it; rebuild with `cargo build --release -p kdtrace --features peers` \
                         (Embree 3 must be installed: `apt-get install libembree-dev`)";
-
-/// `kdtrace scale`.
-#[derive(Clone, Debug, Args)]
-pub struct ScaleArgs {
-    /// Triangle counts, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "10000,100000,1000000")]
-    pub sizes: Vec<usize>,
-    /// Generated meshes to measure, comma-separated (each as `kdtrace gen` makes it).
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "terrain")]
-    pub scenes: Vec<Shape>,
-    /// Split rules to measure, comma-separated [default: every rule].
-    #[arg(long, value_delimiter = ',', value_parser = split_parser())]
-    pub splits: Vec<SplitMethod>,
-    /// Threads of the multi-threaded builds [default: all cores]; every build also runs on one.
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
-    pub threads: Option<u32>,
-    /// Budget per build in seconds: a builder whose build took longer is not run at bigger
-    /// sizes.
-    #[arg(long, default_value_t = 60.0, value_parser = parse_seconds)]
-    pub max_seconds: f64,
-    /// Hard limit per child process in seconds (load, build and rays): killed and reported
-    /// past it [default: 4 × --max-seconds + 60].
-    #[arg(long, value_parser = parse_seconds)]
-    pub timeout: Option<f64>,
-    /// Largest size at which the median rules (spatial-median, object-median) are built.
-    #[arg(long, default_value_t = 100_000)]
-    pub median_max: usize,
-    /// Builds timed per measurement while they take under 2 s; the median is reported.
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
-    pub repeat: u32,
-    /// Also time Embree's builds at HIGH and MEDIUM quality (needs the `peers` feature).
-    #[arg(long)]
-    pub peers: bool,
-    /// Width of the close-up camera image of the Mrays/s columns (as `kdtrace bench`).
-    #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u32).range(1..))]
-    pub width: u32,
-    /// Height of that image.
-    #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u32).range(1..))]
-    pub height: u32,
-    /// `kdtrace bench --min-time` of the Mrays/s columns, in seconds.
-    #[arg(long, default_value_t = 0.3, value_parser = parse_seconds)]
-    pub min_time: f64,
-    /// Seed of the generated meshes.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Write the generated meshes into this folder and keep them [default: a temporary
-    /// folder, removed as the run goes].
-    #[arg(long)]
-    pub dir: Option<PathBuf>,
-    /// Markdown tables on stdout (the default).
-    #[arg(long, conflicts_with = "json")]
-    pub markdown: bool,
-    /// One JSON object on stdout instead.
-    #[arg(long)]
-    pub json: bool,
-}
-
-fn parse_seconds(s: &str) -> Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
-    if v >= 0.0 && v.is_finite() {
-        Ok(v)
-    } else {
-        Err(format!("{v} is not a number of seconds"))
-    }
-}
 
 /// A builder of the table: one of our split rules, or Embree at a quality.
 #[derive(Clone, Copy, Debug, PartialEq)]

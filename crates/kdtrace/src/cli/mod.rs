@@ -1,5 +1,8 @@
 //! The command line, as `clap` derives it. Benchmarks call these forms, so keep them stable.
 
+pub mod lab;
+pub mod scale;
+
 use clap::builder::TypedValueParser;
 use clap::{Args, Parser, Subcommand};
 use kdtrace_core::triangle::TestKind;
@@ -28,16 +31,16 @@ pub enum Command {
     Bench(BenchArgs),
     /// Sweep a build option (or every split rule): build time, render time, SAH cost, steps
     /// and tests per ray, as a table, a CSV and a chart.
-    Sweep(crate::commands::sweep::SweepArgs),
+    Sweep(lab::SweepArgs),
     /// Fit the SAH's traversal and intersection costs to this machine by timing rays.
-    Calibrate(crate::commands::calibrate::CalibrateArgs),
+    Calibrate(lab::CalibrateArgs),
     /// Write a generated test mesh (terrain or blobs) as binary PLY.
     Gen(GenArgs),
     /// Measure every builder on generated meshes of growing size: the README's scale table.
-    Scale(crate::commands::scale::ScaleArgs),
+    Scale(scale::ScaleArgs),
     /// Internal to `kdtrace scale`: time one Embree build in this process.
     #[command(hide = true)]
-    EmbreeBuild(crate::commands::scale::EmbreeBuildArgs),
+    EmbreeBuild(scale::EmbreeBuildArgs),
 }
 
 /// Parses a split rule by its name (the library's [`SplitMethod::name`]), listing the names
