@@ -16,6 +16,7 @@ use kdtrace_core::triangle::TriangleTest;
 use kdtrace_core::{KdTree, Ray};
 use serde::Serialize;
 
+use super::report::print_cpu_line;
 use super::timing::{Batch, Kind, MIN_PASSES, Which, cpu_busy, measure_interleaved, mrays};
 use crate::cli::BenchArgs;
 use crate::rayfile;
@@ -325,18 +326,7 @@ fn print_header(r: &FileReport, orders: &[BatchOrder]) {
         "timing   median pass of ≥ {MIN_PASSES} passes and ≥ {} s per measurement; a / b > 1: a faster",
         r.min_time_s
     );
-    if let Some(busy) = r.cpu_busy_before {
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let warning = if busy >= 0.15 {
-            ": other work is running, so rates and scaling are unreliable"
-        } else {
-            ""
-        };
-        println!(
-            "cpu      {:.0} % of {cores} cores busy before the run{warning}",
-            busy * 100.0
-        );
-    }
+    print_cpu_line(r.cpu_busy_before);
     println!();
     let n = r.threads;
     let mut head = format!(

@@ -65,6 +65,21 @@ pub(super) struct Report {
     pub peers: Vec<PeerResult>,
 }
 
+/// The header line saying how busy the CPU was before the run, and what that means for it.
+pub(super) fn print_cpu_line(busy: Option<f64>) {
+    let Some(busy) = busy else { return };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let warning = if busy >= 0.15 {
+        ": other work is running, so rates and scaling are unreliable"
+    } else {
+        ""
+    };
+    println!(
+        "cpu      {:.0} % of {cores} cores busy before the run{warning}",
+        busy * 100.0
+    );
+}
+
 pub(super) fn print_header(r: &Report) {
     println!("model    {} ({} triangles)", r.model, r.triangles);
     print!(
@@ -96,18 +111,7 @@ pub(super) fn print_header(r: &Report) {
             "; kd/peer > 1: kdtrace faster"
         }
     );
-    if let Some(busy) = r.cpu_busy_before {
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let warning = if busy >= 0.15 {
-            ": other work is running, so rates and scaling are unreliable"
-        } else {
-            ""
-        };
-        println!(
-            "cpu      {:.0} % of {cores} cores busy before the run{warning}",
-            busy * 100.0
-        );
-    }
+    print_cpu_line(r.cpu_busy_before);
     println!();
     let n = r.threads;
     let mut head = format!(
