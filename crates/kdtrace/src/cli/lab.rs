@@ -1,6 +1,7 @@
 //! The arguments of the laboratory's subcommands, `kdtrace sweep` and `kdtrace calibrate`.
 
 use super::BuildArgs;
+use crate::lab::clock::Clock;
 use crate::lab::params::{Param, Span};
 use clap::Args;
 use kdtrace_core::{BuildOptions, SplitMethod};
@@ -45,9 +46,16 @@ pub struct SweepArgs {
     /// Frames rendered from each tree: a camera orbit around the model.
     #[arg(long, default_value_t = 4, value_parser = parse_positive("--frames"))]
     pub frames: usize,
-    /// Builds and renders per setting; the medians are reported.
+    /// Builds and renders per setting, round robin over the settings (each round visits every
+    /// setting once, so that a change of load falls on all alike); the medians are reported,
+    /// and the CSV adds the least and most of the repeats.
     #[arg(long, default_value_t = 3, value_parser = parse_positive("--repeat"))]
     pub repeat: usize,
+    /// The clock builds and renders are timed on: `wall`, or `cpu`, the CPU time of all the
+    /// process's threads added up (about the thread count times the wall time when the
+    /// machine is idle, and far less inflated than the wall time when it is busy).
+    #[arg(long, value_enum, default_value_t = Clock::Wall)]
+    pub clock: Clock,
     /// Frame width in pixels.
     #[arg(long, default_value_t = 1024, value_parser = parse_positive("--width"))]
     pub width: usize,
@@ -123,6 +131,9 @@ pub struct CalibrateArgs {
     /// Timing passes over every batch; each batch keeps its fastest.
     #[arg(long, default_value_t = 9, value_parser = clap::value_parser!(u32).range(1..=1000))]
     pub repeat: u32,
+    /// Rounds of the closing comparison (given against fitted costs, alternating); medians.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub rounds: u32,
     /// Tree build options: the tree the fitted constants are tried on (an SAH rule).
     #[command(flatten)]
     pub build: BuildArgs,

@@ -1,28 +1,39 @@
 //! `kdtrace calibrate`: fits the SAH's traversal and intersection costs to this machine and
-//! this traversal, the method of Mitsuba 0.6's `findCosts` (`sahkdtree3.h`): time rays, count
-//! their traversal steps and triangle tests, and fit time against the counts by least squares.
+//! this traversal, after the method of Mitsuba 0.6's `findCosts` (`sahkdtree3.h`): time rays,
+//! count what they do in the tree, and fit time against the counts.
 //!
 //! Rays are timed in small batches (one ray takes too little time for the clock), each batch
-//! the fastest of `--repeat` passes; the batches come from several trees built with very
-//! different traversal costs, so that steps and tests vary independently. The fit is
-//! `ns = a·rays + b·steps + c·tests`; the SAH needs only the ratio, so the fitted traversal
-//! cost is `b / c` times the intersection cost, which stays as given.
+//! the fastest of `--repeat` passes, the passes going round every probe tree in turn so that
+//! a change of load hits all trees alike. The model is
+//! `ns = a·rays + b·steps + l·leaves + c·tests`: a leaf tests four or eight triangles in one
+//! SIMD step, so a visited leaf has a cost of its own that the SAH's two constants do not
+//! describe. It is fitted with every coefficient non-negative (a negative cost is no cost).
+//!
+//! Steps, leaves and tests move together in any one tree, and across trees built with one
+//! rule and only the traversal cost changed. The probe trees therefore also change the empty
+//! bonus, the depth limit (big leaves) and the rule (the spatial median's leaves of one or
+//! eight triangles), and the output gives the fit's condition number and standard errors.
+//!
+//! The SAH prices a leaf at `intersection · N` and a split at `traversal + intersection ·
+//! (P_l·N_l + P_r·N_r)`. With the fitted costs a split really costs `b + l·(P_l + P_r − 1) +
+//! c·(P_l·N_l + P_r·N_r)` against `l + c·N` for the leaf: the per-leaf cost acts as extra
+//! traversal cost, weighted by the leaf visits a split adds per visit to it. That weight, `f`,
+//! is measured on the given tree as the leaf visits beyond a ray's first per traversal step,
+//! so the fitted traversal cost is `intersection · (b + f·l) / c`, in the builders' unit (the
+//! given intersection cost, 20 by default, stays the unit).
 
 use crate::cli::lab::CalibrateArgs;
-use crate::lab::fit::least_squares;
+use crate::lab::fit::{Fit, nnls};
 use crate::lab::measure::{median, orbit};
 use crate::render::Scene;
 use anyhow::{Context, bail};
 use kdtrace_core::kdtree::Counts;
 use kdtrace_core::splitmix::SplitMix64;
-use kdtrace_core::{BuildOptions, KdTree, Ray, SplitMethod, Vec3};
-use rayon::prelude::*;
-
+use kdtrace_core::{BuildOptions, KdTree, Ray, SplitMethod, Triangle, Vec3};
 use std::time::Instant;
 
-/// The traversal costs of the trees whose rays are timed: from far below to far above the
-/// default, so that the trees range from many steps and few tests to the reverse.
-const PROBE_TRAVERSAL: [f32; 4] = [5.0, 15.0, 45.0, 150.0];
+/// The fitted model's regressors, in column order.
+const TERMS: [&str; 4] = ["ray", "step", "leaf", "test"];
 
 /// Runs `kdtrace calibrate`.
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
@@ -46,126 +57,233 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let bounds = scene.bounds();
     let rays = probe_rays(&bounds).with_context(|| args.model.display().to_string())?;
 
-    // Samples: one per batch and tree.
-    let mut xs = Vec::new();
-    let mut ys = Vec::new();
-    for &traversal in &PROBE_TRAVERSAL {
-        let mut opts = BuildOptions {
-            split: SplitMethod::SahFull,
-            ..defaults
-        };
-        opts.costs.traversal = traversal;
-        let tree = KdTree::build(tris, &opts);
-        for (x, y) in time_batches(&tree, &rays, args.batch as usize, args.repeat) {
-            xs.push(x);
-            ys.push(y);
-        }
-    }
-    let Some(mut fit) = least_squares(&xs, &ys) else {
+    let probes = probes(&defaults, tris.len());
+    let trees: Vec<KdTree> = probes.iter().map(|p| KdTree::build(tris, &p.1)).collect();
+    let timed = time_batches(&trees, &rays, args.batch as usize, args.repeat);
+    let xs: Vec<Vec<f64>> = timed.iter().flatten().map(|s| s.0.to_vec()).collect();
+    let ys: Vec<f64> = timed.iter().flatten().map(|s| s.1).collect();
+    let Some(fit) = nnls(&xs, &ys) else {
         bail!("the counts do not vary enough to fit: try more rays per batch or another model");
     };
-    // A negative time per ray is no cost at all: the overhead is then folded into the
-    // counts, as a fit through the origin.
-    if fit.coef[0] < 0.0 {
-        let through_origin: Vec<Vec<f64>> = xs.iter().map(|x| x[1..].to_vec()).collect();
-        if let Some(f) = least_squares(&through_origin, &ys) {
-            fit = crate::lab::fit::Fit {
-                coef: vec![0.0, f.coef[0], f.coef[1]],
-                ..f
-            };
-        }
-    }
-    let (per_ray, per_step, per_test) = (fit.coef[0], fit.coef[1], fit.coef[2]);
-    let mean_y = ys.iter().sum::<f64>() / ys.len() as f64;
     println!(
-        "{}: {} triangles, {} batches of {} rays from {} trees (sah-full, traversal {:?}), fastest of {} passes, 1 thread",
+        "{}: {} triangles, {} batches of {} rays through {} probe trees, fastest of {} passes, 1 thread",
         args.model.display(),
         tris.len(),
         ys.len(),
         args.batch,
-        PROBE_TRAVERSAL.len(),
-        PROBE_TRAVERSAL,
+        trees.len(),
         args.repeat
     );
-    println!(
-        "fit:       ns per batch = {per_ray:.2}·rays + {per_step:.3}·steps + {per_test:.3}·tests"
-    );
-    println!(
-        "residual:  rms {:.1} ns per batch ({:.1} % of the mean batch), R² {:.4}",
-        fit.rms,
-        100.0 * fit.rms / mean_y.max(1e-9),
-        fit.r2
-    );
-    if !(per_step > 0.0 && per_test > 0.0) {
+    println!();
+    print_probes(&probes, &timed, &fit);
+    println!();
+    print_fit(&fit, &ys);
+
+    let (per_step, per_leaf, per_test) = (fit.coef[1], fit.coef[2], fit.coef[3]);
+    if per_test <= 0.0 || per_step + per_leaf <= 0.0 {
         bail!(
-            "the fit gives a step {per_step:.3} ns and a test {per_test:.3} ns: not both positive, so no SAH costs follow (the machine may be too busy; try --repeat 20)"
+            "the fit gives {per_step:.3} ns a step, {per_leaf:.3} a leaf and {per_test:.3} a test: with a test or the traversal free, no SAH costs follow (the machine may be too busy; try --repeat 20)"
         );
     }
+    let given = KdTree::build(tris, &defaults);
+    let f = leaves_per_step(&given, &rays);
     let intersection = defaults.costs.intersection;
-    let traversal = (intersection as f64 * per_step / per_test) as f32;
+    let traversal = (intersection as f64 * (per_step + f * per_leaf) / per_test) as f32;
     println!(
-        "SAH costs: traversal {traversal:.1}, intersection {intersection} (given: traversal {}, intersection {intersection})",
+        "leaf visits a step adds (given tree): f = {f:.3}, so a step costs {:.2} ns in the SAH's terms",
+        per_step + f * per_leaf
+    );
+    println!(
+        "SAH costs: --cost-traversal {traversal:.1} --cost-intersection {intersection} (given: {} and {intersection})",
         defaults.costs.traversal
     );
     println!();
 
     let mut fitted = defaults;
     fitted.costs.traversal = traversal;
-    let cams = orbit(&bounds, 1, 1024, 768)?;
-    let camera_rays: Vec<Ray> = (0..768)
-        .flat_map(|y| (0..1024).map(move |x| (x, y)))
-        .map(|(x, y)| cams[0].ray(x as f32 + 0.5, y as f32 + 0.5))
+    compare(
+        args,
+        tris,
+        &bounds,
+        &[("given", defaults), ("fitted", fitted)],
+    )
+}
+
+/// The probe trees: a label and the options, from far below to far above the default
+/// traversal cost, with the empty bonus and the depth limit changed, and two spatial-median
+/// trees whose leaves hold at most one and eight triangles.
+fn probes(base: &BuildOptions, n: usize) -> Vec<(String, BuildOptions)> {
+    let full = BuildOptions {
+        split: SplitMethod::SahFull,
+        ..*base
+    };
+    let with = |traversal: f32, bonus: f32, depth: Option<u32>| {
+        let mut o = full;
+        o.costs.traversal = traversal;
+        o.costs.empty_bonus = bonus;
+        o.max_depth = depth;
+        o
+    };
+    let log2 = (n.max(2) as f64).log2().round() as u32;
+    let bonus = base.costs.empty_bonus;
+    let mut v: Vec<(String, BuildOptions)> = [5.0, 15.0, 45.0, 150.0]
+        .iter()
+        .map(|&t| (format!("sah-full t {t}"), with(t, bonus, None)))
         .collect();
+    for b in [0.0, 0.8] {
+        v.push((format!("sah-full t 45 bonus {b}"), with(45.0, b, None)));
+    }
+    // About 64 and 4 triangles a leaf on average: big leaves with many SIMD steps each.
+    for d in [log2.saturating_sub(6).max(1), log2.saturating_sub(2).max(1)] {
+        v.push((
+            format!("sah-full t 15 depth {d}"),
+            with(15.0, bonus, Some(d)),
+        ));
+    }
+    for leaf in [1, 8] {
+        v.push((
+            format!("spatial-median leaf {leaf}"),
+            BuildOptions {
+                split: SplitMethod::SpatialMedian,
+                leaf_size: leaf,
+                max_depth: None,
+                ..*base
+            },
+        ));
+    }
+    v
+}
+
+/// The per-tree view of the fit: the mean counts and nanoseconds per ray, measured and
+/// predicted. The SAH needs the fit to rank trees, so this is the figure that matters.
+fn print_probes(probes: &[(String, BuildOptions)], timed: &[Vec<Sample>], fit: &Fit) {
+    println!("| probe tree | steps/ray | leaves/ray | tests/ray | ns/ray | fit ns/ray | error |");
+    println!("| --- | ---: | ---: | ---: | ---: | ---: | ---: |");
+    for ((label, _), samples) in probes.iter().zip(timed) {
+        let mut sum = [0.0; 4];
+        let mut ns = 0.0;
+        for (x, y) in samples {
+            for (s, v) in sum.iter_mut().zip(x) {
+                *s += v;
+            }
+            ns += y;
+        }
+        let predicted: f64 = sum.iter().zip(&fit.coef).map(|(x, c)| x * c).sum();
+        let n = sum[0].max(1.0);
+        println!(
+            "| {label} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:+.1} % |",
+            sum[1] / n,
+            sum[2] / n,
+            sum[3] / n,
+            ns / n,
+            predicted / n,
+            100.0 * (predicted - ns) / ns.max(1e-9)
+        );
+    }
+}
+
+fn print_fit(fit: &Fit, ys: &[f64]) {
+    let mean_y = ys.iter().sum::<f64>() / ys.len() as f64;
+    print!("fit (ns, ≥ 0):");
+    for ((term, c), se) in TERMS.iter().zip(&fit.coef).zip(&fit.se) {
+        if se.is_nan() {
+            print!("  {c:.3} a {term} (held at 0)");
+        } else {
+            print!("  {c:.3} ± {se:.3} a {term}");
+        }
+    }
+    println!();
     println!(
-        "--split {} on {}, 1024×768 camera rays, {} threads, medians of 3:",
-        defaults.split.name(),
+        "residual:      rms {:.1} ns a batch ({:.1} % of the mean batch), R² {:.4}; condition number {:.1}",
+        fit.rms,
+        100.0 * fit.rms / mean_y.max(1e-9),
+        fit.r2,
+        fit.cond
+    );
+}
+
+/// The leaf visits that a traversal step adds, on average: each ray's leaves beyond its first,
+/// over all rays' steps. This is the `P_l + P_r − 1` of the SAH's split cost, as the rays see it.
+fn leaves_per_step(tree: &KdTree, rays: &[Ray]) -> f64 {
+    let (mut extra, mut steps) = (0u64, 0u64);
+    for r in rays {
+        let mut c = Counts::default();
+        tree.intersect_counted(r, &mut c);
+        extra += c.leaves.saturating_sub(1);
+        steps += c.steps;
+    }
+    extra as f64 / steps.max(1) as f64
+}
+
+/// Builds each tree of `setups` and traces 1024×768 camera rays and as many incoherent rays
+/// through it on one thread, `--rounds` times with the setups alternating, and prints the
+/// medians as a table.
+fn compare(
+    args: &CalibrateArgs,
+    tris: &[Triangle],
+    bounds: &kdtrace_core::Aabb,
+    setups: &[(&str, BuildOptions)],
+) -> anyhow::Result<()> {
+    let cam = &orbit(bounds, 1, 1024, 768)?[0];
+    let camera: Vec<Ray> = (0..768)
+        .flat_map(|y| (0..1024).map(move |x| (x, y)))
+        .map(|(x, y)| cam.ray(x as f32 + 0.5, y as f32 + 0.5))
+        .collect();
+    let incoherent = random_rays(bounds, camera.len(), 1990);
+    let time_rays = |tree: &KdTree, rays: &[Ray]| {
+        let start = Instant::now();
+        for r in rays {
+            std::hint::black_box(tree.intersect(std::hint::black_box(r)));
+        }
+        start.elapsed().as_secs_f64() * 1e3
+    };
+    // Per setup: build, camera and incoherent milliseconds of every round.
+    let mut ms = vec![[const { Vec::new() }; 3]; setups.len()];
+    let mut last = Vec::new();
+    for _ in 0..args.rounds {
+        last.clear();
+        for ((_, opts), m) in setups.iter().zip(&mut ms) {
+            let start = Instant::now();
+            let tree = KdTree::build(tris, opts);
+            m[0].push(start.elapsed().as_secs_f64() * 1e3);
+            m[1].push(time_rays(&tree, &camera));
+            m[2].push(time_rays(&tree, &incoherent));
+            last.push(tree.stats());
+        }
+    }
+    println!(
+        "--split {} on {}: {} camera rays (1024×768) and {} incoherent rays on 1 thread, builds on {} threads; medians of {} rounds, setups alternating (min–max in brackets):",
+        setups[0].1.split.name(),
         args.model.display(),
-        rayon::current_num_threads()
+        camera.len(),
+        incoherent.len(),
+        rayon::current_num_threads(),
+        args.rounds
     );
     println!();
     println!(
-        "| costs | build ms | trace ms | Mrays/s | SAH cost | nodes | steps/ray | tests/ray |"
+        "| costs (traversal, intersection) | build ms | camera ms | incoherent ms | SAH cost | nodes | bytes |"
     );
-    println!("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
-    for (what, opts) in [("given", defaults), ("fitted", fitted)] {
-        let mut builds = Vec::new();
-        let mut tree = None;
-        for _ in 0..3 {
-            drop(tree.take());
-            let start = Instant::now();
-            tree = Some(KdTree::build(tris, &opts));
-            builds.push(start.elapsed().as_secs_f64() * 1e3);
-        }
-        let tree = tree.expect("built three times");
-        let mut traces: Vec<f64> = (0..3)
-            .map(|_| {
-                let start = Instant::now();
-                let hits = camera_rays
-                    .par_iter()
-                    .filter(|r| tree.intersect(r).is_some())
-                    .count();
-                std::hint::black_box(hits);
-                start.elapsed().as_secs_f64() * 1e3
-            })
-            .collect();
-        let mut c = Counts::default();
-        for r in &camera_rays {
-            tree.intersect_counted(r, &mut c);
-        }
-        let trace_ms = median(&mut traces);
-        let s = tree.stats();
-        let n = camera_rays.len() as f64;
+    println!("| --- | ---: | ---: | ---: | ---: | ---: | ---: |");
+    for (((what, opts), m), s) in setups.iter().zip(&mut ms).zip(&last) {
+        let cell = |v: &mut Vec<f64>| {
+            let (lo, hi) = (
+                v.iter().copied().fold(f64::INFINITY, f64::min),
+                v.iter().copied().fold(0.0, f64::max),
+            );
+            format!("{:.1} ({lo:.1}–{hi:.1})", median(v))
+        };
+        let [b, c, i] = m;
         println!(
-            "| {what} ({:.1}, {}) | {:.1} | {:.1} | {:.2} | {:.1} | {} | {:.2} | {:.2} |",
+            "| {what} ({:.1}, {}) | {} | {} | {} | {:.1} | {} | {} |",
             opts.costs.traversal,
             opts.costs.intersection,
-            median(&mut builds),
-            trace_ms,
-            n / trace_ms / 1e3,
+            cell(b),
+            cell(c),
+            cell(i),
             s.sah_cost,
             s.nodes,
-            c.steps as f64 / n,
-            c.tests as f64 / n
+            s.bytes
         );
     }
     Ok(())
@@ -182,7 +300,13 @@ fn probe_rays(bounds: &kdtrace_core::Aabb) -> anyhow::Result<Vec<Ray>> {
             }
         }
     }
-    let mut rng = SplitMix64::new(2006);
+    rays.extend(random_rays(bounds, 16384, 2006));
+    Ok(rays)
+}
+
+/// `n` rays from one random point of the box towards another.
+fn random_rays(bounds: &kdtrace_core::Aabb, n: usize, seed: u64) -> Vec<Ray> {
+    let mut rng = SplitMix64::new(seed);
     let mut point = || {
         let f = |lo: f32, hi: f32, r: f32| lo + (hi - lo) * r;
         let mut r = || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
@@ -192,34 +316,48 @@ fn probe_rays(bounds: &kdtrace_core::Aabb) -> anyhow::Result<Vec<Ray>> {
             f(bounds.min.z, bounds.max.z, r()),
         )
     };
-    for _ in 0..16384 {
-        let (a, b) = (point(), point());
-        rays.push(Ray::new(a, b - a));
-    }
-    Ok(rays)
+    (0..n)
+        .map(|_| {
+            let (a, b) = (point(), point());
+            Ray::new(a, b - a)
+        })
+        .collect()
 }
 
-/// For each batch of `batch` consecutive rays: `[rays, steps, tests]` and the fastest of
-/// `repeat` timings in ns.
-fn time_batches(tree: &KdTree, rays: &[Ray], batch: usize, repeat: u32) -> Vec<(Vec<f64>, f64)> {
-    let mut best = vec![f64::INFINITY; rays.len().div_ceil(batch)];
+/// One timed batch: its counts `[rays, steps, leaves, tests]` and its fastest time in ns.
+type Sample = ([f64; 4], f64);
+
+/// For each tree, for each batch of `batch` consecutive rays: the counts and the fastest of
+/// `repeat` timings. Each pass times every tree once, in turn.
+fn time_batches(trees: &[KdTree], rays: &[Ray], batch: usize, repeat: u32) -> Vec<Vec<Sample>> {
+    let batches = rays.len().div_ceil(batch);
+    let mut best = vec![vec![f64::INFINITY; batches]; trees.len()];
     for _ in 0..repeat {
-        for (b, chunk) in best.iter_mut().zip(rays.chunks(batch)) {
-            let start = Instant::now();
-            for r in chunk {
-                std::hint::black_box(tree.intersect(std::hint::black_box(r)));
+        for (tree, best) in trees.iter().zip(&mut best) {
+            for (b, chunk) in best.iter_mut().zip(rays.chunks(batch)) {
+                let start = Instant::now();
+                for r in chunk {
+                    std::hint::black_box(tree.intersect(std::hint::black_box(r)));
+                }
+                *b = b.min(start.elapsed().as_nanos() as f64);
             }
-            *b = b.min(start.elapsed().as_nanos() as f64);
         }
     }
-    rays.chunks(batch)
+    trees
+        .iter()
         .zip(best)
-        .map(|(chunk, ns)| {
-            let mut c = Counts::default();
-            for r in chunk {
-                tree.intersect_counted(r, &mut c);
-            }
-            (vec![chunk.len() as f64, c.steps as f64, c.tests as f64], ns)
+        .map(|(tree, best)| {
+            rays.chunks(batch)
+                .zip(best)
+                .map(|(chunk, ns)| {
+                    let mut c = Counts::default();
+                    for r in chunk {
+                        tree.intersect_counted(r, &mut c);
+                    }
+                    let x = [chunk.len() as u64, c.steps, c.leaves, c.tests].map(|v| v as f64);
+                    (x, ns)
+                })
+                .collect()
         })
         .collect()
 }

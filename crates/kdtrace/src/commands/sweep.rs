@@ -2,7 +2,8 @@
 //! split rule, measured on one model and written as a table, a CSV and a chart.
 
 use crate::cli::lab::{SplitChoice, SweepArgs};
-use crate::lab::measure::{Bench, CSV_HEADER, Row};
+use crate::lab::clock::Clock;
+use crate::lab::measure::{Bench, CSV_HEADER, Row, Samples};
 use crate::lab::params::{Param, Span};
 use crate::lab::plot::{self, Format, SplitChart, SweepChart};
 use crate::render::Scene;
@@ -145,35 +146,44 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         args.frames as u32,
         (args.width as u32, args.height as u32),
         args.spp as u32,
-        args.repeat,
+        args.clock,
     )
     .with_context(|| args.model.display().to_string())?;
     drop(mesh);
 
     let ticks = plan.settings.len() as u64 * 2 * args.repeat as u64;
     let bar = progress_bar(ticks);
-    let mut rows = Vec::with_capacity(plan.settings.len());
-    for (name, value, opts) in &plan.settings {
-        bar.set_message(name.clone());
-        let mut row = bench.measure(opts, name.clone(), &|| bar.inc(1));
-        row.value = *value;
-        rows.push(row);
+    let mut samples = vec![Samples::default(); plan.settings.len()];
+    // Round robin: every round visits every setting once, so that drift in the machine's
+    // load spreads over all settings instead of falling on a few neighbours.
+    for round in 0..args.repeat {
+        for ((name, _, opts), s) in plan.settings.iter().zip(&mut samples) {
+            bar.set_message(format!("{name} (round {} of {})", round + 1, args.repeat));
+            bench.visit(opts, s, &|| bar.inc(1));
+        }
     }
     bar.finish_and_clear();
+    let rows: Vec<Row> = plan
+        .settings
+        .iter()
+        .zip(&samples)
+        .filter_map(|((name, value, _), s)| s.row(name.clone(), *value, args.clock))
+        .collect();
 
     let what = match plan.swept {
         Some((p, _)) => p.flag().trim_start_matches("--").to_string(),
         None => "split".to_string(),
     };
     println!(
-        "{}: {} triangles, {} frame(s) of {}×{} at {} spp, medians of {}",
+        "{}: {} triangles, {} frame(s) of {}×{} at {} spp, medians of {} rounds, {} clock",
         args.model.display(),
         bench.triangles().len(),
         args.frames,
         args.width,
         args.height,
         args.spp,
-        args.repeat
+        args.repeat,
+        args.clock.name()
     );
     println!(
         "{what:>16} {:>10} {:>10} {:>10} {:>9} {:>9} {:>11} {:>8} {:>8}",
@@ -195,9 +205,22 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     }
     if let Some(best) = rows.iter().min_by(|a, b| a.total_ms.total_cmp(&b.total_ms)) {
         println!(
-            "least total: {:.1} ms at {what} {}",
-            best.total_ms, best.param
+            "least total: {:.1} ms at {what} {} (its repeats {:.1} to {:.1} ms)",
+            best.total_ms, best.param, best.spread.total.0, best.spread.total.1
         );
+        // Settings whose fastest repeat beat the best one's slowest: the noise cannot tell
+        // them from the minimum.
+        let close: Vec<&str> = rows
+            .iter()
+            .filter(|r| r.param != best.param && r.spread.total.0 <= best.spread.total.1)
+            .map(|r| r.param.as_str())
+            .collect();
+        if args.repeat > 1 && !close.is_empty() {
+            println!(
+                "within its spread: {what} {} (a repeat of theirs was as fast as its slowest)",
+                close.join(", ")
+            );
+        }
     }
 
     if let Some(path) = &args.csv {
@@ -214,8 +237,12 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         } else {
             format!("{} frames", args.frames)
         };
+        let clock = match args.clock {
+            Clock::Wall => "",
+            Clock::Cpu => ", CPU time",
+        };
         let setting = format!(
-            "{stem}: {frames} of {}×{}, {} spp, median of {}",
+            "{stem}: {frames} of {}×{}, {} spp, median of {}{clock}",
             args.width, args.height, args.spp, args.repeat
         );
         match plan.swept {

@@ -1,12 +1,12 @@
 //! What one build setting costs: the tree's build time, the render time of the sweep's frames,
 //! the tree's size and SAH cost, and what its camera rays do in it.
 
+use super::clock::Clock;
 use crate::render::heatmap::CountMap;
 use crate::render::{self, Camera, Lighting, Scene, Settings};
 use anyhow::bail;
 use kdtrace_core::kdtree::Counts;
 use kdtrace_core::{BuildOptions, KdTree, Vec3};
-use std::time::Instant;
 
 /// One setting's figures: a row of `kdtrace sweep`'s CSV.
 #[derive(Clone, Debug, PartialEq)]
@@ -31,17 +31,39 @@ pub struct Row {
     pub steps_per_ray: f64,
     /// Mean triangle tests per camera ray.
     pub tests_per_ray: f64,
+    /// The spread of the repeats, `(min, max)`: of the build, of the render, and of the two
+    /// added up within one repeat.
+    pub spread: Spread,
+    /// The clock the times were taken on.
+    pub clock: Clock,
 }
 
-/// The CSV header, the columns in [`Row`]'s order.
-pub const CSV_HEADER: &str =
-    "param,build_ms,render_ms,total_ms,sah_cost,nodes,bytes,steps_per_ray,tests_per_ray";
+/// The fastest and slowest of a setting's repeats.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Spread {
+    /// Build time, least and most.
+    pub build: (f64, f64),
+    /// Render time, least and most.
+    pub render: (f64, f64),
+    /// Build plus render of one repeat, least and most.
+    pub total: (f64, f64),
+}
+
+/// The CSV header: the issue's columns first, in [`Row`]'s order, then the spread and the
+/// clock.
+pub const CSV_HEADER: &str = "param,build_ms,render_ms,total_ms,sah_cost,nodes,bytes,steps_per_ray,tests_per_ray,\
+build_ms_min,build_ms_max,render_ms_min,render_ms_max,total_ms_min,total_ms_max,clock";
 
 impl Row {
     /// The row as a CSV line (no newline).
     pub fn csv(&self) -> String {
+        let Spread {
+            build,
+            render,
+            total,
+        } = self.spread;
         format!(
-            "{},{:.3},{:.3},{:.3},{:.3},{},{},{:.4},{:.4}",
+            "{},{:.3},{:.3},{:.3},{:.3},{},{},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{}",
             self.param,
             self.build_ms,
             self.render_ms,
@@ -50,29 +72,99 @@ impl Row {
             self.nodes,
             self.bytes,
             self.steps_per_ray,
-            self.tests_per_ray
+            self.tests_per_ray,
+            build.0,
+            build.1,
+            render.0,
+            render.1,
+            total.0,
+            total.1,
+            self.clock.name()
         )
     }
 }
 
-/// The frames a sweep renders for every setting, and how often it repeats each measurement.
+/// What one setting's repeats measured: `(build, render)` times of each repeat, in order.
+#[derive(Clone, Debug, Default)]
+pub struct Samples {
+    /// One `(build ms, render ms)` pair per repeat.
+    pub times: Vec<(f64, f64)>,
+    /// The tree's shape and its camera rays' counts, taken once (every build is the same
+    /// tree: the builders are deterministic).
+    pub shape: Option<Shape>,
+}
+
+/// What a setting's tree is, whatever the clock: its size, SAH cost and camera rays' counts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Shape {
+    /// SAH cost as `stats` reports it.
+    pub sah_cost: f64,
+    /// Nodes.
+    pub nodes: usize,
+    /// Bytes.
+    pub bytes: usize,
+    /// Mean traversal steps per camera ray.
+    pub steps_per_ray: f64,
+    /// Mean triangle tests per camera ray.
+    pub tests_per_ray: f64,
+}
+
+impl Samples {
+    /// The row: medians and spread of the repeats, with the tree's shape. `None` before any
+    /// repeat was measured.
+    pub fn row(&self, param: String, value: f64, clock: Clock) -> Option<Row> {
+        let shape = self.shape?;
+        let mut builds: Vec<f64> = self.times.iter().map(|t| t.0).collect();
+        let mut renders: Vec<f64> = self.times.iter().map(|t| t.1).collect();
+        let totals: Vec<f64> = self.times.iter().map(|t| t.0 + t.1).collect();
+        let range = |v: &[f64]| {
+            (
+                v.iter().copied().fold(f64::INFINITY, f64::min),
+                v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            )
+        };
+        let spread = Spread {
+            build: range(&builds),
+            render: range(&renders),
+            total: range(&totals),
+        };
+        let build_ms = median(&mut builds);
+        let render_ms = median(&mut renders);
+        Some(Row {
+            param,
+            value,
+            build_ms,
+            render_ms,
+            total_ms: build_ms + render_ms,
+            sah_cost: shape.sah_cost,
+            nodes: shape.nodes,
+            bytes: shape.bytes,
+            steps_per_ray: shape.steps_per_ray,
+            tests_per_ray: shape.tests_per_ray,
+            spread,
+            clock,
+        })
+    }
+}
+
+/// The frames a sweep renders for every setting, and the clock it times them with.
 pub struct Bench {
     scene: Scene,
     cameras: Vec<Camera>,
     lighting: Lighting,
     spp: u32,
-    repeat: usize,
+    clock: Clock,
 }
 
 impl Bench {
     /// `frames` views of `scene` on an orbit ([`orbit`]), `width × height` at `spp` samples per
-    /// pixel, every measurement taken `repeat` times.
+    /// pixel, timed on `clock`.
     pub fn new(
         scene: Scene,
         frames: u32,
         (width, height): (u32, u32),
         spp: u32,
-        repeat: usize,
+        clock: Clock,
     ) -> anyhow::Result<Bench> {
         if scene.triangles.is_empty() {
             bail!("no triangles to render");
@@ -84,7 +176,7 @@ impl Bench {
             scene,
             cameras,
             spp,
-            repeat: repeat.max(1),
+            clock,
         })
     }
 
@@ -93,43 +185,33 @@ impl Bench {
         &self.scene.triangles
     }
 
-    /// Builds and renders with `opts`, `repeat` times each, calling `tick` after each build
-    /// and each render pass. `param` names the setting in the row.
-    pub fn measure(&self, opts: &BuildOptions, param: String, tick: &dyn Fn()) -> Row {
-        let mut builds = Vec::with_capacity(self.repeat);
-        let mut tree = None;
-        for _ in 0..self.repeat {
-            // The last tree goes first: two of the median rules' trees need not fit at once.
-            drop(tree.take());
-            let start = Instant::now();
-            tree = Some(KdTree::build(&self.scene.triangles, opts));
-            builds.push(start.elapsed().as_secs_f64() * 1e3);
-            tick();
+    /// One repeat of one setting: builds with `opts` and renders the frames, adding the times
+    /// to `samples` (and the tree's shape, the first time), calling `tick` after the build and
+    /// after the render. A sweep calls this round robin over its settings, so that a change of
+    /// load in the middle of a sweep falls on every setting alike.
+    pub fn visit(&self, opts: &BuildOptions, samples: &mut Samples, tick: &dyn Fn()) {
+        let start = self.clock.now();
+        let tree = KdTree::build(&self.scene.triangles, opts);
+        let build_ms = self.clock.ms_since(start);
+        tick();
+        let render_ms = self.render_frames(&tree);
+        tick();
+        samples.times.push((build_ms, render_ms));
+        if samples.shape.is_none() {
+            samples.shape = Some(self.shape(&tree));
         }
-        let tree = tree.expect("repeat is at least 1");
-        let mut renders: Vec<f64> = (0..self.repeat)
-            .map(|_| {
-                let ms = self.render_frames(&tree);
-                tick();
-                ms
-            })
-            .collect();
+    }
+
+    fn shape(&self, tree: &KdTree) -> Shape {
         let mut counts = Counts::default();
         let mut rays = 0usize;
         for cam in &self.cameras {
-            let map = CountMap::trace(&tree, cam);
+            let map = CountMap::trace(tree, cam);
             counts += map.total();
             rays += map.counts.len();
         }
         let s = tree.stats();
-        let build_ms = median(&mut builds);
-        let render_ms = median(&mut renders);
-        Row {
-            param,
-            value: f64::NAN,
-            build_ms,
-            render_ms,
-            total_ms: build_ms + render_ms,
+        Shape {
             sah_cost: s.sah_cost,
             nodes: s.nodes,
             bytes: s.bytes,
@@ -145,7 +227,7 @@ impl Bench {
             spp: self.spp,
             progress: false,
         };
-        let start = Instant::now();
+        let start = self.clock.now();
         for cam in &self.cameras {
             std::hint::black_box(render::render(
                 &self.scene,
@@ -155,7 +237,7 @@ impl Bench {
                 &settings,
             ));
         }
-        start.elapsed().as_secs_f64() * 1e3
+        self.clock.ms_since(start)
     }
 }
 
