@@ -123,9 +123,7 @@ fn sweep_writes_the_csv_columns_and_the_chart() {
     let model = write_obj(dir.path(), &mesh());
     let csv = dir.path().join("sweep.csv");
     let svg = dir.path().join("sweep.svg");
-    let small = [
-        "--width", "24", "--height", "16", "--spp", "1", "--repeat", "1",
-    ];
+    let small = ["--width", "24", "--height", "16", "--spp", "1"];
     let mut args = vec![
         "sweep",
         model.to_str().unwrap(),
@@ -139,28 +137,40 @@ fn sweep_writes_the_csv_columns_and_the_chart() {
         csv.to_str().unwrap(),
         "--plot",
         svg.to_str().unwrap(),
+        "--repeat",
+        "2",
+        "--clock",
+        "cpu",
     ];
     args.extend(small);
     let o = kdtrace(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&csv).unwrap();
     let lines: Vec<&str> = text.lines().collect();
+    // The issue's columns first, in its order; then the spread of the repeats and the clock.
     assert_eq!(
         lines[0],
-        "param,build_ms,render_ms,total_ms,sah_cost,nodes,bytes,steps_per_ray,tests_per_ray"
+        "param,build_ms,render_ms,total_ms,sah_cost,nodes,bytes,steps_per_ray,tests_per_ray,\
+         build_ms_min,build_ms_max,render_ms_min,render_ms_max,total_ms_min,total_ms_max,clock"
     );
     assert_eq!(lines.len(), 4, "{text}");
     let params: Vec<f64> = lines[1..]
         .iter()
         .map(|l| {
             let cols: Vec<&str> = l.split(',').collect();
-            assert_eq!(cols.len(), 9, "{l}");
-            let n: Vec<f64> = cols.iter().map(|c| c.parse().unwrap()).collect();
+            assert_eq!(cols.len(), 16, "{l}");
+            assert_eq!(cols[15], "cpu", "{l}");
+            let n: Vec<f64> = cols[..15].iter().map(|c| c.parse().unwrap()).collect();
             assert!(
                 (n[3] - n[1] - n[2]).abs() < 0.01,
                 "total is build + render: {l}"
             );
             assert!(n[5] >= 1.0 && n[6] > 0.0 && n[7] > 0.0 && n[8] > 0.0, "{l}");
+            // min ≤ median ≤ max for the build, the render and the total of one repeat.
+            for (med, lo, hi) in [(1, 9, 10), (2, 11, 12)] {
+                assert!(n[lo] <= n[med] && n[med] <= n[hi], "{l}");
+            }
+            assert!(n[13] <= n[14] && n[13] > 0.0, "{l}");
             n[0]
         })
         .collect();
@@ -185,6 +195,8 @@ fn sweep_writes_the_csv_columns_and_the_chart() {
         csv.to_str().unwrap(),
         "--plot",
         png.to_str().unwrap(),
+        "--repeat",
+        "1",
     ];
     args.extend(small);
     let o = kdtrace(&args);
@@ -195,6 +207,7 @@ fn sweep_writes_the_csv_columns_and_the_chart() {
         .skip(1)
         .map(|l| l.split(',').next().unwrap())
         .collect();
+    assert!(text.lines().skip(1).all(|l| l.ends_with(",wall")), "{text}");
     let all: Vec<&str> = SplitMethod::ALL.iter().map(|m| m.name()).collect();
     assert_eq!(names, all);
     assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
@@ -208,7 +221,7 @@ fn bad_sweep_arguments_fail_before_any_work() {
     let m = model.to_str().unwrap();
     let csv = dir.path().join("out.csv");
     let c = csv.to_str().unwrap();
-    let cases: [(&[&str], &str); 8] = [
+    let cases: [(&[&str], &str); 9] = [
         (&["--sample-rate", "1..0.5"], "runs backwards"),
         (&["--sample-rate", "0..1"], "not in (0, 1]"),
         (&["--steps", "0"], "--steps must be at least 1"),
@@ -223,6 +236,7 @@ fn bad_sweep_arguments_fail_before_any_work() {
             "does not change",
         ),
         (&["--plot", "chart.jpg"], ".svg or .png"),
+        (&["--clock", "sundial"], "possible values: wall, cpu"),
     ];
     for (extra, want) in cases {
         let mut args = vec!["sweep", m, "--csv", c];

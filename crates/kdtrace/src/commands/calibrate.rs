@@ -5,8 +5,9 @@
 //! Rays are timed in small batches (one ray takes too little time for the clock), each batch
 //! the fastest of `--repeat` passes, the passes going round every probe tree in turn so that
 //! a change of load hits all trees alike. The model is
-//! `ns = a·rays + b·steps + l·leaves + c·tests`: a leaf tests four or eight triangles in one
-//! SIMD step, so a visited leaf has a cost of its own that the SAH's two constants do not
+//! `ns = a·rays + e·entering + b·steps + l·leaves + c·tests`: a ray that enters the tree's box
+//! pays a set-up that one that misses it does not, and a leaf tests four or eight triangles in
+//! one SIMD step, so a visited leaf has a cost of its own that the SAH's two constants do not
 //! describe. It is fitted with every coefficient non-negative (a negative cost is no cost).
 //!
 //! Steps, leaves and tests move together in any one tree, and across trees built with one
@@ -33,7 +34,7 @@ use kdtrace_core::{BuildOptions, KdTree, Ray, SplitMethod, Triangle, Vec3};
 use std::time::Instant;
 
 /// The fitted model's regressors, in column order.
-const TERMS: [&str; 4] = ["ray", "step", "leaf", "test"];
+const TERMS: [&str; 5] = ["ray", "ray in the box", "step", "leaf", "test"];
 
 /// Runs `kdtrace calibrate`.
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
@@ -79,7 +80,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     println!();
     print_fit(&fit, &ys);
 
-    let (per_step, per_leaf, per_test) = (fit.coef[1], fit.coef[2], fit.coef[3]);
+    let (per_step, per_leaf, per_test) = (fit.coef[2], fit.coef[3], fit.coef[4]);
     if per_test <= 0.0 || per_step + per_leaf <= 0.0 {
         bail!(
             "the fit gives {per_step:.3} ns a step, {per_leaf:.3} a leaf and {per_test:.3} a test: with a test or the traversal free, no SAH costs follow (the machine may be too busy; try --repeat 20)"
@@ -157,10 +158,12 @@ fn probes(base: &BuildOptions, n: usize) -> Vec<(String, BuildOptions)> {
 /// The per-tree view of the fit: the mean counts and nanoseconds per ray, measured and
 /// predicted. The SAH needs the fit to rank trees, so this is the figure that matters.
 fn print_probes(probes: &[(String, BuildOptions)], timed: &[Vec<Sample>], fit: &Fit) {
-    println!("| probe tree | steps/ray | leaves/ray | tests/ray | ns/ray | fit ns/ray | error |");
-    println!("| --- | ---: | ---: | ---: | ---: | ---: | ---: |");
+    println!(
+        "| probe tree | in box | steps/ray | leaves/ray | tests/ray | ns/ray | fit ns/ray | error |"
+    );
+    println!("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
     for ((label, _), samples) in probes.iter().zip(timed) {
-        let mut sum = [0.0; 4];
+        let mut sum = [0.0; 5];
         let mut ns = 0.0;
         for (x, y) in samples {
             for (s, v) in sum.iter_mut().zip(x) {
@@ -171,10 +174,11 @@ fn print_probes(probes: &[(String, BuildOptions)], timed: &[Vec<Sample>], fit: &
         let predicted: f64 = sum.iter().zip(&fit.coef).map(|(x, c)| x * c).sum();
         let n = sum[0].max(1.0);
         println!(
-            "| {label} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:+.1} % |",
+            "| {label} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:+.1} % |",
             sum[1] / n,
             sum[2] / n,
             sum[3] / n,
+            sum[4] / n,
             ns / n,
             predicted / n,
             100.0 * (predicted - ns) / ns.max(1e-9)
@@ -324,8 +328,9 @@ fn random_rays(bounds: &kdtrace_core::Aabb, n: usize, seed: u64) -> Vec<Ray> {
         .collect()
 }
 
-/// One timed batch: its counts `[rays, steps, leaves, tests]` and its fastest time in ns.
-type Sample = ([f64; 4], f64);
+/// One timed batch: its counts `[rays, rays that enter the tree's box, steps, leaves, tests]`
+/// and its fastest time in ns.
+type Sample = ([f64; 5], f64);
 
 /// For each tree, for each batch of `batch` consecutive rays: the counts and the fastest of
 /// `repeat` timings. Each pass times every tree once, in turn.
@@ -351,10 +356,15 @@ fn time_batches(trees: &[KdTree], rays: &[Ray], batch: usize, repeat: u32) -> Ve
                 .zip(best)
                 .map(|(chunk, ns)| {
                     let mut c = Counts::default();
+                    let mut entered = 0u64;
                     for r in chunk {
+                        let before = c;
                         tree.intersect_counted(r, &mut c);
+                        // A ray inside the box visits a node at least: the root.
+                        entered += u64::from(c != before);
                     }
-                    let x = [chunk.len() as u64, c.steps, c.leaves, c.tests].map(|v| v as f64);
+                    let x =
+                        [chunk.len() as u64, entered, c.steps, c.leaves, c.tests].map(|v| v as f64);
                     (x, ns)
                 })
                 .collect()
