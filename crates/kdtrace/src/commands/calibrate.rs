@@ -61,8 +61,18 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let probes = probes(&defaults, tris.len());
     let trees: Vec<KdTree> = probes.iter().map(|p| KdTree::build(tris, &p.1)).collect();
     let timed = time_batches(&trees, &rays, args.batch as usize, args.repeat);
-    let xs: Vec<Vec<f64>> = timed.iter().flatten().map(|s| s.0.to_vec()).collect();
-    let ys: Vec<f64> = timed.iter().flatten().map(|s| s.1).collect();
+    // Each tree's batches weighted by the inverse of its mean batch time, so that every tree
+    // counts alike in relative terms: unweighted, the big-leaf trees' heavy batches would
+    // decide the fit, and the SAH must rank all kinds of tree.
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for samples in &timed {
+        let mean = samples.iter().map(|s| s.1).sum::<f64>() / samples.len().max(1) as f64;
+        let w = 1.0 / mean.max(1e-9);
+        for (x, y) in samples {
+            xs.push(x.iter().map(|v| v * w).collect::<Vec<f64>>());
+            ys.push(y * w);
+        }
+    }
     let Some(fit) = nnls(&xs, &ys) else {
         bail!("the counts do not vary enough to fit: try more rays per batch or another model");
     };
@@ -78,7 +88,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     println!();
     print_probes(&probes, &timed, &fit);
     println!();
-    print_fit(&fit, &ys);
+    print_fit(&fit);
 
     let (per_step, per_leaf, per_test) = (fit.coef[2], fit.coef[3], fit.coef[4]);
     if per_test <= 0.0 || per_step + per_leaf <= 0.0 {
@@ -186,8 +196,7 @@ fn print_probes(probes: &[(String, BuildOptions)], timed: &[Vec<Sample>], fit: &
     }
 }
 
-fn print_fit(fit: &Fit, ys: &[f64]) {
-    let mean_y = ys.iter().sum::<f64>() / ys.len() as f64;
+fn print_fit(fit: &Fit) {
     print!("fit (ns, ≥ 0):");
     for ((term, c), se) in TERMS.iter().zip(&fit.coef).zip(&fit.se) {
         if se.is_nan() {
@@ -197,10 +206,10 @@ fn print_fit(fit: &Fit, ys: &[f64]) {
         }
     }
     println!();
+    // The samples are in units of their tree's mean batch, so the rms is a fraction of it.
     println!(
-        "residual:      rms {:.1} ns a batch ({:.1} % of the mean batch), R² {:.4}; condition number {:.1}",
-        fit.rms,
-        100.0 * fit.rms / mean_y.max(1e-9),
+        "residual:      rms {:.1} % of a tree's mean batch, R² {:.4}; condition number {:.1}",
+        100.0 * fit.rms,
         fit.r2,
         fit.cond
     );
