@@ -303,12 +303,14 @@ fn compare(
 }
 
 /// The timed rays: camera rays of four views around the model, and rays between random points
-/// of its box (incoherent, like a bounce).
+/// of its box (incoherent, like a bounce). The camera rays are whole rows of a 1024×768 frame,
+/// every 64th: neighbours as close as a real frame's, so that they share cached nodes as a
+/// frame's rays do (a coarse frame's rays would not, and would price a step too high).
 fn probe_rays(bounds: &kdtrace_core::Aabb) -> anyhow::Result<Vec<Ray>> {
     let mut rays = Vec::new();
-    for cam in orbit(bounds, 4, 128, 96)? {
-        for y in 0..96 {
-            for x in 0..128 {
+    for cam in orbit(bounds, 4, 1024, 768)? {
+        for y in (32..768).step_by(64) {
+            for x in 0..1024 {
                 rays.push(cam.ray(x as f32 + 0.5, y as f32 + 0.5));
             }
         }

@@ -96,6 +96,8 @@ fn err<E: std::error::Error + Send + Sync + 'static>(e: DrawingAreaErrorKind<E>)
 
 /// One column of a [`Row`], as a chart's series reads it.
 type Column = fn(&Row) -> f64;
+/// The least and most of a column over the repeats.
+type Range = fn(&Row) -> (f64, f64);
 
 /// Colours of the series, one per quantity, the same in both charts.
 const BUILD: RGBColor = RGBColor(31, 119, 180);
@@ -131,7 +133,12 @@ impl Chart for SweepChart<'_> {
         }
         let pad = (x1 - x0) * 0.03;
         // Headroom above the highest total for the legend.
-        let t_max = self.rows.iter().map(|r| r.total_ms).fold(0.0, f64::max) * 1.45;
+        let t_max = self
+            .rows
+            .iter()
+            .map(|r| r.total_ms.max(r.spread.total.1))
+            .fold(0.0, f64::max)
+            * 1.45;
         let costs: Vec<f64> = self.rows.iter().map(|r| r.sah_cost).collect();
         let (c0, c1) = bounds(&costs);
         let cpad = ((c1 - c0) * 0.1).max(c1 * 0.01);
@@ -174,12 +181,19 @@ impl Chart for SweepChart<'_> {
             .axis_desc_style((FONT, 13).into_font().color(&COST))
             .draw()
             .map_err(err)?;
-        let series: [(&str, RGBColor, Column, u32); 3] = [
-            ("build", BUILD, |r| r.build_ms, 2),
-            ("render", RENDER, |r| r.render_ms, 2),
-            ("build + render", TOTAL, |r| r.total_ms, 3),
+        let series: [(&str, RGBColor, Column, u32, Range); 3] = [
+            ("build", BUILD, |r| r.build_ms, 2, |r| r.spread.build),
+            ("render", RENDER, |r| r.render_ms, 2, |r| r.spread.render),
+            ("build + render", TOTAL, |r| r.total_ms, 3, |r| r.spread.total),
         ];
-        for (name, colour, get, width) in series {
+        for (name, colour, get, width, range) in series {
+            // Whiskers from the fastest repeat to the slowest: how far the noise reaches.
+            chart
+                .draw_series(xs.iter().zip(self.rows).map(|(&x, r)| {
+                    let (lo, hi) = range(r);
+                    PathElement::new([(x, lo), (x, hi)], colour.mix(0.6).stroke_width(1))
+                }))
+                .map_err(err)?;
             let pts: Vec<(f64, f64)> = xs
                 .iter()
                 .zip(self.rows)
