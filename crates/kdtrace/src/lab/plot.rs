@@ -184,7 +184,13 @@ impl Chart for SweepChart<'_> {
         let series: [(&str, RGBColor, Column, u32, Range); 3] = [
             ("build", BUILD, |r| r.build_ms, 2, |r| r.spread.build),
             ("render", RENDER, |r| r.render_ms, 2, |r| r.spread.render),
-            ("build + render", TOTAL, |r| r.total_ms, 3, |r| r.spread.total),
+            (
+                "build + render",
+                TOTAL,
+                |r| r.total_ms,
+                3,
+                |r| r.spread.total,
+            ),
         ];
         for (name, colour, get, width, range) in series {
             // Whiskers from the fastest repeat to the slowest: how far the noise reaches.
