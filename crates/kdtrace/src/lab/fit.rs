@@ -72,14 +72,17 @@ pub fn nnls(xs: &[Vec<f64>], ys: &[f64]) -> Option<Fit> {
             }
             // Step from x towards s as far as keeps every coefficient ≥ 0, and drop the ones
             // that reach zero.
-            let alpha = cols
+            let (alpha, first) = cols
                 .iter()
                 .filter(|&&j| s[j] <= 0.0)
-                .map(|&j| x[j] / (x[j] - s[j]))
-                .fold(f64::INFINITY, f64::min);
+                .map(|&j| (x[j] / (x[j] - s[j]), j))
+                .min_by(|a, b| a.0.total_cmp(&b.0))?;
+            let eps = 1e-12 * x.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
             for j in 0..k {
                 x[j] += alpha * (s[j] - x[j]);
-                if passive[j] && x[j] <= 1e-15 {
+                // The one that set the step reaches zero exactly, whatever the rounding, so
+                // every pass of this loop frees at least one coefficient and it ends.
+                if passive[j] && (j == first || x[j] <= eps) {
                     passive[j] = false;
                     x[j] = 0.0;
                 }
@@ -373,6 +376,36 @@ mod tests {
             assert!(grad / norm <= 1e-6, "column {j} at zero would help: {grad}");
         }
         assert!(f.r2 < 1.0 && f.rms > 0.0);
+    }
+
+    #[test]
+    fn nnls_meets_the_optimality_conditions_on_random_problems() {
+        let mut rng = kdtrace_core::splitmix::SplitMix64::new(74);
+        let mut u = || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        for _ in 0..200 {
+            let xs: Vec<Vec<f64>> = (0..30)
+                .map(|_| (0..5).map(|_| 1.0 + 100.0 * u()).collect())
+                .collect();
+            let truth: Vec<f64> = (0..5).map(|_| 2.0 * u() - 1.0).collect();
+            let ys: Vec<f64> = predict(&xs, &truth).iter().map(|y| y + u()).collect();
+            let f = nnls(&xs, &ys).unwrap();
+            let res: Vec<f64> = ys
+                .iter()
+                .zip(predict(&xs, &f.coef))
+                .map(|(y, p)| y - p)
+                .collect();
+            for j in 0..5 {
+                assert!(f.coef[j] >= 0.0, "{:?}", f.coef);
+                let norm: f64 = xs.iter().map(|r| r[j] * r[j]).sum::<f64>().sqrt();
+                let g = xs.iter().zip(&res).map(|(r, e)| r[j] * e).sum::<f64>() / norm;
+                // Zero gradient where free, and none pointing up where held at zero.
+                if f.coef[j] > 0.0 {
+                    assert!(g.abs() < 1e-6, "{j}: {g} {:?}", f.coef);
+                } else {
+                    assert!(g < 1e-6, "{j}: {g} {:?}", f.coef);
+                }
+            }
+        }
     }
 
     #[test]
