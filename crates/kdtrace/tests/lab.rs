@@ -283,3 +283,42 @@ fn stats_histogram_counts_every_leaf() {
     );
     assert!(text.contains('#'), "{text}");
 }
+
+#[test]
+fn calibrate_prints_the_probe_trees_and_a_non_negative_fit() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = write_obj(dir.path(), &mesh());
+    let o = kdtrace(&[
+        "calibrate",
+        model.to_str().unwrap(),
+        "--split",
+        "sah-full",
+        "--repeat",
+        "1",
+        "--rounds",
+        "1",
+        "--batch",
+        "256",
+    ]);
+    let out = stdout(&o);
+    let probes = out
+        .lines()
+        .filter(|l| l.starts_with("| sah-full t "))
+        .count();
+    let medians = out
+        .lines()
+        .filter(|l| l.starts_with("| spatial-median"))
+        .count();
+    assert_eq!((probes, medians), (8, 2), "{out}");
+    let fit = out.lines().find(|l| l.starts_with("fit (ns")).expect(&out);
+    // Every coefficient printed is a cost: none negative.
+    assert!(!fit.contains(" -"), "{fit}");
+    assert!(out.contains("condition number"), "{out}");
+    if o.status.success() {
+        assert!(out.contains("SAH costs: --cost-traversal "), "{out}");
+        assert!(out.contains("| given (45.0, 20) |") && out.contains("| fitted ("));
+    } else {
+        // A fit that prices a test or the traversal at 0 says so instead of inventing costs.
+        assert!(stderr(&o).contains("no SAH costs follow"), "{}", stderr(&o));
+    }
+}
