@@ -107,6 +107,7 @@ impl KdTree {
     }
 
     /// The nodes, root first.
+    #[inline]
     pub fn nodes(&self) -> &[Node] {
         &self.nodes
     }
@@ -127,11 +128,13 @@ impl KdTree {
     }
 
     /// The triangles in leaf order, four to a block: entry `i` is lane `i % 4` of block `i / 4`.
+    #[inline]
     pub fn leaf_blocks(&self) -> &[Tri4] {
         &self.leaf_blocks
     }
 
     /// The triangle indices the leaves refer to, in leaf order (`u32::MAX` in the gaps).
+    #[inline]
     pub fn leaf_prims(&self) -> &[u32] {
         &self.leaf_prims
     }

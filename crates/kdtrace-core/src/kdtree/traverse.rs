@@ -37,6 +37,28 @@
 //! Also tried and measured no better on the close-up ray files (one thread, against Embree in
 //! the same process): computing the segment's end coordinates on all axes once per segment
 //! instead of at each node (median ratio 0.427 against 0.428).
+//!
+//! Measured on the bunny's close-up primary, shadow and diffuse files (one thread, thread CPU
+//! time, best of 5 passes, the two builds alternated three times on a machine at load 11–17;
+//! callgrind for instruction and branch counts), all kept out:
+//! - The side of a one-sided step as data, not a branch (`side = all_above as usize`, one
+//!   branch left for "one side or both"): 25–30 % slower on all three files. The
+//!   mispredictions it removes (callgrind's model: 20 of the 30 a bunny diffuse ray takes)
+//!   cost less than making every node load wait for the comparison.
+//! - The same with the segment's ends precomputed per axis whenever the segment changes (one
+//!   load and one comparison a step): no faster than the branches, primary rays slower.
+//! - Coordinates negated on the axes the ray goes down, so that the entry end is always the
+//!   lower one and a step needs no min/max (fewer instructions, the same answers and steps):
+//!   0–15 % slower; testing near/far instead of below/above predicts worse.
+//! - Testing "all above" before "all below" (the more frequent side, 16.5 against 10.5 steps a
+//!   bunny diffuse ray): no difference beyond noise.
+//!
+//! Where a bunny diffuse ray's work goes (callgrind, 27 359 rays): 36.2 steps (10.5 below,
+//! 16.5 above, 7.0 straddling with 3.4 pushes), 1.7 leaves, 2.4 eight-lane tests, about
+//! 2 200 instructions: 200 of setup, 1 240 in the stepping loop (34 a step), 650 in the leaf
+//! tests. With a 512 KiB cache simulated as the last level the ray misses it 3.3 times, so
+//! the loop is bound by its dependent steps and mispredicted branches (about 30 a ray in
+//! callgrind's model), not by memory.
 
 use super::counters::Counter;
 use super::{KdTree, MAX_DEPTH};
@@ -70,12 +92,19 @@ impl Kernel {
         }
     }
 
-    #[inline]
+    /// Asked once per ray: the load is inlined, the detection kept out of line.
+    #[inline(always)]
     fn detected() -> u8 {
         let d = DETECTED.load(Ordering::Relaxed);
         if d != 0 {
             return d;
         }
+        Kernel::detect()
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn detect() -> u8 {
         #[cfg(target_arch = "x86_64")]
         let cpu = std::is_x86_feature_detected!("avx2")
             && std::is_x86_feature_detected!("fma")
