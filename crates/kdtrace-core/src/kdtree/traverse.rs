@@ -52,6 +52,13 @@
 //!   0–15 % slower; testing near/far instead of below/above predicts worse.
 //! - Testing "all above" before "all below" (the more frequent side, 16.5 against 10.5 steps a
 //!   bunny diffuse ray): no difference beyond noise.
+//! - The box clip with plain comparisons instead of `f32::max`/`min`, and the tolerance
+//!   without a branch per axis (about 20 of the 200 setup instructions): no difference beyond
+//!   noise (±10 % between passes).
+//! - Kept: the kernel check and the leaf-array getters inlined (they were calls, two to five a
+//!   ray, in builds without LTO): 2.6 % fewer instructions on the bunny's three files
+//!   (callgrind, 205.8 M → 200.5 M), speed within noise (median over the 12 close-up files
+//!   1.04× main, range 0.90–1.16×, 2 alternated rounds).
 //!
 //! Where a bunny diffuse ray's work goes (callgrind, 27 359 rays): 36.2 steps (10.5 below,
 //! 16.5 above, 7.0 straddling with 3.4 pushes), 1.7 leaves, 2.4 eight-lane tests, about
