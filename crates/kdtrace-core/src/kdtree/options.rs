@@ -82,6 +82,11 @@ pub struct SahCosts {
     /// Fraction of the cost taken off a split with an empty side, which cuts off empty space.
     /// Default 0.2, as in Wald & Havran (2006).
     pub empty_bonus: f32,
+    /// Triangles a leaf tests in one step: a side or leaf of `n` triangles is priced as
+    /// `⌈n / block⌉ · block` tests, as Embree's `sahBlockSize` does, since the traversal
+    /// tests a leaf four (AVX2: eight) triangles at a time and a leaf of 5 costs what one of 8
+    /// does. 1 prices every triangle on its own, as the papers do. Default 1.
+    pub block: u32,
 }
 
 impl SahCosts {
@@ -90,13 +95,29 @@ impl SahCosts {
         traversal: 15.0,
         intersection: 20.0,
         empty_bonus: 0.2,
+        block: 1,
     };
+
+    /// The triangle tests a leaf of `n` triangles is priced at: `n` rounded up to a multiple
+    /// of [`SahCosts::block`] (0 counts as 1).
+    ///
+    /// ```
+    /// use kdtrace_core::SahCosts;
+    /// let c = SahCosts { block: 4, ..SahCosts::default() };
+    /// assert_eq!((c.tests(0), c.tests(1), c.tests(4), c.tests(5)), (0.0, 4.0, 4.0, 8.0));
+    /// assert_eq!(SahCosts::default().tests(5), 5.0);
+    /// ```
+    #[inline]
+    pub fn tests(&self, n: usize) -> f64 {
+        n.next_multiple_of(self.block.max(1) as usize) as f64
+    }
 
     /// The costs that `kdtrace stats` reports every tree's SAH with, whatever built it.
     pub const REPORT: SahCosts = SahCosts {
         traversal: 15.0,
         intersection: 20.0,
         empty_bonus: 0.0,
+        block: 1,
     };
 }
 
@@ -106,6 +127,7 @@ impl Default for SahCosts {
             traversal: 45.0,
             intersection: 20.0,
             empty_bonus: 0.2,
+            block: 1,
         }
     }
 }

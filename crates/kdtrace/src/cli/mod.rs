@@ -85,6 +85,10 @@ pub struct BuildArgs {
     /// SAH bonus for cutting off empty space, in [0, 1).
     #[arg(long, default_value_t = defaults().costs.empty_bonus, value_parser = parse_bonus)]
     pub empty_bonus: f32,
+    /// SAH: price a leaf's triangle tests in blocks of this many (the traversal tests 4, or
+    /// with AVX2 8, at a time); 1 prices each test on its own.
+    #[arg(long, default_value_t = defaults().costs.block, value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub sah_block: u32,
     /// Median rules: largest leaf.
     #[arg(long, default_value_t = defaults().leaf_size)]
     pub leaf_size: u32,
@@ -111,6 +115,7 @@ impl BuildArgs {
                 traversal: self.cost_traversal,
                 intersection: self.cost_intersection,
                 empty_bonus: self.empty_bonus,
+                block: self.sah_block,
             },
             max_depth: self.max_depth,
             leaf_size: self.leaf_size,

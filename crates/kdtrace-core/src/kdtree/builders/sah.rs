@@ -113,11 +113,15 @@ impl SplitRule for LongestAxisSah {
             f64::from(self.costs.traversal),
             f64::from(self.costs.intersection),
         );
-        let leaf_cost = ci * n as f64;
+        let leaf_cost = ci * self.costs.tests(n);
         let mut best: Option<(f64, f32)> = None;
         for (&c, &(below, above)) in cands.iter().zip(&counts) {
             let (lo, hi) = node.bounds.split(crate::Axis::from_index(axis), c);
-            let cost = ct + ci * (area64(&lo) * below as f64 + area64(&hi) * above as f64) / area;
+            let (below, above) = (
+                self.costs.tests(below as usize),
+                self.costs.tests(above as usize),
+            );
+            let cost = ct + ci * (area64(&lo) * below + area64(&hi) * above) / area;
             if best.is_none_or(|(bc, _)| cost < bc) {
                 best = Some((cost, c));
             }

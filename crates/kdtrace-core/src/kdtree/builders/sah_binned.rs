@@ -53,8 +53,9 @@ pub(super) struct Ctx<'a> {
 
 /// The root's references: every triangle with its own box.
 pub(super) fn root_refs(tris: &[Triangle], prims: Vec<u32>) -> Vec<Ref> {
+    use rayon::prelude::*;
     prims
-        .into_iter()
+        .into_par_iter()
         .map(|prim| Ref {
             prim,
             b: tris[prim as usize].bounds(),
@@ -88,7 +89,7 @@ pub(super) fn node(
         return leaf(refs);
     }
     let best = best_binned(ctx, &refs, &bounds);
-    let leaf_cost = f64::from(ctx.costs.intersection) * n as f64;
+    let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(n);
     let Some(plane) = best.filter(|p| p.cost < leaf_cost) else {
         return leaf(refs);
     };
@@ -190,7 +191,7 @@ fn cost(
     let area_b = 2.0 * (cap + (pos - f64::from(bounds.min[axis])) * ring);
     let area_a = 2.0 * (cap + (f64::from(bounds.max[axis]) - pos) * ring);
     let s = f64::from(c.traversal)
-        + f64::from(c.intersection) * (area_b * nb as f64 + area_a * na as f64) * inv_area;
+        + f64::from(c.intersection) * (area_b * c.tests(nb) + area_a * c.tests(na)) * inv_area;
     if nb == 0 || na == 0 {
         s * (1.0 - f64::from(c.empty_bonus))
     } else {

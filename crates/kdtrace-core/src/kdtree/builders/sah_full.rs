@@ -245,7 +245,7 @@ fn step(ctx: &Ctx, mut node: Node, scratch: &mut Scratch) -> Step {
             .candidates
             .sweep(&node.events, node.n, ctx.margins.clearance),
     }
-    let leaf_cost = f64::from(ctx.costs.intersection) * node.n as f64;
+    let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(node.n);
     match sweep::cheapest(&scratch.candidates, &node.bounds, &ctx.costs) {
         Some(plane) if plane.cost < leaf_cost => split(ctx, node, &plane, scratch),
         _ => Step::Leaf(leaf(&node.events, node.n)),

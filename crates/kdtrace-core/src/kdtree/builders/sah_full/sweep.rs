@@ -178,7 +178,7 @@ pub(super) fn cheapest(candidates: &Candidates, bounds: &Aabb, costs: &SahCosts)
                 continue;
             }
             let p = f64::from(c.pos);
-            let (below, above) = (f64::from(c.below), f64::from(c.above));
+            let (below, above) = (costs.tests(c.below as usize), costs.tests(c.above as usize));
             let area_below = cross + (p - lo[axis]) * perim;
             let area_above = cross + (hi[axis] - p) * perim;
             let factor = if c.below == 0 || c.above == 0 {
