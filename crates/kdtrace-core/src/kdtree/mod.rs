@@ -58,16 +58,20 @@ pub struct KdTree {
 impl KdTree {
     /// Builds a tree over `tris` as `opts` says.
     pub fn build(tris: &[Triangle], opts: &BuildOptions) -> KdTree {
+        use rayon::prelude::*;
+        // Every step runs on all threads: whatever stays serial caps the speed-up (Amdahl).
+        // Min and max are exact, so the reduction order cannot change the box.
         let tight = tris
-            .iter()
+            .par_iter()
             .filter(|t| t.v.iter().all(|p| p.is_finite()))
-            .fold(Aabb::EMPTY, |b, t| b.union(&t.bounds()));
+            .fold(|| Aabb::EMPTY, |b, t| b.union(&t.bounds()))
+            .reduce(|| Aabb::EMPTY, |a, b| a.union(&b));
         let bounds = enlarge(tight);
         let built = builders::build(tris, bounds, opts);
         let flat = builders::flatten(built.root);
         let leaf_blocks = flat
             .leaf_prims
-            .chunks(BLOCK)
+            .par_chunks(BLOCK)
             .map(|c| {
                 let mut blk = Tri4::EMPTY;
                 for (lane, &p) in c.iter().enumerate() {

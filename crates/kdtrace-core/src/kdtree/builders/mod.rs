@@ -9,18 +9,19 @@
 //! of [`budget`].
 
 pub(crate) mod budget;
+mod flatten;
 mod object_median;
 mod sah;
 mod sah_binned;
 mod sah_full;
 mod spatial_median;
 
+pub(crate) use self::flatten::flatten;
+
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use self::budget::Budget;
-use super::node::{MAX_CHILD, MAX_PACKED, Node};
 use super::options::{BuildOptions, SplitMethod};
-use crate::triangle::watertight4::BLOCK;
 use crate::{Aabb, Triangle};
 
 /// The entry of `leaf_prims` in the gaps between leaves, which no leaf refers to.
@@ -103,7 +104,9 @@ pub(crate) fn area64(b: &Aabb) -> f64 {
 /// Builds the tree for `tris` inside `root`, the box the traversal clips rays to.
 pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built {
     // Triangles that cannot be hit (non-finite vertices) are left out of the tree.
+    use rayon::prelude::*;
     let prims: Vec<u32> = (0..tris.len() as u32)
+        .into_par_iter()
         .filter(|&i| tris[i as usize].v.iter().all(|p| p.is_finite()))
         .collect();
     let depth_limit = opts.depth_limit(prims.len());
@@ -111,7 +114,7 @@ pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built
     let capped = CapCounter::default();
     // The top-down rules read every triangle's box; sah-full and sah-binned keep their own,
     // clipped to each node.
-    let prim_bounds = || -> Vec<Aabb> { tris.iter().map(Triangle::bounds).collect() };
+    let prim_bounds = || -> Vec<Aabb> { tris.par_iter().map(Triangle::bounds).collect() };
     let root = match opts.split {
         SplitMethod::SpatialMedian => {
             let rule = spatial_median::SpatialMedian {
@@ -215,54 +218,4 @@ pub(crate) fn classify(prims: &[u32], prim_bounds: &[Aabb], split: Split) -> (Ve
         }
     }
     (below, above)
-}
-
-/// The packed tree: nodes (root first, siblings adjacent) and the leaf-ordered triangle
-/// indices.
-pub(crate) struct Flat {
-    pub nodes: Vec<Node>,
-    pub leaf_prims: Vec<u32>,
-}
-
-/// Packs a [`BuildNode`] tree depth first.
-///
-/// An unused node follows the root, so that every pair of children starts at an even index:
-/// with the array 16-byte aligned, no pair straddles two cache lines.
-pub(crate) fn flatten(root: BuildNode) -> Flat {
-    let mut flat = Flat {
-        nodes: vec![Node::leaf(0, 0); 2],
-        leaf_prims: Vec::new(),
-    };
-    fill(&mut flat, 0, root);
-    flat
-}
-
-fn fill(flat: &mut Flat, at: usize, node: BuildNode) {
-    match node {
-        BuildNode::Leaf(prims) => {
-            assert!(prims.len() as u64 <= MAX_PACKED as u64, "leaf too large");
-            if !prims.is_empty() {
-                // Leaves start at a multiple of four, for the four-triangle blocks.
-                let padded = flat.leaf_prims.len().next_multiple_of(BLOCK);
-                flat.leaf_prims.resize(padded, PAD);
-            }
-            flat.nodes[at] = Node::leaf(flat.leaf_prims.len() as u32, prims.len() as u32);
-            flat.leaf_prims.extend_from_slice(&prims);
-        }
-        BuildNode::Inner {
-            axis,
-            pos,
-            children,
-        } => {
-            let first = flat.nodes.len();
-            assert!((first as u64) < MAX_CHILD as u64, "tree too large");
-            let (l, r) = *children;
-            let empty = [&l, &r].map(|c| matches!(c, BuildNode::Leaf(p) if p.is_empty()));
-            flat.nodes[at] = Node::inner(axis, pos, first as u32, empty);
-            flat.nodes.push(Node::leaf(0, 0));
-            flat.nodes.push(Node::leaf(0, 0));
-            fill(flat, first, l);
-            fill(flat, first + 1, r);
-        }
-    }
 }
