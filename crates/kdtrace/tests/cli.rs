@@ -85,6 +85,28 @@ fn stats_json_has_every_key_for_every_split() {
     }
 }
 
+/// `--sah-block` reaches the builders' options; 0 (no block) is refused with the flag named.
+#[test]
+fn sah_block_is_taken_and_zero_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("octahedron.obj");
+    std::fs::write(&model, OCTAHEDRON).unwrap();
+    let m = model.to_str().unwrap();
+    let o = kdtrace(&[
+        "stats",
+        m,
+        "--split",
+        "sah-full",
+        "--sah-block",
+        "4",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = kdtrace(&["stats", m, "--split", "sah-full", "--sah-block", "0"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--sah-block"), "{}", stderr(&o));
+}
+
 #[test]
 fn render_writes_a_png_of_the_default_scene() {
     let dir = tempfile::tempdir().unwrap();

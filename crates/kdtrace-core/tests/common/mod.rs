@@ -163,8 +163,13 @@ pub fn all_options() -> Vec<BuildOptions> {
         .flat_map(|&m| {
             [
                 BuildOptions::new(m),
+                // Leaf size for the median rules, block pricing for the SAH ones.
                 BuildOptions {
                     leaf_size: 1,
+                    costs: kdtrace_core::SahCosts {
+                        block: 4,
+                        ..Default::default()
+                    },
                     ..BuildOptions::new(m)
                 },
             ]

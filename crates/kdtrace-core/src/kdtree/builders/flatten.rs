@@ -185,7 +185,7 @@ mod tests {
         let n = flat.nodes[at];
         if n.is_leaf() {
             let o = n.offset() as usize;
-            assert!(n.count() == 0 || o % BLOCK == 0, "leaf at {o}");
+            assert!(n.count() == 0 || o.is_multiple_of(BLOCK), "leaf at {o}");
             out.push(flat.leaf_prims[o..o + n.count() as usize].to_vec());
         } else {
             let b = n.below() as usize;
