@@ -106,10 +106,17 @@ impl SahCosts {
     /// let c = SahCosts { block: 4, ..SahCosts::default() };
     /// assert_eq!((c.tests(0), c.tests(1), c.tests(4), c.tests(5)), (0.0, 4.0, 4.0, 8.0));
     /// assert_eq!(SahCosts::default().tests(5), 5.0);
+    /// assert_eq!(SahCosts { block: 3, ..SahCosts::default() }.tests(4), 6.0);
     /// ```
     #[inline]
     pub fn tests(&self, n: usize) -> f64 {
-        n.next_multiple_of(self.block.max(1) as usize) as f64
+        // Called per candidate plane: a mask for the usual powers of two, no division.
+        let b = self.block.max(1) as usize;
+        if b.is_power_of_two() {
+            ((n + b - 1) & !(b - 1)) as f64
+        } else {
+            n.next_multiple_of(b) as f64
+        }
     }
 
     /// The costs that `kdtrace stats` reports every tree's SAH with, whatever built it.
