@@ -262,6 +262,9 @@ pub struct Instances {
     instances: Vec<Instance>,
     nodes: Vec<Node>,
     order: Vec<u32>,
+    /// The one instance when there is exactly one and it is not moved: rays then go straight
+    /// to its tree, skipping the box test, the stack and the transform of the top level.
+    lone: Option<u32>,
 }
 
 impl Instances {
@@ -298,10 +301,12 @@ impl Instances {
         }];
         let n = order.len();
         split(&instances, &mut order, 0, n, 0, &mut nodes);
+        let lone = (instances.len() == 1 && instances[0].to_world == Affine::IDENTITY).then_some(0);
         Ok(Instances {
             instances,
             nodes,
             order,
+            lone,
         })
     }
 
@@ -325,6 +330,12 @@ impl Instances {
     /// The closest hit of `ray` among all instances; `trees` are the meshes' trees, as given
     /// to [`Instances::build`].
     pub fn intersect(&self, trees: &[KdTree], ray: &Ray) -> Option<InstanceHit> {
+        if let Some(i) = self.lone {
+            let tree = &trees[self.instances[i as usize].object as usize];
+            return tree
+                .intersect(ray)
+                .map(|hit| InstanceHit { instance: i, hit });
+        }
         let mut best = None;
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
@@ -340,6 +351,9 @@ impl Instances {
 
     /// Whether anything blocks `ray` (any hit, stopping at the first).
     pub fn occluded(&self, trees: &[KdTree], ray: &Ray) -> bool {
+        if let Some(i) = self.lone {
+            return trees[self.instances[i as usize].object as usize].occluded(ray);
+        }
         let mut blocked = false;
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
@@ -527,6 +541,47 @@ mod tests {
             }
         }
         assert!(checked > 200, "only {checked} rays hit");
+    }
+
+    /// A lone unmoved instance skips the top level; a lone moved one cannot. Both answer as
+    /// brute force over their placed triangles.
+    #[test]
+    fn lone_instances_answer_as_their_triangles() {
+        let tris = tetra();
+        let trees = vec![KdTree::build(&tris, &BuildOptions::default())];
+        let moved = Affine::translate(Vec3::new(0.25, -0.5, 0.125));
+        for to_world in [Affine::IDENTITY, moved] {
+            let set = Instances::build(&trees, &[(0, to_world)]).unwrap();
+            assert_eq!(set.lone.is_some(), to_world == Affine::IDENTITY);
+            let world: Vec<Triangle> = tris
+                .iter()
+                .map(|t| {
+                    Triangle::new(
+                        to_world.point(t.v[0]),
+                        to_world.point(t.v[1]),
+                        to_world.point(t.v[2]),
+                    )
+                })
+                .collect();
+            let mut hits = 0;
+            for k in 0..500 {
+                let f = k as f32;
+                let o = Vec3::new((f * 0.31).sin() * 3.0, (f * 0.17).cos() * 3.0, 3.0);
+                let target = Vec3::new((f * 0.53).cos(), (f * 0.07).sin(), (f * 0.11).sin());
+                let mut ray = Ray::new(o, target * 0.5 - o);
+                ray.t_max = 0.2 + (k % 7) as f32 * 0.2;
+                let got = set.intersect(&trees, &ray);
+                let want = brute::intersect(&world, &ray);
+                assert_eq!(
+                    got.map(|h| (h.instance, h.hit.prim)),
+                    want.map(|w| (0, w.prim)),
+                    "ray {k}"
+                );
+                assert_eq!(set.occluded(&trees, &ray), want.is_some(), "ray {k}");
+                hits += usize::from(want.is_some());
+            }
+            assert!(hits > 50 && hits < 450, "{hits} of 500 rays hit");
+        }
     }
 
     #[test]

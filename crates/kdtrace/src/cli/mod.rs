@@ -64,9 +64,9 @@ fn defaults() -> BuildOptions {
 /// Options of how the tree is built, shared by every subcommand.
 #[derive(Clone, Debug, Args)]
 pub struct BuildArgs {
-    /// Split-plane rule.
-    #[arg(long, default_value = DEFAULT_SPLIT, value_parser = split_parser())]
-    pub split: SplitMethod,
+    /// Split-plane rule [default: sah; for scene files, sah-full].
+    #[arg(long, value_parser = split_parser())]
+    pub split: Option<SplitMethod>,
     /// sah-sampled: probability that a split candidate is tested, in (0, 1].
     #[arg(long, default_value_t = defaults().sample_rate, value_parser = parse_rate)]
     pub sample_rate: f32,
@@ -100,13 +100,25 @@ pub const DEFAULT_SPLIT: &str = "sah";
 impl BuildArgs {
     /// The split rule's command-line name.
     pub fn split_name(&self) -> &'static str {
-        self.split.name()
+        self.split().name()
+    }
+
+    /// The split rule: `--split`, or [`DEFAULT_SPLIT`].
+    pub fn split(&self) -> SplitMethod {
+        self.split
+            .unwrap_or_else(|| SplitMethod::from_name(DEFAULT_SPLIT).expect("a listed name"))
     }
 
     /// The library's build options for these arguments.
     pub fn options(&self) -> BuildOptions {
+        self.options_defaulting_to(self.split())
+    }
+
+    /// The build options, with `split` where `--split` is not given (scene files pick
+    /// their own default).
+    pub fn options_defaulting_to(&self, split: SplitMethod) -> BuildOptions {
         BuildOptions {
-            split: self.split,
+            split: self.split.unwrap_or(split),
             costs: SahCosts {
                 traversal: self.cost_traversal,
                 intersection: self.cost_intersection,

@@ -5,8 +5,15 @@ use crate::cli::RenderArgs;
 use crate::render::frame::{self, Crop, FrameSettings};
 use crate::scenefile::{self, Overrides};
 use anyhow::bail;
+use kdtrace_core::SplitMethod;
 use std::io::IsTerminal;
 use std::time::Instant;
+
+/// The split rule of scene files' trees unless `--split` says otherwise. A scene is rendered
+/// with many rays per triangle, so the best trees pay for their build: on the Cornell box
+/// `sah` makes the 36 triangles one leaf, and `sah-full` (measured, see the README) traces
+/// the path integrator's rays with fewer instructions.
+pub const SCENE_SPLIT: SplitMethod = SplitMethod::SahFull;
 
 /// Runs `kdtrace render` on a scene file (`args.model` ends in `.toml`).
 pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
@@ -21,7 +28,8 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         integrator: args.integrator,
     };
     let start = Instant::now();
-    let scene = scenefile::load(path, &over, &args.build.options())?;
+    let build = args.build.options_defaulting_to(SCENE_SPLIT);
+    let scene = scenefile::load(path, &over, &build)?;
     let load_time = start.elapsed();
     for w in &scene.warnings {
         eprintln!("warning: {w}");
