@@ -349,6 +349,29 @@ impl Instances {
         best
     }
 
+    /// The closest hits of eight rays: the same answers as eight calls of
+    /// [`Instances::intersect`]. A lone unmoved instance takes them as one packet
+    /// ([`KdTree::intersect8`]), faster for coherent rays such as one pixel's camera rays;
+    /// otherwise they go one by one.
+    pub fn intersect8(&self, trees: &[KdTree], rays: &[Ray; 8]) -> [Option<InstanceHit>; 8] {
+        if let Some(i) = self.lone {
+            let tree = &trees[self.instances[i as usize].object as usize];
+            return tree
+                .intersect8(rays)
+                .map(|h| h.map(|hit| InstanceHit { instance: i, hit }));
+        }
+        rays.each_ref().map(|r| self.intersect(trees, r))
+    }
+
+    /// Whether each of eight rays is blocked: the same answers as eight calls of
+    /// [`Instances::occluded`], through one packet as [`Instances::intersect8`] does.
+    pub fn occluded8(&self, trees: &[KdTree], rays: &[Ray; 8]) -> [bool; 8] {
+        if let Some(i) = self.lone {
+            return trees[self.instances[i as usize].object as usize].occluded8(rays);
+        }
+        rays.each_ref().map(|r| self.occluded(trees, r))
+    }
+
     /// Whether anything blocks `ray` (any hit, stopping at the first).
     pub fn occluded(&self, trees: &[KdTree], ray: &Ray) -> bool {
         if let Some(i) = self.lone {
@@ -581,6 +604,24 @@ mod tests {
                 hits += usize::from(want.is_some());
             }
             assert!(hits > 50 && hits < 450, "{hits} of 500 rays hit");
+            let rays: Vec<Ray> = (0..64)
+                .map(|k| {
+                    let f = k as f32 * 0.05;
+                    Ray::new(
+                        Vec3::new(0.2, 0.2, 3.0),
+                        Vec3::new(f.sin() * 0.1, f.cos() * 0.1, -1.0),
+                    )
+                })
+                .collect();
+            for chunk in rays.chunks_exact(8) {
+                let packet: &[Ray; 8] = chunk.try_into().unwrap();
+                let one_by_one = packet.each_ref().map(|r| set.intersect(&trees, r));
+                assert_eq!(set.intersect8(&trees, packet), one_by_one);
+                assert_eq!(
+                    set.occluded8(&trees, packet),
+                    one_by_one.map(|h| h.is_some())
+                );
+            }
         }
     }
 

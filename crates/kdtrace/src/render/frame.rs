@@ -9,7 +9,7 @@ use super::camera::Camera;
 use super::integrators::{self, Params};
 use super::sampling::{Pcg32, Sampler};
 use super::world::World;
-use kdtrace_core::Vec3;
+use kdtrace_core::{Ray, Vec3};
 use rayon::prelude::*;
 use std::path::Path;
 
@@ -79,13 +79,29 @@ pub fn render_frame(world: &World, camera: &Camera, s: &FrameSettings) -> (Film,
                     let mut rng = Pcg32::for_pixel_seeded(x, y, s.seed);
                     sampler.fill(&mut rng, offsets);
                     let mut sum = Vec3::ZERO;
-                    for &(dx, dy) in offsets.iter() {
-                        let ray = camera.ray(x as f32 + dx, y as f32 + dy);
-                        let l = integrators::radiance(world, &s.params, &ray, &mut rng, &mut rays);
+                    let mut add = |ray: &Ray, hit, rng: &mut Pcg32| {
+                        let l =
+                            integrators::radiance_from(world, &s.params, ray, hit, rng, &mut rays);
                         // A rare NaN (a degenerate triangle's normal) would spoil the pixel.
                         if l.is_finite() {
                             sum = sum + l;
                         }
+                    };
+                    let ray_at = |&(dx, dy): &(f32, f32)| camera.ray(x as f32 + dx, y as f32 + dy);
+                    // A pixel's camera rays are as coherent as rays get: eight at a time go
+                    // through one packet. The samples are still shaded in order, so the image
+                    // is the one that single rays give.
+                    let mut eights = offsets.chunks_exact(8);
+                    for chunk in &mut eights {
+                        let cam: [Ray; 8] = std::array::from_fn(|k| ray_at(&chunk[k]));
+                        let hits = world.intersect8(&cam);
+                        for (ray, hit) in cam.iter().zip(hits) {
+                            add(ray, hit, &mut rng);
+                        }
+                    }
+                    for o in eights.remainder() {
+                        let ray = ray_at(o);
+                        add(&ray, world.intersect(&ray), &mut rng);
                     }
                     *px = sum / s.spp as f32;
                 }

@@ -12,7 +12,7 @@
 use super::material::{Bsdf, Material, cosine_hemisphere, fresnel_dielectric, reflect, refract};
 use super::sampling::Pcg32;
 use super::world::{SurfaceHit, World, shadow_to, spawn};
-use kdtrace_core::{Ray, Vec3};
+use kdtrace_core::{InstanceHit, Ray, Vec3};
 
 /// Which integrator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, clap::ValueEnum)]
@@ -48,10 +48,23 @@ pub const DEFAULT_RR_DEPTH: u32 = 5;
 
 /// Radiance along camera ray `ray`; `rays` counts the rays traced.
 pub fn radiance(world: &World, p: &Params, ray: &Ray, rng: &mut Pcg32, rays: &mut u64) -> Vec3 {
+    radiance_from(world, p, ray, world.intersect(ray), rng, rays)
+}
+
+/// [`radiance`] for a camera ray whose closest hit `hit` is already known (traced in a
+/// packet with its neighbours): the same value, bit for bit.
+pub fn radiance_from(
+    world: &World,
+    p: &Params,
+    ray: &Ray,
+    hit: Option<InstanceHit>,
+    rng: &mut Pcg32,
+    rays: &mut u64,
+) -> Vec3 {
     match p.integrator {
-        Integrator::Path => path(world, p, *ray, rng, rays),
-        Integrator::Whitted => whitted(world, p, ray, rng, 1, rays),
-        Integrator::Ao => ao(world, p, ray, rng, rays),
+        Integrator::Path => path(world, p, *ray, hit, rng, rays),
+        Integrator::Whitted => whitted_from(world, p, ray, hit, rng, 1, rays),
+        Integrator::Ao => ao(world, p, ray, hit, rng, rays),
     }
 }
 
@@ -70,7 +83,14 @@ fn power_heuristic(a: f32, b: f32) -> f32 {
     if a2 + b2 > 0.0 { a2 / (a2 + b2) } else { 0.0 }
 }
 
-fn path(world: &World, p: &Params, mut ray: Ray, rng: &mut Pcg32, rays: &mut u64) -> Vec3 {
+fn path(
+    world: &World,
+    p: &Params,
+    mut ray: Ray,
+    first: Option<InstanceHit>,
+    rng: &mut Pcg32,
+    rays: &mut u64,
+) -> Vec3 {
     let mut l = Vec3::ZERO;
     let mut beta = Vec3::splat(1.0);
     // The previous scattering point and its BSDF density, for the MIS weight of emission found
@@ -78,7 +98,12 @@ fn path(world: &World, p: &Params, mut ray: Ray, rng: &mut Pcg32, rays: &mut u64
     let mut prev: Option<(Vec3, f32)> = None;
     for depth in 1..=p.max_depth {
         *rays += 1;
-        let Some(hit) = world.intersect(&ray) else {
+        let found = if depth == 1 {
+            first
+        } else {
+            world.intersect(&ray)
+        };
+        let Some(hit) = found else {
             l = l + beta.mul_elem(world.background.radiance(ray.dir.normalized()));
             break;
         };
@@ -181,8 +206,20 @@ fn whitted(
     depth: u32,
     rays: &mut u64,
 ) -> Vec3 {
+    whitted_from(world, p, ray, world.intersect(ray), rng, depth, rays)
+}
+
+fn whitted_from(
+    world: &World,
+    p: &Params,
+    ray: &Ray,
+    hit: Option<InstanceHit>,
+    rng: &mut Pcg32,
+    depth: u32,
+    rays: &mut u64,
+) -> Vec3 {
     *rays += 1;
-    let Some(hit) = world.intersect(ray) else {
+    let Some(hit) = hit else {
         return world.background.radiance(ray.dir.normalized());
     };
     let s = world.surface(ray, &hit);
@@ -246,9 +283,16 @@ fn whitted(
     l
 }
 
-fn ao(world: &World, p: &Params, ray: &Ray, rng: &mut Pcg32, rays: &mut u64) -> Vec3 {
+fn ao(
+    world: &World,
+    p: &Params,
+    ray: &Ray,
+    hit: Option<InstanceHit>,
+    rng: &mut Pcg32,
+    rays: &mut u64,
+) -> Vec3 {
     *rays += 1;
-    let Some(hit) = world.intersect(ray) else {
+    let Some(hit) = hit else {
         return world.background.radiance(ray.dir.normalized());
     };
     let s = world.surface(ray, &hit);

@@ -173,6 +173,12 @@ impl World {
         self.instances.occluded(&self.trees, ray)
     }
 
+    /// The closest hits of eight rays, as one packet where the world allows
+    /// ([`Instances::intersect8`]).
+    pub fn intersect8(&self, rays: &[Ray; 8]) -> [Option<InstanceHit>; 8] {
+        self.instances.intersect8(&self.trees, rays)
+    }
+
     /// The shading record of `hit`, found by `ray`.
     pub fn surface(&self, ray: &Ray, hit: &InstanceHit) -> SurfaceHit {
         let inst = &self.instances.instances()[hit.instance as usize];
