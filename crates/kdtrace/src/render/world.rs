@@ -83,6 +83,9 @@ pub struct World {
     pub lights: Lights,
     /// What rays that hit nothing see.
     pub background: Background,
+    /// Per instance, -1 where its transform mirrors (which turns the winding around), else 1:
+    /// found once here rather than from a determinant at every hit.
+    normal_sign: Vec<f32>,
 }
 
 /// A ray's hit, with what shading needs, in world space.
@@ -138,7 +141,19 @@ impl World {
             }
         }
         lights.finish(&instances.bounds());
+        let normal_sign = instances
+            .instances()
+            .iter()
+            .map(|inst| {
+                if inst.to_world.determinant() < 0.0 {
+                    -1.0
+                } else {
+                    1.0
+                }
+            })
+            .collect();
         Ok(World {
+            normal_sign,
             geometry,
             trees,
             instances,
@@ -189,11 +204,7 @@ impl World {
         let w = 1.0 - u - v;
         // Normals go through the inverse transpose; a mirroring transform also reverses the
         // winding, which decides the front.
-        let flip = if inst.to_world.determinant() < 0.0 {
-            -1.0
-        } else {
-            1.0
-        };
+        let flip = self.normal_sign[hit.instance as usize];
         let to_world_normal = |n: Vec3| (inst.to_object.transpose_vector(n) * flip).normalized();
         let ng = to_world_normal(tri.normal());
         let ng = if ng.is_finite() {
