@@ -265,7 +265,16 @@ pub struct Instances {
     /// The one instance when there is exactly one and it is not moved: rays then go straight
     /// to its tree, skipping the box test, the stack and the transform of the top level.
     lone: Option<u32>,
+    /// Per instance, whether its transform is not the identity; rays skip the carrying into
+    /// object space of those that are not moved.
+    moved: Vec<bool>,
 }
+
+/// Up to this many instances the top level visits every instance in turn instead of walking
+/// its hierarchy: each mesh's tree tests its own box first, so the hierarchy's box tests and
+/// stack would only add work (half of the top level's instructions on the Cornell bunny's
+/// two instances).
+const FEW_INSTANCES: usize = 4;
 
 impl Instances {
     /// Places `(object, to_world)` instances of the meshes whose trees are `trees`, and builds
@@ -301,12 +310,17 @@ impl Instances {
         }];
         let n = order.len();
         split(&instances, &mut order, 0, n, 0, &mut nodes);
-        let lone = (instances.len() == 1 && instances[0].to_world == Affine::IDENTITY).then_some(0);
+        let moved: Vec<bool> = instances
+            .iter()
+            .map(|inst| inst.to_world != Affine::IDENTITY)
+            .collect();
+        let lone = (instances.len() == 1 && !moved[0]).then_some(0);
         Ok(Instances {
             instances,
             nodes,
             order,
             lone,
+            moved,
         })
     }
 
@@ -339,7 +353,7 @@ impl Instances {
         let mut best = None;
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
-            let local = local_ray(inst, world);
+            let local = self.local_ray(i, world);
             if let Some(hit) = trees[inst.object as usize].intersect(&local) {
                 world.t_max = hit.t;
                 best = Some(InstanceHit { instance: i, hit });
@@ -380,7 +394,7 @@ impl Instances {
         let mut blocked = false;
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
-            blocked = trees[inst.object as usize].occluded(&local_ray(inst, world));
+            blocked = trees[inst.object as usize].occluded(&self.local_ray(i, world));
             blocked
         });
         blocked
@@ -389,7 +403,12 @@ impl Instances {
     /// Visits the instances whose boxes `ray` meets, nearer children first, while `visit`
     /// (which may shorten the ray) returns false.
     fn walk(&self, mut ray: Ray, mut visit: impl FnMut(u32, &mut Ray) -> bool) {
-        if self.order.is_empty() {
+        if self.order.len() <= FEW_INSTANCES {
+            for &i in &self.order {
+                if visit(i, &mut ray) {
+                    return;
+                }
+            }
             return;
         }
         let inv = [1.0 / ray.dir.x, 1.0 / ray.dir.y, 1.0 / ray.dir.z];
@@ -428,13 +447,21 @@ impl Instances {
     }
 }
 
-fn local_ray(inst: &Instance, world: &Ray) -> Ray {
-    Ray::segment(
-        inst.to_object.point(world.origin),
-        inst.to_object.vector(world.dir),
-        world.t_min,
-        world.t_max,
-    )
+impl Instances {
+    /// `world` carried into instance `i`'s object space (as it is, for an unmoved instance).
+    #[inline]
+    fn local_ray(&self, i: u32, world: &Ray) -> Ray {
+        if !self.moved[i as usize] {
+            return *world;
+        }
+        let inst = &self.instances[i as usize];
+        Ray::segment(
+            inst.to_object.point(world.origin),
+            inst.to_object.vector(world.dir),
+            world.t_min,
+            world.t_max,
+        )
+    }
 }
 
 /// Fills node `at` with `order[lo..hi]`, splitting recursively.
@@ -623,6 +650,55 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A few instances (visited in turn, no hierarchy walk), moved and unmoved, answer as
+    /// brute force over the placed triangles.
+    #[test]
+    fn few_instances_answer_as_their_triangles() {
+        let tris = tetra();
+        let trees = vec![KdTree::build(&tris, &BuildOptions::default())];
+        let placed = [
+            (0, Affine::IDENTITY),
+            (0, Affine::translate(Vec3::new(1.5, 0.0, 0.0))),
+            (
+                0,
+                Affine::scale(Vec3::splat(0.5))
+                    .then_after(&Affine::translate(Vec3::new(0.0, 1.5, 0.0))),
+            ),
+        ];
+        let set = Instances::build(&trees, &placed).unwrap();
+        assert!(set.lone.is_none() && set.instances().len() <= FEW_INSTANCES);
+        let world: Vec<Triangle> = placed
+            .iter()
+            .flat_map(|(_, a)| {
+                tris.iter()
+                    .map(|t| Triangle::new(a.point(t.v[0]), a.point(t.v[1]), a.point(t.v[2])))
+            })
+            .collect();
+        let mut hits = [0; 3];
+        for k in 0..1500 {
+            let f = k as f32;
+            let o = Vec3::new((f * 0.31).sin() * 4.0, (f * 0.17).cos() * 4.0, 4.0);
+            let target = Vec3::new(
+                1.2 * (f * 0.53).cos() + 0.6,
+                1.2 * (f * 0.07).sin() + 0.6,
+                (f * 0.11).sin(),
+            );
+            let ray = Ray::new(o, target - o);
+            let got = set.intersect(&trees, &ray);
+            let want = brute::intersect(&world, &ray);
+            assert_eq!(
+                got.map(|g| g.instance * 4 + g.hit.prim),
+                want.map(|w| w.prim),
+                "ray {k}"
+            );
+            assert_eq!(set.occluded(&trees, &ray), want.is_some(), "ray {k}");
+            if let Some(g) = got {
+                hits[g.instance as usize] += 1;
+            }
+        }
+        assert!(hits.iter().all(|&h| h > 20), "hits per instance {hits:?}");
     }
 
     #[test]
