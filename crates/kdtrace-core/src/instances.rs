@@ -262,7 +262,19 @@ pub struct Instances {
     instances: Vec<Instance>,
     nodes: Vec<Node>,
     order: Vec<u32>,
+    /// The one instance when there is exactly one and it is not moved: rays then go straight
+    /// to its tree, skipping the box test, the stack and the transform of the top level.
+    lone: Option<u32>,
+    /// Per instance, whether its transform is not the identity; rays skip the carrying into
+    /// object space of those that are not moved.
+    moved: Vec<bool>,
 }
+
+/// Up to this many instances the top level visits every instance in turn instead of walking
+/// its hierarchy: each mesh's tree tests its own box first, so the hierarchy's box tests and
+/// stack would only add work (half of the top level's instructions on the Cornell bunny's
+/// two instances).
+const FEW_INSTANCES: usize = 4;
 
 impl Instances {
     /// Places `(object, to_world)` instances of the meshes whose trees are `trees`, and builds
@@ -298,10 +310,17 @@ impl Instances {
         }];
         let n = order.len();
         split(&instances, &mut order, 0, n, 0, &mut nodes);
+        let moved: Vec<bool> = instances
+            .iter()
+            .map(|inst| inst.to_world != Affine::IDENTITY)
+            .collect();
+        let lone = (instances.len() == 1 && !moved[0]).then_some(0);
         Ok(Instances {
             instances,
             nodes,
             order,
+            lone,
+            moved,
         })
     }
 
@@ -325,10 +344,16 @@ impl Instances {
     /// The closest hit of `ray` among all instances; `trees` are the meshes' trees, as given
     /// to [`Instances::build`].
     pub fn intersect(&self, trees: &[KdTree], ray: &Ray) -> Option<InstanceHit> {
+        if let Some(i) = self.lone {
+            let tree = &trees[self.instances[i as usize].object as usize];
+            return tree
+                .intersect(ray)
+                .map(|hit| InstanceHit { instance: i, hit });
+        }
         let mut best = None;
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
-            let local = local_ray(inst, world);
+            let local = self.local_ray(i, world);
             if let Some(hit) = trees[inst.object as usize].intersect(&local) {
                 world.t_max = hit.t;
                 best = Some(InstanceHit { instance: i, hit });
@@ -338,12 +363,38 @@ impl Instances {
         best
     }
 
+    /// The closest hits of eight rays: the same answers as eight calls of
+    /// [`Instances::intersect`]. A lone unmoved instance takes them as one packet
+    /// ([`KdTree::intersect8`]), faster for coherent rays such as one pixel's camera rays;
+    /// otherwise they go one by one.
+    pub fn intersect8(&self, trees: &[KdTree], rays: &[Ray; 8]) -> [Option<InstanceHit>; 8] {
+        if let Some(i) = self.lone {
+            let tree = &trees[self.instances[i as usize].object as usize];
+            return tree
+                .intersect8(rays)
+                .map(|h| h.map(|hit| InstanceHit { instance: i, hit }));
+        }
+        rays.each_ref().map(|r| self.intersect(trees, r))
+    }
+
+    /// Whether each of eight rays is blocked: the same answers as eight calls of
+    /// [`Instances::occluded`], through one packet as [`Instances::intersect8`] does.
+    pub fn occluded8(&self, trees: &[KdTree], rays: &[Ray; 8]) -> [bool; 8] {
+        if let Some(i) = self.lone {
+            return trees[self.instances[i as usize].object as usize].occluded8(rays);
+        }
+        rays.each_ref().map(|r| self.occluded(trees, r))
+    }
+
     /// Whether anything blocks `ray` (any hit, stopping at the first).
     pub fn occluded(&self, trees: &[KdTree], ray: &Ray) -> bool {
+        if let Some(i) = self.lone {
+            return trees[self.instances[i as usize].object as usize].occluded(ray);
+        }
         let mut blocked = false;
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
-            blocked = trees[inst.object as usize].occluded(&local_ray(inst, world));
+            blocked = trees[inst.object as usize].occluded(&self.local_ray(i, world));
             blocked
         });
         blocked
@@ -352,7 +403,12 @@ impl Instances {
     /// Visits the instances whose boxes `ray` meets, nearer children first, while `visit`
     /// (which may shorten the ray) returns false.
     fn walk(&self, mut ray: Ray, mut visit: impl FnMut(u32, &mut Ray) -> bool) {
-        if self.order.is_empty() {
+        if self.order.len() <= FEW_INSTANCES {
+            for &i in &self.order {
+                if visit(i, &mut ray) {
+                    return;
+                }
+            }
             return;
         }
         let inv = [1.0 / ray.dir.x, 1.0 / ray.dir.y, 1.0 / ray.dir.z];
@@ -391,13 +447,21 @@ impl Instances {
     }
 }
 
-fn local_ray(inst: &Instance, world: &Ray) -> Ray {
-    Ray::segment(
-        inst.to_object.point(world.origin),
-        inst.to_object.vector(world.dir),
-        world.t_min,
-        world.t_max,
-    )
+impl Instances {
+    /// `world` carried into instance `i`'s object space (as it is, for an unmoved instance).
+    #[inline]
+    fn local_ray(&self, i: u32, world: &Ray) -> Ray {
+        if !self.moved[i as usize] {
+            return *world;
+        }
+        let inst = &self.instances[i as usize];
+        Ray::segment(
+            inst.to_object.point(world.origin),
+            inst.to_object.vector(world.dir),
+            world.t_min,
+            world.t_max,
+        )
+    }
 }
 
 /// Fills node `at` with `order[lo..hi]`, splitting recursively.
@@ -527,6 +591,114 @@ mod tests {
             }
         }
         assert!(checked > 200, "only {checked} rays hit");
+    }
+
+    /// A lone unmoved instance skips the top level; a lone moved one cannot. Both answer as
+    /// brute force over their placed triangles.
+    #[test]
+    fn lone_instances_answer_as_their_triangles() {
+        let tris = tetra();
+        let trees = vec![KdTree::build(&tris, &BuildOptions::default())];
+        let moved = Affine::translate(Vec3::new(0.25, -0.5, 0.125));
+        for to_world in [Affine::IDENTITY, moved] {
+            let set = Instances::build(&trees, &[(0, to_world)]).unwrap();
+            assert_eq!(set.lone.is_some(), to_world == Affine::IDENTITY);
+            let world: Vec<Triangle> = tris
+                .iter()
+                .map(|t| {
+                    Triangle::new(
+                        to_world.point(t.v[0]),
+                        to_world.point(t.v[1]),
+                        to_world.point(t.v[2]),
+                    )
+                })
+                .collect();
+            let mut hits = 0;
+            for k in 0..500 {
+                let f = k as f32;
+                let o = Vec3::new((f * 0.31).sin() * 3.0, (f * 0.17).cos() * 3.0, 3.0);
+                let target = Vec3::new((f * 0.53).cos(), (f * 0.07).sin(), (f * 0.11).sin());
+                let mut ray = Ray::new(o, target * 0.5 - o);
+                ray.t_max = 0.2 + (k % 7) as f32 * 0.2;
+                let got = set.intersect(&trees, &ray);
+                let want = brute::intersect(&world, &ray);
+                assert_eq!(
+                    got.map(|h| (h.instance, h.hit.prim)),
+                    want.map(|w| (0, w.prim)),
+                    "ray {k}"
+                );
+                assert_eq!(set.occluded(&trees, &ray), want.is_some(), "ray {k}");
+                hits += usize::from(want.is_some());
+            }
+            assert!(hits > 50 && hits < 450, "{hits} of 500 rays hit");
+            let rays: Vec<Ray> = (0..64)
+                .map(|k| {
+                    let f = k as f32 * 0.05;
+                    Ray::new(
+                        Vec3::new(0.2, 0.2, 3.0),
+                        Vec3::new(f.sin() * 0.1, f.cos() * 0.1, -1.0),
+                    )
+                })
+                .collect();
+            for chunk in rays.chunks_exact(8) {
+                let packet: &[Ray; 8] = chunk.try_into().unwrap();
+                let one_by_one = packet.each_ref().map(|r| set.intersect(&trees, r));
+                assert_eq!(set.intersect8(&trees, packet), one_by_one);
+                assert_eq!(
+                    set.occluded8(&trees, packet),
+                    one_by_one.map(|h| h.is_some())
+                );
+            }
+        }
+    }
+
+    /// A few instances (visited in turn, no hierarchy walk), moved and unmoved, answer as
+    /// brute force over the placed triangles.
+    #[test]
+    fn few_instances_answer_as_their_triangles() {
+        let tris = tetra();
+        let trees = vec![KdTree::build(&tris, &BuildOptions::default())];
+        let placed = [
+            (0, Affine::IDENTITY),
+            (0, Affine::translate(Vec3::new(1.5, 0.0, 0.0))),
+            (
+                0,
+                Affine::scale(Vec3::splat(0.5))
+                    .then_after(&Affine::translate(Vec3::new(0.0, 1.5, 0.0))),
+            ),
+        ];
+        let set = Instances::build(&trees, &placed).unwrap();
+        assert!(set.lone.is_none() && set.instances().len() <= FEW_INSTANCES);
+        let world: Vec<Triangle> = placed
+            .iter()
+            .flat_map(|(_, a)| {
+                tris.iter()
+                    .map(|t| Triangle::new(a.point(t.v[0]), a.point(t.v[1]), a.point(t.v[2])))
+            })
+            .collect();
+        let mut hits = [0; 3];
+        for k in 0..1500 {
+            let f = k as f32;
+            let o = Vec3::new((f * 0.31).sin() * 4.0, (f * 0.17).cos() * 4.0, 4.0);
+            let target = Vec3::new(
+                1.2 * (f * 0.53).cos() + 0.6,
+                1.2 * (f * 0.07).sin() + 0.6,
+                (f * 0.11).sin(),
+            );
+            let ray = Ray::new(o, target - o);
+            let got = set.intersect(&trees, &ray);
+            let want = brute::intersect(&world, &ray);
+            assert_eq!(
+                got.map(|g| g.instance * 4 + g.hit.prim),
+                want.map(|w| w.prim),
+                "ray {k}"
+            );
+            assert_eq!(set.occluded(&trees, &ray), want.is_some(), "ray {k}");
+            if let Some(g) = got {
+                hits[g.instance as usize] += 1;
+            }
+        }
+        assert!(hits.iter().all(|&h| h > 20), "hits per instance {hits:?}");
     }
 
     #[test]
