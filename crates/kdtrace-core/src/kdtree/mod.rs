@@ -1,6 +1,7 @@
 //! The kd-tree: build options ([`options`]), the packed node ([`node`]), the builders
 //! (`builders/`), single-ray traversal (`traverse.rs`), 4- and 8-ray SIMD packets ([`packet`]),
-//! batches of rays on a rayon pool ([`batch`]) and statistics ([`stats`]).
+//! batches of rays on a rayon pool ([`batch`]), ropes for stackless walks from any leaf
+//! ([`ropes`]) and statistics ([`stats`]).
 //!
 //! The tree stores, besides its nodes, a copy of the triangles in the order the leaves read
 //! them (a triangle referenced by several leaves is stored once per leaf), so that a leaf's
@@ -14,12 +15,14 @@ pub mod counters;
 pub mod node;
 pub mod options;
 pub mod packet;
+pub mod ropes;
 pub mod stats;
 mod traverse;
 
 pub use counters::{Counter, Counts, NoCount};
 pub use node::Node;
 pub use options::{BuildOptions, SahCosts, SplitMethod};
+pub use ropes::{LeafHint, RopeTree};
 pub use stats::{LeafHistograms, TreeStats};
 pub use traverse::Kernel;
 
