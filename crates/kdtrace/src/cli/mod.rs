@@ -327,6 +327,10 @@ pub struct BenchArgs {
     /// (singles, given, sorted, sorted-packets, morton, morton-packets) [default: given, the library's].
     #[arg(long, requires = "rays", value_delimiter = ',', hide = true)]
     pub batch_order: Vec<String>,
+    /// Also trace through the ropes (`kdtrace_core::kdtree::RopeTree`): with --rays as one more
+    /// tracer, else camera rays and their shadow and diffuse rays started from the hit's leaf.
+    #[arg(long, hide = true)]
+    pub ropes: bool,
     /// Print one JSON object on stdout instead of a table.
     #[arg(long)]
     pub json: bool,

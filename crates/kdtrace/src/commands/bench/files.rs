@@ -206,6 +206,12 @@ pub(super) fn bench_files<T: TriangleTest>(args: &BenchArgs) -> anyhow::Result<(
         tracers.push(Which::Embree(&p.embree));
         tracers.push(Which::Bvh(&p.bvh));
     }
+    let ropes = args.ropes.then(|| kdtrace_core::kdtree::RopeTree::new(&tree));
+    let rope_kd = ropes.as_ref().map(super::ropes::RopeKd::<T>::new);
+    if let Some(r) = &rope_kd {
+        names.push("ropes".to_string());
+        tracers.push(Which::KdRopes(r));
+    }
     if !args.json {
         print_header(&report, &orders);
     }
@@ -263,6 +269,12 @@ pub(super) fn bench_files<T: TriangleTest>(args: &BenchArgs) -> anyhow::Result<(
                     .iter()
                     .map(|b| (b.as_str(), "kdtrace")),
             );
+        }
+        if args.ropes {
+            pairs.push(("ropes", "kdtrace"));
+            if names.iter().any(|n| n == "embree") {
+                pairs.push(("ropes", "embree"));
+            }
         }
         let mut ratios = Vec::new();
         for &n in &thread_counts {

@@ -30,12 +30,14 @@
 //!
 //! The parts: [`timing`] (passes and their interleaved measurement), [`sets`] (the camera,
 //! shadow and diffuse rays), [`framing`] (which framings, with which camera), [`camera`] and
-//! [`report`] (the camera-set form and its output), [`files`] (the ray-file form).
+//! [`report`] (the camera-set form and its output), [`files`] (the ray-file form), [`ropes`]
+//! (the hidden `--ropes`: the rope walk against the stack traversal).
 
 mod camera;
 mod files;
 mod framing;
 mod report;
+mod ropes;
 pub mod sets;
 mod timing;
 
@@ -62,6 +64,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         bail!("--min-time must be a non-negative number of seconds, not {t}");
     }
     if args.rays.is_empty() {
+        if args.ropes {
+            return ropes::bench_hinted(args);
+        }
         return dispatch(args.isect, BenchCamera(args));
     }
     if !args.frame.is_empty()

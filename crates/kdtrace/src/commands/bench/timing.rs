@@ -259,6 +259,8 @@ pub(super) enum Which<'a, T> {
     KdPacket(&'a Kd<'a, T>),
     /// kdtrace's batch API.
     KdBatch(&'a Batch<'a, T>),
+    /// kdtrace's rope walk, each ray located from the root (hidden `--ropes`).
+    KdRopes(&'a super::ropes::RopeKd<'a, T>),
     /// Embree.
     #[cfg(feature = "peers")]
     Embree(&'a crate::peers::embree::Embree),
@@ -273,6 +275,7 @@ impl<T: TriangleTest> Which<'_, T> {
             Which::Kd(k) => pass(*k, rays, out, pool),
             Which::KdPacket(k) => packet_pass(k, rays, out, pool),
             Which::KdBatch(b) => batch_pass(b, rays, out, pool),
+            Which::KdRopes(r) => pass(*r, rays, out, pool),
             #[cfg(feature = "peers")]
             Which::Embree(e) => pass(*e, rays, out, pool),
             #[cfg(feature = "peers")]
