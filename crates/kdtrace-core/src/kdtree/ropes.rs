@@ -37,6 +37,10 @@ use crate::{Hit, Ray};
 /// A rope that leads nowhere: the face lies on the scene's boundary.
 const NO_ROPE: u32 = u32::MAX;
 
+/// Set in a rope that leads straight to a cell (the bits below are its index) rather than to
+/// a node: a leaf that covers the whole face, reached with no descent.
+const TO_CELL: u32 = 1 << 31;
+
 /// Consecutive cells a walk may cross without advancing along the ray before it gives the ray
 /// to the stack traversal.
 pub const MAX_STALLED: u32 = 16;
@@ -62,17 +66,34 @@ impl LeafHint {
     }
 }
 
-/// One leaf's box, ropes and triangles: one cache line.
+/// One leaf's box, ropes and triangles: one cache line. Eight lanes where six would do, so
+/// that a face index masked with 7 needs no bounds check, and the spare lanes of `links` hold
+/// the triangles.
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(64))]
 struct Cell {
     /// The box, indexed by face: `axis` for the lower face, `3 + axis` for the upper one.
-    faces: [f32; 6],
-    /// The node across each face (same indices), or [`NO_ROPE`].
-    ropes: [u32; 6],
-    /// The leaf's triangles in the tree's leaf order.
-    offset: u32,
-    count: u32,
+    faces: [f32; 8],
+    /// The node across each face (same indices), or [`NO_ROPE`]; then the offset of the
+    /// leaf's triangles in the tree's leaf order ([`OFFSET`]) and their count ([`COUNT`]).
+    links: [u32; 8],
+}
+
+/// Where a [`Cell`] keeps its triangles' offset.
+const OFFSET: usize = 6;
+/// Where a [`Cell`] keeps its triangle count.
+const COUNT: usize = 7;
+
+impl Cell {
+    #[inline(always)]
+    fn face(&self, f: usize) -> f32 {
+        self.faces[f & 7]
+    }
+
+    #[inline(always)]
+    fn rope(&self, f: usize) -> u32 {
+        self.links[f & 7]
+    }
 }
 
 /// A [`KdTree`] with ropes and leaf boxes: see the module documentation.
@@ -80,8 +101,9 @@ struct Cell {
 pub struct RopeTree<'a> {
     tree: &'a KdTree,
     cells: Vec<Cell>,
-    /// For each node, the index of its cell (`u32::MAX` for inner nodes).
-    cell_of: Vec<u32>,
+    /// The tree's nodes, with each leaf's offset replaced by the index of its cell, so that a
+    /// descent ends at the cell with no further table to read.
+    nodes: Vec<Node>,
 }
 
 /// The per-ray constants of a walk, padded to four lanes so that a node's axis bits index them
@@ -147,7 +169,7 @@ impl Walker {
         let mut axis = 3;
         for a in 0..3 {
             // A NaN (an origin on the face of a level axis: 0·∞) compares false: not an exit.
-            let t = (cell.faces[self.exit_face[a]] - self.o[a]) * self.inv[a];
+            let t = (cell.face(self.exit_face[a]) - self.o[a]) * self.inv[a];
             if t < t_ex {
                 t_ex = t;
                 axis = a;
@@ -164,12 +186,22 @@ impl<'a> RopeTree<'a> {
         let mut rt = RopeTree {
             tree,
             cells: Vec::new(),
-            cell_of: vec![u32::MAX; nodes.len()],
+            nodes: nodes.to_vec(),
         };
         let b = tree.bounds();
         let faces = [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z];
         if !nodes.is_empty() && !b.is_empty() {
             rt.visit(0, faces, [NO_ROPE; 6]);
+        }
+        // Ropes that end at a leaf go straight to its cell; cells were numbered as the leaves
+        // were reached, so only now are they all known.
+        for i in 0..rt.cells.len() {
+            for f in 0..6 {
+                let r = rt.cells[i].links[f];
+                if r != NO_ROPE && rt.nodes[r as usize].is_leaf() {
+                    rt.cells[i].links[f] = TO_CELL | rt.nodes[r as usize].offset();
+                }
+            }
         }
         rt
     }
@@ -182,13 +214,16 @@ impl<'a> RopeTree<'a> {
         }
         let node = nodes[at];
         if node.is_leaf() {
-            self.cell_of[at] = self.cells.len() as u32;
-            self.cells.push(Cell {
-                faces,
-                ropes,
-                offset: node.offset(),
-                count: node.count(),
-            });
+            self.nodes[at] = Node::leaf(self.cells.len() as u32, node.count());
+            let mut cell = Cell {
+                faces: [0.0; 8],
+                links: [0; 8],
+            };
+            cell.faces[..6].copy_from_slice(&faces);
+            cell.links[..6].copy_from_slice(&ropes);
+            cell.links[OFFSET] = node.offset();
+            cell.links[COUNT] = node.count();
+            self.cells.push(cell);
             return;
         }
         let (axis, split, below) = (node.axis(), node.split(), node.below());
@@ -212,9 +247,10 @@ impl<'a> RopeTree<'a> {
         self.cells.len()
     }
 
-    /// The bytes the ropes add to the tree: the cells and the node-to-cell table.
+    /// The bytes the ropes add to the tree: the cells and the copy of the nodes.
     pub fn bytes(&self) -> usize {
-        self.cells.len() * std::mem::size_of::<Cell>() + self.cell_of.len() * 4
+        self.cells.len() * std::mem::size_of::<Cell>()
+            + self.nodes.len() * std::mem::size_of::<Node>()
     }
 
     /// The hint of the leaf holding `point` (as located from the root, a point on a split
@@ -326,12 +362,15 @@ impl<'a> RopeTree<'a> {
     /// of a split plane goes to the side the ray comes from.
     #[inline(always)]
     fn descend<C: Counter>(&self, from: u32, p: &[f32; 4], w: &Walker, counter: &mut C) -> u32 {
-        let nodes: &[Node] = self.tree.nodes();
+        if from & TO_CELL != 0 {
+            return from & !TO_CELL;
+        }
+        let nodes: &[Node] = &self.nodes;
         let mut cur = from as usize;
         loop {
             let node = nodes[cur];
             if node.is_leaf() {
-                return self.cell_of[cur];
+                return node.offset();
             }
             counter.step();
             let a = node.axis() & 3;
@@ -351,10 +390,9 @@ impl<'a> RopeTree<'a> {
                 let cell = &self.cells[at as usize];
                 // The cell the descent from the root would choose, face by face.
                 let outside = (0..3).find_map(|a| {
-                    if cell.ropes[a] != NO_ROPE && !w.goes_above(a, p[a], cell.faces[a]) {
+                    if cell.rope(a) != NO_ROPE && !w.goes_above(a, p[a], cell.face(a)) {
                         Some(a)
-                    } else if cell.ropes[3 + a] != NO_ROPE
-                        && w.goes_above(a, p[a], cell.faces[3 + a])
+                    } else if cell.rope(3 + a) != NO_ROPE && w.goes_above(a, p[a], cell.face(3 + a))
                     {
                         Some(3 + a)
                     } else {
@@ -364,7 +402,7 @@ impl<'a> RopeTree<'a> {
                 let Some(face) = outside else {
                     return at;
                 };
-                let rope = cell.ropes[face];
+                let rope = cell.rope(face);
                 if rope == NO_ROPE {
                     break;
                 }
@@ -403,8 +441,9 @@ impl<'a> RopeTree<'a> {
         let mut stalled = 0u32;
         loop {
             let cell = &self.cells[at as usize];
-            if cell.count > 0 {
-                let (start, count) = (cell.offset as usize, cell.count as usize);
+            let count = cell.links[COUNT] as usize;
+            if count > 0 {
+                let start = cell.links[OFFSET] as usize;
                 counter.leaf(count);
                 let done = if AVX2 {
                     // SAFETY: `AVX2` is set only by `walk_avx2`, which runs only on CPUs with
@@ -443,7 +482,7 @@ impl<'a> RopeTree<'a> {
                 );
             }
             let face = w.exit_face[axis];
-            let rope = cell.ropes[face];
+            let rope = cell.rope(face);
             if rope == NO_ROPE {
                 return (
                     best,
@@ -465,7 +504,7 @@ impl<'a> RopeTree<'a> {
                 }
             }
             let mut p = w.at(t_en);
-            p[axis] = cell.faces[face];
+            p[axis] = cell.face(face);
             counter.step();
             at = self.descend(rope, &p, &w, counter);
         }
@@ -531,7 +570,7 @@ mod tests {
             for f in 0..6 {
                 let on_boundary = cell.faces[f] == scene[f];
                 assert_eq!(
-                    cell.ropes[f] == NO_ROPE,
+                    cell.links[f] == NO_ROPE,
                     on_boundary,
                     "face {f} of {cell:?}"
                 );

@@ -206,7 +206,9 @@ pub(super) fn bench_files<T: TriangleTest>(args: &BenchArgs) -> anyhow::Result<(
         tracers.push(Which::Embree(&p.embree));
         tracers.push(Which::Bvh(&p.bvh));
     }
-    let ropes = args.ropes.then(|| kdtrace_core::kdtree::RopeTree::new(&tree));
+    let ropes = args
+        .ropes
+        .then(|| kdtrace_core::kdtree::RopeTree::new(&tree));
     let rope_kd = ropes.as_ref().map(super::ropes::RopeKd::<T>::new);
     if let Some(r) = &rope_kd {
         names.push("ropes".to_string());

@@ -56,26 +56,57 @@ impl<T: TriangleTest> Tracer for RopeKd<'_, T> {
 
 #[inline(never)]
 fn pass_stack_closest(tree: &KdTree, rays: &[Ray], _: &[LeafHint]) -> usize {
+    // A constant of its own, so that the linker does not fold passes of the same code into
+    // one symbol (callgrind would then count them together).
+    std::hint::black_box(1);
     rays.iter().filter(|r| tree.intersect(r).is_some()).count()
 }
 
 #[inline(never)]
+fn pass_camera_stack(tree: &KdTree, rays: &[Ray], _: &[LeafHint]) -> usize {
+    // A constant of its own, so that the linker does not fold passes of the same code into
+    // one symbol (callgrind would then count them together).
+    std::hint::black_box(2);
+    rays.iter().filter(|r| tree.intersect(r).is_some()).count()
+}
+
+#[inline(never)]
+fn pass_camera_ropes(rt: &RopeTree, rays: &[Ray], _: &[LeafHint]) -> usize {
+    // A constant of its own, so that the linker does not fold passes of the same code into
+    // one symbol (callgrind would then count them together).
+    std::hint::black_box(3);
+    rays.iter().filter(|r| rt.intersect(r).is_some()).count()
+}
+
+#[inline(never)]
 fn pass_stack_occluded(tree: &KdTree, rays: &[Ray], _: &[LeafHint]) -> usize {
+    // A constant of its own, so that the linker does not fold passes of the same code into
+    // one symbol (callgrind would then count them together).
+    std::hint::black_box(4);
     rays.iter().filter(|r| tree.occluded(r)).count()
 }
 
 #[inline(never)]
 fn pass_ropes_root_closest(rt: &RopeTree, rays: &[Ray], _: &[LeafHint]) -> usize {
+    // A constant of its own, so that the linker does not fold passes of the same code into
+    // one symbol (callgrind would then count them together).
+    std::hint::black_box(5);
     rays.iter().filter(|r| rt.intersect(r).is_some()).count()
 }
 
 #[inline(never)]
 fn pass_ropes_root_occluded(rt: &RopeTree, rays: &[Ray], _: &[LeafHint]) -> usize {
+    // A constant of its own, so that the linker does not fold passes of the same code into
+    // one symbol (callgrind would then count them together).
+    std::hint::black_box(6);
     rays.iter().filter(|r| rt.occluded(r)).count()
 }
 
 #[inline(never)]
 fn pass_ropes_hinted_closest(rt: &RopeTree, rays: &[Ray], hints: &[LeafHint]) -> usize {
+    // A constant of its own, so that the linker does not fold passes of the same code into
+    // one symbol (callgrind would then count them together).
+    std::hint::black_box(7);
     rays.iter()
         .zip(hints)
         .filter(|(r, h)| rt.intersect_from(r, **h).0.is_some())
@@ -84,6 +115,9 @@ fn pass_ropes_hinted_closest(rt: &RopeTree, rays: &[Ray], hints: &[LeafHint]) ->
 
 #[inline(never)]
 fn pass_ropes_hinted_occluded(rt: &RopeTree, rays: &[Ray], hints: &[LeafHint]) -> usize {
+    // A constant of its own, so that the linker does not fold passes of the same code into
+    // one symbol (callgrind would then count them together).
+    std::hint::black_box(8);
     rays.iter()
         .zip(hints)
         .filter(|(r, h)| rt.occluded_from(r, **h))
@@ -93,6 +127,9 @@ fn pass_ropes_hinted_occluded(rt: &RopeTree, rays: &[Ray], hints: &[LeafHint]) -
 #[cfg(feature = "peers")]
 #[inline(never)]
 fn pass_embree(e: &crate::peers::embree::Embree, rays: &[Ray], shadow: bool) -> usize {
+    // A constant of its own, so that the linker does not fold passes of the same code into
+    // one symbol (callgrind would then count them together).
+    std::hint::black_box(9);
     if shadow {
         rays.iter().filter(|r| e.occluded(r)).count()
     } else {
@@ -106,6 +143,7 @@ struct Set<'a> {
     rays: &'a [Ray],
     hints: &'a [LeafHint],
     shadow: bool,
+    camera: bool,
 }
 
 /// The hinted-start measurement (see the module documentation).
@@ -160,7 +198,11 @@ pub(super) fn bench_hinted(args: &BenchArgs) -> anyhow::Result<()> {
             frame.diag,
             sets::DIFFUSE_SEED,
         );
-        let hints: Vec<LeafHint> = sec.pixel_of.iter().map(|&i| answers[i as usize].1).collect();
+        let hints: Vec<LeafHint> = sec
+            .pixel_of
+            .iter()
+            .map(|&i| answers[i as usize].1)
+            .collect();
         let none = vec![LeafHint::NONE; primary.len()];
         let sets = [
             Set {
@@ -168,18 +210,21 @@ pub(super) fn bench_hinted(args: &BenchArgs) -> anyhow::Result<()> {
                 rays: &primary,
                 hints: &none,
                 shadow: false,
+                camera: true,
             },
             Set {
                 name: format!("{fname} shadow"),
                 rays: &sec.shadow,
                 hints: &hints,
                 shadow: true,
+                camera: false,
             },
             Set {
                 name: format!("{fname} diffuse"),
                 rays: &sec.diffuse,
                 hints: &hints,
                 shadow: false,
+                camera: false,
             },
         ];
         for set in &sets {
@@ -209,17 +254,42 @@ fn measure_set<E: EmbreeLike>(
 ) {
     let (rays, hints) = (set.rays, set.hints);
     type Pass<'p> = Box<dyn Fn() -> usize + 'p>;
-    let mut ways: Vec<(&str, Pass)> = if set.shadow {
+    let mut ways: Vec<(&str, Pass)> = if set.camera {
+        // No hints for camera rays: their rows say what locating the first leaf costs.
+        vec![
+            ("stack", Box::new(|| pass_camera_stack(tree, rays, hints))),
+            (
+                "ropes-root",
+                Box::new(|| pass_camera_ropes(rt, rays, hints)),
+            ),
+            (
+                "ropes-hint",
+                Box::new(|| pass_camera_ropes(rt, rays, hints)),
+            ),
+        ]
+    } else if set.shadow {
         vec![
             ("stack", Box::new(|| pass_stack_occluded(tree, rays, hints))),
-            ("ropes-root", Box::new(|| pass_ropes_root_occluded(rt, rays, hints))),
-            ("ropes-hint", Box::new(|| pass_ropes_hinted_occluded(rt, rays, hints))),
+            (
+                "ropes-root",
+                Box::new(|| pass_ropes_root_occluded(rt, rays, hints)),
+            ),
+            (
+                "ropes-hint",
+                Box::new(|| pass_ropes_hinted_occluded(rt, rays, hints)),
+            ),
         ]
     } else {
         vec![
             ("stack", Box::new(|| pass_stack_closest(tree, rays, hints))),
-            ("ropes-root", Box::new(|| pass_ropes_root_closest(rt, rays, hints))),
-            ("ropes-hint", Box::new(|| pass_ropes_hinted_closest(rt, rays, hints))),
+            (
+                "ropes-root",
+                Box::new(|| pass_ropes_root_closest(rt, rays, hints)),
+            ),
+            (
+                "ropes-hint",
+                Box::new(|| pass_ropes_hinted_closest(rt, rays, hints)),
+            ),
         ]
     };
     if let Some(e) = embree {
@@ -264,7 +334,8 @@ fn measure_set<E: EmbreeLike>(
             }
         })
         .count();
-    let (mut stack, mut root, mut hinted) = (Counts::default(), Counts::default(), Counts::default());
+    let (mut stack, mut root, mut hinted) =
+        (Counts::default(), Counts::default(), Counts::default());
     for (r, h) in rays.iter().zip(hints) {
         if set.shadow {
             tree.occluded_counted(r, &mut stack);
