@@ -90,22 +90,10 @@ fn check(tree: &KdTree, tris: &[Triangle], rays: &[Ray], rng: &mut Rng, what: &s
 
 /// Rays starting on leaf boundaries: origins on split planes, in any direction.
 fn rays_from_split_planes(rng: &mut Rng, tree: &KdTree, n: usize) -> Vec<Ray> {
-    let planes: Vec<(usize, f32)> = tree
-        .nodes()
+    let in_planes = rays_in_split_planes(rng, tree, n);
+    in_planes
         .iter()
-        .filter(|n| !n.is_leaf())
-        .map(|n| (n.axis(), n.split()))
-        .collect();
-    if planes.is_empty() {
-        return Vec::new();
-    }
-    (0..n)
-        .map(|_| {
-            let (axis, pos) = planes[rng.below(planes.len())];
-            let mut o = rng.vec(-1.0, 1.0);
-            o[axis] = pos;
-            Ray::new(o, rng.dir())
-        })
+        .map(|r| Ray::new(r.origin, rng.dir()))
         .collect()
 }
 
