@@ -13,21 +13,32 @@
 //! Traversal ([`RopeTree::intersect_from`], [`RopeTree::occluded_from`]): in the current cell
 //! test the leaf's triangles, leave through the face that the ray's slab test says comes
 //! first, and descend from that face's rope to the leaf holding the exit point, comparing the
-//! point's coordinate with each split (a point on a split plane goes the way the ray heads;
-//! on the exit axis the point is the face's coordinate exactly, so no rounding can put it back
-//! into the cell it left). A ray without a hint finds its first leaf by the same descent from
-//! the root (point location); a ray with one starts in the hinted leaf when its entry point
-//! lies in that leaf's box, or a rope or two away when it lies just outside (an origin pushed
-//! off its surface along the normal), and falls back to point location otherwise.
+//! point's coordinate with each split. On the exit axis the point is the face's coordinate
+//! exactly; on the others it is `o + t·d`, rounded, so a point within rounding distance of a
+//! split plane (the tolerance of `traverse.rs`) goes to the side the ray comes from: if that
+//! is the wrong cell, the ray leaves it again at once, where the other choice could skip a
+//! thin cell the ray does cross. A ray lying in a split plane goes below it, as in
+//! `traverse.rs` (the builders put the plane's own triangles there).
+//!
+//! A ray without a hint finds its first leaf by the same descent from the root (point
+//! location). A ray with one starts in the hinted leaf when the descent from the root would
+//! choose that leaf for its entry point (the same test, face by face), or up to
+//! [`MAX_HINT_HOPS`] ropes away when the point lies just outside (an origin pushed off its
+//! surface along the normal), and locates the point from the root otherwise; so a hint changes
+//! the work, never the answer.
 //!
 //! A closest hit carries a [`LeafHint`], the leaf where the walk stopped, which holds the hit
 //! point: a renderer passes it with the shadow and bounce rays from that point.
 //!
-//! Against the stack traversal (`traverse.rs`) the walk has no tolerance around split planes:
-//! where the exit point's rounding puts it in a leaf next to the right one, that leaf is left
-//! again at once through the face the ray crosses. A walk that stops advancing along the ray
-//! for [`MAX_STALLED`] cells in a row (only possible at such corners) hands the ray to the
-//! stack traversal, so that no ray can loop.
+//! Rounding near a corner of several cells can make the walk step between cells without
+//! advancing along the ray; one that does so for [`MAX_STALLED`] cells in a row hands the ray
+//! to the stack traversal, so that no ray can loop.
+//!
+//! Measured (`kdtrace bench MODEL --ropes`, hidden): from the hit's leaf, shadow and diffuse
+//! rays take 17–25 % fewer instructions than the stack traversal from the root (bunny, teapot,
+//! Sibenik, callgrind) but barely less time: a rope hop is a dependent load of a 64-byte cell
+//! and then of the rope's nodes, where most stack steps stay within the few nodes just loaded.
+//! Located from the root, every kind of ray is slower than the stack traversal.
 
 use super::counters::{Counter, Counts, NoCount};
 use super::{KdTree, Kernel, Node};
@@ -47,7 +58,7 @@ pub const MAX_STALLED: u32 = 16;
 
 /// Rope hops a walk may take out of a hinted leaf to reach the leaf holding the ray's entry
 /// point, before it locates that point from the root instead.
-const MAX_HINT_HOPS: u32 = 4;
+pub const MAX_HINT_HOPS: u32 = 4;
 
 /// The leaf a query started or stopped in, for the next query from the same place.
 ///
@@ -559,8 +570,8 @@ mod tests {
         let scene = [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z];
         assert!(rt.leaf_count() > 10);
         for cell in &rt.cells {
-            for f in 0..6 {
-                let on_boundary = cell.faces[f] == scene[f];
+            for (f, &bound) in scene.iter().enumerate() {
+                let on_boundary = cell.faces[f] == bound;
                 assert_eq!(
                     cell.links[f] == NO_ROPE,
                     on_boundary,
