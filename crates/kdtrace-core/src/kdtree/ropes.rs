@@ -456,15 +456,25 @@ impl<'a> RopeTree<'a> {
             if count > 0 {
                 let start = cell.links[OFFSET] as usize;
                 counter.leaf(count);
-                let done = super::traverse::test_leaf::<T, ANY_HIT, AVX2>(
-                    &pre,
-                    ray,
-                    tree,
-                    start,
-                    count,
-                    &mut best,
-                    &mut t_best,
-                );
+                // The same two calls as `traverse.rs`'s leaf step, kept there unshared so that
+                // the stack traversal's code is exactly what it was measured as.
+                let done = if AVX2 {
+                    // SAFETY: `AVX2` is set only by `walk_avx2`, which runs only on CPUs with
+                    // AVX2.
+                    unsafe {
+                        T::test_leaf_avx2::<ANY_HIT>(
+                            &pre,
+                            ray,
+                            tree,
+                            start,
+                            count,
+                            &mut best,
+                            &mut t_best,
+                        )
+                    }
+                } else {
+                    T::test_leaf::<ANY_HIT>(&pre, ray, tree, start, count, &mut best, &mut t_best)
+                };
                 if done {
                     return (best, LeafHint(at));
                 }

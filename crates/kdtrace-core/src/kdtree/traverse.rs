@@ -200,27 +200,6 @@ fn walk_avx2<T: TriangleTest, C: Counter, const ANY_HIT: bool>(
     walk::<T, C, ANY_HIT, true>(tree, ray, counter)
 }
 
-/// One leaf's triangles by the kernel's leaf test (see [`TriangleTest::test_leaf`]); `AVX2`
-/// only where the caller is compiled with AVX2 on a CPU that has it. Shared with the rope walk.
-#[inline(always)]
-pub(super) fn test_leaf<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
-    pre: &T::RayData,
-    ray: &Ray,
-    tree: &KdTree,
-    start: usize,
-    count: usize,
-    best: &mut Option<Hit>,
-    t_best: &mut f32,
-) -> bool {
-    if AVX2 {
-        // SAFETY: `AVX2` is set only by callers compiled with AVX2 that run only on CPUs with
-        // it (`walk_avx2` here, `RopeTree::walk_avx2`).
-        unsafe { T::test_leaf_avx2::<ANY_HIT>(pre, ray, tree, start, count, best, t_best) }
-    } else {
-        T::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
-    }
-}
-
 /// The traversal loop; `AVX2` only where the caller is compiled with AVX2 on a CPU that has it.
 #[inline(always)]
 fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
@@ -307,15 +286,22 @@ fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
 
             let (start, count) = (node.offset() as usize, node.count() as usize);
             counter.leaf(count);
-            let done = test_leaf::<T, ANY_HIT, AVX2>(
-                &pre,
-                ray,
-                tree,
-                start,
-                count,
-                &mut best,
-                &mut t_best,
-            );
+            let done = if AVX2 {
+                // SAFETY: `AVX2` is set only by `walk_avx2`, which runs only on CPUs with AVX2.
+                unsafe {
+                    T::test_leaf_avx2::<ANY_HIT>(
+                        &pre,
+                        ray,
+                        tree,
+                        start,
+                        count,
+                        &mut best,
+                        &mut t_best,
+                    )
+                }
+            } else {
+                T::test_leaf::<ANY_HIT>(&pre, ray, tree, start, count, &mut best, &mut t_best)
+            };
             if done {
                 return best;
             }
