@@ -13,7 +13,8 @@ use std::path::Path;
 /// warn.
 ///
 /// The reader cuts a file into chunks parsed in parallel; the answer (mesh or error message,
-/// line included) must be the same whether the cuts are every few bytes or none at all.
+/// line included) must be the same whether the cuts are every few bytes or none at all, and
+/// with or without the fast path for plain lines.
 pub fn obj(data: &[u8]) {
     let path = Path::new("/nonexistent-fuzz-dir/fuzz.obj");
     let whole = mesh::parse_obj_in_chunks(data, path, usize::MAX);
@@ -21,6 +22,8 @@ pub fn obj(data: &[u8]) {
         check_mesh(m);
     }
     let whole = whole.map_err(|e| e.to_string());
+    let general = mesh::parse_obj_general(data, path, usize::MAX).map_err(|e| e.to_string());
+    assert_eq!(general, whole, "the fast path changed the answer");
     for chunk_bytes in [1, 16] {
         let cut = mesh::parse_obj_in_chunks(data, path, chunk_bytes).map_err(|e| e.to_string());
         assert_eq!(cut, whole, "chunks of {chunk_bytes} bytes");

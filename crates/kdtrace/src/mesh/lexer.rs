@@ -23,6 +23,18 @@ impl<'a> Lines<'a> {
         self.line_no
     }
 
+    /// The bytes not read yet; they start a logical line.
+    pub(crate) fn rest(&self) -> &'a [u8] {
+        self.rest
+    }
+
+    /// Consumes one physical line of `len` bytes (its line feed included) that the caller
+    /// parsed by itself, as [`Lines::next_line`] would have returned it.
+    pub(crate) fn consume_line(&mut self, len: usize) {
+        self.rest = &self.rest[len..];
+        self.line_no += 1;
+    }
+
     /// The next logical line and the 1-based number of the physical line it starts on.
     pub(crate) fn next_line(&mut self) -> Option<(usize, &[u8])> {
         if self.rest.is_empty() {

@@ -173,6 +173,13 @@ pub fn parse_obj_in_chunks(
     obj::parse_in_chunks(bytes, path, chunk_bytes)
 }
 
+/// [`parse_obj_in_chunks`] without the fast path that reads plain `v`, `vt`, `vn` and `f`
+/// lines: the general parser alone, whose answer the fast path must give exactly (the tests
+/// and the fuzzer compare the two).
+pub fn parse_obj_general(bytes: &[u8], path: &Path, chunk_bytes: usize) -> Result<Mesh, LoadError> {
+    obj::parse_chunks(bytes, path, chunk_bytes, false)
+}
+
 /// Parses an `.mtl` file already in memory; `path` names it in errors.
 pub fn parse_mtl(bytes: &[u8], path: &Path) -> Result<Vec<Material>, LoadError> {
     mtl::parse(bytes, path)

@@ -8,6 +8,8 @@
 //! as does an absolute index that the check finds out of range. The exact parse gives the same
 //! answers, errors and warnings as a sequential reader would, so that is what a bad file gets.
 
+mod fast;
+
 use super::super::lexer::{Lines, keyword_and_rest, parse_f32, parse_index, text, words};
 use super::super::{Face, Group, NONE};
 use kdtrace_core::Vec3;
@@ -132,6 +134,16 @@ impl Chunk {
 /// Parses one chunk; `offsets` are the counts of `v`, `vt` and `vn` lines before it, `None` for
 /// the optimistic parse.
 pub(super) fn parse(bytes: &[u8], offsets: Option<[usize; 3]>) -> Result<Chunk, ChunkError> {
+    parse_with(bytes, offsets, true)
+}
+
+/// [`parse`], with the [`fast`] path for plain `v`, `vt`, `vn` and `f` lines or without it
+/// (the tests compare the two).
+pub(super) fn parse_with(
+    bytes: &[u8],
+    offsets: Option<[usize; 3]>,
+    fast: bool,
+) -> Result<Chunk, ChunkError> {
     let mut p = ChunkParser {
         chunk: Chunk {
             last_material: INHERIT,
@@ -142,7 +154,14 @@ pub(super) fn parse(bytes: &[u8], offsets: Option<[usize; 3]>) -> Result<Chunk, 
         corners: Vec::with_capacity(8),
     };
     let mut lines = Lines::new(bytes);
-    while let Some((line_no, line)) = lines.next_line() {
+    loop {
+        if fast && let Some(len) = p.fast_line(lines.rest()) {
+            lines.consume_line(len);
+            continue;
+        }
+        let Some((line_no, line)) = lines.next_line() else {
+            break;
+        };
         p.statement(line_no, line)?;
     }
     p.chunk.lines = lines.lines_read();

@@ -47,6 +47,16 @@ pub(super) fn parse_in_chunks(
     path: &Path,
     chunk_bytes: usize,
 ) -> Result<Mesh, LoadError> {
+    parse_chunks(bytes, path, chunk_bytes, true)
+}
+
+/// [`parse_in_chunks`], with the chunks' fast path for plain lines (`fast`) or without it.
+pub(super) fn parse_chunks(
+    bytes: &[u8],
+    path: &Path,
+    chunk_bytes: usize,
+    fast: bool,
+) -> Result<Mesh, LoadError> {
     let error = |line: usize, message: String| LoadError::Parse {
         path: path.to_path_buf(),
         line: Some(line),
@@ -58,7 +68,7 @@ pub(super) fn parse_in_chunks(
         .par_iter()
         .map(|s| {
             let b = &bytes[s.clone()];
-            (find_binary(b), chunk::parse(b, None))
+            (find_binary(b), chunk::parse_with(b, None, fast))
         })
         .unzip();
     let lines_before = |k: usize| memchr::memchr_iter(b'\n', &bytes[..spans[k].start]).count();
@@ -94,7 +104,7 @@ pub(super) fn parse_in_chunks(
         .zip(&offsets)
         .for_each(|((c, span), &off)| {
             if c.as_ref().map_or(true, |c| c.needs_exact(off)) {
-                *c = chunk::parse(&bytes[span.clone()], Some(off));
+                *c = chunk::parse_with(&bytes[span.clone()], Some(off), fast);
             }
         });
     let mut chunk_list = Vec::with_capacity(chunks.len());

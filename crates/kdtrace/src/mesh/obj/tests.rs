@@ -348,6 +348,8 @@ proptest::proptest! {
         let path = Path::new("/nonexistent/m.obj");
         // Wherever the chunks are cut, the answer is the one-chunk answer, error line included.
         let whole = parse_in_chunks(bytes, path, usize::MAX).map_err(|e| e.to_string());
+        let general = parse_chunks(bytes, path, usize::MAX, false).map_err(|e| e.to_string());
+        proptest::prop_assert_eq!(&general, &whole, "the fast path changed the answer");
         for chunk_bytes in [1, 7, 20] {
             let cut = parse_in_chunks(bytes, path, chunk_bytes).map_err(|e| e.to_string());
             proptest::prop_assert_eq!(&cut, &whole, "chunks of {} bytes", chunk_bytes);
