@@ -95,6 +95,24 @@ impl Builder {
         Ok(())
     }
 
+    /// Pushes the triangle `v` and returns true if its indices are in range and there is room
+    /// to number it; otherwise pushes nothing, for [`Builder::push_face`] to say what is wrong.
+    pub(super) fn push_checked_triangle(&mut self, v: [i64; 3]) -> bool {
+        // Below NONE too, which marks an absent attribute.
+        let limit = (self.vertex_count as u64).min(u64::from(NONE));
+        if !v.iter().all(|&i| (i as u64) < limit) || self.mesh.faces.len() >= NONE as usize {
+            return false;
+        }
+        let v = v.map(|i| i as u32);
+        self.mesh.faces.push(Face {
+            v,
+            n: if self.has_normals { v } else { [NONE; 3] },
+            t: if self.has_texcoords { v } else { [NONE; 3] },
+            material: NONE,
+        });
+        true
+    }
+
     /// A polygon, fanned as FORMAT.md says.
     pub(super) fn push_face(&mut self) -> Result<(), String> {
         let n = self.indices.len();

@@ -100,17 +100,29 @@ impl Binary<'_> {
         if size == 0 {
             return None;
         }
-        for (i, record) in data.chunks_exact(size).enumerate() {
-            for &(offset, ty, slot) in &fields {
-                // One rounding, f64 (or integer) to f32, as the general path does.
-                b.vertex[slot] = decode(&record[offset..], ty, self.big_endian) as f32;
+        let result = if fields.iter().all(|&(_, ty, _)| ty == Scalar::F32) {
+            // The common layout, float properties only: no conversion, no type dispatch.
+            let fields: Vec<(usize, usize)> = fields.iter().map(|&(o, _, s)| (o, s)).collect();
+            if self.big_endian {
+                float_vertices::<true>(data, size, &fields, b)
+            } else {
+                float_vertices::<false>(data, size, &fields, b)
             }
-            if let Err(e) = b.push_vertex() {
-                return Some(Err((i, e)));
-            }
+        } else {
+            data.chunks_exact(size)
+                .enumerate()
+                .try_for_each(|(i, record)| {
+                    for &(offset, ty, slot) in &fields {
+                        // One rounding, f64 (or integer) to f32, as the general path does.
+                        b.vertex[slot] = decode(&record[offset..], ty, self.big_endian) as f32;
+                    }
+                    b.push_vertex().map_err(|e| (i, e))
+                })
+        };
+        if result.is_ok() {
+            self.pos += total;
         }
-        self.pos += total;
-        Some(Ok(()))
+        Some(result)
     }
 
     /// A face element whose only property is `list uchar int|uint vertex_indices`, by far the
@@ -123,6 +135,7 @@ impl Binary<'_> {
             return None;
         }
         let truncated = || format!("property '{}': the file is truncated", p.name);
+        let signed = p.ty == Scalar::I32;
         let mut pos = self.pos;
         for i in 0..element.count {
             let Some(&n) = self.data.get(pos) else {
@@ -132,6 +145,27 @@ impl Binary<'_> {
             let Some(list) = self.data.get(pos + 1..pos + 1 + 4 * n) else {
                 return Some(Err((i, truncated())));
             };
+            // Triangles, nearly every face of nearly every file: pushed as they are, unless
+            // an index is out of range, which the general path below reports.
+            if n == 3 {
+                let index = |k: usize| {
+                    let raw = list[4 * k..4 * k + 4].try_into().expect("4 bytes");
+                    let u = if self.big_endian {
+                        u32::from_be_bytes(raw)
+                    } else {
+                        u32::from_le_bytes(raw)
+                    };
+                    if signed {
+                        i64::from(u as i32)
+                    } else {
+                        i64::from(u)
+                    }
+                };
+                if b.push_checked_triangle([index(0), index(1), index(2)]) {
+                    pos += 13;
+                    continue;
+                }
+            }
             b.indices.clear();
             b.indices.extend(
                 list.chunks_exact(4)
@@ -218,4 +252,26 @@ impl Source for Binary<'_> {
         // Trailing bytes are left alone: some writers pad binary files.
         Ok(())
     }
+}
+
+/// Vertex records of float properties only (`fields`: byte offset in the record, slot in
+/// [`Builder::vertex`]), decoded in the byte order `BIG` names.
+fn float_vertices<const BIG: bool>(
+    data: &[u8],
+    size: usize,
+    fields: &[(usize, usize)],
+    b: &mut Builder,
+) -> Result<(), (usize, String)> {
+    for (i, record) in data.chunks_exact(size).enumerate() {
+        for &(offset, slot) in fields {
+            let raw = record[offset..offset + 4].try_into().expect("4 bytes");
+            b.vertex[slot] = if BIG {
+                f32::from_be_bytes(raw)
+            } else {
+                f32::from_le_bytes(raw)
+            };
+        }
+        b.push_vertex().map_err(|e| (i, e))?;
+    }
+    Ok(())
 }
