@@ -132,13 +132,8 @@ impl Chunk {
 }
 
 /// Parses one chunk; `offsets` are the counts of `v`, `vt` and `vn` lines before it, `None` for
-/// the optimistic parse.
-pub(super) fn parse(bytes: &[u8], offsets: Option<[usize; 3]>) -> Result<Chunk, ChunkError> {
-    parse_with(bytes, offsets, true)
-}
-
-/// [`parse`], with the [`fast`] path for plain `v`, `vt`, `vn` and `f` lines or without it
-/// (the tests compare the two).
+/// the optimistic parse. `fast` takes the [`fast`] path for plain `v`, `vt`, `vn` and `f`
+/// lines (always, but where the tests and the fuzzer compare it with the general path alone).
 pub(super) fn parse_with(
     bytes: &[u8],
     offsets: Option<[usize; 3]>,

@@ -3,6 +3,8 @@
 use super::Source;
 use super::assemble::Builder;
 use super::header::{Element, Kind, Role, Scalar};
+use crate::mesh::{Face, NONE};
+use kdtrace_core::Vec3;
 
 pub(super) struct Binary<'a> {
     data: &'a [u8],
@@ -31,6 +33,11 @@ impl<'a> Binary<'a> {
         }
         // From here on the bytes are little-endian.
         Ok(out)
+    }
+
+    /// The bytes not read yet.
+    fn rest(&self) -> &'a [u8] {
+        &self.data[self.pos..]
     }
 
     pub(super) fn advance(&mut self, n: Option<usize>) -> Result<(), String> {
@@ -100,13 +107,19 @@ impl Binary<'_> {
         if size == 0 {
             return None;
         }
-        let result = if fields.iter().all(|&(_, ty, _)| ty == Scalar::F32) {
+        let mut at = [None; 8];
+        for &(offset, _, slot) in &fields {
+            at[slot] = Some(offset);
+        }
+        let all_there = at[..3].iter().all(Option::is_some)
+            && (!b.has_normals || at[3..6].iter().all(Option::is_some))
+            && (!b.has_texcoords || at[6..].iter().all(Option::is_some));
+        let result = if all_there && fields.iter().all(|&(_, ty, _)| ty == Scalar::F32) {
             // The common layout, float properties only: no conversion, no type dispatch.
-            let fields: Vec<(usize, usize)> = fields.iter().map(|&(o, _, s)| (o, s)).collect();
             if self.big_endian {
-                float_vertices::<true>(data, size, &fields, b)
+                float_vertices::<true>(data, size, &at, b)
             } else {
-                float_vertices::<false>(data, size, &fields, b)
+                float_vertices::<false>(data, size, &at, b)
             }
         } else {
             data.chunks_exact(size)
@@ -135,7 +148,11 @@ impl Binary<'_> {
             return None;
         }
         let truncated = || format!("property '{}': the file is truncated", p.name);
-        let signed = p.ty == Scalar::I32;
+        let (big, signed) = (self.big_endian, p.ty == Scalar::I32);
+        if triangles_only(self.rest(), element.count, big, signed, b) {
+            self.pos += TRIANGLE_RECORD * element.count;
+            return Some(Ok(()));
+        }
         let mut pos = self.pos;
         for i in 0..element.count {
             let Some(&n) = self.data.get(pos) else {
@@ -147,24 +164,9 @@ impl Binary<'_> {
             };
             // Triangles, nearly every face of nearly every file: pushed as they are, unless
             // an index is out of range, which the general path below reports.
-            if n == 3 {
-                let index = |k: usize| {
-                    let raw = list[4 * k..4 * k + 4].try_into().expect("4 bytes");
-                    let u = if self.big_endian {
-                        u32::from_be_bytes(raw)
-                    } else {
-                        u32::from_le_bytes(raw)
-                    };
-                    if signed {
-                        i64::from(u as i32)
-                    } else {
-                        i64::from(u)
-                    }
-                };
-                if b.push_checked_triangle([index(0), index(1), index(2)]) {
-                    pos += 13;
-                    continue;
-                }
+            if n == 3 && b.push_checked_triangle(triangle(list, big, signed)) {
+                pos += TRIANGLE_RECORD;
+                continue;
             }
             b.indices.clear();
             b.indices.extend(
@@ -254,24 +256,109 @@ impl Source for Binary<'_> {
     }
 }
 
-/// Vertex records of float properties only (`fields`: byte offset in the record, slot in
-/// [`Builder::vertex`]), decoded in the byte order `BIG` names.
+/// The bytes of a face record `uchar 3, int|uint a, b, c`.
+const TRIANGLE_RECORD: usize = 13;
+
+/// The three indices of a triangle's list (after its count byte), in file order.
+fn triangle(list: &[u8], big: bool, signed: bool) -> [i64; 3] {
+    [0, 1, 2].map(|k| {
+        let raw = list[4 * k..4 * k + 4].try_into().expect("4 bytes");
+        let u = if big {
+            u32::from_be_bytes(raw)
+        } else {
+            u32::from_le_bytes(raw)
+        };
+        if signed {
+            i64::from(u as i32)
+        } else {
+            i64::from(u)
+        }
+    })
+}
+
+/// Reads `count` face records at the start of `data` in two tight passes (check, then push)
+/// if every one is a triangle with its indices in range; false, having pushed nothing, if not,
+/// and the record-by-record loop finds what is wrong.
+fn triangles_only(data: &[u8], count: usize, big: bool, signed: bool, b: &mut Builder) -> bool {
+    let Some(region) = TRIANGLE_RECORD
+        .checked_mul(count)
+        .and_then(|len| data.get(..len))
+    else {
+        return false;
+    };
+    let records = region.chunks_exact(TRIANGLE_RECORD);
+    // Below NONE too, which marks an absent attribute.
+    let limit = (b.vertex_count as u64).min(u64::from(NONE));
+    let fits = b.mesh.faces.len() + count < NONE as usize;
+    if !fits
+        || !records.clone().all(|r| {
+            r[0] == 3
+                && triangle(&r[1..], big, signed)
+                    .iter()
+                    .all(|&i| (i as u64) < limit)
+        })
+    {
+        return false;
+    }
+    let (normals, texcoords) = (b.has_normals, b.has_texcoords);
+    b.mesh.faces.extend(records.map(|r| {
+        let v = triangle(&r[1..], big, signed).map(|i| i as u32);
+        Face {
+            v,
+            n: if normals { v } else { [NONE; 3] },
+            t: if texcoords { v } else { [NONE; 3] },
+            material: NONE,
+        }
+    }));
+    true
+}
+
+/// Vertex records of float properties only (`at`: each slot's byte offset in the record),
+/// decoded in the byte order `BIG` names: each attribute in one pass, then checked finite.
 fn float_vertices<const BIG: bool>(
     data: &[u8],
     size: usize,
-    fields: &[(usize, usize)],
+    at: &[Option<usize>; 8],
     b: &mut Builder,
 ) -> Result<(), (usize, String)> {
-    for (i, record) in data.chunks_exact(size).enumerate() {
-        for &(offset, slot) in fields {
-            let raw = record[offset..offset + 4].try_into().expect("4 bytes");
-            b.vertex[slot] = if BIG {
-                f32::from_be_bytes(raw)
-            } else {
-                f32::from_le_bytes(raw)
-            };
+    let get = |r: &[u8], slot: usize| {
+        let o = at[slot].expect("checked by the caller");
+        let raw = r[o..o + 4].try_into().expect("4 bytes");
+        if BIG {
+            f32::from_be_bytes(raw)
+        } else {
+            f32::from_le_bytes(raw)
         }
-        b.push_vertex().map_err(|e| (i, e))?;
+    };
+    let records = data.chunks_exact(size);
+    let vec3 = |r: &[u8], s: usize| Vec3::new(get(r, s), get(r, s + 1), get(r, s + 2));
+    let m = &mut b.mesh;
+    let first = (m.positions.len(), m.normals.len(), m.texcoords.len());
+    m.positions.extend(records.clone().map(|r| vec3(r, 0)));
+    if b.has_normals {
+        m.normals.extend(records.clone().map(|r| vec3(r, 3)));
     }
-    Ok(())
+    if b.has_texcoords {
+        m.texcoords
+            .extend(records.clone().map(|r| [get(r, 6), get(r, 7)]));
+    }
+    let finite = |v: &Vec3| v.x.is_finite() && v.y.is_finite() && v.z.is_finite();
+    let bad = [
+        m.positions[first.0..].iter().position(|v| !finite(v)),
+        m.normals[first.1..].iter().position(|v| !finite(v)),
+        m.texcoords[first.2..]
+            .iter()
+            .position(|t| !(t[0].is_finite() && t[1].is_finite())),
+    ];
+    let Some(i) = bad.into_iter().flatten().min() else {
+        return Ok(());
+    };
+    // The first vertex with a non-finite value gets the record-by-record path's message.
+    let record = &data[i * size..(i + 1) * size];
+    for (slot, o) in at.iter().enumerate() {
+        if o.is_some() {
+            b.vertex[slot] = get(record, slot);
+        }
+    }
+    Err((i, b.push_vertex().expect_err("a non-finite value")))
 }

@@ -504,3 +504,94 @@ fn empty_mesh_and_no_trailing_newline() {
             .unwrap();
     assert_eq!(m.positions.len(), 4);
 }
+
+/// The common binary layout (float x y z nx ny nz u v; uchar/int triangles), read by the
+/// one-pass paths, against the same mesh as ASCII, which the record-by-record path reads; then
+/// the errors those paths must leave to the record-by-record loop.
+#[test]
+fn common_binary_layout_reads_as_its_ascii_twin() {
+    let header = |format: &str, faces: usize| {
+        format!(
+            "ply\nformat {format} 1.0\nelement vertex 4\nproperty float x\nproperty float y\n\
+             property float z\nproperty float nx\nproperty float ny\nproperty float nz\n\
+             property float u\nproperty float v\nelement face {faces}\n\
+             property list uchar int vertex_indices\nend_header\n"
+        )
+    };
+    let vertex = |i: usize| {
+        [
+            i as f32,
+            0.5 * i as f32,
+            -1.25,
+            0.0,
+            1.0,
+            0.0,
+            0.25,
+            i as f32,
+        ]
+    };
+    let faces: [&[i32]; 3] = [&[0, 1, 2], &[2, 3, 0], &[0, 1, 2, 3]];
+    let binary = |big: bool, faces: &[&[i32]], vertex: &dyn Fn(usize) -> [f32; 8]| {
+        let format = if big {
+            "binary_big_endian"
+        } else {
+            "binary_little_endian"
+        };
+        let mut b = Body {
+            out: header(format, faces.len()).into_bytes(),
+            big,
+        };
+        for i in 0..4 {
+            vertex(i).into_iter().for_each(|c| {
+                b.f32(c);
+            });
+        }
+        for f in faces {
+            b.u8(f.len() as u8);
+            f.iter().for_each(|&i| {
+                b.i32(i);
+            });
+        }
+        b.out
+    };
+    let mut ascii = header("ascii", 3);
+    for i in 0..4 {
+        let row: Vec<String> = vertex(i).iter().map(f32::to_string).collect();
+        ascii += &(row.join(" ") + "\n");
+    }
+    ascii += "3 0 1 2\n3 2 3 0\n4 0 1 2 3\n";
+    let want = load_bytes(ascii.as_bytes()).unwrap();
+    assert_eq!(want.faces.len(), 4);
+    for big in [false, true] {
+        // Triangles only (the two-pass path), then with a quad (the record loop).
+        let tris = load_bytes(&binary(big, &faces[..2], &vertex)).unwrap();
+        assert_eq!(tris.faces, want.faces[..2]);
+        let got = load_bytes(&binary(big, &faces, &vertex)).unwrap();
+        assert_eq!(got, want);
+
+        let out_of_range: [&[i32]; 2] = [&[0, 1, 2], &[0, 4, 1]];
+        let msg = "face 1: vertex index 4 out of range (4 vertices)";
+        assert_error(&binary(big, &out_of_range, &vertex), None, msg);
+        let negative: [&[i32]; 2] = [&[0, 1, 2], &[0, 1, -1]];
+        let msg = "face 1: negative vertex index -1";
+        assert_error(&binary(big, &negative, &vertex), None, msg);
+        let nan_normal = |i: usize| {
+            let mut v = vertex(i);
+            if i == 2 {
+                v[4] = f32::NAN;
+            }
+            v
+        };
+        let msg = "vertex 2: non-finite normal (0, NaN, 0)";
+        assert_error(&binary(big, &faces, &nan_normal), None, msg);
+        let inf_texcoord = |i: usize| {
+            let mut v = vertex(i);
+            if i >= 1 {
+                v[7] = f32::INFINITY;
+            }
+            v
+        };
+        let msg = "vertex 1: non-finite texture coordinate (0.25, inf)";
+        assert_error(&binary(big, &faces, &inf_texcoord), None, msg);
+    }
+}
