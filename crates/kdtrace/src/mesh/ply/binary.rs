@@ -260,8 +260,10 @@ impl Source for Binary<'_> {
 const TRIANGLE_RECORD: usize = 13;
 
 /// The three indices of a triangle's list (after its count byte), in file order.
+// Inlined by hand (no `array::map`): this runs once per face of a large mesh.
+#[inline(always)]
 fn triangle(list: &[u8], big: bool, signed: bool) -> [i64; 3] {
-    [0, 1, 2].map(|k| {
+    let word = |k: usize| {
         let raw = list[4 * k..4 * k + 4].try_into().expect("4 bytes");
         let u = if big {
             u32::from_be_bytes(raw)
@@ -273,7 +275,8 @@ fn triangle(list: &[u8], big: bool, signed: bool) -> [i64; 3] {
         } else {
             i64::from(u)
         }
-    })
+    };
+    [word(0), word(1), word(2)]
 }
 
 /// Reads `count` face records at the start of `data` in two tight passes (check, then push)
@@ -302,7 +305,8 @@ fn triangles_only(data: &[u8], count: usize, big: bool, signed: bool, b: &mut Bu
     }
     let (normals, texcoords) = (b.has_normals, b.has_texcoords);
     b.mesh.faces.extend(records.map(|r| {
-        let v = triangle(&r[1..], big, signed).map(|i| i as u32);
+        let [a, b, c] = triangle(&r[1..], big, signed);
+        let v = [a as u32, b as u32, c as u32];
         Face {
             v,
             n: if normals { v } else { [NONE; 3] },
@@ -313,6 +317,17 @@ fn triangles_only(data: &[u8], count: usize, big: bool, signed: bool, b: &mut Bu
     true
 }
 
+/// The float at byte `offset` of `record`, in the byte order `BIG` names.
+#[inline(always)]
+fn f32_at<const BIG: bool>(record: &[u8], offset: usize) -> f32 {
+    let raw = record[offset..offset + 4].try_into().expect("4 bytes");
+    if BIG {
+        f32::from_be_bytes(raw)
+    } else {
+        f32::from_le_bytes(raw)
+    }
+}
+
 /// Vertex records of float properties only (`at`: each slot's byte offset in the record),
 /// decoded in the byte order `BIG` names: each attribute in one pass, then checked finite.
 fn float_vertices<const BIG: bool>(
@@ -321,26 +336,30 @@ fn float_vertices<const BIG: bool>(
     at: &[Option<usize>; 8],
     b: &mut Builder,
 ) -> Result<(), (usize, String)> {
-    let get = |r: &[u8], slot: usize| {
-        let o = at[slot].expect("checked by the caller");
-        let raw = r[o..o + 4].try_into().expect("4 bytes");
-        if BIG {
-            f32::from_be_bytes(raw)
-        } else {
-            f32::from_le_bytes(raw)
-        }
-    };
+    let offsets = at.map(|o| o.unwrap_or(0));
     let records = data.chunks_exact(size);
-    let vec3 = |r: &[u8], s: usize| Vec3::new(get(r, s), get(r, s + 1), get(r, s + 2));
+    let vec3 = |r: &[u8], [x, y, z]: [usize; 3]| {
+        Vec3::new(
+            f32_at::<BIG>(r, x),
+            f32_at::<BIG>(r, y),
+            f32_at::<BIG>(r, z),
+        )
+    };
     let m = &mut b.mesh;
     let first = (m.positions.len(), m.normals.len(), m.texcoords.len());
-    m.positions.extend(records.clone().map(|r| vec3(r, 0)));
+    let [x, y, z, nx, ny, nz, u, v] = offsets;
+    m.positions
+        .extend(records.clone().map(|r| vec3(r, [x, y, z])));
     if b.has_normals {
-        m.normals.extend(records.clone().map(|r| vec3(r, 3)));
+        m.normals
+            .extend(records.clone().map(|r| vec3(r, [nx, ny, nz])));
     }
     if b.has_texcoords {
-        m.texcoords
-            .extend(records.clone().map(|r| [get(r, 6), get(r, 7)]));
+        m.texcoords.extend(
+            records
+                .clone()
+                .map(|r| [f32_at::<BIG>(r, u), f32_at::<BIG>(r, v)]),
+        );
     }
     let finite = |v: &Vec3| v.x.is_finite() && v.y.is_finite() && v.z.is_finite();
     let bad = [
@@ -356,8 +375,8 @@ fn float_vertices<const BIG: bool>(
     // The first vertex with a non-finite value gets the record-by-record path's message.
     let record = &data[i * size..(i + 1) * size];
     for (slot, o) in at.iter().enumerate() {
-        if o.is_some() {
-            b.vertex[slot] = get(record, slot);
+        if let Some(o) = *o {
+            b.vertex[slot] = f32_at::<BIG>(record, o);
         }
     }
     Err((i, b.push_vertex().expect_err("a non-finite value")))
