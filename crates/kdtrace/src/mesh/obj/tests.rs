@@ -253,6 +253,16 @@ fn face_errors_name_file_and_line() {
         ("f 1 2 3 abc\n", "malformed position index 'abc'"),
         ("f 1 2 1.5\n", "malformed position index '1.5'"),
         ("f 1 2 99999999999999999999\n", "malformed position index"),
+        // Ten digits: past the fast path's limit (it once overflowed there), so the general
+        // path's range check speaks.
+        (
+            "f 1 2 9999999999\n",
+            "position index 9999999999 in face vertex",
+        ),
+        (
+            "f 1 2 4294967296\n",
+            "position index 4294967296 in face vertex",
+        ),
     ];
     for (line, what) in cases {
         assert_error(&format!("{base}{line}"), 7, what);

@@ -53,11 +53,12 @@ impl Cursor<'_> {
         let start = self.pos;
         let mut value = 0u32;
         while let Some(&d @ b'0'..=b'9') = self.bytes.get(self.pos) {
-            value = value * 10 + u32::from(d - b'0');
-            self.pos += 1;
-            if self.pos - start > MAX_INDEX_DIGITS {
+            // Checked before the digit is taken, so that the value cannot overflow.
+            if self.pos - start == MAX_INDEX_DIGITS {
                 return None;
             }
+            value = value * 10 + u32::from(d - b'0');
+            self.pos += 1;
         }
         match (self.pos - start, value) {
             (0, _) => Some(None),
