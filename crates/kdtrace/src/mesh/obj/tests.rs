@@ -253,6 +253,16 @@ fn face_errors_name_file_and_line() {
         ("f 1 2 3 abc\n", "malformed position index 'abc'"),
         ("f 1 2 1.5\n", "malformed position index '1.5'"),
         ("f 1 2 99999999999999999999\n", "malformed position index"),
+        // Ten digits: past the fast path's limit (it once overflowed there), so the general
+        // path's range check speaks.
+        (
+            "f 1 2 9999999999\n",
+            "position index 9999999999 in face vertex",
+        ),
+        (
+            "f 1 2 4294967296\n",
+            "position index 4294967296 in face vertex",
+        ),
     ];
     for (line, what) in cases {
         assert_error(&format!("{base}{line}"), 7, what);
@@ -348,6 +358,8 @@ proptest::proptest! {
         let path = Path::new("/nonexistent/m.obj");
         // Wherever the chunks are cut, the answer is the one-chunk answer, error line included.
         let whole = parse_in_chunks(bytes, path, usize::MAX).map_err(|e| e.to_string());
+        let general = parse_chunks(bytes, path, usize::MAX, false).map_err(|e| e.to_string());
+        proptest::prop_assert_eq!(&general, &whole, "the fast path changed the answer");
         for chunk_bytes in [1, 7, 20] {
             let cut = parse_in_chunks(bytes, path, chunk_bytes).map_err(|e| e.to_string());
             proptest::prop_assert_eq!(&cut, &whole, "chunks of {} bytes", chunk_bytes);
