@@ -68,27 +68,47 @@ fn process_cpu_ns() -> u128 {
 mod tests {
     use super::*;
 
-    #[test]
-    fn the_cpu_clock_counts_work_and_not_sleep() {
-        let start = Clock::Cpu.now();
-        // Busy until the CPU clock itself has advanced: no wall-clock bound to race.
+    /// CPU time of the calling thread alone, in nanoseconds.
+    fn thread_cpu_ns() -> u128 {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: as in `process_cpu_ns`: `ts` is a valid, writable timespec for the call.
+        let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        assert_eq!(rc, 0);
+        ts.tv_sec as u128 * 1_000_000_000 + ts.tv_nsec as u128
+    }
+
+    /// Spins until this thread has used `ms` of CPU by its own clock.
+    fn spin_for_cpu_ms(ms: u128) {
+        let start = thread_cpu_ns();
         let mut x = 1u64;
-        while Clock::Cpu.ms_since(start) < 5.0 {
+        while thread_cpu_ns() - start < ms * 1_000_000 {
             for _ in 0..10_000 {
                 x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
             }
         }
-        let busy = Clock::Cpu.ms_since(start);
-        assert!(busy >= 5.0 && process_cpu_ns() > 0);
-        let before = Clock::Cpu.now();
-        let wall = Clock::Wall.now();
-        std::thread::sleep(std::time::Duration::from_millis(50));
-        let slept_cpu = Clock::Cpu.ms_since(before);
-        let slept_wall = Clock::Wall.ms_since(wall);
-        assert!(slept_wall >= 50.0, "{slept_wall}");
+    }
+
+    // The process clock must add up the work of every thread (the sweep's renders run on the
+    // rayon pool, not on the thread that reads the clock). Other tests run in this process at
+    // the same time and can only add to the count, so the bound below cannot fail spuriously;
+    // a clock of the calling thread alone, which sleeps in `join`, would fail it.
+    #[test]
+    fn the_cpu_clock_counts_the_work_of_every_thread() {
+        let start = Clock::Cpu.now();
+        let workers: Vec<_> = (0..2)
+            .map(|_| std::thread::spawn(|| spin_for_cpu_ms(30)))
+            .collect();
+        for w in workers {
+            w.join().unwrap();
+        }
+        let cpu = Clock::Cpu.ms_since(start);
         assert!(
-            slept_cpu < slept_wall / 2.0,
-            "a sleep took {slept_cpu} ms of CPU"
+            cpu >= 60.0,
+            "two threads' 30 ms each counted as {cpu} ms of CPU"
         );
+        assert!(process_cpu_ns() > 0);
     }
 }
