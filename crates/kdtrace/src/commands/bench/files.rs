@@ -16,7 +16,7 @@ use kdtrace_core::triangle::TriangleTest;
 use kdtrace_core::{KdTree, Ray};
 use serde::Serialize;
 
-use super::report::print_cpu_line;
+use super::report::{PeerResult, print_cpu_line, print_model_lines};
 use super::timing::{Batch, Kind, MIN_PASSES, Which, cpu_busy, measure_interleaved, mrays};
 use crate::cli::BenchArgs;
 use crate::rayfile;
@@ -71,15 +71,6 @@ struct FileResult {
     ratios: Vec<Ratio>,
 }
 
-/// A tracer besides ours, as the header lists it.
-#[derive(Clone, Debug, Serialize)]
-struct PeerInfo {
-    name: &'static str,
-    version: String,
-    setup: &'static str,
-    build_ms: f64,
-}
-
 /// The report of the ray-file form.
 #[derive(Clone, Debug, Serialize)]
 struct FileReport {
@@ -93,7 +84,7 @@ struct FileReport {
     #[serde(skip_serializing_if = "Option::is_none")]
     cpu_busy_before: Option<f64>,
     #[serde(skip_serializing_if = "Vec::is_empty")]
-    peers: Vec<PeerInfo>,
+    peers: Vec<PeerResult>,
     files: Vec<FileResult>,
 }
 
@@ -190,17 +181,19 @@ pub(super) fn bench_files<T: TriangleTest>(args: &BenchArgs) -> anyhow::Result<(
     };
     #[cfg(feature = "peers")]
     if let Some(p) = &peers {
-        report.peers.push(PeerInfo {
+        report.peers.push(PeerResult {
             name: "embree",
             version: p.embree.version().to_string(),
             setup: "BUILD_QUALITY_HIGH, rtcIntersect1 / rtcOccluded1",
             build_ms: p.embree_build_ms,
+            sets: Vec::new(),
         });
-        report.peers.push(PeerInfo {
+        report.peers.push(PeerResult {
             name: "bvh",
             version: crate::peers::bvh::VERSION.to_string(),
             setup: "SAH BVH, traverse_iterator, our Möller–Trumbore on candidates",
             build_ms: p.bvh_build_ms,
+            sets: Vec::new(),
         });
         names.extend(["embree".to_string(), "bvh".to_string()]);
         tracers.push(Which::Embree(&p.embree));
@@ -315,22 +308,12 @@ pub(super) fn bench_files<T: TriangleTest>(args: &BenchArgs) -> anyhow::Result<(
 }
 
 fn print_header(r: &FileReport, orders: &[BatchOrder]) {
-    println!("model    {} ({} triangles)", r.model, r.triangles);
-    print!(
-        "build    kdtrace {:.1} ms ({}, {} thread{})",
-        r.build_ms,
-        r.split,
-        r.threads,
-        if r.threads == 1 { "" } else { "s" }
+    print_model_lines(
+        (&r.model, r.triangles),
+        (r.split, r.threads, r.build_ms),
+        r.isect,
+        &r.peers,
     );
-    for p in &r.peers {
-        print!(" · {} {:.1} ms", p.name, p.build_ms);
-    }
-    println!();
-    for p in &r.peers {
-        println!("peer     {} {}: {}", p.name, p.version, p.setup);
-    }
-    println!("test     {}", r.isect);
     let orders: Vec<&str> = orders.iter().map(|o| o.name()).collect();
     println!(
         "batch    KdTree::intersect_batch / occluded_batch (order: {})",

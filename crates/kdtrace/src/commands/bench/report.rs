@@ -41,6 +41,8 @@ pub(super) struct PeerResult {
     /// How the peer is set up and called.
     pub setup: &'static str,
     pub build_ms: f64,
+    /// The camera-set form's results per set; the ray-file form keeps its own per file.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
     pub sets: Vec<PeerSetResult>,
 }
 
@@ -80,23 +82,36 @@ pub(super) fn print_cpu_line(busy: Option<f64>) {
     );
 }
 
-pub(super) fn print_header(r: &Report) {
-    println!("model    {} ({} triangles)", r.model, r.triangles);
+/// The header's first lines, which both bench forms print alike: the model, every tracer's
+/// build time, how each peer is set up, and the triangle test.
+pub(super) fn print_model_lines(
+    (model, triangles): (&str, usize),
+    (split, threads, build_ms): (&str, usize, f64),
+    isect: &str,
+    peers: &[PeerResult],
+) {
+    println!("model    {model} ({triangles} triangles)");
     print!(
-        "build    kdtrace {:.1} ms ({}, {} thread{})",
-        r.build_ms,
-        r.split,
-        r.threads,
-        if r.threads == 1 { "" } else { "s" }
+        "build    kdtrace {build_ms:.1} ms ({split}, {threads} thread{})",
+        if threads == 1 { "" } else { "s" }
     );
-    for p in &r.peers {
+    for p in peers {
         print!(" · {} {:.1} ms", p.name, p.build_ms);
     }
     println!();
-    for p in &r.peers {
+    for p in peers {
         println!("peer     {} {}: {}", p.name, p.version, p.setup);
     }
-    println!("test     {}", r.isect);
+    println!("test     {isect}");
+}
+
+pub(super) fn print_header(r: &Report) {
+    print_model_lines(
+        (&r.model, r.triangles),
+        (r.split, r.threads, r.build_ms),
+        r.isect,
+        &r.peers,
+    );
     println!(
         "rays     {}×{} camera rays per framing; shadow and diffuse rays from the hit pixels",
         r.width, r.height
