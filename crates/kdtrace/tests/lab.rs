@@ -181,7 +181,13 @@ fn sweep_writes_the_csv_columns_and_the_chart() {
         "lowest first: {params:?}"
     );
     assert!(std::fs::read_to_string(&svg).unwrap().starts_with("<svg"));
-    assert!(stdout(&o).contains("least total"), "{}", stdout(&o));
+    let out = stdout(&o);
+    assert!(out.contains("least total"), "{out}");
+    // Two repeats give a spread: the minimum's place is said on both sides.
+    assert!(
+        out.contains("clear of it below: ") && out.contains("clear of it above: "),
+        "{out}"
+    );
 
     // Every rule, as grouped bars in a PNG.
     let csv = dir.path().join("all.csv");
@@ -257,6 +263,15 @@ fn bad_sweep_arguments_fail_before_any_work() {
         "{}",
         stderr(&o)
     );
+    for (extra, want) in [
+        ("--rays=bundled", "possible values: camera, incoherent, mixed"),
+        ("--repeat=1", "--repeat"),
+    ] {
+        let o = kdtrace(&["calibrate", m, extra]);
+        let e = stderr(&o);
+        assert!(!o.status.success() && e.contains(want), "{extra}: {e}");
+        assert!(!e.contains("never-loaded"), "{extra}: the model was read first: {e}");
+    }
 }
 
 #[test]
@@ -285,7 +300,7 @@ fn stats_histogram_counts_every_leaf() {
 }
 
 #[test]
-fn calibrate_prints_the_probe_trees_and_a_non_negative_fit() {
+fn calibrate_prints_the_probe_trees_a_non_negative_fit_and_its_spread() {
     let dir = tempfile::tempdir().unwrap();
     let model = write_obj(dir.path(), &mesh());
     let o = kdtrace(&[
@@ -293,30 +308,38 @@ fn calibrate_prints_the_probe_trees_and_a_non_negative_fit() {
         model.to_str().unwrap(),
         "--split",
         "sah-full",
+        "--rays",
+        "mixed",
         "--repeat",
-        "1",
+        "2",
         "--rounds",
         "1",
-        "--batch",
-        "256",
     ]);
     let out = stdout(&o);
-    let probes = out
-        .lines()
-        .filter(|l| l.starts_with("| sah-full t "))
-        .count();
-    let medians = out
-        .lines()
-        .filter(|l| l.starts_with("| spatial-median"))
-        .count();
-    assert_eq!((probes, medians), (8, 2), "{out}");
+    let count = |prefix: &str| out.lines().filter(|l| l.starts_with(prefix)).count();
+    assert_eq!(
+        (
+            count("| sah-full t "),
+            count("| sah t "),
+            count("| spatial-median"),
+            count("| object-median")
+        ),
+        (9, 1, 3, 1),
+        "{out}"
+    );
+    assert!(out.contains(" mixed rays through 14 probe trees"), "{out}");
     let fit = out.lines().find(|l| l.starts_with("fit (ns")).expect(&out);
     // Every coefficient printed is a cost: none negative.
     assert!(!fit.contains(" -"), "{fit}");
     assert!(out.contains("condition number"), "{out}");
     if o.status.success() {
         assert!(out.contains("SAH costs: --cost-traversal "), "{out}");
+        assert!(out.contains("resamples of the probe trees"), "{out}");
         assert!(out.contains("| given (45.0, 20) |") && out.contains("| fitted ("));
+        for what in ["trace (mixed rays): given ", "build + trace (mixed rays): given "] {
+            let line = out.lines().find(|l| l.starts_with(what)).expect(&out);
+            assert!(line.contains(" costs win"), "{line}");
+        }
     } else {
         // A fit that prices a test or the traversal at 0 says so instead of inventing costs.
         assert!(stderr(&o).contains("no SAH costs follow"), "{}", stderr(&o));

@@ -125,11 +125,13 @@ impl SweepArgs {
 pub struct CalibrateArgs {
     /// The mesh (.obj or .ply).
     pub model: PathBuf,
-    /// Rays per batch timed together.
-    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=65536))]
-    pub batch: u32,
-    /// Timing passes over every batch; each batch keeps its fastest.
-    #[arg(long, default_value_t = 9, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    /// The rays the costs are fitted to and judged on: `camera` (coherent, like the
+    /// renderer's camera and shadow rays), `incoherent` (between random points of the box,
+    /// like bounces), or `mixed` (both).
+    #[arg(long, value_enum, default_value_t = Rays::Camera)]
+    pub rays: Rays,
+    /// Timing passes over every probe tree, going round the trees; each keeps its fastest.
+    #[arg(long, default_value_t = 9, value_parser = clap::value_parser!(u32).range(2..=1000))]
     pub repeat: u32,
     /// Rounds of the closing comparison (given against fitted costs, alternating); medians.
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=1000))]
@@ -137,4 +139,36 @@ pub struct CalibrateArgs {
     /// Tree build options: the tree the fitted constants are tried on (an SAH rule).
     #[command(flatten)]
     pub build: BuildArgs,
+}
+
+/// `calibrate --rays`: the workload the SAH's costs are fitted to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Rays {
+    /// Camera rays: neighbouring pixels, sharing cached nodes.
+    Camera,
+    /// Rays between random points of the model's box.
+    Incoherent,
+    /// Both, as many rays of each as `camera` and `incoherent` use alone.
+    Mixed,
+}
+
+impl Rays {
+    /// The name `--rays` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Rays::Camera => "camera",
+            Rays::Incoherent => "incoherent",
+            Rays::Mixed => "mixed",
+        }
+    }
+
+    /// Whether the workload has camera rays.
+    pub fn camera(self) -> bool {
+        self != Rays::Incoherent
+    }
+
+    /// Whether the workload has incoherent rays.
+    pub fn incoherent(self) -> bool {
+        self != Rays::Camera
+    }
 }

@@ -2,18 +2,19 @@
 //! this traversal, after the method of Mitsuba 0.6's `findCosts` (`sahkdtree3.h`): time rays,
 //! count what they do in the tree, and fit time against the counts.
 //!
-//! Rays are timed in small batches (one ray takes too little time for the clock), each batch
-//! the fastest of `--repeat` passes, the passes going round every probe tree in turn so that
-//! a change of load hits all trees alike. The model is
-//! `ns = a·rays + e·entering + b·steps + l·leaves + c·tests`: a ray that enters the tree's box
-//! pays a set-up that one that misses it does not, and a leaf tests four or eight triangles in
-//! one SIMD step, so a visited leaf has a cost of its own that the SAH's two constants do not
-//! describe. It is fitted with every coefficient non-negative (a negative cost is no cost).
+//! The fit is of whole trees ([`crate::lab::calibration`]): every probe tree's rays are timed
+//! together, `--repeat` passes going round the trees (each keeping its fastest, on the thread's
+//! CPU clock, which waiting for a core does not inflate), and one row per tree gives the mean
+//! steps, leaves and tests of a ray and its nanoseconds. The model is
+//! `ns = a + b·steps + l·leaves + c·tests`: a leaf tests four or eight triangles in one SIMD
+//! step, so a visited leaf has a cost of its own that the SAH's two constants do not describe.
+//! It is fitted with every coefficient non-negative (a negative cost is no cost).
 //!
-//! Steps, leaves and tests move together in any one tree, and across trees built with one
-//! rule and only the traversal cost changed. The probe trees therefore also change the empty
-//! bonus, the depth limit (big leaves) and the rule (the spatial median's leaves of one or
-//! eight triangles), and the output gives the fit's condition number and standard errors.
+//! Steps, leaves and tests move together across trees built with one rule and only the
+//! traversal cost changed. The probe trees therefore also change the empty bonus, the depth
+//! limit (big leaves) and the rule (spatial and object medians, the plain SAH), and the output
+//! gives the fit's condition number, and the spread of the answer when the probe trees are
+//! resampled and when the passes are split in two.
 //!
 //! The SAH prices a leaf at `intersection · N` and a split at `traversal + intersection ·
 //! (P_l·N_l + P_r·N_r)`. With the fitted costs a split really costs `b + l·(P_l + P_r − 1) +
@@ -22,19 +23,23 @@
 //! is measured on the given tree as the leaf visits beyond a ray's first per traversal step,
 //! so the fitted traversal cost is `intersection · (b + f·l) / c`, in the builders' unit (the
 //! given intersection cost, 20 by default, stays the unit).
+//!
+//! The right costs depend on the rays (`--rays`): coherent camera rays share cached nodes, so
+//! a step costs less next to a test than for incoherent rays.
 
-use crate::cli::lab::CalibrateArgs;
-use crate::lab::fit::{Fit, nnls};
+use crate::cli::lab::{CalibrateArgs, Rays};
+use crate::lab::calibration::{Stability, TERMS, TreeRow, bootstrap, fit_trees, traversal_cost};
+use crate::lab::clock::Clock;
+use crate::lab::fit::Fit;
 use crate::lab::measure::{median, orbit};
 use crate::render::Scene;
 use anyhow::{Context, bail};
 use kdtrace_core::kdtree::Counts;
 use kdtrace_core::splitmix::SplitMix64;
-use kdtrace_core::{BuildOptions, KdTree, Ray, SplitMethod, Triangle, Vec3};
-use std::time::Instant;
+use kdtrace_core::{Aabb, BuildOptions, KdTree, Ray, SplitMethod, Triangle, Vec3};
 
-/// The fitted model's regressors, in column order.
-const TERMS: [&str; 5] = ["ray", "ray in the box", "step", "leaf", "test"];
+/// Resamples of the probe trees behind the printed spread of the traversal cost.
+const RESAMPLES: usize = 500;
 
 /// Runs `kdtrace calibrate`.
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
@@ -56,54 +61,77 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         bail!("{}: no triangles", args.model.display());
     }
     let bounds = scene.bounds();
-    let rays = probe_rays(&bounds).with_context(|| args.model.display().to_string())?;
+    let rays = probe_rays(&bounds, args.rays).with_context(|| args.model.display().to_string())?;
+    let thread = Clock::Thread.resolve();
 
     let probes = probes(&defaults, tris.len());
     let trees: Vec<KdTree> = probes.iter().map(|p| KdTree::build(tris, &p.1)).collect();
-    let timed = time_batches(&trees, &rays, args.batch as usize, args.repeat);
-    // Each tree's batches weighted by the inverse of its mean batch time, so that every tree
-    // counts alike in relative terms: unweighted, the big-leaf trees' heavy batches would
-    // decide the fit, and the SAH must rank all kinds of tree.
-    let (mut xs, mut ys) = (Vec::new(), Vec::new());
-    for samples in &timed {
-        let mean = samples.iter().map(|s| s.1).sum::<f64>() / samples.len().max(1) as f64;
-        let w = 1.0 / mean.max(1e-9);
-        for (x, y) in samples {
-            xs.push(x.iter().map(|v| v * w).collect::<Vec<f64>>());
-            ys.push(y * w);
-        }
-    }
-    let Some(fit) = nnls(&xs, &ys) else {
-        bail!("the counts do not vary enough to fit: try more rays per batch or another model");
+    let passes = time_trees(&trees, &rays, args.repeat, thread);
+    // The fastest pass of each tree, over all passes and over each half (odd and even
+    // passes): the fit twice over, from timings that share nothing.
+    let counts: Vec<TreeRow> = trees.iter().map(|t| counted(t, &rays)).collect();
+    let rows_of = |keep: &dyn Fn(usize) -> bool| -> Vec<TreeRow> {
+        counts
+            .iter()
+            .zip(&passes)
+            .map(|(row, ms)| {
+                let best = ms
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| keep(*i))
+                    .map(|(_, &m)| m)
+                    .fold(f64::INFINITY, f64::min);
+                TreeRow {
+                    ns: best * 1e6 / rays.len() as f64,
+                    ..*row
+                }
+            })
+            .collect()
+    };
+    let rows = rows_of(&|_| true);
+    let Some(fit) = fit_trees(&rows) else {
+        bail!("the probe trees' counts do not vary enough to fit: try another model");
     };
     println!(
-        "{}: {} triangles, {} batches of {} rays through {} probe trees, fastest of {} passes, 1 thread",
+        "{}: {} triangles, {} {} rays through {} probe trees, fastest of {} passes, 1 thread, {} clock",
         args.model.display(),
         tris.len(),
-        ys.len(),
-        args.batch,
+        rays.len(),
+        args.rays.name(),
         trees.len(),
-        args.repeat
+        args.repeat,
+        thread.name()
     );
     println!();
-    print_probes(&probes, &timed, &fit);
+    print_probes(&probes, &rows, &fit);
     println!();
     print_fit(&fit);
 
-    let (per_step, per_leaf, per_test) = (fit.coef[2], fit.coef[3], fit.coef[4]);
-    if per_test <= 0.0 || per_step + per_leaf <= 0.0 {
-        bail!(
-            "the fit gives {per_step:.3} ns a step, {per_leaf:.3} a leaf and {per_test:.3} a test: with a test or the traversal free, no SAH costs follow (the machine may be too busy; try --repeat 20)"
-        );
-    }
     let given = KdTree::build(tris, &defaults);
     let f = leaves_per_step(&given, &rays);
     let intersection = defaults.costs.intersection;
-    let traversal = (intersection as f64 * (per_step + f * per_leaf) / per_test) as f32;
+    let Some(traversal) = traversal_cost(&fit.coef, f, intersection as f64) else {
+        bail!(
+            "the fit gives {:.3} ns a step, {:.3} a leaf and {:.3} a test: with a test or the traversal free, no SAH costs follow (the machine may be too busy; try --repeat 20)",
+            fit.coef[1],
+            fit.coef[2],
+            fit.coef[3]
+        );
+    };
     println!(
         "leaf visits a step adds (given tree): f = {f:.3}, so a step costs {:.2} ns in the SAH's terms",
-        per_step + f * per_leaf
+        fit.coef[1] + f * fit.coef[2]
     );
+    let half = |parity: usize| {
+        fit_trees(&rows_of(&|i| i % 2 == parity))
+            .and_then(|h| traversal_cost(&h.coef, f, intersection as f64))
+    };
+    print_stability(
+        traversal,
+        bootstrap(&rows, f, intersection as f64, RESAMPLES, 10),
+        [half(0), half(1)],
+    );
+    let traversal = traversal as f32;
     println!(
         "SAH costs: --cost-traversal {traversal:.1} --cost-intersection {intersection} (given: {} and {intersection})",
         defaults.costs.traversal
@@ -121,8 +149,8 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
 }
 
 /// The probe trees: a label and the options, from far below to far above the default
-/// traversal cost, with the empty bonus and the depth limit changed, and two spatial-median
-/// trees whose leaves hold at most one and eight triangles.
+/// traversal cost, with the empty bonus and the depth limit changed, the plain SAH, and
+/// spatial- and object-median trees of small and larger leaves.
 fn probes(base: &BuildOptions, n: usize) -> Vec<(String, BuildOptions)> {
     let full = BuildOptions {
         split: SplitMethod::SahFull,
@@ -144,18 +172,30 @@ fn probes(base: &BuildOptions, n: usize) -> Vec<(String, BuildOptions)> {
     for b in [0.0, 0.8] {
         v.push((format!("sah-full t 45 bonus {b}"), with(45.0, b, None)));
     }
-    // About 64 and 4 triangles a leaf on average: big leaves with many SIMD steps each.
-    for d in [log2.saturating_sub(6).max(1), log2.saturating_sub(2).max(1)] {
+    // About 64, 16 and 4 triangles a leaf on average: big leaves with many SIMD steps each.
+    for drop in [6, 4, 2] {
+        let d = log2.saturating_sub(drop).max(1);
         v.push((
             format!("sah-full t 15 depth {d}"),
             with(15.0, bonus, Some(d)),
         ));
     }
-    for leaf in [1, 8] {
+    let sah = BuildOptions {
+        split: SplitMethod::Sah,
+        max_depth: None,
+        ..*base
+    };
+    v.push(("sah t 45".to_string(), sah));
+    for (split, leaf) in [
+        (SplitMethod::SpatialMedian, 1),
+        (SplitMethod::SpatialMedian, 2),
+        (SplitMethod::SpatialMedian, 8),
+        (SplitMethod::ObjectMedian, 4),
+    ] {
         v.push((
-            format!("spatial-median leaf {leaf}"),
+            format!("{} leaf {leaf}", split.name()),
             BuildOptions {
-                split: SplitMethod::SpatialMedian,
+                split,
                 leaf_size: leaf,
                 max_depth: None,
                 ..*base
@@ -165,33 +205,36 @@ fn probes(base: &BuildOptions, n: usize) -> Vec<(String, BuildOptions)> {
     v
 }
 
+/// One probe tree's row without its time: its rays' mean counts.
+fn counted(tree: &KdTree, rays: &[Ray]) -> TreeRow {
+    let mut c = Counts::default();
+    for r in rays {
+        tree.intersect_counted(r, &mut c);
+    }
+    let n = rays.len().max(1) as f64;
+    TreeRow {
+        steps: c.steps as f64 / n,
+        leaves: c.leaves as f64 / n,
+        tests: c.tests as f64 / n,
+        ns: 0.0,
+    }
+}
+
 /// The per-tree view of the fit: the mean counts and nanoseconds per ray, measured and
 /// predicted. The SAH needs the fit to rank trees, so this is the figure that matters.
-fn print_probes(probes: &[(String, BuildOptions)], timed: &[Vec<Sample>], fit: &Fit) {
-    println!(
-        "| probe tree | in box | steps/ray | leaves/ray | tests/ray | ns/ray | fit ns/ray | error |"
-    );
-    println!("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
-    for ((label, _), samples) in probes.iter().zip(timed) {
-        let mut sum = [0.0; 5];
-        let mut ns = 0.0;
-        for (x, y) in samples {
-            for (s, v) in sum.iter_mut().zip(x) {
-                *s += v;
-            }
-            ns += y;
-        }
-        let predicted: f64 = sum.iter().zip(&fit.coef).map(|(x, c)| x * c).sum();
-        let n = sum[0].max(1.0);
+fn print_probes(probes: &[(String, BuildOptions)], rows: &[TreeRow], fit: &Fit) {
+    println!("| probe tree | steps/ray | leaves/ray | tests/ray | ns/ray | fit ns/ray | error |");
+    println!("| --- | ---: | ---: | ---: | ---: | ---: | ---: |");
+    for ((label, _), r) in probes.iter().zip(rows) {
+        let predicted = r.predict(&fit.coef);
         println!(
-            "| {label} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:+.1} % |",
-            sum[1] / n,
-            sum[2] / n,
-            sum[3] / n,
-            sum[4] / n,
-            ns / n,
-            predicted / n,
-            100.0 * (predicted - ns) / ns.max(1e-9)
+            "| {label} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:+.1} % |",
+            r.steps,
+            r.leaves,
+            r.tests,
+            r.ns,
+            predicted,
+            100.0 * (predicted - r.ns) / r.ns.max(1e-9)
         );
     }
 }
@@ -206,13 +249,41 @@ fn print_fit(fit: &Fit) {
         }
     }
     println!();
-    // The samples are in units of their tree's mean batch, so the rms is a fraction of it.
+    // The rows are weighted by the inverse of their time, so the rms is a fraction of it.
     println!(
-        "residual:      rms {:.1} % of a tree's mean batch, R² {:.4}; condition number {:.1}",
+        "residual:      rms {:.1} % of a tree's time, R² {:.4}; condition number {:.1}",
         100.0 * fit.rms,
         fit.r2,
         fit.cond
     );
+}
+
+/// How far the fitted traversal cost can be trusted: its spread when the probe trees are
+/// resampled, and the two fits from the odd and the even passes alone.
+fn print_stability(traversal: f64, boot: Option<Stability>, halves: [Option<f64>; 2]) {
+    let show = |v: Option<f64>| v.map_or_else(|| "none".to_string(), |t| format!("{t:.1}"));
+    match boot {
+        Some(b) => println!(
+            "fitted traversal cost {traversal:.1}; over {} resamples of the probe trees: median {:.1}, 10–90 % {:.1} to {:.1} ({:.0} % of the median){}; odd and even passes alone: {} and {}",
+            b.fitted + b.failed,
+            b.median,
+            b.lo,
+            b.hi,
+            100.0 * (b.hi - b.lo) / b.median,
+            if b.failed > 0 {
+                format!(", {} gave no cost", b.failed)
+            } else {
+                String::new()
+            },
+            show(halves[0]),
+            show(halves[1])
+        ),
+        None => println!(
+            "fitted traversal cost {traversal:.1}; no resample of the probe trees gave a cost; odd and even passes alone: {} and {}",
+            show(halves[0]),
+            show(halves[1])
+        ),
+    }
 }
 
 /// The leaf visits that a traversal step adds, on average: each ray's leaves beyond its first,
@@ -228,13 +299,14 @@ fn leaves_per_step(tree: &KdTree, rays: &[Ray]) -> f64 {
     extra as f64 / steps.max(1) as f64
 }
 
-/// Builds each tree of `setups` and traces 1024×768 camera rays and as many incoherent rays
-/// through it on one thread, `--rounds` times with the setups alternating, and prints the
-/// medians as a table.
+/// Builds each tree of `setups` (all threads) and traces 1024×768 camera rays and as many
+/// incoherent rays through it (one thread), `--rounds` times with the setups alternating, all
+/// on CPU clocks; prints the medians as a table, and whether the fitted costs beat the given
+/// ones on build + trace of the chosen rays.
 fn compare(
     args: &CalibrateArgs,
     tris: &[Triangle],
-    bounds: &kdtrace_core::Aabb,
+    bounds: &Aabb,
     setups: &[(&str, BuildOptions)],
 ) -> anyhow::Result<()> {
     let cam = &orbit(bounds, 1, 1024, 768)?[0];
@@ -243,12 +315,13 @@ fn compare(
         .map(|(x, y)| cam.ray(x as f32 + 0.5, y as f32 + 0.5))
         .collect();
     let incoherent = random_rays(bounds, camera.len(), 1990);
+    let (process, thread) = (Clock::Cpu.resolve(), Clock::Thread.resolve());
     let time_rays = |tree: &KdTree, rays: &[Ray]| {
-        let start = Instant::now();
+        let start = thread.now();
         for r in rays {
             std::hint::black_box(tree.intersect(std::hint::black_box(r)));
         }
-        start.elapsed().as_secs_f64() * 1e3
+        thread.ms_since(start)
     };
     // Per setup: build, camera and incoherent milliseconds of every round.
     let mut ms = vec![[const { Vec::new() }; 3]; setups.len()];
@@ -256,21 +329,23 @@ fn compare(
     for _ in 0..args.rounds {
         last.clear();
         for ((_, opts), m) in setups.iter().zip(&mut ms) {
-            let start = Instant::now();
+            let start = process.now();
             let tree = KdTree::build(tris, opts);
-            m[0].push(start.elapsed().as_secs_f64() * 1e3);
+            m[0].push(process.ms_since(start));
             m[1].push(time_rays(&tree, &camera));
             m[2].push(time_rays(&tree, &incoherent));
             last.push(tree.stats());
         }
     }
     println!(
-        "--split {} on {}: {} camera rays (1024×768) and {} incoherent rays on 1 thread, builds on {} threads; medians of {} rounds, setups alternating (min–max in brackets):",
+        "--split {} on {}: builds on {} threads ({} clock), then {} camera rays (1024×768) and {} incoherent rays on 1 thread ({} clock); medians of {} rounds, setups alternating (min–max in brackets):",
         setups[0].1.split.name(),
         args.model.display(),
+        rayon::current_num_threads(),
+        process.name(),
         camera.len(),
         incoherent.len(),
-        rayon::current_num_threads(),
+        thread.name(),
         args.rounds
     );
     println!();
@@ -278,49 +353,105 @@ fn compare(
         "| costs (traversal, intersection) | build ms | camera ms | incoherent ms | SAH cost | nodes | bytes |"
     );
     println!("| --- | ---: | ---: | ---: | ---: | ---: | ---: |");
-    for (((what, opts), m), s) in setups.iter().zip(&mut ms).zip(&last) {
-        let cell = |v: &mut Vec<f64>| {
-            let (lo, hi) = (
-                v.iter().copied().fold(f64::INFINITY, f64::min),
-                v.iter().copied().fold(0.0, f64::max),
-            );
-            format!("{:.1} ({lo:.1}–{hi:.1})", median(v))
-        };
-        let [b, c, i] = m;
+    let cell = |v: &[f64]| {
+        let (lo, hi) = range(v);
+        format!("{:.1} ({lo:.1}–{hi:.1})", median(&mut v.to_vec()))
+    };
+    for (((what, opts), m), s) in setups.iter().zip(&ms).zip(&last) {
         println!(
             "| {what} ({:.1}, {}) | {} | {} | {} | {:.1} | {} | {} |",
             opts.costs.traversal,
             opts.costs.intersection,
-            cell(b),
-            cell(c),
-            cell(i),
+            cell(&m[0]),
+            cell(&m[1]),
+            cell(&m[2]),
             s.sah_cost,
             s.nodes,
             s.bytes
         );
     }
+    println!();
+    // The chosen workload's trace time of each round, and with the build added.
+    let trace = |m: &[Vec<f64>; 3]| -> Vec<f64> {
+        (0..m[0].len())
+            .map(|r| {
+                let c = if args.rays.camera() { m[1][r] } else { 0.0 };
+                let i = if args.rays.incoherent() { m[2][r] } else { 0.0 };
+                c + i
+            })
+            .collect()
+    };
+    let with_build = |m: &[Vec<f64>; 3]| -> Vec<f64> {
+        trace(m).iter().zip(&m[0]).map(|(t, b)| t + b).collect()
+    };
+    for (what, of) in [
+        ("trace", &trace as &dyn Fn(&[Vec<f64>; 3]) -> Vec<f64>),
+        ("build + trace", &with_build),
+    ] {
+        println!(
+            "{}",
+            verdict(
+                &format!("{what} ({} rays)", args.rays.name()),
+                &of(&ms[0]),
+                &of(&ms[1])
+            )
+        );
+    }
     Ok(())
 }
 
-/// The timed rays: camera rays of four views around the model, and rays between random points
-/// of its box (incoherent, like a bounce). The camera rays are whole rows of a 1024×768 frame,
-/// every 64th: neighbours as close as a real frame's, so that they share cached nodes as a
-/// frame's rays do (a coarse frame's rays would not, and would price a step too high).
-fn probe_rays(bounds: &kdtrace_core::Aabb) -> anyhow::Result<Vec<Ray>> {
+/// The least and most of `v`.
+fn range(v: &[f64]) -> (f64, f64) {
+    (
+        v.iter().copied().fold(f64::INFINITY, f64::min),
+        v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+    )
+}
+
+/// One line saying whether the fitted costs' rounds beat the given ones', and whether the
+/// rounds' ranges keep them apart.
+fn verdict(what: &str, given: &[f64], fitted: &[f64]) -> String {
+    let (g, f) = (median(&mut given.to_vec()), median(&mut fitted.to_vec()));
+    let ((g_lo, g_hi), (f_lo, f_hi)) = (range(given), range(fitted));
+    let change = 100.0 * (f - g) / g.max(1e-9);
+    let (who, clear) = if f < g {
+        ("the fitted costs win", f_hi < g_lo)
+    } else {
+        ("the given costs win", g_hi < f_lo)
+    };
+    format!(
+        "{what}: given {g:.1} ms, fitted {f:.1} ms ({change:+.1} %): {who}, {}",
+        if clear {
+            "every round of the winner faster than every round of the other"
+        } else {
+            "but the rounds overlap: not told apart"
+        }
+    )
+}
+
+/// The timed rays of `--rays`. Camera rays are whole rows of 1024×768 frames of four views
+/// around the model, every 32nd row: neighbours as close as a real frame's, so that they share
+/// cached nodes as a frame's rays do (a coarse frame's rays would not, and would price a step
+/// too high). Incoherent rays join random points of the box, like bounces.
+fn probe_rays(bounds: &Aabb, which: Rays) -> anyhow::Result<Vec<Ray>> {
     let mut rays = Vec::new();
-    for cam in orbit(bounds, 4, 1024, 768)? {
-        for y in (32..768).step_by(64) {
-            for x in 0..1024 {
-                rays.push(cam.ray(x as f32 + 0.5, y as f32 + 0.5));
+    if which.camera() {
+        for cam in orbit(bounds, 4, 1024, 768)? {
+            for y in (16..768).step_by(32) {
+                for x in 0..1024 {
+                    rays.push(cam.ray(x as f32 + 0.5, y as f32 + 0.5));
+                }
             }
         }
     }
-    rays.extend(random_rays(bounds, 16384, 2006));
+    if which.incoherent() {
+        rays.extend(random_rays(bounds, 32768, 2006));
+    }
     Ok(rays)
 }
 
 /// `n` rays from one random point of the box towards another.
-fn random_rays(bounds: &kdtrace_core::Aabb, n: usize, seed: u64) -> Vec<Ray> {
+fn random_rays(bounds: &Aabb, n: usize, seed: u64) -> Vec<Ray> {
     let mut rng = SplitMix64::new(seed);
     let mut point = || {
         let f = |lo: f32, hi: f32, r: f32| lo + (hi - lo) * r;
@@ -339,46 +470,18 @@ fn random_rays(bounds: &kdtrace_core::Aabb, n: usize, seed: u64) -> Vec<Ray> {
         .collect()
 }
 
-/// One timed batch: its counts `[rays, rays that enter the tree's box, steps, leaves, tests]`
-/// and its fastest time in ns.
-type Sample = ([f64; 5], f64);
-
-/// For each tree, for each batch of `batch` consecutive rays: the counts and the fastest of
-/// `repeat` timings. Each pass times every tree once, in turn.
-fn time_batches(trees: &[KdTree], rays: &[Ray], batch: usize, repeat: u32) -> Vec<Vec<Sample>> {
-    let batches = rays.len().div_ceil(batch);
-    let mut best = vec![vec![f64::INFINITY; batches]; trees.len()];
+/// For each tree, the milliseconds of every pass tracing all `rays` through it on `clock`.
+/// Each pass times every tree once, in turn, so that a change of load hits all trees alike.
+fn time_trees(trees: &[KdTree], rays: &[Ray], repeat: u32, clock: Clock) -> Vec<Vec<f64>> {
+    let mut ms = vec![Vec::with_capacity(repeat as usize); trees.len()];
     for _ in 0..repeat {
-        for (tree, best) in trees.iter().zip(&mut best) {
-            for (b, chunk) in best.iter_mut().zip(rays.chunks(batch)) {
-                let start = Instant::now();
-                for r in chunk {
-                    std::hint::black_box(tree.intersect(std::hint::black_box(r)));
-                }
-                *b = b.min(start.elapsed().as_nanos() as f64);
+        for (tree, ms) in trees.iter().zip(&mut ms) {
+            let start = clock.now();
+            for r in rays {
+                std::hint::black_box(tree.intersect(std::hint::black_box(r)));
             }
+            ms.push(clock.ms_since(start));
         }
     }
-    trees
-        .iter()
-        .zip(best)
-        .map(|(tree, best)| {
-            rays.chunks(batch)
-                .zip(best)
-                .map(|(chunk, ns)| {
-                    let mut c = Counts::default();
-                    let mut entered = 0u64;
-                    for r in chunk {
-                        let before = c;
-                        tree.intersect_counted(r, &mut c);
-                        // A ray inside the box visits a node at least: the root.
-                        entered += u64::from(c != before);
-                    }
-                    let x =
-                        [chunk.len() as u64, entered, c.steps, c.leaves, c.tests].map(|v| v as f64);
-                    (x, ns)
-                })
-                .collect()
-        })
-        .collect()
+    ms
 }

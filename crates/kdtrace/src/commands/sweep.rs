@@ -4,6 +4,7 @@
 use crate::cli::lab::{SplitChoice, SweepArgs};
 use crate::lab::clock::Clock;
 use crate::lab::measure::{Bench, CSV_HEADER, Row, Samples};
+use crate::lab::minimum::{Minimum, Side, minimum};
 use crate::lab::params::{Param, Span};
 use crate::lab::plot::{self, Format, SplitChart, SweepChart};
 use crate::render::Scene;
@@ -140,13 +141,14 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             bail!("{flag} {v} is out of range: give 1 to {max}");
         }
     }
+    let clock = args.clock.resolve();
     let mesh = crate::commands::load_model(&args.model)?;
     let bench = Bench::new(
         Scene::from_mesh(&mesh),
         args.frames as u32,
         (args.width as u32, args.height as u32),
         args.spp as u32,
-        args.clock,
+        clock,
     )
     .with_context(|| args.model.display().to_string())?;
     drop(mesh);
@@ -167,7 +169,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         .settings
         .iter()
         .zip(&samples)
-        .filter_map(|((name, value, _), s)| s.row(name.clone(), *value, args.clock))
+        .filter_map(|((name, value, _), s)| s.row(name.clone(), *value, clock))
         .collect();
 
     let what = match plan.swept {
@@ -183,7 +185,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         args.height,
         args.spp,
         args.repeat,
-        args.clock.name()
+        clock.name()
     );
     println!(
         "{what:>16} {:>10} {:>10} {:>10} {:>9} {:>9} {:>11} {:>8} {:>8}",
@@ -203,24 +205,8 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             r.tests_per_ray
         );
     }
-    if let Some(best) = rows.iter().min_by(|a, b| a.total_ms.total_cmp(&b.total_ms)) {
-        println!(
-            "least total: {:.1} ms at {what} {} (its repeats {:.1} to {:.1} ms)",
-            best.total_ms, best.param, best.spread.total.0, best.spread.total.1
-        );
-        // Settings whose fastest repeat beat the best one's slowest: the noise cannot tell
-        // them from the minimum.
-        let close: Vec<&str> = rows
-            .iter()
-            .filter(|r| r.param != best.param && r.spread.total.0 <= best.spread.total.1)
-            .map(|r| r.param.as_str())
-            .collect();
-        if args.repeat > 1 && !close.is_empty() {
-            println!(
-                "within its spread: {what} {} (a repeat of theirs was as fast as its slowest)",
-                close.join(", ")
-            );
-        }
+    if let Some(m) = minimum(&rows) {
+        print_minimum(&rows, &m, &what, args.repeat, plan.swept.is_some());
     }
 
     if let Some(path) = &args.csv {
@@ -237,9 +223,9 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         } else {
             format!("{} frames", args.frames)
         };
-        let clock = match args.clock {
+        let clock = match clock {
             Clock::Wall => "",
-            Clock::Cpu => ", CPU time",
+            Clock::Cpu | Clock::Thread => ", CPU time",
         };
         let setting = format!(
             "{stem}: {frames} of {}×{}, {} spp, median of {}{clock}",
@@ -266,6 +252,61 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         println!("wrote:     {}", path.display());
     }
     Ok(())
+}
+
+/// Where the least total is, which settings the noise cannot tell from it, and by how much
+/// it beats those it is clear of on either side (`ordered`: the rows are values of one option,
+/// lowest first; otherwise split rules, which have no sides).
+fn print_minimum(rows: &[Row], m: &Minimum, what: &str, repeat: usize, ordered: bool) {
+    let best = &rows[m.best];
+    println!(
+        "least total: {:.1} ms at {what} {} (its rounds {:.1} to {:.1} ms)",
+        best.total_ms, best.param, best.spread.total.0, best.spread.total.1
+    );
+    if repeat < 2 {
+        println!("(one round: no spread to tell the minimum from the noise; give --repeat 3 or more)");
+        return;
+    }
+    let names = |ix: &[usize]| {
+        ix.iter()
+            .map(|&i| rows[i].param.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if !m.close.is_empty() {
+        println!(
+            "within its spread: {what} {} (a round of theirs was as fast as its slowest)",
+            names(&m.close)
+        );
+    }
+    let worst = best.spread.total.1;
+    let sides = if ordered {
+        vec![(m.below.clone(), "below"), (m.above.clone(), "above")]
+    } else {
+        let mut all: Vec<&Side> = [&m.below, &m.above].into_iter().flatten().collect();
+        all.sort_by_key(|s| s.rows[0]);
+        let merged = (!all.is_empty()).then(|| Side {
+            rows: all.iter().flat_map(|s| s.rows.iter().copied()).collect(),
+            margin_ms: all.iter().map(|s| s.margin_ms).fold(f64::INFINITY, f64::min),
+        });
+        vec![(merged, "")]
+    };
+    for (side, where_) in &sides {
+        let where_ = if where_.is_empty() {
+            String::new()
+        } else {
+            format!(" {where_}")
+        };
+        match side {
+            Some(s) => println!(
+                "clear of it{where_}: {what} {}: every round slower than its slowest, by {:.1} ms ({:.1} %) or more",
+                names(&s.rows),
+                s.margin_ms,
+                100.0 * s.margin_ms / worst
+            ),
+            None => println!("clear of it{where_}: no setting"),
+        }
+    }
 }
 
 fn rows_split(plan: &Plan) -> &'static str {
