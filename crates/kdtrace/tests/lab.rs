@@ -264,13 +264,19 @@ fn bad_sweep_arguments_fail_before_any_work() {
         stderr(&o)
     );
     for (extra, want) in [
-        ("--rays=bundled", "possible values: camera, incoherent, mixed"),
+        (
+            "--rays=bundled",
+            "possible values: camera, incoherent, mixed",
+        ),
         ("--repeat=1", "--repeat"),
     ] {
         let o = kdtrace(&["calibrate", m, extra]);
         let e = stderr(&o);
         assert!(!o.status.success() && e.contains(want), "{extra}: {e}");
-        assert!(!e.contains("never-loaded"), "{extra}: the model was read first: {e}");
+        assert!(
+            !e.contains("never-loaded"),
+            "{extra}: the model was read first: {e}"
+        );
     }
 }
 
@@ -336,7 +342,10 @@ fn calibrate_prints_the_probe_trees_a_non_negative_fit_and_its_spread() {
         assert!(out.contains("SAH costs: --cost-traversal "), "{out}");
         assert!(out.contains("resamples of the probe trees"), "{out}");
         assert!(out.contains("| given (45.0, 20) |") && out.contains("| fitted ("));
-        for what in ["trace (mixed rays): given ", "build + trace (mixed rays): given "] {
+        for what in [
+            "trace (mixed rays): given ",
+            "build + trace (mixed rays): given ",
+        ] {
             let line = out.lines().find(|l| l.starts_with(what)).expect(&out);
             assert!(line.contains(" costs win"), "{line}");
         }

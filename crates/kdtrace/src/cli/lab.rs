@@ -63,7 +63,7 @@ pub struct SweepArgs {
     #[arg(long, default_value_t = 768, value_parser = parse_positive("--height"))]
     pub height: usize,
     /// Samples per pixel.
-    #[arg(long, default_value_t = 16, value_parser = parse_positive("--spp"))]
+    #[arg(long, default_value_t = 4, value_parser = parse_positive("--spp"))]
     pub spp: usize,
     /// Write the rows as CSV here.
     #[arg(long)]

@@ -264,7 +264,9 @@ fn print_minimum(rows: &[Row], m: &Minimum, what: &str, repeat: usize, ordered: 
         best.total_ms, best.param, best.spread.total.0, best.spread.total.1
     );
     if repeat < 2 {
-        println!("(one round: no spread to tell the minimum from the noise; give --repeat 3 or more)");
+        println!(
+            "(one round: no spread to tell the minimum from the noise; give --repeat 3 or more)"
+        );
         return;
     }
     let names = |ix: &[usize]| {
@@ -287,7 +289,10 @@ fn print_minimum(rows: &[Row], m: &Minimum, what: &str, repeat: usize, ordered: 
         all.sort_by_key(|s| s.rows[0]);
         let merged = (!all.is_empty()).then(|| Side {
             rows: all.iter().flat_map(|s| s.rows.iter().copied()).collect(),
-            margin_ms: all.iter().map(|s| s.margin_ms).fold(f64::INFINITY, f64::min),
+            margin_ms: all
+                .iter()
+                .map(|s| s.margin_ms)
+                .fold(f64::INFINITY, f64::min),
         });
         vec![(merged, "")]
     };

@@ -98,7 +98,8 @@ pub fn bootstrap(
         let sample: Vec<TreeRow> = (0..rows.len())
             .map(|_| rows[(rng.next_u64() % rows.len() as u64) as usize])
             .collect();
-        if let Some(t) = fit_trees(&sample).and_then(|fit| traversal_cost(&fit.coef, f, intersection))
+        if let Some(t) =
+            fit_trees(&sample).and_then(|fit| traversal_cost(&fit.coef, f, intersection))
         {
             costs.push(t);
         }
@@ -182,10 +183,7 @@ mod tests {
     fn rows_that_cannot_tell_the_terms_apart_give_no_fit() {
         let same = rows([20.0, 12.0, 40.0, 3.0], 0.0);
         assert!(fit_trees(&same[..3]).is_none(), "fewer trees than terms");
-        let zero = [TreeRow {
-            ns: 0.0,
-            ..same[0]
-        }; 5];
+        let zero = [TreeRow { ns: 0.0, ..same[0] }; 5];
         assert!(fit_trees(&zero).is_none());
     }
 }

@@ -46,7 +46,9 @@ impl Clock {
     /// Commands call this once, so that what they print and write names the clock used.
     pub fn resolve(self) -> Clock {
         if self != Clock::Wall && !cfg!(unix) {
-            eprintln!("warning: the CPU clock needs POSIX's CPU-time clocks; timing on the wall clock");
+            eprintln!(
+                "warning: the CPU clock needs POSIX's CPU-time clocks; timing on the wall clock"
+            );
             return Clock::Wall;
         }
         self
