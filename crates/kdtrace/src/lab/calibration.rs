@@ -46,14 +46,15 @@ impl TreeRow {
 /// and a shallow one count alike, and the SAH must rank both. The fit's `rms` is therefore a
 /// fraction of a tree's time. `None` when the rows cannot tell the terms apart.
 pub fn fit_trees(rows: &[TreeRow]) -> Option<Fit> {
+    // A time of 0 (or NaN) cannot weight a row.
+    if !rows.iter().all(|r| r.ns > 0.0) {
+        return None;
+    }
     let xs: Vec<Vec<f64>> = rows
         .iter()
         .map(|r| r.terms().iter().map(|x| x / r.ns).collect())
         .collect();
     let ys = vec![1.0; rows.len()];
-    if rows.iter().any(|r| !(r.ns > 0.0)) {
-        return None;
-    }
     nnls(&xs, &ys)
 }
 
