@@ -309,7 +309,18 @@ fn print_minimum(rows: &[Row], m: &Minimum, what: &str, repeat: usize, ordered: 
                 s.margin_ms,
                 100.0 * s.margin_ms / worst
             ),
-            None => println!("clear of it{where_}: no setting"),
+            None => {
+                let at_end = match where_.trim() {
+                    "below" => m.best == 0,
+                    "above" => m.best + 1 == rows.len(),
+                    _ => false,
+                };
+                if at_end {
+                    println!("clear of it{where_}: no setting (there is none {where_} it)");
+                } else {
+                    println!("clear of it{where_}: no setting");
+                }
+            }
         }
     }
 }
