@@ -60,6 +60,25 @@
 //!   (callgrind, 205.8 M → 200.5 M), speed within noise (median over the 12 close-up files
 //!   1.04× main, range 0.90–1.16×, 2 alternated rounds).
 //!
+//! Measured in a third sitting (thread CPU time of this kernel and Embree HIGH in one
+//! process, passes alternated, best of 7, 3 rounds over the 12 close-up files, the variants
+//! switched at run time in one binary so that code layout cannot differ; load 10–16, and
+//! within one variant a file's ratio moved by up to ±10 % between rounds), all kept out:
+//! - The eight-lane leaf test returning as soon as every live lane is outside and none is on
+//!   an edge (before the determinant, the division and the stores): 11 % fewer instructions
+//!   in the leaf tests, 2.4 % fewer in all on the bunny's diffuse file (callgrind, 62.3 M →
+//!   60.8 M), time 0.98× (0.75–1.02). The branch it adds is as hard to predict as the work it
+//!   skips is cheap: most leaf tests of a secondary ray have a lane the ray's line passes
+//!   through, the origin's own triangle at `t < t_min` if no other.
+//! - Leaves of at most four triangles by the four-lane test on the AVX2 path: 0.5 % fewer
+//!   instructions; with the early return, 0.99× (0.95–1.04).
+//! - The nodes laid out again in groups of a child pair and their two child pairs, a group
+//!   never crossing a 64-byte line (two levels a line instead of the builders' depth-first
+//!   order): 0.98× (0.93–1.06). The node loads are not what waits: callgrind's model (32 KiB
+//!   L1, 512 KiB last level) has 3.75 L1 misses a bunny diffuse ray in the walk (36 steps)
+//!   and 6.0 in its 2.6 leaf tests (the regrouped nodes: 3.79 in the walk); 30.6
+//!   mispredicted branches a ray.
+//!
 //! Where a bunny diffuse ray's work goes (callgrind, 27 359 rays): 36.2 steps (10.5 below,
 //! 16.5 above, 7.0 straddling with 3.4 pushes), 1.7 leaves, 2.4 eight-lane tests, about
 //! 2 200 instructions: 200 of setup, 1 240 in the stepping loop (34 a step), 650 in the leaf
