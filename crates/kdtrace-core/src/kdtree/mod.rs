@@ -122,8 +122,18 @@ impl KdTree {
     /// The triangles in leaf order: entry `i` is triangle `leaf_prims()[i]` of the input (NaN
     /// in the gaps between leaves). Built on the first call.
     pub fn leaf_triangles(&self) -> &[Triangle] {
-        // Sequential, as `wald_data` explains.
-        self.leaf_tris.get_or_init(|| self.unpacked().collect())
+        // Sequential, as `wald_data` explains. Sized up front: collecting the flattened
+        // blocks grew the vector by doubling and copied it over each time, 2.2 times the
+        // instructions (callgrind, bunny `sah-full`: 20.6 M → 9.3 M). The packets' scalar
+        // leaves first ask for it in the middle of a render, with the other threads waiting.
+        self.leaf_tris.get_or_init(|| {
+            let mut tris = Vec::with_capacity(self.leaf_blocks.len() * BLOCK);
+            for b in &self.leaf_blocks {
+                tris.extend((0..BLOCK).map(|lane| b.lane(lane)));
+            }
+            tris.truncate(self.leaf_prims.len());
+            tris
+        })
     }
 
     /// The triangles of `leaf_blocks` one by one, in leaf order.
