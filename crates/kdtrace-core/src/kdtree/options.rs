@@ -85,7 +85,10 @@ pub struct SahCosts {
     /// Triangles a leaf tests in one step: a side or leaf of `n` triangles is priced as
     /// `⌈n / block⌉ · block` tests, as Embree's `sahBlockSize` does, since the traversal
     /// tests a leaf four (AVX2: eight) triangles at a time and a leaf of 5 costs what one of 8
-    /// does. 1 prices every triangle on its own, as the papers do. Default 1.
+    /// does. 1 prices every triangle on its own, as the papers do. Default 8: against 1 it
+    /// traces the 12 shared close-up ray sets as fast (per-file time ratio, median 1.01–1.02,
+    /// within the run-to-run noise) and takes the bunny's `sah-full` tree from 179 to 136
+    /// bytes per triangle (fewer, fuller leaves).
     pub block: u32,
 }
 
@@ -105,7 +108,8 @@ impl SahCosts {
     /// use kdtrace_core::SahCosts;
     /// let c = SahCosts { block: 4, ..SahCosts::default() };
     /// assert_eq!((c.tests(0), c.tests(1), c.tests(4), c.tests(5)), (0.0, 4.0, 4.0, 8.0));
-    /// assert_eq!(SahCosts::default().tests(5), 5.0);
+    /// assert_eq!(SahCosts::default().tests(5), 8.0);
+    /// assert_eq!(SahCosts::WALD_HAVRAN.tests(5), 5.0);
     /// assert_eq!(SahCosts { block: 3, ..SahCosts::default() }.tests(4), 6.0);
     /// ```
     #[inline]
@@ -134,7 +138,7 @@ impl Default for SahCosts {
             traversal: 45.0,
             intersection: 20.0,
             empty_bonus: 0.2,
-            block: 1,
+            block: 8,
         }
     }
 }

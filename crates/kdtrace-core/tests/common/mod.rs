@@ -163,11 +163,12 @@ pub fn all_options() -> Vec<BuildOptions> {
         .flat_map(|&m| {
             [
                 BuildOptions::new(m),
-                // Leaf size for the median rules, block pricing for the SAH ones.
+                // Leaf size for the median rules; for the SAH ones, each test priced on its
+                // own (the papers' pricing) instead of the default blocks of 8.
                 BuildOptions {
                     leaf_size: 1,
                     costs: kdtrace_core::SahCosts {
-                        block: 4,
+                        block: 1,
                         ..Default::default()
                     },
                     ..BuildOptions::new(m)

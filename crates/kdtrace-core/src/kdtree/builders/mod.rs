@@ -134,14 +134,8 @@ pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built
             let rule = sah::LongestAxisSah::new(opts, depth_limit);
             top_down(&rule, &prim_bounds(), root, prims, 0, budget, &capped)
         }
-        SplitMethod::SahFull => {
-            let sweep_below = sah_full::FULL_SWEEP_BELOW;
-            sah_full::build(tris, prims, root, opts, budget, &capped, sweep_below)
-        }
-        SplitMethod::SahBinned => {
-            let sweep_below = sah_full::BINNED_SWEEP_BELOW;
-            sah_full::build(tris, prims, root, opts, budget, &capped, sweep_below)
-        }
+        SplitMethod::SahFull => sah_full::build(tris, prims, root, opts, budget, &capped),
+        SplitMethod::SahBinned => sah_binned::build(tris, prims, root, opts, budget, &capped),
     };
     Built {
         root,

@@ -10,17 +10,21 @@
 //! chosen plane are clipped to each child (Sutherland–Hodgman, made conservative:
 //! `sah_full`'s `clip`). Large nodes bin and partition their references on all threads
 //! (integer counts merged, chunk lists joined in order, so the result is the one thread's),
-//! and subtrees are rayon tasks. A subtree small enough is handed to Wald & Havran's exact
-//! sweep (`sah_full`), where binning's error matters most and the sorting is cheap: Mitsuba
-//! 0.6's `gkdtree.h` scheme.
+//! and subtrees are rayon tasks. `sah-full` hands subtrees small enough to Wald & Havran's
+//! exact sweep (`sah_full`): Mitsuba 0.6's `gkdtree.h` scheme. `sah-binned` bins all the way
+//! down ([`serial`]), each subtree of at most [`PARALLEL_MIN`] references in one buffer, with
+//! fewer bins as nodes shrink and an exact sort-and-sweep ([`exact`]) for the smallest.
+
+mod exact;
+mod serial;
 
 use super::budget::Budget;
 use super::sah_full::clip::{Margins, clipped_pair};
 use super::{BuildNode, CapCounter};
-use crate::kdtree::options::SahCosts;
+use crate::kdtree::options::{BuildOptions, SahCosts};
 use crate::{Aabb, Axis, Triangle};
 
-/// Bins per axis for large nodes.
+/// Bins per axis for large nodes; [`bins_for`] gives the count for smaller ones.
 const BINS: usize = 64;
 
 /// Subtrees with more references than this are built on another thread.
@@ -47,8 +51,9 @@ pub(super) struct Ctx<'a> {
     pub depth_limit: u32,
     pub margins: Margins,
     pub capped: &'a CapCounter,
-    /// Subtrees of at most `.0` references are built by `.1` (the exact sweep).
-    pub handoff: (usize, Handoff<'a>),
+    /// Subtrees of at most `.0` references (more than [`PARALLEL_MIN`]) are built by `.1`
+    /// (`sah-full`'s exact sweep); `None` bins all the way down.
+    pub handoff: Option<(usize, Handoff<'a>)>,
 }
 
 /// The root's references: every triangle with its own box.
@@ -61,6 +66,31 @@ pub(super) fn root_refs(tris: &[Triangle], prims: Vec<u32>) -> Vec<Ref> {
             b: tris[prim as usize].bounds(),
         })
         .collect()
+}
+
+/// Builds the `sah-binned` tree over triangles `prims` of `tris` inside `root`: binned (and
+/// for the smallest nodes exact) planes all the way down. Ends by cost, within
+/// `opts.depth_limit`.
+pub(super) fn build(
+    tris: &[Triangle],
+    prims: Vec<u32>,
+    root: Aabb,
+    opts: &BuildOptions,
+    budget: Budget,
+    capped: &CapCounter,
+) -> BuildNode {
+    if prims.is_empty() || root.is_empty() {
+        return BuildNode::Leaf(prims);
+    }
+    let ctx = Ctx {
+        tris,
+        costs: opts.costs,
+        depth_limit: opts.depth_limit(prims.len()),
+        margins: Margins::for_scene(&root),
+        capped,
+        handoff: None,
+    };
+    node(&ctx, root_refs(tris, prims), root, 0, budget)
 }
 
 /// A chosen plane and its cost.
@@ -80,15 +110,19 @@ pub(super) fn node(
     budget: Budget,
 ) -> BuildNode {
     let n = refs.len();
-    let (at_most, exact) = ctx.handoff;
-    if n <= at_most {
-        return exact(refs, bounds, depth, budget);
+    if let Some((at_most, sweep)) = ctx.handoff
+        && n <= at_most
+    {
+        return sweep(refs, bounds, depth, budget);
+    }
+    if n <= PARALLEL_MIN {
+        return serial::build(ctx, refs, bounds, depth, budget);
     }
     let leaf = |refs: Vec<Ref>| BuildNode::Leaf(refs.iter().map(|r| r.prim).collect());
-    if n == 0 || depth >= ctx.depth_limit {
+    if depth >= ctx.depth_limit {
         return leaf(refs);
     }
-    let best = best_binned(ctx, &refs, &bounds);
+    let best = Pricer::new(&ctx.costs, &bounds).and_then(|p| best_binned(&refs, &p, BINS));
     let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(n);
     let Some(plane) = best.filter(|p| p.cost < leaf_cost) else {
         return leaf(refs);
@@ -108,17 +142,10 @@ pub(super) fn node(
     }
     drop(refs);
     let (budget_lo, budget_hi) = budget.split(below.len(), above.len());
-    let (l, r) = if n > PARALLEL_MIN {
-        rayon::join(
-            || node(ctx, below, lo, depth + 1, budget_lo),
-            || node(ctx, above, hi, depth + 1, budget_hi),
-        )
-    } else {
-        (
-            node(ctx, below, lo, depth + 1, budget_lo),
-            node(ctx, above, hi, depth + 1, budget_hi),
-        )
-    };
+    let (l, r) = rayon::join(
+        || node(ctx, below, lo, depth + 1, budget_lo),
+        || node(ctx, above, hi, depth + 1, budget_hi),
+    );
     BuildNode::Inner {
         axis: plane.axis,
         pos: plane.pos,
@@ -143,13 +170,19 @@ fn partition_parallel(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>)
     (below, above)
 }
 
-/// Sends each reference below (`min <= pos`) and above (`max > pos`) the plane, as
-/// `classify` does; a straddling triangle is clipped to each child's box.
+/// [`partition_into`] new lists.
 fn partition(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
     // Most references go to one side; a side that outgrows its guess grows as usual.
     let guess = refs.len() / 2 + refs.len() / 8;
     let mut below = Vec::with_capacity(guess);
     let mut above = Vec::with_capacity(guess);
+    partition_into(ctx, refs, p, &mut below, &mut above);
+    (below, above)
+}
+
+/// Appends each reference to `below` (`min <= pos`) and to `above` (`max > pos`), as
+/// `classify` does; a straddling triangle is clipped to each child's box.
+fn partition_into(ctx: &Ctx, refs: &[Ref], p: Plane, below: &mut Vec<Ref>, above: &mut Vec<Ref>) {
     for &r in refs {
         let (min, max) = (r.b.min[p.axis], r.b.max[p.axis]);
         match (min <= p.pos, max > p.pos) {
@@ -168,111 +201,161 @@ fn partition(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
             }
         }
     }
-    (below, above)
 }
 
-/// The SAH cost of cutting `bounds` at `pos` on `axis`, from the boxes' areas in closed form,
-/// in `f64` (see [`area64`](super::area64)).
-#[inline]
-fn cost(
-    c: &SahCosts,
-    bounds: &Aabb,
-    inv_area: f64,
-    axis: usize,
-    pos: f32,
-    nb: usize,
-    na: usize,
-) -> f64 {
-    let e = bounds.extent().to_array().map(f64::from);
-    let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
-    let cap = e[u] * e[v];
-    let ring = e[u] + e[v];
-    let pos = f64::from(pos);
-    let area_b = 2.0 * (cap + (pos - f64::from(bounds.min[axis])) * ring);
-    let area_a = 2.0 * (cap + (f64::from(bounds.max[axis]) - pos) * ring);
-    let s = f64::from(c.traversal)
-        + f64::from(c.intersection) * (area_b * c.tests(nb) + area_a * c.tests(na)) * inv_area;
-    if nb == 0 || na == 0 {
-        s * (1.0 - f64::from(c.empty_bonus))
-    } else {
-        s
+/// Prices planes of one node: the SAH cost of cutting its box at `pos` on `axis`, from the
+/// children's areas in closed form, in `f64` (see [`area64`](super::area64)).
+pub(super) struct Pricer {
+    lo: [f64; 3],
+    hi: [f64; 3],
+    /// The box in `f32`, which candidate planes must lie strictly inside.
+    lo32: [f32; 3],
+    hi32: [f32; 3],
+    /// Per axis, a child's area is `2 · (cross + length · perim)`.
+    cross: [f64; 3],
+    perim: [f64; 3],
+    /// The intersection cost over the node's area, times 2 for the areas.
+    scale: f64,
+    traversal: f64,
+    bonus: f64,
+    costs: SahCosts,
+}
+
+impl Pricer {
+    /// `None` for a box without (finite) area, which no plane can improve.
+    pub fn new(costs: &SahCosts, bounds: &Aabb) -> Option<Pricer> {
+        let area = super::area64(bounds);
+        if !(area > 0.0 && area.is_finite()) {
+            return None;
+        }
+        let lo = bounds.min.to_array().map(f64::from);
+        let hi = bounds.max.to_array().map(f64::from);
+        let e: [f64; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
+        Some(Pricer {
+            lo,
+            hi,
+            lo32: bounds.min.to_array(),
+            hi32: bounds.max.to_array(),
+            cross: std::array::from_fn(|a| e[(a + 1) % 3] * e[(a + 2) % 3]),
+            perim: std::array::from_fn(|a| e[(a + 1) % 3] + e[(a + 2) % 3]),
+            scale: 2.0 * f64::from(costs.intersection) / area,
+            traversal: f64::from(costs.traversal),
+            bonus: 1.0 - f64::from(costs.empty_bonus),
+            costs: *costs,
+        })
+    }
+
+    /// The cost of the plane at `pos` on `axis` with `nb` references below and `na` above.
+    #[inline]
+    pub fn cost(&self, axis: usize, pos: f32, nb: usize, na: usize) -> f64 {
+        let p = f64::from(pos);
+        let area_b = self.cross[axis] + (p - self.lo[axis]) * self.perim[axis];
+        let area_a = self.cross[axis] + (self.hi[axis] - p) * self.perim[axis];
+        let tests = area_b * self.costs.tests(nb) + area_a * self.costs.tests(na);
+        let s = self.traversal + self.scale * tests;
+        if nb == 0 || na == 0 { s * self.bonus } else { s }
+    }
+
+    /// A leaf's cost, `intersection · tests(n)`.
+    pub fn leaf(&self, n: usize) -> f64 {
+        f64::from(self.costs.intersection) * self.costs.tests(n)
     }
 }
 
-fn consider(best: &mut Option<Plane>, cand: Plane) {
-    if best.is_none_or(|b| cand.cost < b.cost) {
-        *best = Some(cand);
-    }
+/// Bins per axis for a node of `n` references: as many as a bin's share of the node's
+/// references keeps the planes close to the exact ones, fewer where pricing the bins would
+/// cost more than counting the references.
+fn bins_for(n: usize) -> usize {
+    let t = tune();
+    if n > 512 { BINS } else if n > 128 { t.1 } else { t.0 }
 }
 
-/// Per axis and bin, how many reference boxes start and end in it.
-#[derive(Clone)]
+/// TEMPORARY tuning knobs (KD_B1, KD_B2, KD_EXACT).
+pub(super) fn tune() -> (usize, usize, usize) {
+    static T: std::sync::OnceLock<(usize, usize, usize)> = std::sync::OnceLock::new();
+    *T.get_or_init(|| {
+        let g = |k: &str, d: usize| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
+        (g("KD_B1", 16), g("KD_B2", 32), g("KD_EXACT", 32))
+    })
+}
+
+/// Per axis and bin, how many reference boxes start and end in it: `starts[a][j]` is
+/// `counts[a * BINS + j]`, `ends` follow at `3 * BINS`. Only the first `nbins` of each row
+/// are used (and cleared).
 struct Bins {
-    starts: [[u32; BINS]; 3],
-    ends: [[u32; BINS]; 3],
+    counts: [u32; 6 * BINS],
 }
 
 impl Bins {
     const EMPTY: Bins = Bins {
-        starts: [[0; BINS]; 3],
-        ends: [[0; BINS]; 3],
+        counts: [0; 6 * BINS],
     };
 
-    /// Counts `refs` into the bins of box `b`, `scale` bins per unit on each axis: one pass
-    /// for all three axes.
-    fn count(refs: &[Ref], lo: [f32; 3], scale: [f32; 3]) -> Bins {
+    #[inline]
+    fn start(&self, axis: usize, j: usize) -> u32 {
+        self.counts[axis * BINS + j]
+    }
+
+    #[inline]
+    fn end(&self, axis: usize, j: usize) -> u32 {
+        self.counts[(3 + axis) * BINS + j]
+    }
+
+    /// Counts `refs` into the first `nbins` bins of box `b`, `scale` bins per unit on each
+    /// axis: one pass for all three axes.
+    fn count(refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) -> Bins {
         let mut bins = Bins::EMPTY;
         // A float-to-int `as` saturates: a bound rounding below the box goes to bin 0.
-        let bin = |x: f32, a: usize| (((x - lo[a]) * scale[a]) as usize).min(BINS - 1);
+        let bin = |x: f32, a: usize| (((x - lo[a]) * scale[a]) as usize).min(nbins - 1);
         for r in refs {
             for a in 0..3 {
-                bins.starts[a][bin(r.b.min[a], a)] += 1;
-                bins.ends[a][bin(r.b.max[a], a)] += 1;
+                bins.counts[a * BINS + bin(r.b.min[a], a)] += 1;
+                bins.counts[(3 + a) * BINS + bin(r.b.max[a], a)] += 1;
             }
         }
         bins
     }
 
     fn add(mut self, o: &Bins) -> Bins {
-        for a in 0..3 {
-            for j in 0..BINS {
-                self.starts[a][j] += o.starts[a][j];
-                self.ends[a][j] += o.ends[a][j];
-            }
+        for (x, y) in self.counts.iter_mut().zip(&o.counts) {
+            *x += y;
         }
         self
     }
 }
 
-fn best_binned(ctx: &Ctx, refs: &[Ref], b: &Aabb) -> Option<Plane> {
-    let inv_area = 1.0 / super::area64(b);
+/// The cheapest plane among the boundaries of `nbins` (at most [`BINS`]) equal bins per axis
+/// of the node that `pricer` prices, holding `refs`.
+fn best_binned(refs: &[Ref], pricer: &Pricer, nbins: usize) -> Option<Plane> {
     let n = refs.len();
-    let (lo, hi) = (b.min.to_array(), b.max.to_array());
+    let (lo, hi) = (pricer.lo32, pricer.hi32);
     let ext: [f32; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
     // Also zero for a NaN extent; such an axis is skipped below.
-    let scale = ext.map(|e| if e > 0.0 { BINS as f32 / e } else { 0.0 });
+    let scale = ext.map(|e| if e > 0.0 { nbins as f32 / e } else { 0.0 });
     let bins = if n > PARALLEL_PASS_MIN {
         use rayon::prelude::*;
         // Integer counts: the merge order cannot change the sums.
         refs.par_chunks(PARALLEL_PASS_MIN)
-            .map(|c| Bins::count(c, lo, scale))
+            .map(|c| Bins::count(c, lo, scale, nbins))
             .reduce(|| Bins::EMPTY, |x, y| x.add(&y))
     } else {
-        Bins::count(refs, lo, scale)
+        Bins::count(refs, lo, scale, nbins)
     };
-    let mut best = None;
+    let mut best: Option<Plane> = None;
     for axis in 0..3 {
         if scale[axis] == 0.0 {
             continue;
         }
         let (mut nb, mut ended) = (0usize, 0usize);
-        for j in 1..BINS {
-            nb += bins.starts[axis][j - 1] as usize;
-            ended += bins.ends[axis][j - 1] as usize;
-            let pos = lo[axis] + ext[axis] * (j as f32 / BINS as f32);
+        for j in 1..nbins {
+            nb += bins.start(axis, j - 1) as usize;
+            ended += bins.end(axis, j - 1) as usize;
+            let pos = lo[axis] + ext[axis] * (j as f32 / nbins as f32);
             if pos > lo[axis] && pos < hi[axis] {
-                let c = cost(&ctx.costs, b, inv_area, axis, pos, nb, n - ended);
-                consider(&mut best, Plane { cost: c, axis, pos });
+                let cost = pricer.cost(axis, pos, nb, n - ended);
+                if best.is_none_or(|b| cost < b.cost) {
+                    best = Some(Plane { cost, axis, pos });
+                }
             }
         }
     }
