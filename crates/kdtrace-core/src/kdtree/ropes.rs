@@ -574,7 +574,15 @@ mod tests {
                 )
             })
             .collect();
-        let tree = KdTree::build(&tris, &BuildOptions::new(SplitMethod::SahFull));
+        // Tests priced one by one (not the default blocks of 8), for many small leaves.
+        let opts = BuildOptions {
+            costs: crate::SahCosts {
+                block: 1,
+                ..Default::default()
+            },
+            ..BuildOptions::new(SplitMethod::SahFull)
+        };
+        let tree = KdTree::build(&tris, &opts);
         let rt = RopeTree::new(&tree);
         let b = tree.bounds();
         let scene = [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z];

@@ -13,9 +13,8 @@
 //! and subtrees are rayon tasks. `sah-full` hands subtrees small enough to Wald & Havran's
 //! exact sweep (`sah_full`): Mitsuba 0.6's `gkdtree.h` scheme. `sah-binned` bins all the way
 //! down ([`serial`]), each subtree of at most [`PARALLEL_MIN`] references in one buffer, with
-//! fewer bins as nodes shrink and an exact sort-and-sweep ([`exact`]) for the smallest.
+//! fewer bins as nodes shrink.
 
-mod exact;
 mod serial;
 
 use super::budget::Budget;
@@ -253,7 +252,11 @@ impl Pricer {
         let area_a = self.cross[axis] + (self.hi[axis] - p) * self.perim[axis];
         let tests = area_b * self.costs.tests(nb) + area_a * self.costs.tests(na);
         let s = self.traversal + self.scale * tests;
-        if nb == 0 || na == 0 { s * self.bonus } else { s }
+        if nb == 0 || na == 0 {
+            s * self.bonus
+        } else {
+            s
+        }
     }
 
     /// A leaf's cost, `intersection · tests(n)`.
@@ -265,23 +268,25 @@ impl Pricer {
 /// Bins per axis for a node of `n` references: as many as a bin's share of the node's
 /// references keeps the planes close to the exact ones, fewer where pricing the bins would
 /// cost more than counting the references.
+///
+/// Bunny, `sah-block` 8, instructions of the build on one thread (callgrind, the whole
+/// `stats` run) and SAH cost, bins for nodes of up to 128 / up to 512 references: 16 / 32
+/// 972 M and 1247.4; 8 / 32 868 M and 1248.3; **8 / 16** 861 M and 1247.7; 4 / 16 814 M and
+/// 1262.2.
 fn bins_for(n: usize) -> usize {
-    let t = tune();
-    if n > 512 { BINS } else if n > 128 { t.1 } else { t.0 }
-}
-
-/// TEMPORARY tuning knobs (KD_B1, KD_B2, KD_EXACT).
-pub(super) fn tune() -> (usize, usize, usize) {
-    static T: std::sync::OnceLock<(usize, usize, usize)> = std::sync::OnceLock::new();
-    *T.get_or_init(|| {
-        let g = |k: &str, d: usize| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
-        (g("KD_B1", 16), g("KD_B2", 32), g("KD_EXACT", 32))
-    })
+    if n > 512 {
+        BINS
+    } else if n > 128 {
+        16
+    } else {
+        8
+    }
 }
 
 /// Per axis and bin, how many reference boxes start and end in it: `starts[a][j]` is
 /// `counts[a * BINS + j]`, `ends` follow at `3 * BINS`. Only the first `nbins` of each row
 /// are used (and cleared).
+#[derive(Clone, Copy)]
 struct Bins {
     counts: [u32; 6 * BINS],
 }

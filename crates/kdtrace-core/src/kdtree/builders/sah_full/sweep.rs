@@ -263,7 +263,12 @@ mod tests {
         let mut boxes = vec![cube([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]); 4];
         boxes.extend([cube([9.0, 0.0, 0.0], [10.0, 1.0, 1.0]); 2]);
         let node = cube([0.0, 0.0, 0.0], [10.0, 1.0, 1.0]);
-        let costs = SahCosts::default();
+        // Each test priced on its own: in blocks of 8, six triangles in two leaves cost
+        // more than one leaf.
+        let costs = SahCosts {
+            block: 1,
+            ..SahCosts::default()
+        };
         let p = best_plane(&sorted_events(&boxes), 6, &node, &costs, CLEARANCE).unwrap();
         assert_eq!((p.axis, p.below, p.above), (0, 4, 2));
         assert_eq!(p.pos, upper(1.0));
