@@ -134,7 +134,7 @@ fn best_of_bins(
         if above > hi {
             consider(axis, above, n, 0);
         }
-        if !(hi > lo) {
+        if hi <= lo {
             continue;
         }
         let ext = hi - lo;
