@@ -64,7 +64,16 @@ fn sah_full_heat_map_is_cooler_than_the_spatial_median() {
     let bounds = tris.iter().fold(Aabb::EMPTY, |b, t| b.union(&t.bounds()));
     let camera =
         Camera::frame(&bounds, None, None, Vec3::new(0.0, 1.0, 0.0), 45.0, 96, 72).unwrap();
-    let map = |m| CountMap::trace(&KdTree::build(&tris, &BuildOptions::new(m)), &camera);
+    // Tests priced one by one: with the default blocks of 8, sah-full makes fuller leaves
+    // that trade triangle tests for steps, and tests per ray are no longer below the median's.
+    let opts = |m| BuildOptions {
+        costs: kdtrace_core::SahCosts {
+            block: 1,
+            ..Default::default()
+        },
+        ..BuildOptions::new(m)
+    };
+    let map = |m| CountMap::trace(&KdTree::build(&tris, &opts(m)), &camera);
     let full = map(SplitMethod::SahFull);
     let median = map(SplitMethod::SpatialMedian);
     for kind in [HeatKind::Steps, HeatKind::Tests] {
