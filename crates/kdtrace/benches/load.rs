@@ -1,6 +1,6 @@
 //! Loading speed: our OBJ reader against `tobj` on a generated 1,002,528-triangle OBJ with
-//! `v/vt/vn` faces (on 1 thread and on 2), and our binary PLY reader against reading the same
-//! file's bytes, all in one run so that the ratios hold however busy the machine is.
+//! `v/vt/vn` faces, and our binary PLY reader against reading the same file's bytes (each on 1
+//! thread and on 2), all in one run so that the ratios hold however busy the machine is.
 //!
 //! `cargo bench -p kdtrace --bench load`. The files are written once to a temporary folder.
 
@@ -142,8 +142,11 @@ fn loading(c: &mut Criterion) {
     g.bench_function("ply/read-the-bytes", |b| {
         b.iter(|| std::fs::read(&ply).unwrap())
     });
-    g.bench_function("ply/kdtrace", |b| {
-        b.iter(|| kdtrace::mesh::load(&ply).unwrap())
+    g.bench_function("ply/kdtrace-1-thread", |b| {
+        b.iter(|| one.install(|| kdtrace::mesh::load(&ply).unwrap()))
+    });
+    g.bench_function("ply/kdtrace-2-threads", |b| {
+        b.iter(|| two.install(|| kdtrace::mesh::load(&ply).unwrap()))
     });
     g.finish();
 }

@@ -40,10 +40,19 @@ pub fn mtl(data: &[u8]) {
     }
 }
 
-/// The PLY reader on arbitrary bytes.
+/// The PLY reader on arbitrary bytes. Binary elements are read in chunks split over the
+/// threads; the answer (mesh or error message) must be the same in chunks of 1 and 3 records
+/// as in the default chunks.
 pub fn ply(data: &[u8]) {
-    if let Ok(m) = mesh::parse(data, Path::new("fuzz.ply")) {
-        check_mesh(&m);
+    let path = Path::new("fuzz.ply");
+    let whole = mesh::parse(data, path);
+    if let Ok(m) = &whole {
+        check_mesh(m);
+    }
+    let whole = whole.map_err(|e| e.to_string());
+    for chunk in [1, 3] {
+        let cut = mesh::parse_ply_in_chunks(data, path, chunk).map_err(|e| e.to_string());
+        assert_eq!(cut, whole, "chunks of {chunk} records");
     }
 }
 

@@ -8,6 +8,7 @@ use kdtrace_core::{Triangle, Vec3};
 use std::path::{Path, PathBuf};
 
 mod lexer;
+mod memory;
 mod mtl;
 mod obj;
 mod ply;
@@ -178,6 +179,17 @@ pub fn parse_obj_in_chunks(
 /// and the fuzzer compare the two).
 pub fn parse_obj_general(bytes: &[u8], path: &Path, chunk_bytes: usize) -> Result<Mesh, LoadError> {
     obj::parse_chunks(bytes, path, chunk_bytes, false)
+}
+
+/// [`parse`] for a PLY file whose binary elements are read in tasks of `chunk_records`
+/// records (split over the threads): the answer must not depend on the split, which the tests
+/// and the fuzzer check by comparing tiny chunks with the default.
+pub fn parse_ply_in_chunks(
+    bytes: &[u8],
+    path: &Path,
+    chunk_records: usize,
+) -> Result<Mesh, LoadError> {
+    ply::parse_in_chunks(bytes, path, chunk_records)
 }
 
 /// Parses an `.mtl` file already in memory; `path` names it in errors.

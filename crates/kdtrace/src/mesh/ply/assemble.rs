@@ -2,7 +2,7 @@
 
 use super::header::Header;
 use super::header::Kind;
-use crate::mesh::{Face, Mesh, NONE};
+use crate::mesh::{Face, Mesh, NONE, memory};
 use kdtrace_core::Vec3;
 
 /// Collects vertices and triangles as instances are read.
@@ -22,19 +22,19 @@ impl Builder {
         let mut mesh = Mesh::default();
         // Bounded by the file size, so that a lying header cannot make us allocate terabytes.
         let vertices = header.vertex_count.min(body_len);
-        mesh.positions.reserve(vertices);
+        memory::reserve(&mut mesh.positions, vertices);
         if header.has_normals {
-            mesh.normals.reserve(vertices);
+            memory::reserve(&mut mesh.normals, vertices);
         }
         if header.has_texcoords {
-            mesh.texcoords.reserve(vertices);
+            memory::reserve(&mut mesh.texcoords, vertices);
         }
         let faces: usize = header
             .elements
             .iter()
             .filter(|e| e.kind == Kind::Face)
             .fold(0usize, |sum, e| sum.saturating_add(e.count));
-        mesh.faces.reserve(faces.min(body_len));
+        memory::reserve(&mut mesh.faces, faces.min(body_len));
         Builder {
             mesh,
             vertex_count: header.vertex_count,

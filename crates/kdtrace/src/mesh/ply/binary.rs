@@ -3,21 +3,32 @@
 use super::Source;
 use super::assemble::Builder;
 use super::header::{Element, Kind, Role, Scalar};
-use crate::mesh::{Face, NONE};
+use crate::mesh::{Face, NONE, memory};
 use kdtrace_core::Vec3;
+use std::ops::Range;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Records per task of the bulk paths: large enough that a task's hand-off costs nothing
+/// beside its work (16,384 triangles is about 0.1 ms), small enough that two threads share a
+/// million records evenly and a task's input (213 KB of triangles) stays in the cache between
+/// its check and its decoding.
+pub(super) const CHUNK_RECORDS: usize = 1 << 14;
 
 pub(super) struct Binary<'a> {
     data: &'a [u8],
     pos: usize,
     big_endian: bool,
+    /// Records per task of the bulk paths ([`CHUNK_RECORDS`] but in tests).
+    chunk: usize,
 }
 
 impl<'a> Binary<'a> {
-    pub(super) fn new(data: &'a [u8], big_endian: bool) -> Self {
+    pub(super) fn new(data: &'a [u8], big_endian: bool, chunk: usize) -> Self {
         Binary {
             data,
             pos: 0,
             big_endian,
+            chunk: chunk.max(1),
         }
     }
 
@@ -117,9 +128,9 @@ impl Binary<'_> {
         let result = if all_there && fields.iter().all(|&(_, ty, _)| ty == Scalar::F32) {
             // The common layout, float properties only: no conversion, no type dispatch.
             if self.big_endian {
-                float_vertices::<true>(data, size, &at, b)
+                float_vertices::<true>(data, size, &at, self.chunk, b)
             } else {
-                float_vertices::<false>(data, size, &at, b)
+                float_vertices::<false>(data, size, &at, self.chunk, b)
             }
         } else {
             data.chunks_exact(size)
@@ -149,7 +160,7 @@ impl Binary<'_> {
         }
         let truncated = || format!("property '{}': the file is truncated", p.name);
         let (big, signed) = (self.big_endian, p.ty == Scalar::I32);
-        if triangles_only(self.rest(), element.count, big, signed, b) {
+        if triangles_only(self.rest(), element.count, (big, signed), self.chunk, b) {
             self.pos += TRIANGLE_RECORD * element.count;
             return Some(Ok(()));
         }
@@ -279,41 +290,59 @@ fn triangle(list: &[u8], big: bool, signed: bool) -> [i64; 3] {
     [word(0), word(1), word(2)]
 }
 
-/// Reads `count` face records at the start of `data` in two tight passes (check, then push)
-/// if every one is a triangle with its indices in range; false, having pushed nothing, if not,
-/// and the record-by-record loop finds what is wrong.
-fn triangles_only(data: &[u8], count: usize, big: bool, signed: bool, b: &mut Builder) -> bool {
+/// Reads `count` face records at the start of `data` on all threads, if every one is a
+/// triangle with its indices in range; false, having pushed nothing, if not, and the
+/// record-by-record loop finds what is wrong.
+fn triangles_only(
+    data: &[u8],
+    count: usize,
+    (big, signed): (bool, bool),
+    chunk: usize,
+    b: &mut Builder,
+) -> bool {
     let Some(region) = TRIANGLE_RECORD
         .checked_mul(count)
         .and_then(|len| data.get(..len))
     else {
         return false;
     };
-    let records = region.chunks_exact(TRIANGLE_RECORD);
     // Below NONE too, which marks an absent attribute.
     let limit = (b.vertex_count as u64).min(u64::from(NONE));
-    let fits = b.mesh.faces.len() + count < NONE as usize;
-    if !fits
-        || !records.clone().all(|r| {
-            r[0] == 3
-                && triangle(&r[1..], big, signed)
-                    .iter()
-                    .all(|&i| (i as u64) < limit)
-        })
-    {
+    let start = b.mesh.faces.len();
+    if start + count >= NONE as usize {
         return false;
     }
     let (normals, texcoords) = (b.has_normals, b.has_texcoords);
-    b.mesh.faces.extend(records.map(|r| {
-        let [a, b, c] = triangle(&r[1..], big, signed);
-        let v = [a as u32, b as u32, c as u32];
-        Face {
-            v,
-            n: if normals { v } else { [NONE; 3] },
-            t: if texcoords { v } else { [NONE; 3] },
-            material: NONE,
+    let records = |r: Range<usize>| {
+        region[r.start * TRIANGLE_RECORD..r.end * TRIANGLE_RECORD].chunks_exact(TRIANGLE_RECORD)
+    };
+    let bad = AtomicBool::new(false);
+    memory::par_extend(&mut b.mesh.faces, count, chunk, |range| {
+        // Each chunk is checked first, in a loop of its own (no early exit, so it vectorizes),
+        // then decoded from the cache.
+        let fine = records(range.clone()).fold(true, |fine, r| {
+            let [a, b, c] = triangle(&r[1..], big, signed);
+            fine & (r[0] == 3) & ((a as u64) < limit) & ((b as u64) < limit) & ((c as u64) < limit)
+        });
+        if !fine {
+            bad.store(true, Ordering::Relaxed);
         }
-    }));
+        // `move`: the flags copied into the loop, not read through a reference per face.
+        records(range).map(move |r| {
+            let [a, b, c] = triangle(&r[1..], big, signed);
+            let v = [a as u32, b as u32, c as u32];
+            Face {
+                v,
+                n: if normals { v } else { [NONE; 3] },
+                t: if texcoords { v } else { [NONE; 3] },
+                material: NONE,
+            }
+        })
+    });
+    if bad.into_inner() {
+        b.mesh.faces.truncate(start);
+        return false;
+    }
     true
 }
 
@@ -329,15 +358,18 @@ fn f32_at<const BIG: bool>(record: &[u8], offset: usize) -> f32 {
 }
 
 /// Vertex records of float properties only (`at`: each slot's byte offset in the record),
-/// decoded in the byte order `BIG` names: each attribute in one pass, then checked finite.
+/// decoded in the byte order `BIG` names, each attribute in one pass over the records on all
+/// threads; the positions' pass checks every value finite.
 fn float_vertices<const BIG: bool>(
     data: &[u8],
     size: usize,
     at: &[Option<usize>; 8],
+    chunk: usize,
     b: &mut Builder,
 ) -> Result<(), (usize, String)> {
-    let offsets = at.map(|o| o.unwrap_or(0));
-    let records = data.chunks_exact(size);
+    let [x, y, z, nx, ny, nz, u, v] = at.map(|o| o.unwrap_or(0));
+    let count = data.len() / size;
+    let records = |r: Range<usize>| data[r.start * size..r.end * size].chunks_exact(size);
     let vec3 = |r: &[u8], [x, y, z]: [usize; 3]| {
         Vec3::new(
             f32_at::<BIG>(r, x),
@@ -345,34 +377,36 @@ fn float_vertices<const BIG: bool>(
             f32_at::<BIG>(r, z),
         )
     };
-    let m = &mut b.mesh;
-    let first = (m.positions.len(), m.normals.len(), m.texcoords.len());
-    let [x, y, z, nx, ny, nz, u, v] = offsets;
-    m.positions
-        .extend(records.clone().map(|r| vec3(r, [x, y, z])));
-    if b.has_normals {
-        m.normals
-            .extend(records.clone().map(|r| vec3(r, [nx, ny, nz])));
-    }
-    if b.has_texcoords {
-        m.texcoords.extend(
-            records
-                .clone()
-                .map(|r| [f32_at::<BIG>(r, u), f32_at::<BIG>(r, v)]),
-        );
-    }
-    let finite = |v: &Vec3| v.x.is_finite() && v.y.is_finite() && v.z.is_finite();
-    let bad = [
-        m.positions[first.0..].iter().position(|v| !finite(v)),
-        m.normals[first.1..].iter().position(|v| !finite(v)),
-        m.texcoords[first.2..]
-            .iter()
-            .position(|t| !(t[0].is_finite() && t[1].is_finite())),
-    ];
-    let Some(i) = bad.into_iter().flatten().min() else {
-        return Ok(());
+    let (normals, texcoords) = (b.has_normals, b.has_texcoords);
+    let finite = |r: &[u8]| {
+        let c = |o| f32_at::<BIG>(r, o).is_finite();
+        (c(x) & c(y) & c(z)) & (!normals || (c(nx) & c(ny) & c(nz))) & (!texcoords || (c(u) & c(v)))
     };
+    let bad = AtomicBool::new(false);
+    let m = &mut b.mesh;
+    memory::par_extend(&mut m.positions, count, chunk, |range| {
+        if !records(range.clone()).fold(true, |fine, r| fine & finite(r)) {
+            bad.store(true, Ordering::Relaxed);
+        }
+        records(range).map(move |r| vec3(r, [x, y, z]))
+    });
+    if normals {
+        memory::par_extend(&mut m.normals, count, chunk, |range| {
+            records(range).map(move |r| vec3(r, [nx, ny, nz]))
+        });
+    }
+    if texcoords {
+        memory::par_extend(&mut m.texcoords, count, chunk, |range| {
+            records(range).map(move |r| [f32_at::<BIG>(r, u), f32_at::<BIG>(r, v)])
+        });
+    }
+    if !bad.into_inner() {
+        return Ok(());
+    }
     // The first vertex with a non-finite value gets the record-by-record path's message.
+    let i = records(0..count)
+        .position(|r| !finite(r))
+        .expect("a record with a non-finite value");
     let record = &data[i * size..(i + 1) * size];
     for (slot, o) in at.iter().enumerate() {
         if let Some(o) = *o {

@@ -25,6 +25,12 @@ use header::{Element, Format, Header, Kind, Role, Scalar};
 use std::path::Path;
 
 pub(super) fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, LoadError> {
+    parse_in_chunks(bytes, path, binary::CHUNK_RECORDS)
+}
+
+/// [`parse`] with binary elements read in tasks of `chunk` records (the tests and the fuzzer
+/// use tiny chunks to check that the mesh, or the error, does not depend on them).
+pub(super) fn parse_in_chunks(bytes: &[u8], path: &Path, chunk: usize) -> Result<Mesh, LoadError> {
     let header = Header::parse(bytes).map_err(|(line, message)| LoadError::Parse {
         path: path.to_path_buf(),
         line: Some(line),
@@ -35,9 +41,11 @@ pub(super) fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, LoadError> {
     let result = match header.format {
         Format::Ascii => read_body(&mut Ascii::new(body, header.lines), &header, &mut builder),
         Format::BinaryLittleEndian => {
-            read_body(&mut Binary::new(body, false), &header, &mut builder)
+            read_body(&mut Binary::new(body, false, chunk), &header, &mut builder)
         }
-        Format::BinaryBigEndian => read_body(&mut Binary::new(body, true), &header, &mut builder),
+        Format::BinaryBigEndian => {
+            read_body(&mut Binary::new(body, true, chunk), &header, &mut builder)
+        }
     };
     result.map_err(|(line, message)| LoadError::Parse {
         path: path.to_path_buf(),

@@ -595,3 +595,89 @@ fn common_binary_layout_reads_as_its_ascii_twin() {
         assert_error(&binary(big, &faces, &inf_texcoord), None, msg);
     }
 }
+
+/// A binary mesh of several of the bulk paths' chunks, read on one thread and on three: the
+/// same mesh, every record where it belongs; and an error in a later chunk, with another after
+/// it, names the first bad record as the record-by-record loop would.
+#[test]
+fn bulk_paths_split_over_threads_keep_order_and_first_error() {
+    const VERTICES: usize = 40_000;
+    const FACES: usize = 50_000;
+    let file = |bad_vertex: Option<usize>, bad_face: Option<usize>| {
+        let mut b = Body {
+            out: format!(
+                "ply\nformat binary_little_endian 1.0\nelement vertex {VERTICES}\n\
+                 property float x\nproperty float y\nproperty float z\nproperty float nx\n\
+                 property float ny\nproperty float nz\nelement face {FACES}\n\
+                 property list uchar uint vertex_indices\nend_header\n"
+            )
+            .into_bytes(),
+            big: false,
+        };
+        for i in 0..VERTICES {
+            let y = if bad_vertex.is_some_and(|v| i == v || i == v + 1000) {
+                f32::INFINITY
+            } else {
+                i as f32 * 0.5
+            };
+            for c in [i as f32, y, -(i as f32), 0.0, 0.0, 1.0] {
+                b.f32(c);
+            }
+        }
+        for i in 0..FACES {
+            let bad = bad_face.is_some_and(|f| i == f || i == f + 1000);
+            let last = if bad { VERTICES } else { (i + 2) % VERTICES };
+            b.u8(3)
+                .u32((i % VERTICES) as u32)
+                .u32(((i + 1) % VERTICES) as u32);
+            b.u32(last as u32);
+        }
+        b.out
+    };
+    let pool = |n| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+    };
+    let (one, three) = (pool(1), pool(3));
+    let good = file(None, None);
+    let m = three.install(|| load_bytes(&good)).unwrap();
+    assert_eq!(m, one.install(|| load_bytes(&good)).unwrap());
+    assert_eq!(m.positions.len(), VERTICES);
+    assert!(
+        m.positions
+            .iter()
+            .enumerate()
+            .all(|(i, p)| *p == Vec3::new(i as f32, i as f32 * 0.5, -(i as f32)))
+    );
+    assert!(m.normals.iter().all(|n| *n == Vec3::new(0.0, 0.0, 1.0)));
+    assert_eq!(m.faces.len(), FACES);
+    for (i, f) in m.faces.iter().enumerate() {
+        let v = [i % VERTICES, (i + 1) % VERTICES, (i + 2) % VERTICES].map(|k| k as u32);
+        assert_eq!((f.v, f.n, f.t, f.material), (v, v, [NONE; 3], NONE));
+    }
+    for pool in [&one, &three] {
+        let msg = "vertex 33000: non-finite position (33000, inf, -33000)";
+        pool.install(|| assert_error(&file(Some(33_000), None), None, msg));
+        let msg = "face 37000: vertex index 40000 out of range (40000 vertices)";
+        pool.install(|| assert_error(&file(None, Some(37_000)), None, msg));
+    }
+    // Chunks of any size, cut anywhere: the same answer.
+    let path = Path::new("m.ply");
+    let bad = [file(Some(33_000), None), file(None, Some(37_000))];
+    let want = bad
+        .each_ref()
+        .map(|f| parse(f, path).unwrap_err().to_string());
+    for chunk in [1, 999, 4096] {
+        three.install(|| {
+            assert_eq!(parse_in_chunks(&good, path, chunk).unwrap(), m);
+            for (f, want) in bad.iter().zip(&want) {
+                assert_eq!(
+                    &parse_in_chunks(f, path, chunk).unwrap_err().to_string(),
+                    want
+                );
+            }
+        });
+    }
+}
