@@ -365,8 +365,9 @@ impl Instances {
 
     /// The closest hits of eight rays: the same answers as eight calls of
     /// [`Instances::intersect`]. A lone unmoved instance takes them as one packet
-    /// ([`KdTree::intersect8`]), faster for coherent rays such as one pixel's camera rays;
-    /// otherwise they go one by one.
+    /// ([`KdTree::intersect8`]), faster for coherent rays such as one pixel's camera rays; up to
+    /// four take the packet in turn (carried into each one's space), each ray
+    /// shortened to its hit so far, as the single rays are; otherwise they go one by one.
     pub fn intersect8(&self, trees: &[KdTree], rays: &[Ray; 8]) -> [Option<InstanceHit>; 8] {
         if let Some(i) = self.lone {
             let tree = &trees[self.instances[i as usize].object as usize];
@@ -374,16 +375,46 @@ impl Instances {
                 .intersect8(rays)
                 .map(|h| h.map(|hit| InstanceHit { instance: i, hit }));
         }
-        rays.each_ref().map(|r| self.intersect(trees, r))
+        if self.order.len() > FEW_INSTANCES {
+            return rays.each_ref().map(|r| self.intersect(trees, r));
+        }
+        let mut rays = *rays;
+        let mut best = [None; 8];
+        for &i in &self.order {
+            let local = rays.each_ref().map(|r| self.local_ray(i, r));
+            let hits = trees[self.instances[i as usize].object as usize].intersect8(&local);
+            for ((ray, best), hit) in rays.iter_mut().zip(&mut best).zip(hits) {
+                if let Some(hit) = hit {
+                    ray.t_max = hit.t;
+                    *best = Some(InstanceHit { instance: i, hit });
+                }
+            }
+        }
+        best
     }
 
     /// Whether each of eight rays is blocked: the same answers as eight calls of
-    /// [`Instances::occluded`], through one packet as [`Instances::intersect8`] does.
+    /// [`Instances::occluded`], through one packet per instance as [`Instances::intersect8`]
+    /// does (a ray found blocked is still carried through the later instances' packets).
     pub fn occluded8(&self, trees: &[KdTree], rays: &[Ray; 8]) -> [bool; 8] {
         if let Some(i) = self.lone {
             return trees[self.instances[i as usize].object as usize].occluded8(rays);
         }
-        rays.each_ref().map(|r| self.occluded(trees, r))
+        if self.order.len() > FEW_INSTANCES {
+            return rays.each_ref().map(|r| self.occluded(trees, r));
+        }
+        let mut blocked = [false; 8];
+        for &i in &self.order {
+            let local = rays.each_ref().map(|r| self.local_ray(i, r));
+            let got = trees[self.instances[i as usize].object as usize].occluded8(&local);
+            for (b, g) in blocked.iter_mut().zip(got) {
+                *b |= g;
+            }
+            if blocked.iter().all(|&b| b) {
+                break;
+            }
+        }
+        blocked
     }
 
     /// Whether anything blocks `ray` (any hit, stopping at the first).
@@ -699,6 +730,31 @@ mod tests {
             }
         }
         assert!(hits.iter().all(|&h| h > 20), "hits per instance {hits:?}");
+        // Packets over the few instances, among them rays cut short before some instances.
+        let rays: Vec<Ray> = (0..256)
+            .map(|k| {
+                let f = k as f32;
+                let o = Vec3::new(0.6 + (f * 0.05).sin() * 0.3, 0.6, 4.0);
+                let mut r = Ray::new(o, Vec3::new((f * 0.7).sin(), (f * 0.3).cos(), -4.0));
+                r.t_max = if k % 3 == 0 { 0.9 } else { f32::INFINITY };
+                r
+            })
+            .collect();
+        let mut packet_hits = 0;
+        for chunk in rays.chunks_exact(8) {
+            let packet: &[Ray; 8] = chunk.try_into().unwrap();
+            let one_by_one = packet.each_ref().map(|r| set.intersect(&trees, r));
+            assert_eq!(set.intersect8(&trees, packet), one_by_one);
+            assert_eq!(
+                set.occluded8(&trees, packet),
+                packet.each_ref().map(|r| set.occluded(&trees, r))
+            );
+            packet_hits += one_by_one.iter().flatten().count();
+        }
+        assert!(
+            packet_hits > 20 && packet_hits < 236,
+            "{packet_hits} of 256 hit"
+        );
     }
 
     #[test]

@@ -4,6 +4,7 @@
 
 use super::lights::Lights;
 use super::material::Material;
+use kdtrace_core::instances::InstanceError;
 use kdtrace_core::{Aabb, Affine, InstanceHit, Instances, KdTree, Ray, Triangle, Vec3};
 
 /// One mesh, in its own coordinates, shared by all its instances.
@@ -114,6 +115,9 @@ pub struct SurfaceHit {
 impl World {
     /// Places instances `(mesh, to_world, placement)` of `geometry`, building one tree per mesh
     /// with `opts` (in parallel), and collects the emissive triangles as area lights.
+    ///
+    /// A mesh placed once is carried into world space first ([`bake_single_use`]), so that its
+    /// rays skip the transform; [`World::instances`] then holds it unmoved.
     pub fn build(
         geometry: Vec<Geometry>,
         placed: &[(u32, Affine, Placement)],
@@ -121,11 +125,13 @@ impl World {
         mut lights: Lights,
         background: Background,
         opts: &kdtrace_core::BuildOptions,
-    ) -> Result<World, kdtrace_core::instances::InstanceError> {
+    ) -> Result<World, InstanceError> {
         use rayon::prelude::*;
+        let (geometry, placed) = bake_single_use(geometry, placed)?;
+        let placed = &placed[..];
         let trees: Vec<KdTree> = geometry
             .par_iter()
-            .map(|g| KdTree::build(&g.triangles, opts))
+            .map(|g| KdTree::build(&g.triangles, &mesh_options(g, opts)))
             .collect();
         let top: Vec<(u32, Affine)> = placed.iter().map(|&(o, a, _)| (o, a)).collect();
         let instances = Instances::build(&trees, &top)?;
@@ -249,6 +255,70 @@ impl World {
     pub fn two_sided(&self, s: &SurfaceHit) -> bool {
         self.placements[s.instance as usize].two_sided
     }
+}
+
+/// Meshes of at most this many triangles have their trees built with a traversal cost of at
+/// most [`SMALL_MESH_TRAVERSAL`].
+pub const SMALL_MESH: usize = 256;
+
+/// The SAH traversal cost of small meshes' trees. Their build is free, and every path ray
+/// crosses a room's walls: on the Cornell box (36 triangles) this deeper tree, with leaves of
+/// 2.6 triangles instead of 6.4, traces the path integrator's rays with 8 % fewer instructions
+/// than the default cost of 45 (callgrind, 64×64 at 16 spp; 5 to 15 measured, 5 the least).
+/// On the bunny (69,451 triangles) it only made the build dearer.
+pub const SMALL_MESH_TRAVERSAL: f32 = 5.0;
+
+/// The build options of mesh `g`'s tree: `opts`, the traversal cost capped at
+/// [`SMALL_MESH_TRAVERSAL`] for small meshes.
+fn mesh_options(g: &Geometry, opts: &kdtrace_core::BuildOptions) -> kdtrace_core::BuildOptions {
+    let mut o = opts.clone();
+    if g.triangles.len() <= SMALL_MESH {
+        o.costs.traversal = o.costs.traversal.min(SMALL_MESH_TRAVERSAL);
+    }
+    o
+}
+
+/// Carries each mesh that is placed exactly once, and moved, into world space (its corners, and
+/// its shading normals as [`World::surface`] carries them) and places it unmoved: no ray then
+/// needs carrying into its space. Meshes placed several times keep their one tree, which is
+/// what instancing saves.
+#[allow(clippy::type_complexity)]
+fn bake_single_use(
+    mut geometry: Vec<Geometry>,
+    placed: &[(u32, Affine, Placement)],
+) -> Result<(Vec<Geometry>, Vec<(u32, Affine, Placement)>), InstanceError> {
+    let mut uses = vec![0usize; geometry.len()];
+    for (index, &(object, _, _)) in placed.iter().enumerate() {
+        *uses
+            .get_mut(object as usize)
+            .ok_or(InstanceError::NoSuchObject { index, object })? += 1;
+    }
+    let mut out = placed.to_vec();
+    for (index, (object, to_world, _)) in out.iter_mut().enumerate() {
+        if uses[*object as usize] != 1 || *to_world == Affine::IDENTITY {
+            continue;
+        }
+        let to_object = to_world
+            .inverse()
+            .ok_or(InstanceError::Singular { index })?;
+        // A mirroring map reverses the winding, which turns the face normal round; the shading
+        // normals turn with it, as `World::surface` turns them.
+        let flip = if to_world.determinant() < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        let g = &mut geometry[*object as usize];
+        for t in &mut g.triangles {
+            let v = t.v.map(|p| to_world.point(p));
+            *t = Triangle::new(v[0], v[1], v[2]);
+        }
+        for c in g.normals.iter_mut().flatten() {
+            *c = c.map(|n| to_object.transpose_vector(n) * flip);
+        }
+        *to_world = Affine::IDENTITY;
+    }
+    Ok((geometry, out))
 }
 
 /// How far to move a ray's origin off a surface at `p` so that it does not hit that surface
