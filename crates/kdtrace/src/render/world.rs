@@ -271,7 +271,7 @@ pub const SMALL_MESH_TRAVERSAL: f32 = 5.0;
 /// The build options of mesh `g`'s tree: `opts`, the traversal cost capped at
 /// [`SMALL_MESH_TRAVERSAL`] for small meshes.
 fn mesh_options(g: &Geometry, opts: &kdtrace_core::BuildOptions) -> kdtrace_core::BuildOptions {
-    let mut o = opts.clone();
+    let mut o = *opts;
     if g.triangles.len() <= SMALL_MESH {
         o.costs.traversal = o.costs.traversal.min(SMALL_MESH_TRAVERSAL);
     }
