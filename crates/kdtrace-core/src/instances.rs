@@ -671,16 +671,25 @@ mod tests {
                     )
                 })
                 .collect();
-            for chunk in rays.chunks_exact(8) {
-                let packet: &[Ray; 8] = chunk.try_into().unwrap();
-                let one_by_one = packet.each_ref().map(|r| set.intersect(&trees, r));
-                assert_eq!(set.intersect8(&trees, packet), one_by_one);
-                assert_eq!(
-                    set.occluded8(&trees, packet),
-                    one_by_one.map(|h| h.is_some())
-                );
-            }
+            packets_answer_as_single_rays(&set, &trees, &rays);
         }
+    }
+
+    /// Asserts that `rays`, eight at a time, get the single rays' answers from
+    /// [`Instances::intersect8`] and [`Instances::occluded8`]; returns how many hit.
+    fn packets_answer_as_single_rays(set: &Instances, trees: &[KdTree], rays: &[Ray]) -> usize {
+        let mut hits = 0;
+        for chunk in rays.chunks_exact(8) {
+            let packet: &[Ray; 8] = chunk.try_into().unwrap();
+            let one_by_one = packet.each_ref().map(|r| set.intersect(trees, r));
+            assert_eq!(set.intersect8(trees, packet), one_by_one);
+            assert_eq!(
+                set.occluded8(trees, packet),
+                packet.each_ref().map(|r| set.occluded(trees, r))
+            );
+            hits += one_by_one.iter().flatten().count();
+        }
+        hits
     }
 
     /// A few instances (visited in turn, no hierarchy walk), moved and unmoved, answer as
@@ -740,17 +749,7 @@ mod tests {
                 r
             })
             .collect();
-        let mut packet_hits = 0;
-        for chunk in rays.chunks_exact(8) {
-            let packet: &[Ray; 8] = chunk.try_into().unwrap();
-            let one_by_one = packet.each_ref().map(|r| set.intersect(&trees, r));
-            assert_eq!(set.intersect8(&trees, packet), one_by_one);
-            assert_eq!(
-                set.occluded8(&trees, packet),
-                packet.each_ref().map(|r| set.occluded(&trees, r))
-            );
-            packet_hits += one_by_one.iter().flatten().count();
-        }
+        let packet_hits = packets_answer_as_single_rays(&set, &trees, &rays);
         assert!(
             packet_hits > 20 && packet_hits < 236,
             "{packet_hits} of 256 hit"
