@@ -116,7 +116,7 @@ impl World {
     /// Places instances `(mesh, to_world, placement)` of `geometry`, building one tree per mesh
     /// with `opts` (in parallel), and collects the emissive triangles as area lights.
     ///
-    /// A mesh placed once is carried into world space first ([`bake_single_use`]), so that its
+    /// A mesh placed once is carried into world space first, so that its
     /// rays skip the transform; [`World::instances`] then holds it unmoved.
     pub fn build(
         geometry: Vec<Geometry>,
