@@ -224,12 +224,9 @@ material = { type = "diffuse", kd = [0.8, 0.8, 0.8] }
 #[test]
 fn a_thousand_instances_share_one_tree() {
     let dir = tempfile::tempdir().unwrap();
-    let one = load_text(
-        dir.path(),
-        "one.toml",
-        "[[mesh]]\nshape = \"sphere\"\nscale = 0.3\n",
-    )
-    .unwrap();
+    // Unmoved, so that its tree is the mesh's own: a mesh placed once and moved is carried
+    // into world space and gets a tree of its own there.
+    let one = load_text(dir.path(), "one.toml", "[[mesh]]\nshape = \"sphere\"\n").unwrap();
     let many = load_text(
         dir.path(),
         "many.toml",

@@ -131,7 +131,7 @@ impl World {
         let placed = &placed[..];
         let trees: Vec<KdTree> = geometry
             .par_iter()
-            .map(|g| KdTree::build(&g.triangles, &mesh_options(g, opts)))
+            .map(|g| KdTree::build(&g.triangles, opts))
             .collect();
         let top: Vec<(u32, Affine)> = placed.iter().map(|&(o, a, _)| (o, a)).collect();
         let instances = Instances::build(&trees, &top)?;
@@ -255,27 +255,6 @@ impl World {
     pub fn two_sided(&self, s: &SurfaceHit) -> bool {
         self.placements[s.instance as usize].two_sided
     }
-}
-
-/// Meshes of at most this many triangles have their trees built with a traversal cost of at
-/// most [`SMALL_MESH_TRAVERSAL`].
-pub const SMALL_MESH: usize = 256;
-
-/// The SAH traversal cost of small meshes' trees. Their build is free, and every path ray
-/// crosses a room's walls: on the Cornell box (36 triangles) this deeper tree, with leaves of
-/// 2.6 triangles instead of 6.4, traces the path integrator's rays with 8 % fewer instructions
-/// than the default cost of 45 (callgrind, 64×64 at 16 spp; 5 to 15 measured, 5 the least).
-/// On the bunny (69,451 triangles) it only made the build dearer.
-pub const SMALL_MESH_TRAVERSAL: f32 = 5.0;
-
-/// The build options of mesh `g`'s tree: `opts`, the traversal cost capped at
-/// [`SMALL_MESH_TRAVERSAL`] for small meshes.
-fn mesh_options(g: &Geometry, opts: &kdtrace_core::BuildOptions) -> kdtrace_core::BuildOptions {
-    let mut o = *opts;
-    if g.triangles.len() <= SMALL_MESH {
-        o.costs.traversal = o.costs.traversal.min(SMALL_MESH_TRAVERSAL);
-    }
-    o
 }
 
 /// Carries each mesh that is placed exactly once, and moved, into world space (its corners, and
