@@ -4,6 +4,7 @@
 
 use super::lights::Lights;
 use super::material::Material;
+use kdtrace_core::instances::InstanceError;
 use kdtrace_core::{Aabb, Affine, InstanceHit, Instances, KdTree, Ray, Triangle, Vec3};
 
 /// One mesh, in its own coordinates, shared by all its instances.
@@ -114,6 +115,9 @@ pub struct SurfaceHit {
 impl World {
     /// Places instances `(mesh, to_world, placement)` of `geometry`, building one tree per mesh
     /// with `opts` (in parallel), and collects the emissive triangles as area lights.
+    ///
+    /// A mesh placed once is carried into world space first, so that its
+    /// rays skip the transform; [`World::instances`] then holds it unmoved.
     pub fn build(
         geometry: Vec<Geometry>,
         placed: &[(u32, Affine, Placement)],
@@ -121,8 +125,10 @@ impl World {
         mut lights: Lights,
         background: Background,
         opts: &kdtrace_core::BuildOptions,
-    ) -> Result<World, kdtrace_core::instances::InstanceError> {
+    ) -> Result<World, InstanceError> {
         use rayon::prelude::*;
+        let (geometry, placed) = bake_single_use(geometry, placed)?;
+        let placed = &placed[..];
         let trees: Vec<KdTree> = geometry
             .par_iter()
             .map(|g| KdTree::build(&g.triangles, opts))
@@ -249,6 +255,49 @@ impl World {
     pub fn two_sided(&self, s: &SurfaceHit) -> bool {
         self.placements[s.instance as usize].two_sided
     }
+}
+
+/// Carries each mesh that is placed exactly once, and moved, into world space (its corners, and
+/// its shading normals as [`World::surface`] carries them) and places it unmoved: no ray then
+/// needs carrying into its space. Meshes placed several times keep their one tree, which is
+/// what instancing saves.
+#[allow(clippy::type_complexity)]
+fn bake_single_use(
+    mut geometry: Vec<Geometry>,
+    placed: &[(u32, Affine, Placement)],
+) -> Result<(Vec<Geometry>, Vec<(u32, Affine, Placement)>), InstanceError> {
+    let mut uses = vec![0usize; geometry.len()];
+    for (index, &(object, _, _)) in placed.iter().enumerate() {
+        *uses
+            .get_mut(object as usize)
+            .ok_or(InstanceError::NoSuchObject { index, object })? += 1;
+    }
+    let mut out = placed.to_vec();
+    for (index, (object, to_world, _)) in out.iter_mut().enumerate() {
+        if uses[*object as usize] != 1 || *to_world == Affine::IDENTITY {
+            continue;
+        }
+        let to_object = to_world
+            .inverse()
+            .ok_or(InstanceError::Singular { index })?;
+        // A mirroring map reverses the winding, which turns the face normal round; the shading
+        // normals turn with it, as `World::surface` turns them.
+        let flip = if to_world.determinant() < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        let g = &mut geometry[*object as usize];
+        for t in &mut g.triangles {
+            let v = t.v.map(|p| to_world.point(p));
+            *t = Triangle::new(v[0], v[1], v[2]);
+        }
+        for c in g.normals.iter_mut().flatten() {
+            *c = c.map(|n| to_object.transpose_vector(n) * flip);
+        }
+        *to_world = Affine::IDENTITY;
+    }
+    Ok((geometry, out))
 }
 
 /// How far to move a ray's origin off a surface at `p` so that it does not hit that surface
