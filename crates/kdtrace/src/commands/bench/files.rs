@@ -142,8 +142,13 @@ pub(super) fn bench_files<T: TriangleTest>(args: &BenchArgs) -> anyhow::Result<(
         })
         .collect::<anyhow::Result<_>>()?;
     let pool = super::super::thread_pool(args.threads)?;
+    // The calling thread as the pool's one worker: the one-thread batch runs then start at
+    // once, in the thread the single-ray runs use, rather than waking a worker each pass
+    // (which, on a loaded machine, waited for a time slice and cost the short files' passes
+    // up to a third of their time).
     let one = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
+        .use_current_thread()
         .build()
         .context("making a one-thread pool")?;
     let threads = pool.current_num_threads();
