@@ -20,11 +20,11 @@
 //! Measured too and not the default: camera rays of a scanline image regrouped into 2×4-pixel
 //! packets ([`BatchOrder::Tiled`], the rows found from the directions alone), against the
 //! given 8×1 strips, on the four shared close-up camera files (one thread, thread CPU time,
-//! loaded machine): +6 % on the bunny and Sibenik, −7 % and −10 % on the teapot and spot,
-//! where most packets are cheap (three quarters of the rays miss) and the regrouping's cost
-//! shows; the same files regrouped beforehand gave the strips' speed within 5 %, so the tile
-//! shape itself gains little. A cone test on every run of eight (packets only where it
-//! passes, single rays otherwise) cost 5–15 % on camera rays and gained nothing on diffuse
+//! loaded machine, two alternated runs, tiled / given): bunny 1.10 and 1.12, Sibenik 1.15 and
+//! 0.93, spot 1.04 and 1.00, teapot 0.96 and 0.96 (median 1.02): a gain on the bunny alone,
+//! whose triangles are smaller than a pixel. A cone test on every run of eight (packets only
+//! where it passes, single rays otherwise) cost 5–15 % on camera rays and gained nothing on
+//! diffuse
 //! ones: the packet's own sign check already sends them to single rays, at the single-ray
 //! loop's speed (batch / single rays 0.97–1.0 on the four diffuse files).
 //!
@@ -311,16 +311,19 @@ fn tiled<Q: Query>(tree: &KdTree, rays: &[Ray], out: &mut [Q::Out]) {
     }
     places.extend((end..rays.len()).map(|i| i as u32));
     debug_assert_eq!(places.len(), rays.len());
+    // Every run of eight as a packet, as `Given` takes them: the packet itself sends rays
+    // whose direction signs differ to single rays, and a test of the cone first costs cheap
+    // camera rays more than it saves.
     sorted_runs::<Q>(
         tree,
         rays,
         out,
         places[..tiled].iter().copied(),
         tiled,
-        false,
+        true,
     );
     let rest = &places[tiled..];
-    sorted_runs::<Q>(tree, rays, out, rest.iter().copied(), rest.len(), false);
+    sorted_runs::<Q>(tree, rays, out, rest.iter().copied(), rest.len(), true);
 }
 
 /// Rows of a camera's image in scanline order: from ray `first` on, `count` rows of `width`
