@@ -24,9 +24,8 @@
 //! 0.93, spot 1.04 and 1.00, teapot 0.96 and 0.96 (median 1.02): a gain on the bunny alone,
 //! whose triangles are smaller than a pixel. A cone test on every run of eight (packets only
 //! where it passes, single rays otherwise) cost 5–15 % on camera rays and gained nothing on
-//! diffuse
-//! ones: the packet's own sign check already sends them to single rays, at the single-ray
-//! loop's speed (batch / single rays 0.97–1.0 on the four diffuse files).
+//! diffuse ones: the packet's own sign check already sends them to single rays, at the
+//! single-ray loop's speed (batch / single rays 0.97–1.0 on the four diffuse files).
 //!
 //! Packets answer as single rays do, bit for bit (see [`packet`](super::packet)), so a batch
 //! gives exactly the answers of one [`KdTree::intersect`] or [`KdTree::occluded`] per ray,
