@@ -352,12 +352,15 @@ impl Rows {
         }
         // Two steps, in case the chunk starts on a row's last ray.
         let s = step(0, 1).min(step(1, 2)) * ROW_STEP;
-        if !(s > 0.0 && s.is_finite()) {
+        if s.is_nan() || s <= 0.0 || s.is_infinite() {
             return None;
         }
         // The first two jumps back give the width and where the first whole row starts.
         let mut jumps = (0..rays.len() - 1)
-            .filter(|&i| !(step(i, i + 1) <= s))
+            .filter(|&i| {
+                let x = step(i, i + 1);
+                x > s || x.is_nan()
+            })
             .take(2);
         let (a, b) = (jumps.next()?, jumps.next()?);
         let width = b - a;
