@@ -57,7 +57,7 @@ pub enum BatchOrder {
     /// Every run of eight as a packet, in the caller's order.
     Given,
     /// As `Given`, but where the rays are a camera's pixels row by row, packets of 2×4
-    /// pixels rather than a row's 8×1 strips (see [`Rows`]).
+    /// pixels rather than a row's 8×1 strips (the rows found as `Rows` finds them).
     Tiled,
     /// Coherent runs (one octant, a narrow cone) as given; the rest sorted by origin cell and
     /// octant, then coherent runs of the sorted rays as packets and the others alone.
