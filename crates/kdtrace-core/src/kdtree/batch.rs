@@ -4,8 +4,8 @@
 //! A batch is cut into chunks of [`BATCH_CHUNK`] rays, which the pool's workers take in turn
 //! (`par_chunks`: whatever pool the call runs in, `rayon::current_num_threads` workers). In a
 //! chunk, each run of eight consecutive rays goes through the tree as one eight-ray packet
-//! ([`KdTree::intersect8`]), which takes single rays itself when its rays cannot travel
-//! together (direction signs that differ, a zero component). Callers that produce coherent
+//! ([`KdTree::intersect8`]) when their direction signs agree and no component is zero, and
+//! as eight single rays otherwise (the packet would fall back to them after its setup). Callers that produce coherent
 //! rays side by side (camera rays of neighbouring pixels, shadow rays from them towards one
 //! light) get packets; incoherent rays cost about what single rays do.
 //!
@@ -25,7 +25,8 @@
 //! whose triangles are smaller than a pixel. A cone test on every run of eight (packets only
 //! where it passes, single rays otherwise) cost 5–15 % on camera rays and gained nothing on
 //! diffuse ones: the packet's own sign check already sends them to single rays, at the
-//! single-ray loop's speed (batch / single rays 0.97–1.0 on the four diffuse files).
+//! single-ray loop's speed less the packet's setup (batch / single rays 0.95–0.97 on the four
+//! diffuse files, two runs).
 //!
 //! Packets answer as single rays do, bit for bit (see [`packet`](super::packet)), so a batch
 //! gives exactly the answers of one [`KdTree::intersect`] or [`KdTree::occluded`] per ray,
@@ -214,8 +215,8 @@ fn chunk<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q:
         BatchOrder::Given => {
             for (o, r) in out.chunks_mut(WIDE_LANES).zip(rays.chunks(WIDE_LANES)) {
                 match <&[Ray; WIDE_LANES]>::try_from(r) {
-                    Ok(eight) => o.copy_from_slice(&Q::eight(tree, eight)),
-                    Err(_) => {
+                    Ok(eight) if same_signs(eight) => o.copy_from_slice(&Q::eight(tree, eight)),
+                    _ => {
                         for (o, r) in o.iter_mut().zip(r) {
                             *o = Q::one(tree, r);
                         }
@@ -436,6 +437,20 @@ fn octant(d: Vec3) -> u32 {
         | u32::from(d.z.is_sign_negative()) << 2
 }
 
+/// Whether the rays' direction components have one sign per axis and none is zero: what a
+/// packet needs to travel at all, checked on the bits, so that runs of incoherent rays skip
+/// the packet's setup and go straight to single rays.
+#[inline]
+fn same_signs(rays: &[Ray; WIDE_LANES]) -> bool {
+    let bits = |r: &Ray| [r.dir.x, r.dir.y, r.dir.z].map(f32::to_bits);
+    let first = bits(&rays[0]);
+    let sign = first.map(|b| b & 0x8000_0000);
+    rays.iter().all(|r| {
+        let b = bits(r);
+        (0..3).all(|a| b[a] & 0x8000_0000 == sign[a] && b[a] & 0x7fff_ffff != 0)
+    })
+}
+
 /// Whether rays can travel as one packet to advantage: one octant, no zero direction
 /// component (the packet would fall back to single rays), and directions in a narrow cone.
 fn coherent<'a>(rays: impl Iterator<Item = &'a Ray>) -> bool {
@@ -585,6 +600,19 @@ mod tests {
             Rows::find(&vec![Ray::new(Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0)); 100]),
             None
         );
+    }
+
+    #[test]
+    fn sign_rule() {
+        let d = |x: f32| Ray::new(Vec3::ZERO, Vec3::new(x, -0.5, 0.3));
+        let mut eight: [Ray; WIDE_LANES] = std::array::from_fn(|i| d(1.0 + i as f32));
+        assert!(same_signs(&eight));
+        eight[6] = d(-1.0);
+        assert!(!same_signs(&eight));
+        eight[6] = d(-0.0);
+        assert!(!same_signs(&eight));
+        eight[6] = d(0.0);
+        assert!(!same_signs(&eight));
     }
 
     #[test]
