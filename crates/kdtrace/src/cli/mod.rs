@@ -64,7 +64,7 @@ fn defaults() -> BuildOptions {
 /// Options of how the tree is built, shared by every subcommand.
 #[derive(Clone, Debug, Args)]
 pub struct BuildArgs {
-    /// Split-plane rule [default: sah; for scene files, sah-full].
+    /// Split-plane rule [default: sah-binned; for scene files, sah-full].
     #[arg(long, value_parser = split_parser())]
     pub split: Option<SplitMethod>,
     /// sah-sampled: probability that a split candidate is tested, in (0, 1].
@@ -99,7 +99,7 @@ pub struct BuildArgs {
 
 /// The `--split` default everywhere: the least build + render time for a 1024×768 frame of
 /// the bunny (measured; see the README).
-pub const DEFAULT_SPLIT: &str = "sah";
+pub const DEFAULT_SPLIT: &str = "sah-binned";
 
 impl BuildArgs {
     /// The split rule's command-line name.
