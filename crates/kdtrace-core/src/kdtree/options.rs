@@ -8,7 +8,6 @@
 pub enum SplitMethod {
     /// The middle of the node's longest axis. Ends at [`BuildOptions::leaf_size`] or the depth
     /// limit.
-    #[default]
     SpatialMedian,
     /// The median of the triangles' key points (each triangle's box minimum and maximum) along
     /// the longest axis, so the plane lies on a triangle boundary. Ends like the spatial
@@ -28,7 +27,10 @@ pub enum SplitMethod {
     /// perfect splits (triangles clipped to the node) and the empty-space bonus; ends by cost.
     SahFull,
     /// Binned SAH over all three axes (Popov et al. 2006, Shevtsov et al. 2007), the top
-    /// levels built in parallel: fast and close to [`SplitMethod::SahFull`].
+    /// levels built in parallel: fast and close to [`SplitMethod::SahFull`]. The default: the
+    /// least build + render time for a frame of the bunny and of Sibenik's interior (measured
+    /// in the README); take [`SplitMethod::SahFull`] when many rays amortise a slower build.
+    #[default]
     SahBinned,
 }
 
