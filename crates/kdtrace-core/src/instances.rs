@@ -565,6 +565,20 @@ mod tests {
         ]
     }
 
+    /// `tris` moved by `to_world`: the brute-force reference of an instance.
+    fn placed_at<'a>(
+        tris: &'a [Triangle],
+        to_world: &'a Affine,
+    ) -> impl Iterator<Item = Triangle> + 'a {
+        tris.iter().map(|t| {
+            Triangle::new(
+                to_world.point(t.v[0]),
+                to_world.point(t.v[1]),
+                to_world.point(t.v[2]),
+            )
+        })
+    }
+
     #[test]
     fn inverse_round_trips() {
         let a = Affine::translate(Vec3::new(1.0, -2.0, 3.0))
@@ -596,10 +610,7 @@ mod tests {
         let set = Instances::build(&trees, &placed).unwrap();
         let world: Vec<Triangle> = placed
             .iter()
-            .flat_map(|(_, a)| {
-                tris.iter()
-                    .map(|t| Triangle::new(a.point(t.v[0]), a.point(t.v[1]), a.point(t.v[2])))
-            })
+            .flat_map(|(_, a)| placed_at(&tris, a))
             .collect();
         let mut checked = 0;
         for k in 0..2000 {
@@ -634,16 +645,7 @@ mod tests {
         for to_world in [Affine::IDENTITY, moved] {
             let set = Instances::build(&trees, &[(0, to_world)]).unwrap();
             assert_eq!(set.lone.is_some(), to_world == Affine::IDENTITY);
-            let world: Vec<Triangle> = tris
-                .iter()
-                .map(|t| {
-                    Triangle::new(
-                        to_world.point(t.v[0]),
-                        to_world.point(t.v[1]),
-                        to_world.point(t.v[2]),
-                    )
-                })
-                .collect();
+            let world: Vec<Triangle> = placed_at(&tris, &to_world).collect();
             let mut hits = 0;
             for k in 0..500 {
                 let f = k as f32;
@@ -711,10 +713,7 @@ mod tests {
         assert!(set.lone.is_none() && set.instances().len() <= FEW_INSTANCES);
         let world: Vec<Triangle> = placed
             .iter()
-            .flat_map(|(_, a)| {
-                tris.iter()
-                    .map(|t| Triangle::new(a.point(t.v[0]), a.point(t.v[1]), a.point(t.v[2])))
-            })
+            .flat_map(|(_, a)| placed_at(&tris, a))
             .collect();
         let mut hits = [0; 3];
         for k in 0..1500 {
