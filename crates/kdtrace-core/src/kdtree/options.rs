@@ -71,13 +71,18 @@ impl SplitMethod {
 /// times `1 - empty_bonus` when one side holds no triangle; a leaf costs `intersection · N`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SahCosts {
-    /// Cost of one traversal step. Default 45, against 20 for a triangle test.
+    /// Cost of one traversal step. Default 90, against 20 for a triangle test.
     ///
-    /// Wald & Havran (2006) use 15; this traversal measures best at 45–60: its leaves test
-    /// four triangles in one SIMD step, so a triangle costs less than its share of the
-    /// constant, and a step's dependent node load costs more than their model assumes. With
-    /// 45, `sah-full` traces the shared close-up sets of the bunny, teapot and spot 5–17 %
-    /// faster than with 15 and builds 2–3× faster (`kdtrace bench --cost-traversal`).
+    /// Wald & Havran (2006) use 15; here a leaf tests four (AVX2: eight) triangles in one
+    /// SIMD step and is priced in blocks ([`SahCosts::block`]), and a step's dependent node
+    /// load costs more than their model assumes, so a step is worth several tests. Against
+    /// 45, 90 traces each of the 12 shared close-up ray files with `sah-full` as fast or
+    /// faster (bunny camera / shadow / diffuse 0.46 / 0.43 / 0.35 → 0.56 / 0.50 / 0.38 of
+    /// Embree's speed, Sibenik shadow 0.52 → 0.62), builds 40–45 % faster and takes
+    /// 10^6-triangle meshes from 129–142 to 106–114 bytes per triangle. 135 traced no faster
+    /// than 90 (both SAH builders, close-up frames of four models: median ratio 1.00, teapot
+    /// and Sibenik down to 0.73); `kdtrace calibrate` fits 43–100 on camera rays and 159–252
+    /// on incoherent ones. The README has the figures and commands.
     pub traversal: f32,
     /// Cost of one ray/triangle test. Default 20, as in Wald & Havran (2006).
     pub intersection: f32,
@@ -137,7 +142,7 @@ impl SahCosts {
 impl Default for SahCosts {
     fn default() -> Self {
         SahCosts {
-            traversal: 45.0,
+            traversal: 90.0,
             intersection: 20.0,
             empty_bonus: 0.2,
             block: 8,

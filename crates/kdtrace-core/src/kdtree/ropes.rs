@@ -574,10 +574,12 @@ mod tests {
                 )
             })
             .collect();
-        // Tests priced one by one (not the default blocks of 8), for many small leaves.
+        // Tests priced one by one (not the default blocks of 8) and a step at 45, for many
+        // small leaves.
         let opts = BuildOptions {
             costs: crate::SahCosts {
                 block: 1,
+                traversal: 45.0,
                 ..Default::default()
             },
             ..BuildOptions::new(SplitMethod::SahFull)

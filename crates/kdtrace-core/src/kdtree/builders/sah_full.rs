@@ -536,7 +536,15 @@ mod tests {
             }
         }
         let root = Aabb::new(Vec3::splat(-0.01), Vec3::splat(1.5));
-        let tree = build_all(&tris, root, &BuildOptions::new(crate::SplitMethod::SahFull));
+        // A step at 45, under which the flat triangles' plane is a split.
+        let opts = BuildOptions {
+            costs: crate::SahCosts {
+                traversal: 45.0,
+                ..Default::default()
+            },
+            ..BuildOptions::new(crate::SplitMethod::SahFull)
+        };
+        let tree = build_all(&tris, root, &opts);
         let mut out = Vec::new();
         leaves(&tree, root, &mut out);
         assert!(

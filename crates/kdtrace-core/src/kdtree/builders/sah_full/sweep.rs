@@ -264,9 +264,10 @@ mod tests {
         boxes.extend([cube([9.0, 0.0, 0.0], [10.0, 1.0, 1.0]); 2]);
         let node = cube([0.0, 0.0, 0.0], [10.0, 1.0, 1.0]);
         // Each test priced on its own: in blocks of 8, six triangles in two leaves cost
-        // more than one leaf.
+        // more than one leaf; and a step at 45, under which this split pays.
         let costs = SahCosts {
             block: 1,
+            traversal: 45.0,
             ..SahCosts::default()
         };
         let p = best_plane(&sorted_events(&boxes), 6, &node, &costs, CLEARANCE).unwrap();
