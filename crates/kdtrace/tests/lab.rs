@@ -64,11 +64,13 @@ fn sah_full_heat_map_is_cooler_than_the_spatial_median() {
     let bounds = tris.iter().fold(Aabb::EMPTY, |b, t| b.union(&t.bounds()));
     let camera =
         Camera::frame(&bounds, None, None, Vec3::new(0.0, 1.0, 0.0), 45.0, 96, 72).unwrap();
-    // Tests priced one by one: with the default blocks of 8, sah-full makes fuller leaves
-    // that trade triangle tests for steps, and tests per ray are no longer below the median's.
+    // Tests priced one by one and a step at 45: with the default blocks of 8 and step of 90,
+    // sah-full makes fuller leaves that trade triangle tests for steps, and tests per ray are
+    // no longer below the median's.
     let opts = |m| BuildOptions {
         costs: kdtrace_core::SahCosts {
             block: 1,
+            traversal: 45.0,
             ..Default::default()
         },
         ..BuildOptions::new(m)
@@ -350,7 +352,7 @@ fn calibrate_prints_the_probe_trees_a_non_negative_fit_and_its_spread() {
     if o.status.success() {
         assert!(out.contains("SAH costs: --cost-traversal "), "{out}");
         assert!(out.contains("resamples of the probe trees"), "{out}");
-        assert!(out.contains("| given (45.0, 20) |") && out.contains("| fitted ("));
+        assert!(out.contains("| given (90.0, 20) |") && out.contains("| fitted ("));
         for what in [
             "trace (mixed rays): given ",
             "build + trace (mixed rays): given ",
