@@ -310,15 +310,26 @@ impl Bins {
     /// axis: one pass for all three axes.
     fn count(refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) -> Bins {
         let mut bins = Bins::EMPTY;
-        // A float-to-int `as` saturates: a bound rounding below the box goes to bin 0.
-        let bin = |x: f32, a: usize| (((x - lo[a]) * scale[a]) as usize).min(nbins - 1);
+        bins.count_into(refs, lo, scale, nbins);
+        bins
+    }
+
+    /// [`Bins::count`] into `self`, whose first `nbins` bins of each row are cleared first.
+    fn count_into(&mut self, refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) {
+        for row in self.counts.chunks_exact_mut(BINS) {
+            row[..nbins].fill(0);
+        }
+        // Clamped in `f32` and converted to `i32`, cheaper than a saturating conversion to
+        // `usize`; a bound rounding below the box goes to bin 0, a NaN (from an infinite
+        // scale at 0) to bin 0 too.
+        let top = (nbins - 1) as f32;
+        let bin = |x: f32, a: usize| ((x - lo[a]) * scale[a]).clamp(0.0, top) as i32 as usize;
         for r in refs {
             for a in 0..3 {
-                bins.counts[a * BINS + bin(r.b.min[a], a)] += 1;
-                bins.counts[(3 + a) * BINS + bin(r.b.max[a], a)] += 1;
+                self.counts[a * BINS + bin(r.b.min[a], a)] += 1;
+                self.counts[(3 + a) * BINS + bin(r.b.max[a], a)] += 1;
             }
         }
-        bins
     }
 
     fn add(mut self, o: &Bins) -> Bins {

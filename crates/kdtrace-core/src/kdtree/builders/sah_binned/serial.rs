@@ -15,18 +15,22 @@
 
 use std::ops::Range;
 
-use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for, partition_into};
+use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for};
 use crate::kdtree::builders::BuildNode;
 use crate::kdtree::builders::budget::Budget;
+use crate::kdtree::builders::sah_full::clip::{clipped_pair, split_pair};
 use crate::{Aabb, Axis};
 
 /// The working memory of one subtree.
 struct Scratch {
     /// The references of the nodes being built.
     refs: Vec<Ref>,
-    /// Where a split writes its children before they are appended to `refs`.
-    below: Vec<Ref>,
+    /// Where a split writes its above child's references while the below child's go
+    /// straight onto the end of `refs`.
     above: Vec<Ref>,
+    /// The bins of the node being chosen for: one set, since a node's bins are reused only
+    /// by the child that a cut of empty space leaves with the same references, right after.
+    bins: Bins,
 }
 
 /// Builds the subtree of the node `bounds` holding `refs`.
@@ -40,14 +44,14 @@ pub(super) fn build(
     let n = refs.len();
     let mut s = Scratch {
         refs,
-        below: Vec::with_capacity(n),
         above: Vec::with_capacity(n),
+        bins: Bins::EMPTY,
     };
     // Room for the children of the first few levels, the usual depth of the path's growth.
     s.refs.reserve(2 * n);
     let known = Known {
         tight: tight(&s.refs),
-        bins: None,
+        binned: None,
     };
     node(ctx, &mut s, 0..n, bounds, depth, budget, known)
 }
@@ -63,8 +67,9 @@ fn leaf(refs: &[Ref]) -> BuildNode {
 struct Known {
     /// The box of the references (within the node's box).
     tight: Aabb,
-    /// The references' bins over `tight`, when the parent binned them.
-    bins: Option<(usize, Bins)>,
+    /// The bin count, when `Scratch::bins` holds the references' bins over `tight` (the
+    /// parent binned them).
+    binned: Option<usize>,
 }
 
 /// The box of `refs`.
@@ -72,11 +77,11 @@ fn tight(refs: &[Ref]) -> Aabb {
     refs.iter().fold(Aabb::EMPTY, |b, r| b.union(&r.b))
 }
 
-/// The cheapest plane of the node, if it beats a leaf; `known.bins` is filled when the node
-/// binned its references.
+/// The cheapest plane of the node, if it beats a leaf; `known.binned` is set when the node
+/// binned its references into `s.bins`.
 fn choose(
     ctx: &Ctx,
-    s: &Scratch,
+    s: &mut Scratch,
     range: Range<usize>,
     bounds: &Aabb,
     known: &mut Known,
@@ -96,10 +101,11 @@ fn choose(
         let (lo, hi) = (t.min.to_array(), t.max.to_array());
         let ext: [f32; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
         let scale = ext.map(|e| if e > 0.0 { nbins as f32 / e } else { 0.0 });
-        let (_, bins) = known
-            .bins
-            .get_or_insert_with(|| (nbins, Bins::count(refs, lo, scale, nbins)));
-        best_of_bins(bins, nbins, n, &t, &pricer, clearance)
+        if known.binned != Some(nbins) {
+            s.bins.count_into(refs, lo, scale, nbins);
+            known.binned = Some(nbins);
+        }
+        best_of_bins(&s.bins, nbins, n, &t, &pricer, clearance)
     };
     best.filter(|p| p.cost < pricer.leaf(n))
 }
@@ -184,32 +190,27 @@ fn node(
         let l = node(ctx, s, range, lo, depth + 1, budget, known);
         return inner(l, BuildNode::Leaf(Vec::new()));
     }
-    s.below.clear();
+    // The below child's references go straight onto the end of the buffer, the above
+    // child's after them; both children's boxes come out of the same pass.
+    let base = s.refs.len();
     s.above.clear();
-    partition_into(
-        ctx,
-        &s.refs[range.clone()],
-        plane,
-        &mut s.below,
-        &mut s.above,
-    );
-    let (nb, na) = (s.below.len(), s.above.len());
-    if nb == n && na == n {
-        return leaf(&s.refs[range]);
-    }
-    if !budget.allows(nb, na) {
-        ctx.capped.hit();
+    let (tight_lo, tight_hi) = partition_serial(ctx, s, range.clone(), plane);
+    let nb = s.refs.len() - base;
+    let na = s.above.len();
+    if (nb == n && na == n) || !budget.allows(nb, na) {
+        if nb != n || na != n {
+            ctx.capped.hit();
+        }
+        s.refs.truncate(base);
         return leaf(&s.refs[range]);
     }
     let (budget_lo, budget_hi) = budget.split(nb, na);
-    let fresh = |refs: &[Ref]| Known {
-        tight: tight(refs),
-        bins: None,
-    };
-    let (known_lo, known_hi) = (fresh(&s.below), fresh(&s.above));
-    let base = s.refs.len();
-    s.refs.extend_from_slice(&s.below);
     s.refs.extend_from_slice(&s.above);
+    let fresh = |tight| Known {
+        tight,
+        binned: None,
+    };
+    let (known_lo, known_hi) = (fresh(tight_lo), fresh(tight_hi));
     let l = node(ctx, s, base..base + nb, lo, depth + 1, budget_lo, known_lo);
     s.refs.truncate(base + nb + na);
     let r = node(
@@ -223,4 +224,49 @@ fn node(
     );
     s.refs.truncate(base);
     inner(l, r)
+}
+
+/// Appends the references of `range` below `plane` to `s.refs` and those above it to
+/// `s.above`, by the rule of `partition_into`, and returns the two children's boxes of
+/// references.
+///
+/// A straddler that lies whole in the node is cut by the plane alone (`split_pair`: a few
+/// arithmetic steps in place of the polygon clips, the same box); one already clipped is
+/// clipped again (`clipped_pair`), since the plane alone would leave its box looser where
+/// the triangle leaves the node (bunny: SAH cost +2.2 % for 12 % fewer instructions).
+fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -> (Aabb, Aabb) {
+    let (mut lo, mut hi) = (Aabb::EMPTY, Aabb::EMPTY);
+    for i in range {
+        let r = s.refs[i];
+        let (min, max) = (r.b.min[p.axis], r.b.max[p.axis]);
+        match (min <= p.pos, max > p.pos) {
+            (true, false) => {
+                lo = lo.union(&r.b);
+                s.refs.push(r);
+            }
+            (false, true) => {
+                hi = hi.union(&r.b);
+                s.above.push(r);
+            }
+            _ => {
+                let tri = &ctx.tris[r.prim as usize];
+                // A triangle whole in the node is cut exactly by the plane alone; one
+                // already clipped needs the polygon clip for as tight a box.
+                let (b, a) = if r.b == tri.bounds() {
+                    split_pair(tri, &r.b, p.axis, p.pos, &ctx.margins)
+                } else {
+                    clipped_pair(tri, &r.b, p.axis, p.pos, &ctx.margins)
+                };
+                if let Some(b) = b {
+                    lo = lo.union(&b);
+                    s.refs.push(Ref { prim: r.prim, b });
+                }
+                if let Some(a) = a.filter(|a| a.max[p.axis] > p.pos) {
+                    hi = hi.union(&a);
+                    s.above.push(Ref { prim: r.prim, b: a });
+                }
+            }
+        }
+    }
+    (lo, hi)
 }

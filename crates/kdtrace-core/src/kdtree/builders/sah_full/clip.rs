@@ -211,6 +211,66 @@ pub(in crate::kdtree::builders) fn clipped_pair(
     )
 }
 
+/// The boxes of the parts of `tri` below and above `coord[axis] = pos` within `b`, a box
+/// holding the part of `tri` in the node, below first; `None` for a half the triangle is
+/// clearly outside. For a triangle that lies whole in `b` these are [`clipped_pair`]'s boxes
+/// (up to the pad's rounding), in less than half the instructions.
+///
+/// The triangle is cut by the plane alone, and each part's box (grown by the pad) is kept
+/// within `b`'s half. Where the triangle also leaves `b` across other faces, the box is cut
+/// at those faces instead of where the triangle crosses them, so it can be looser than
+/// [`clipped_pair`]'s (never smaller than the part). The vertices' sides are decided exactly
+/// (`f32` comparisons); the crossing points are computed in `f32`, a few ulps of the
+/// coordinates off, which the pad (2^-16 of the scene's scale) covers many times over.
+pub(in crate::kdtree::builders) fn split_pair(
+    tri: &Triangle,
+    b: &Aabb,
+    axis: usize,
+    pos: f32,
+    m: &Margins,
+) -> (Option<Aabb>, Option<Aabb>) {
+    let (below, above) = b.split(crate::Axis::from_index(axis), pos);
+    let (mut lo, mut hi) = (Aabb::EMPTY, Aabb::EMPTY);
+    for i in 0..3 {
+        let (p, q) = (tri.v[i], tri.v[(i + 1) % 3]);
+        if p[axis] <= pos {
+            lo = lo.union_point(p);
+        }
+        if p[axis] >= pos {
+            hi = hi.union_point(p);
+        }
+        if (p[axis] < pos) != (q[axis] < pos) && p[axis] != pos && q[axis] != pos {
+            let t = (pos - p[axis]) / (q[axis] - p[axis]);
+            let mut x = p + (q - p) * t;
+            x[axis] = pos;
+            lo = lo.union_point(x);
+            hi = hi.union_point(x);
+        }
+    }
+    (finish_part(&lo, &below, m), finish_part(&hi, &above, m))
+}
+
+/// The box `part` (of a piece of a triangle, up to rounding) grown by the pad and clamped
+/// into `limit`; `None` when it misses `limit` by more than the keep margin, or is empty.
+fn finish_part(part: &Aabb, limit: &Aabb, m: &Margins) -> Option<Aabb> {
+    let (pad, keep) = (m.pad as f32, m.keep as f32);
+    if part.is_empty() || limit.is_empty() {
+        return None;
+    }
+    let mut out = *limit;
+    for a in 0..3 {
+        let (l, h) = (limit.min[a], limit.max[a]);
+        if part.min[a] - keep > h || part.max[a] + keep < l {
+            return None;
+        }
+        // Clamping, as `finish` does: a part within the margin of `limit` keeps a flat box
+        // on its face.
+        out.min[a] = (part.min[a] - pad).clamp(l, h);
+        out.max[a] = (part.max[a] + pad).clamp(l, h);
+    }
+    Some(out)
+}
+
 /// `cell` grown by the keep margin, in `f64`.
 fn grown(cell: &Aabb, m: &Margins) -> ([f64; 3], [f64; 3]) {
     (
@@ -385,6 +445,13 @@ mod tests {
                     "case {case}: {pair:?} vs {b:?} {a:?}"
                 );
             }
+            // The plane-only cut of the clipped box, at a plane across it.
+            let cut_axis = (rng.next() % 3) as usize;
+            let cut = got.and_then(|b| {
+                let (l, h) = (b.min[cut_axis], b.max[cut_axis]);
+                let pos = l + (h - l) * rng.unit() as f32;
+                (pos > l && pos < h).then(|| (pos, split_pair(&t, &b, cut_axis, pos, &m)))
+            });
             if let Some(b) = got {
                 kept += 1;
                 assert!(!b.is_empty());
@@ -414,11 +481,25 @@ mod tests {
                     let b = got.unwrap_or_else(|| {
                         panic!("case {case}: {t:?} dropped from {c:?}, has {p:?}")
                     });
-                    for k in 0..3 {
-                        assert!(
-                            p[k] >= f64::from(b.min[k]) && p[k] <= f64::from(b.max[k]),
-                            "case {case}: {p:?} of {t:?} in {c:?} but outside {b:?}"
-                        );
+                    let inside = |b: &Aabb| {
+                        (0..3).all(|k| p[k] >= f64::from(b.min[k]) && p[k] <= f64::from(b.max[k]))
+                    };
+                    assert!(
+                        inside(&b),
+                        "case {case}: {p:?} of {t:?} in {c:?} but outside {b:?}"
+                    );
+                    if let Some((pos, (below, above))) = cut {
+                        let x = p[cut_axis];
+                        for (side, part) in
+                            [(x <= f64::from(pos), below), (x >= f64::from(pos), above)]
+                        {
+                            if side {
+                                let part = part.unwrap_or_else(|| {
+                                    panic!("case {case}: {p:?} of {t:?} dropped at {pos}")
+                                });
+                                assert!(inside(&part), "case {case}: {p:?} outside {part:?}");
+                            }
+                        }
                     }
                 }
             }
