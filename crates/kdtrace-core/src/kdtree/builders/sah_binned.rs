@@ -377,3 +377,57 @@ fn best_binned(refs: &[Ref], pricer: &Pricer, nbins: usize) -> Option<Plane> {
     }
     best
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Vec3;
+
+    fn r(min: [f32; 3], max: [f32; 3]) -> Ref {
+        Ref {
+            prim: 0,
+            b: Aabb::new(Vec3::from(min), Vec3::from(max)),
+        }
+    }
+
+    /// Bounds on, inside, below and above the binned box land in the first `nbins` bins,
+    /// as does the NaN that an infinite scale gives at the box's lower face; every row counts
+    /// every reference once.
+    #[test]
+    fn every_bound_lands_in_a_used_bin() {
+        let refs = [
+            r([0.0; 3], [1.0; 3]),
+            r([0.5, 0.25, 0.0], [0.5, 0.75, 1.0]),
+            r([-1.0; 3], [2.0; 3]),
+            r([0.999, 0.0, 0.0], [1.0, 0.001, 0.0]),
+        ];
+        let nbins = 8;
+        // x: 8 bins over [0, 1]; y: the same; z: an infinite scale (a box too thin for f32).
+        let bins = Bins::count(&refs, [0.0; 3], [8.0, 8.0, f32::INFINITY], nbins);
+        for a in 0..3 {
+            let starts: Vec<u32> = (0..BINS).map(|j| bins.start(a, j)).collect();
+            let ends: Vec<u32> = (0..BINS).map(|j| bins.end(a, j)).collect();
+            for row in [&starts, &ends] {
+                assert_eq!(
+                    row.iter().sum::<u32>(),
+                    refs.len() as u32,
+                    "axis {a}: {row:?}"
+                );
+                assert!(row[nbins..].iter().all(|&c| c == 0), "axis {a}: {row:?}");
+            }
+        }
+        // x: starts at 0, 0.5, -1 (clamped to 0) and 0.999; ends at 1, 0.5, 2 (clamped) and 1.
+        assert_eq!(
+            (0..nbins).map(|j| bins.start(0, j)).collect::<Vec<_>>(),
+            [2, 0, 0, 0, 1, 0, 0, 1]
+        );
+        assert_eq!(
+            (0..nbins).map(|j| bins.end(0, j)).collect::<Vec<_>>(),
+            [0, 0, 0, 0, 1, 0, 0, 3]
+        );
+        // z: 0 · ∞ is NaN and -1 · ∞ is -∞, both in bin 0; the positive bounds in the last.
+        assert_eq!(bins.start(2, 0), 4);
+        assert_eq!(bins.end(2, 0), 1);
+        assert_eq!(bins.end(2, nbins - 1), 3);
+    }
+}
