@@ -30,6 +30,8 @@
 
 pub(super) mod clip;
 mod events;
+mod radix;
+mod straddle;
 mod sweep;
 
 use std::sync::Mutex;
@@ -82,8 +84,8 @@ struct Scratch {
     clipped: Vec<(u32, Option<Aabb>, Option<Aabb>)>,
     new_below: Vec<Event>,
     new_above: Vec<Event>,
-    /// Where [`distribute`] writes, before copying out.
-    out: (Vec<Event>, Vec<Event>),
+    /// The radix sort's second buffer.
+    radix_tmp: Vec<Event>,
 }
 
 impl Ctx<'_> {
@@ -96,7 +98,7 @@ impl Ctx<'_> {
             clipped: Vec::new(),
             new_below: Vec::new(),
             new_above: Vec::new(),
-            out: (Vec::new(), Vec::new()),
+            radix_tmp: Vec::new(),
         })
     }
 
@@ -133,7 +135,11 @@ pub(crate) fn build(
     budget: Budget,
     capped: &CapCounter,
 ) -> BuildNode {
-    let sweep_below = FULL_SWEEP_BELOW;
+    // TEMP(measurement): remove before the last commit.
+    let sweep_below = std::env::var("KDT_FSB")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(FULL_SWEEP_BELOW);
     if prims.is_empty() || root.is_empty() {
         return BuildNode::Leaf(prims);
     }
@@ -234,6 +240,9 @@ fn step(ctx: &Ctx, mut node: Node, scratch: &mut Scratch) -> Step {
     }
     match node.candidates.take() {
         Some(known) => scratch.candidates = known,
+        None if sweep::only_empty_cuts_can_win(node.n, &ctx.costs) => scratch
+            .candidates
+            .sweep_empty_cuts(&node.events, node.n, ctx.margins.clearance),
         None => scratch
             .candidates
             .sweep(&node.events, node.n, ctx.margins.clearance),
@@ -297,7 +306,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
         clipped,
         new_below,
         new_above,
-        out,
+        radix_tmp,
         ..
     } = scratch;
 
@@ -330,7 +339,8 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     // axis by axis so that each axis's few are sorted on their own.
     clipped.clear();
     clipped.extend(straddling.iter().map(|&t| {
-        let (b, a) = clip::clipped_pair(&ctx.tris[t as usize], &node.bounds, k, p, &ctx.margins);
+        let (b, a) =
+            straddle::clipped_pair(&ctx.tris[t as usize], &node.bounds, k, p, &ctx.margins);
         (t, b, a)
     }));
     let kept_below = clipped.iter().filter(|c| c.1.is_some()).count();
@@ -354,10 +364,17 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
                 events::push_axis(t, &a, axis, new_above);
             }
         }
-        new_below[start_b..].sort_unstable_by_key(events::axis_key);
-        new_above[start_a..].sort_unstable_by_key(events::axis_key);
+        sort_new(&mut new_below[start_b..], radix_tmp);
+        sort_new(&mut new_above[start_a..], radix_tmp);
     }
-    let (below, above) = distribute(&node.events, sides, new_below, new_above, out);
+    let (below, above) = distribute(
+        &node.events,
+        sides,
+        new_below,
+        new_above,
+        plane.below - straddling.len(),
+        plane.above - straddling.len(),
+    );
     Step::Split(
         k,
         p,
@@ -366,31 +383,42 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     )
 }
 
+/// Straddlers' new events of one axis at least this many are radix-sorted; fewer, compared.
+const RADIX_MIN: usize = 128;
+
+/// Sorts new events of one axis by position. Only the order within a position depends on
+/// the method, and nothing reads that order (the sweep counts a position's events together,
+/// the split classifies each triangle by its own events), so the tree does not.
+fn sort_new(v: &mut [Event], tmp: &mut Vec<Event>) {
+    if v.len() < RADIX_MIN {
+        v.sort_unstable_by_key(events::axis_key);
+    } else {
+        radix::sort_slice_by_pos(v, tmp);
+    }
+}
+
 /// The children's event lists: the events of the triangles on one side only, which keep
 /// their order, with the sorted new events of the straddling ones merged in, in one pass.
 ///
-/// Every event is written to both lists and each list's length advanced by whether it
-/// belongs there, which spares a mispredicted branch per event; the lists are written in
-/// `out`, whose memory is reused from split to split, and then copied out at their size.
-/// A new event goes before the first parent event that follows it, whichever side that one
-/// goes to, and after those at its position.
+/// `only_below` and `only_above` count the triangles wholly on each side; each has at most
+/// two events per axis, which bounds the lists, so they are written in place at once, with
+/// no copy out. Every event is written to both lists and each list's length advanced by
+/// whether it belongs there, which spares a mispredicted branch per event. A new event goes
+/// before the first parent event that follows it, whichever side that one goes to, and after
+/// those at its position.
 fn distribute(
     events: &[Event],
     sides: &[u8],
     new_below: &[Event],
     new_above: &[Event],
-    out: &mut (Vec<Event>, Vec<Event>),
+    only_below: usize,
+    only_above: usize,
 ) -> (Vec<Event>, Vec<Event>) {
-    let Some(&fill) = events.first() else {
-        return (new_below.to_vec(), new_above.to_vec());
-    };
-    let (below, above) = out;
-    if below.len() < events.len() + new_below.len() {
-        below.resize(events.len() + new_below.len(), fill);
-    }
-    if above.len() < events.len() + new_above.len() {
-        above.resize(events.len() + new_above.len(), fill);
-    }
+    // The last unconditional write may land one past a list's end.
+    let room = |only: usize, new: usize| events.len().min(6 * only) + new + 1;
+    let mut below: Vec<Event> = Vec::with_capacity(room(only_below, new_below.len()));
+    let mut above: Vec<Event> = Vec::with_capacity(room(only_above, new_above.len()));
+    let (b_slots, a_slots) = (below.spare_capacity_mut(), above.spare_capacity_mut());
     let (mut n_b, mut n_a) = (0, 0);
     let (mut i_b, mut i_a) = (0, 0);
     let mut rest = events;
@@ -406,41 +434,42 @@ fn distribute(
         let (mut next_b, mut next_a) = (head(new_below, i_b), head(new_above, i_a));
         for &e in seg {
             while next_b < e.pos {
-                below[n_b] = new_below[i_b];
+                b_slots[n_b].write(new_below[i_b]);
                 (n_b, i_b) = (n_b + 1, i_b + 1);
                 next_b = head(new_below, i_b);
             }
             while next_a < e.pos {
-                above[n_a] = new_above[i_a];
+                a_slots[n_a].write(new_above[i_a]);
                 (n_a, i_a) = (n_a + 1, i_a + 1);
                 next_a = head(new_above, i_a);
             }
             let side = sides[e.prim as usize];
-            below[n_b] = e;
-            above[n_a] = e;
+            b_slots[n_b].write(e);
+            a_slots[n_a].write(e);
             n_b += usize::from(side == BELOW);
             n_a += usize::from(side == ABOVE);
         }
         // The rest of this axis's new events come after all of its parent events.
         while new_below.get(i_b).is_some_and(|e| e.axis == axis) {
-            below[n_b] = new_below[i_b];
+            b_slots[n_b].write(new_below[i_b]);
             (n_b, i_b) = (n_b + 1, i_b + 1);
         }
         while new_above.get(i_a).is_some_and(|e| e.axis == axis) {
-            above[n_a] = new_above[i_a];
+            a_slots[n_a].write(new_above[i_a]);
             (n_a, i_a) = (n_a + 1, i_a + 1);
         }
     }
-    let collect = |written: &[Event], rest: &[Event]| {
-        let mut v = Vec::with_capacity(written.len() + rest.len());
-        v.extend_from_slice(written);
-        v.extend_from_slice(rest);
-        v
-    };
-    (
-        collect(&below[..n_b], &new_below[i_b..]),
-        collect(&above[..n_a], &new_above[i_a..]),
-    )
+    // SAFETY: every slot below `n_b` (`n_a`) was written: each write goes to the slot at the
+    // current length, and the length only ever grows by one right after such a write.
+    // `distribute_partitions_and_merges` and every sah-full build in the tests run this.
+    unsafe {
+        below.set_len(n_b);
+        above.set_len(n_a);
+    }
+    // New events of no axis 0..3 cannot exist; kept for completeness of the merge.
+    below.extend_from_slice(&new_below[i_b..]);
+    above.extend_from_slice(&new_above[i_a..]);
+    (below, above)
 }
 
 #[cfg(test)]
@@ -603,8 +632,7 @@ mod tests {
             ev(0, 0.8, Kind::End, 2),
             ev(1, 0.0, Kind::Planar, 2),
         ];
-        let mut out = (Vec::new(), Vec::new());
-        let (below, above) = distribute(&events, &sides, &new_below, &new_above, &mut out);
+        let (below, above) = distribute(&events, &sides, &new_below, &new_above, 1, 1);
         let sorted = |v: &[Event]| {
             v.windows(2)
                 .all(|w| events::key(&w[0]) <= events::key(&w[1]))

@@ -115,12 +115,23 @@ pub(super) fn root_events(tris: &[Triangle], prims: &[u32]) -> Vec<Event> {
 pub(super) fn sorted_events(n: usize, item: impl Fn(usize) -> (u32, Aabb) + Sync) -> Vec<Event> {
     let axis_events = |axis: usize| {
         let mut v = Vec::with_capacity(2 * n);
+        let mut ascending = true;
+        let mut last = None;
         for i in 0..n {
             let (p, b) = item(i);
+            ascending &= last.is_none_or(|l| l < p);
+            last = Some(p);
             push_axis(p, &b, axis, &mut v);
         }
-        // Ties within the axis are broken by triangle, so the order is total.
-        v.sort_unstable_by_key(axis_key);
+        // Ties within the axis are broken by triangle, so the order is total. The stable
+        // radix sort breaks them by input order, which is the triangles' when they come in
+        // ascending order (as the binned top's partitions keep them): the same list.
+        if ascending {
+            let mut tmp = Vec::with_capacity(v.len());
+            super::radix::sort_by_pos(&mut v, &mut tmp);
+        } else {
+            v.sort_unstable_by_key(axis_key);
+        }
         v
     };
     let (x, (y, z)) = rayon::join(

@@ -88,6 +88,55 @@ impl Candidates {
     }
 }
 
+impl Candidates {
+    /// Replaces the candidates with those of [`Candidates::sweep`] that leave a side
+    /// without triangles: on each axis the plane just before the first event and the one
+    /// just after the last, where the full sweep tries them. All a node of at most one
+    /// block can use (see [`only_empty_cuts_can_win`]), in O(1) per axis.
+    pub fn sweep_empty_cuts(&mut self, events: &[Event], n: usize, clearance: f64) {
+        self.items.clear();
+        let c = clearance as f32;
+        let n = n as u32;
+        let mut rest = events;
+        for axis in 0..3 {
+            let len = rest.partition_point(|e| e.axis as usize == axis);
+            let (this, next_axes) = rest.split_at(len);
+            rest = next_axes;
+            if let (Some(first), Some(last)) = (this.first(), this.last()) {
+                // The sweep's tests with nothing before the first group and nothing after
+                // the last: the first holds starts or planars, the last ends or planars.
+                let lower = first.pos - 2.0 * c;
+                if lower < first.pos && lower > f32::NEG_INFINITY {
+                    self.items.push(Candidate {
+                        pos: lower,
+                        below: 0,
+                        above: n,
+                    });
+                }
+                let upper = last.pos + 2.0 * c;
+                if last.pos < upper && upper < f32::INFINITY {
+                    self.items.push(Candidate {
+                        pos: upper,
+                        below: n,
+                        above: 0,
+                    });
+                }
+            }
+            self.ends[axis] = self.items.len();
+        }
+    }
+}
+
+/// Whether, for a node of `n` triangles, no plane with triangles on both sides can beat a
+/// leaf, so that [`Candidates::sweep_empty_cuts`] chooses as [`Candidates::sweep`] does.
+///
+/// At most one block of tests, a leaf costs `intersection · block`, and both children of
+/// such a plane at least as much, over areas that add up to more than the node's: with the
+/// traversal step on top, more than the leaf.
+pub(super) fn only_empty_cuts_can_win(n: usize, costs: &SahCosts) -> bool {
+    n <= costs.block.max(1) as usize && costs.traversal > 0.0 && costs.intersection >= 0.0
+}
+
 /// [`Candidates::sweep`] on the events of one axis.
 fn sweep_axis(events: &[Event], n: u32, clearance: f64, out: &mut Vec<Candidate>) {
     // In f32: the clearance is far above an ulp of any coordinate in the scene, so rounding
@@ -362,6 +411,45 @@ mod tests {
             candidates(&boxes, &node),
             [(2, upper(0.5), 1, 1), (2, lower(0.51), 1, 1)]
         );
+    }
+
+    /// The empty cuts are the full sweep's candidates with a side of no triangles, and a
+    /// node of at most one block chooses among them as among all.
+    #[test]
+    fn empty_cuts_are_the_sweeps_and_suffice_for_one_block() {
+        let boxes = [
+            cube([0.0, 0.0, 0.5], [1.0, 1.0, 0.5]),
+            cube([0.1, 0.2, 0.3], [0.4, 0.9, 0.6]),
+            cube([0.5, 0.0, 0.5], [0.9, 0.3, 0.7]),
+            cube([0.2, 0.6, 0.1], [0.3, 0.7, 0.2]),
+        ];
+        let events = sorted_events(&boxes);
+        let (mut all, mut empty) = (Candidates::default(), Candidates::default());
+        all.sweep(&events, boxes.len(), CLEARANCE);
+        empty.sweep_empty_cuts(&events, boxes.len(), CLEARANCE);
+        for k in 0..3 {
+            let want: Vec<Candidate> = all
+                .axis(k)
+                .iter()
+                .filter(|c| c.below == 0 || c.above == 0)
+                .copied()
+                .collect();
+            assert_eq!(empty.axis(k), want.as_slice(), "axis {k}");
+        }
+        let costs = SahCosts::default();
+        assert!(only_empty_cuts_can_win(boxes.len(), &costs));
+        let leaf = f64::from(costs.intersection) * costs.tests(boxes.len());
+        for node in [
+            cube([-1.0, -1.0, -1.0], [2.0, 2.0, 2.0]),
+            cube([-5.0, 0.0, 0.0], [1.0, 1.0, 1.0]),
+            cube([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]),
+        ] {
+            let wins = |c: &Candidates| cheapest(c, &node, &costs).filter(|p| p.cost < leaf);
+            assert_eq!(wins(&all), wins(&empty), "{node:?}");
+        }
+        // The large box is worth cutting down.
+        let big = cube([-1.0, -1.0, -1.0], [2.0, 2.0, 2.0]);
+        assert!(cheapest(&empty, &big, &costs).is_some_and(|p| p.cost < leaf));
     }
 
     #[test]
