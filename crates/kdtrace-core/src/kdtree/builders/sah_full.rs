@@ -84,8 +84,8 @@ struct Scratch {
     clipped: Vec<(u32, Option<Aabb>, Option<Aabb>)>,
     new_below: Vec<Event>,
     new_above: Vec<Event>,
-    /// The radix sort's second buffer.
-    radix_tmp: Vec<Event>,
+    /// The straddlers' new events of one axis and side, packed for sorting.
+    words: Vec<u64>,
 }
 
 impl Ctx<'_> {
@@ -98,7 +98,7 @@ impl Ctx<'_> {
             clipped: Vec::new(),
             new_below: Vec::new(),
             new_above: Vec::new(),
-            radix_tmp: Vec::new(),
+            words: Vec::new(),
         })
     }
 
@@ -306,7 +306,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
         clipped,
         new_below,
         new_above,
-        radix_tmp,
+        words,
         ..
     } = scratch;
 
@@ -354,18 +354,37 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let (budget_below, budget_above) = node.budget.split(n_below, n_above);
     new_below.clear();
     new_above.clear();
-    for axis in 0..3 {
-        let (start_b, start_a) = (new_below.len(), new_above.len());
-        for &(t, b, a) in clipped.iter() {
-            if let Some(b) = b {
-                events::push_axis(t, &b, axis, new_below);
-            }
-            if let Some(a) = a {
-                events::push_axis(t, &a, axis, new_above);
+    if clipped.len() < events::PACK_MAX {
+        // Sorted as packed words: only the order within a position differs from sorting
+        // events by their key, and nothing reads that order (the sweep counts a position's
+        // events together, the split classifies each triangle by its own events).
+        for axis in 0..3 {
+            for (keep, new) in [(0, &mut *new_below), (1, &mut *new_above)] {
+                words.clear();
+                for (i, c) in clipped.iter().enumerate() {
+                    if let Some(b) = if keep == 0 { c.1 } else { c.2 } {
+                        events::push_axis_packed(i as u32, &b, axis, words);
+                    }
+                }
+                words.sort_unstable();
+                let prim = |i: usize| clipped[i].0;
+                new.extend(words.iter().map(|&w| events::unpack(w, axis as u8, prim)));
             }
         }
-        sort_new(&mut new_below[start_b..], radix_tmp);
-        sort_new(&mut new_above[start_a..], radix_tmp);
+    } else {
+        for axis in 0..3 {
+            let (start_b, start_a) = (new_below.len(), new_above.len());
+            for &(t, b, a) in clipped.iter() {
+                if let Some(b) = b {
+                    events::push_axis(t, &b, axis, new_below);
+                }
+                if let Some(a) = a {
+                    events::push_axis(t, &a, axis, new_above);
+                }
+            }
+            new_below[start_b..].sort_unstable_by_key(events::axis_key);
+            new_above[start_a..].sort_unstable_by_key(events::axis_key);
+        }
     }
     let (below, above) = distribute(
         &node.events,
@@ -381,20 +400,6 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
         child(lo, below, n_below, None, budget_below),
         child(hi, above, n_above, None, budget_above),
     )
-}
-
-/// Straddlers' new events of one axis at least this many are radix-sorted; fewer, compared.
-const RADIX_MIN: usize = 128;
-
-/// Sorts new events of one axis by position. Only the order within a position depends on
-/// the method, and nothing reads that order (the sweep counts a position's events together,
-/// the split classifies each triangle by its own events), so the tree does not.
-fn sort_new(v: &mut [Event], tmp: &mut Vec<Event>) {
-    if v.len() < RADIX_MIN {
-        v.sort_unstable_by_key(events::axis_key);
-    } else {
-        radix::sort_slice_by_pos(v, tmp);
-    }
 }
 
 /// The children's event lists: the events of the triangles on one side only, which keep

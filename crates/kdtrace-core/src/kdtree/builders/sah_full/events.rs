@@ -40,15 +40,52 @@ pub(super) struct Event {
 /// a tie, and with it the tree, is the same whatever the thread count.
 #[inline]
 pub(super) fn key(e: &Event) -> u64 {
-    // Positions are finite and never -0.0; flipping makes the bits of negative floats order
-    // like the values.
-    let bits = e.pos.to_bits();
-    let ordered = if bits >> 31 == 1 {
+    (u64::from(e.axis) << 32) | u64::from(ordered(e.pos))
+}
+
+/// The bits of `pos`, reordered so that unsigned order is the values' order (for finite
+/// positions, never -0.0): flipping makes the bits of negative floats order like the values.
+#[inline]
+pub(super) fn ordered(pos: f32) -> u32 {
+    let bits = pos.to_bits();
+    if bits >> 31 == 1 {
         !bits
     } else {
         bits | 1 << 31
+    }
+}
+
+/// The position whose [`ordered`] bits are `o`.
+#[inline]
+fn from_ordered(o: u32) -> f32 {
+    f32::from_bits(if o >> 31 == 1 { o & !(1 << 31) } else { !o })
+}
+
+/// Straddlers of one split at most this many can be packed (see [`pack`]).
+pub(super) const PACK_MAX: usize = 1 << 30;
+
+/// An event of one axis as one word that sorts as the positions do: the position's
+/// [`ordered`] bits, then `index` (< [`PACK_MAX`], the triangle's place in the caller's
+/// list), then the kind. Sorting words is much cheaper than sorting events by a key.
+#[inline]
+fn pack(pos: f32, index: u32, kind: Kind) -> u64 {
+    (u64::from(ordered(pos)) << 32) | (u64::from(index) << 2) | kind as u64
+}
+
+/// The event on `axis` that `word` packs, `prim` giving the triangle of an index.
+#[inline]
+pub(super) fn unpack(word: u64, axis: u8, prim: impl Fn(usize) -> u32) -> Event {
+    let kind = match word & 3 {
+        0 => Kind::End,
+        1 => Kind::Planar,
+        _ => Kind::Start,
     };
-    (u64::from(e.axis) << 32) | u64::from(ordered)
+    Event {
+        pos: from_ordered((word >> 32) as u32),
+        prim: prim(((word as u32) >> 2) as usize),
+        kind,
+        axis,
+    }
 }
 
 /// A total order for sorting a few new events of one axis: position, then triangle. No two
@@ -73,33 +110,37 @@ pub(super) fn push_box(prim: u32, b: &Aabb, out: &mut Vec<Event>) {
     }
 }
 
+/// Calls `f` with the position and kind of each event of box `b` on `axis`.
+#[inline]
+fn for_axis(b: &Aabb, axis: usize, mut f: impl FnMut(f32, Kind)) {
+    // `+ 0.0` turns -0.0 into 0.0: both are the same plane, and the sort compares bits.
+    let (lo, hi) = (b.min[axis] + 0.0, b.max[axis] + 0.0);
+    if lo == hi {
+        f(lo, Kind::Planar);
+    } else {
+        f(lo, Kind::Start);
+        f(hi, Kind::End);
+    }
+}
+
 /// Appends the events of triangle `prim`, whose box in the node is `b`, on `axis`.
 #[inline]
 pub(super) fn push_axis(prim: u32, b: &Aabb, axis: usize, out: &mut Vec<Event>) {
-    // `+ 0.0` turns -0.0 into 0.0: both are the same plane, and the sort compares bits.
-    let (lo, hi) = (b.min[axis] + 0.0, b.max[axis] + 0.0);
     let axis8 = axis as u8;
-    if lo == hi {
+    for_axis(b, axis, |pos, kind| {
         out.push(Event {
-            pos: lo,
+            pos,
             prim,
-            kind: Kind::Planar,
+            kind,
             axis: axis8,
-        });
-    } else {
-        out.push(Event {
-            pos: lo,
-            prim,
-            kind: Kind::Start,
-            axis: axis8,
-        });
-        out.push(Event {
-            pos: hi,
-            prim,
-            kind: Kind::End,
-            axis: axis8,
-        });
-    }
+        })
+    });
+}
+
+/// [`push_axis`] [`pack`]ed: the events of the triangle at `index`, whose box is `b`.
+#[inline]
+pub(super) fn push_axis_packed(index: u32, b: &Aabb, axis: usize, out: &mut Vec<u64>) {
+    for_axis(b, axis, |pos, kind| out.push(pack(pos, index, kind)));
 }
 
 /// The root's sorted event list, from the triangles' own boxes (they lie inside the root).
@@ -197,6 +238,47 @@ mod tests {
             assert!(total_key(&w[0]) < total_key(&w[1]), "{w:?}");
             assert!(key(&w[0]) <= key(&w[1]), "{w:?}");
         }
+    }
+
+    /// Packed words come back as the events, and sort as the positions, then the indices.
+    #[test]
+    fn packed_events_round_trip_and_sort_by_position() {
+        let b = Aabb::new(Vec3::new(-2.5, 0.0, 1e-30), Vec3::new(-0.5, 0.0, 3e30));
+        let mut words = Vec::new();
+        for (index, axis) in [(0, 0), (5, 1), (PACK_MAX as u32 - 1, 2)] {
+            let start = words.len();
+            push_axis_packed(index, &b, axis, &mut words);
+            let mut want = Vec::new();
+            push_axis(index + 7, &b, axis, &mut want);
+            let got: Vec<Event> = words[start..]
+                .iter()
+                .map(|&w| unpack(w, axis as u8, |i| i as u32 + 7))
+                .collect();
+            assert_eq!(got, want);
+        }
+        let mut words = Vec::new();
+        let positions = [3.0, -1.0, 0.0, -1.0, 1e-30, -7.5];
+        for (i, &x) in positions.iter().enumerate() {
+            let flat = Aabb::new(Vec3::splat(x), Vec3::splat(x));
+            push_axis_packed(i as u32, &flat, 0, &mut words);
+        }
+        words.sort_unstable();
+        let got: Vec<(f32, u32)> = words
+            .iter()
+            .map(|&w| unpack(w, 0, |i| i as u32))
+            .map(|e| (e.pos, e.prim))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                (-7.5, 5),
+                (-1.0, 1),
+                (-1.0, 3),
+                (0.0, 2),
+                (1e-30, 4),
+                (3.0, 0)
+            ]
+        );
     }
 
     #[test]

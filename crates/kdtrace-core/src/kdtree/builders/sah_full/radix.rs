@@ -13,15 +13,9 @@ use super::events::Event;
 const RADIX: usize = 256;
 const PASSES: usize = 4;
 
-/// The position's bits, reordered so that unsigned order is the values' order.
 #[inline]
 fn ordered(e: &Event) -> u32 {
-    let bits = e.pos.to_bits();
-    if bits >> 31 == 1 {
-        !bits
-    } else {
-        bits | 1 << 31
-    }
+    super::events::ordered(e.pos)
 }
 
 /// Sorts `v` by position, keeping the order of events at equal positions; `tmp` is scratch
@@ -36,29 +30,6 @@ pub(super) fn sort_by_pos(v: &mut Vec<Event>, tmp: &mut Vec<Event>) {
             scatter(v, tmp, d, c);
             std::mem::swap(v, tmp);
         }
-    }
-}
-
-/// [`sort_by_pos`] on a slice: the same order, copied back when it ends in `tmp`.
-pub(super) fn sort_slice_by_pos(v: &mut [Event], tmp: &mut Vec<Event>) {
-    let Some(&first) = v.first() else { return };
-    let counts = histograms(v);
-    tmp.clear();
-    tmp.resize(v.len(), first);
-    let mut in_tmp = false;
-    for (d, c) in counts.iter().enumerate() {
-        if !varies(c, v.len()) {
-            continue;
-        }
-        if in_tmp {
-            scatter(tmp, v, d, c);
-        } else {
-            scatter(v, tmp, d, c);
-        }
-        in_tmp = !in_tmp;
-    }
-    if in_tmp {
-        v.copy_from_slice(tmp);
     }
 }
 
@@ -141,9 +112,6 @@ mod tests {
             let mut got = v.clone();
             sort_by_pos(&mut got, &mut tmp);
             assert_eq!(got, want, "length {len}");
-            let mut got = v.clone();
-            sort_slice_by_pos(&mut got, &mut tmp);
-            assert_eq!(got, want, "slice of length {len}");
         }
     }
 
