@@ -16,6 +16,15 @@
 //! to each child ([`clip`], the "perfect splits"), their new events sorted and merged in.
 //! Each level costs O(N), so the build is O(N log N).
 //!
+//! What keeps the constant small: the subtree's one sort is a radix sort ([`radix`]); the
+//! children's lists are written in place, with no copy out; the straddlers' child boxes are
+//! gathered in one pass over their clipped polygon ([`straddle`], `clip`'s boxes bit for
+//! bit); their new events are sorted as packed 64-bit words; and a node of at most one
+//! [block](crate::SahCosts::block) of triangles only prices the planes that cut off empty
+//! space, the only ones that can beat its leaf. None of these changes a tree. Bunny, the
+//! whole `stats` run on one thread (callgrind): 1,741 M instructions before them, 1,519 M
+//! after (radix −112 M, one block −41 M, one-pass clip −35 M, packed sort −33 M).
+//!
 //! A triangle goes below the plane when its box (in the node) has `min <= pos` and above
 //! when it has `max >= pos`: one touching the plane goes to both sides. That includes the
 //! other builders' rule (above only when `max > pos`), so a triangle lying in the plane is
@@ -54,6 +63,12 @@ const PARALLEL_MIN: usize = 4096;
 /// cost against sweeping from the root: 16384 −4 % and −0.5 %, 4096 −8 % and +0.6 %, 1024
 /// −13 % and +0.8 %. 4096 keeps the cost within 1 % of the sweep's on the bunny, teapot
 /// and spot (+0.6, +0.2, +0.1 %).
+///
+/// Measured again with the binned top handing every node of at most this many to the sweep
+/// (a node below `sah_binned`'s serial size needs that, or the serial binned builder takes
+/// it whole): bunny, instructions of the `stats` run and SAH cost, 4096 1,630 M and
+/// 1251.2; 2048 −1.7 % and 1252.8; 1024 −3.6 % and 1249.4; 512 −5.7 % and 1252.3; 256
+/// −7.7 % and 1255.3. Too little for a changed tree, so 4096 stays.
 pub(crate) const FULL_SWEEP_BELOW: usize = 4096;
 
 /// Where a triangle goes, written per triangle while a node is split.
@@ -135,11 +150,7 @@ pub(crate) fn build(
     budget: Budget,
     capped: &CapCounter,
 ) -> BuildNode {
-    // TEMP(measurement): remove before the last commit.
-    let sweep_below = std::env::var("KDT_FSB")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(FULL_SWEEP_BELOW);
+    let sweep_below = FULL_SWEEP_BELOW;
     if prims.is_empty() || root.is_empty() {
         return BuildNode::Leaf(prims);
     }

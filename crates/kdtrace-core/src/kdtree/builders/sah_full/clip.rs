@@ -92,7 +92,7 @@ impl Polygon {
 
 /// Where segment `a`–`b` crosses `coord[axis] = plane`, with that coordinate set exactly.
 #[inline]
-fn crossing(a: &[f64; 3], b: &[f64; 3], axis: usize, plane: f64) -> [f64; 3] {
+pub(super) fn crossing(a: &[f64; 3], b: &[f64; 3], axis: usize, plane: f64) -> [f64; 3] {
     let t = ((plane - a[axis]) / (b[axis] - a[axis])).clamp(0.0, 1.0);
     let mut p = [0.0; 3];
     for k in 0..3 {
@@ -247,13 +247,13 @@ fn finish(polygon: Option<&Polygon>, tri: &Triangle, cell: &Aabb, m: &Margins) -
 }
 
 /// The largest `f32` not above `x`.
-fn round_down(x: f64) -> f32 {
+pub(super) fn round_down(x: f64) -> f32 {
     let f = x as f32;
     if f64::from(f) > x { f.next_down() } else { f }
 }
 
 /// The smallest `f32` not below `x`.
-fn round_up(x: f64) -> f32 {
+pub(super) fn round_up(x: f64) -> f32 {
     let f = x as f32;
     if f64::from(f) < x { f.next_up() } else { f }
 }

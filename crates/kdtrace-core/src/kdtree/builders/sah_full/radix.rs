@@ -84,13 +84,8 @@ mod tests {
     /// order: positive, negative, tied, tiny and huge positions, every byte varying.
     #[test]
     fn equals_the_comparison_sort_on_triangle_ordered_input() {
-        let mut s = 7u64;
-        let mut next = move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            s >> 33
-        };
+        let mut rng = crate::splitmix::SplitMix64::new(7);
+        let mut next = move || rng.next_u64() >> 33;
         let mut tmp = Vec::new();
         for len in [0, 1, 2, 3, 17, 256, 1000, 5000] {
             let v: Vec<Event> = (0..len)

@@ -9,7 +9,7 @@
 //! straddler of every split: on the bunny this was 15 % of the whole `stats` run's
 //! instructions, 1,830 a straddler.
 
-use super::clip::{self, Margins};
+use super::clip::{self, Margins, crossing, round_down, round_up};
 use crate::{Aabb, Axis, Triangle};
 
 /// The room of a clipped polygon in `clip`: a half that would need more vertices stands for
@@ -43,9 +43,9 @@ impl Gather {
     #[inline]
     fn add(&mut self, p: &[f64; 3]) {
         self.count += 1;
-        for a in 0..3 {
-            self.lo[a] = self.lo[a].min(p[a]);
-            self.hi[a] = self.hi[a].max(p[a]);
+        for ((lo, hi), &x) in self.lo.iter_mut().zip(&mut self.hi).zip(p) {
+            *lo = lo.min(x);
+            *hi = hi.max(x);
         }
     }
 
@@ -112,19 +112,6 @@ pub(super) fn clipped_pair(
     )
 }
 
-/// Where segment `a`–`b` crosses `coord[axis] = plane`, with that coordinate set exactly: the
-/// arithmetic of `clip`'s, in the same order, so the same point.
-#[inline]
-fn crossing(a: &[f64; 3], b: &[f64; 3], axis: usize, plane: f64) -> [f64; 3] {
-    let t = ((plane - a[axis]) / (b[axis] - a[axis])).clamp(0.0, 1.0);
-    let mut p = [0.0; 3];
-    for k in 0..3 {
-        p[k] = a[k] + t * (b[k] - a[k]);
-    }
-    p[axis] = plane;
-    p
-}
-
 /// The conservative `f32` box in `cell` of `part`, a half of the triangle whose own box is
 /// `own`, as `clip` finishes it: grown by the pad, rounded outwards, clamped into the cell
 /// and the triangle's box.
@@ -141,25 +128,10 @@ fn finish(part: Part, own: &Aabb, cell: &Aabb, m: &Margins) -> Option<Aabb> {
             own.max.to_array().map(f64::from),
         ),
     };
-    let mut out = limit;
-    for a in 0..3 {
-        let (l, h) = (limit.min[a], limit.max[a]);
-        out.min[a] = round_down(pmin[a] - m.pad).clamp(l, h);
-        out.max[a] = round_up(pmax[a] + m.pad).clamp(l, h);
-    }
-    Some(out)
-}
-
-/// The largest `f32` not above `x`.
-fn round_down(x: f64) -> f32 {
-    let f = x as f32;
-    if f64::from(f) > x { f.next_down() } else { f }
-}
-
-/// The smallest `f32` not below `x`.
-fn round_up(x: f64) -> f32 {
-    let f = x as f32;
-    if f64::from(f) < x { f.next_up() } else { f }
+    let (l, h) = (limit.min.to_array(), limit.max.to_array());
+    let min: [f32; 3] = std::array::from_fn(|a| round_down(pmin[a] - m.pad).clamp(l[a], h[a]));
+    let max: [f32; 3] = std::array::from_fn(|a| round_up(pmax[a] + m.pad).clamp(l[a], h[a]));
+    Some(Aabb::new(min.into(), max.into()))
 }
 
 #[cfg(test)]
@@ -171,16 +143,11 @@ mod tests {
     /// many with vertices on a coarse grid shared with the cells) and cells cut anywhere.
     #[test]
     fn equals_clip_bit_for_bit() {
-        let mut s = 99u64;
-        let mut next = move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            s >> 33
-        };
-        let mut coord = |next: &mut dyn FnMut() -> u64| {
+        let mut rng = crate::splitmix::SplitMix64::new(99);
+        let mut next = move || rng.next_u64() >> 33;
+        let coord = |next: &mut dyn FnMut() -> u64| {
             let r = next();
-            if r % 3 == 0 {
+            if r.is_multiple_of(3) {
                 (r % 9) as f32 * 0.25 - 1.0
             } else {
                 (r % 1_000_000) as f32 * 2e-6 - 1.0
