@@ -16,6 +16,15 @@
 //! to each child ([`clip`], the "perfect splits"), their new events sorted and merged in.
 //! Each level costs O(N), so the build is O(N log N).
 //!
+//! What keeps the constant small: the subtree's one sort is a radix sort ([`radix`]); the
+//! children's lists are written in place, with no copy out; the straddlers' child boxes are
+//! gathered in one pass over their clipped polygon ([`straddle`], `clip`'s boxes bit for
+//! bit); their new events are sorted as packed 64-bit words; and a node of at most one
+//! [block](crate::SahCosts::block) of triangles only prices the planes that cut off empty
+//! space, the only ones that can beat its leaf. None of these changes a tree. Bunny, the
+//! whole `stats` run on one thread (callgrind): 1,741 M instructions before them, 1,519 M
+//! after (radix −112 M, one block −41 M, one-pass clip −35 M, packed sort −33 M).
+//!
 //! A triangle goes below the plane when its box (in the node) has `min <= pos` and above
 //! when it has `max >= pos`: one touching the plane goes to both sides. That includes the
 //! other builders' rule (above only when `max > pos`), so a triangle lying in the plane is
@@ -30,6 +39,8 @@
 
 pub(super) mod clip;
 mod events;
+mod radix;
+mod straddle;
 mod sweep;
 
 use std::sync::Mutex;
@@ -52,6 +63,12 @@ const PARALLEL_MIN: usize = 4096;
 /// cost against sweeping from the root: 16384 −4 % and −0.5 %, 4096 −8 % and +0.6 %, 1024
 /// −13 % and +0.8 %. 4096 keeps the cost within 1 % of the sweep's on the bunny, teapot
 /// and spot (+0.6, +0.2, +0.1 %).
+///
+/// Measured again with the binned top handing every node of at most this many to the sweep
+/// (a node below `sah_binned`'s serial size needs that, or the serial binned builder takes
+/// it whole): bunny, instructions of the `stats` run and SAH cost, 4096 1,630 M and
+/// 1251.2; 2048 −1.7 % and 1252.8; 1024 −3.6 % and 1249.4; 512 −5.7 % and 1252.3; 256
+/// −7.7 % and 1255.3. Too little for a changed tree, so 4096 stays.
 pub(crate) const FULL_SWEEP_BELOW: usize = 4096;
 
 /// Where a triangle goes, written per triangle while a node is split.
@@ -82,8 +99,8 @@ struct Scratch {
     clipped: Vec<(u32, Option<Aabb>, Option<Aabb>)>,
     new_below: Vec<Event>,
     new_above: Vec<Event>,
-    /// Where [`distribute`] writes, before copying out.
-    out: (Vec<Event>, Vec<Event>),
+    /// The straddlers' new events of one axis and side, packed for sorting.
+    words: Vec<u64>,
 }
 
 impl Ctx<'_> {
@@ -96,7 +113,7 @@ impl Ctx<'_> {
             clipped: Vec::new(),
             new_below: Vec::new(),
             new_above: Vec::new(),
-            out: (Vec::new(), Vec::new()),
+            words: Vec::new(),
         })
     }
 
@@ -234,6 +251,9 @@ fn step(ctx: &Ctx, mut node: Node, scratch: &mut Scratch) -> Step {
     }
     match node.candidates.take() {
         Some(known) => scratch.candidates = known,
+        None if sweep::only_empty_cuts_can_win(node.n, &ctx.costs) => scratch
+            .candidates
+            .sweep_empty_cuts(&node.events, node.n, ctx.margins.clearance),
         None => scratch
             .candidates
             .sweep(&node.events, node.n, ctx.margins.clearance),
@@ -297,7 +317,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
         clipped,
         new_below,
         new_above,
-        out,
+        words,
         ..
     } = scratch;
 
@@ -330,7 +350,8 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     // axis by axis so that each axis's few are sorted on their own.
     clipped.clear();
     clipped.extend(straddling.iter().map(|&t| {
-        let (b, a) = clip::clipped_pair(&ctx.tris[t as usize], &node.bounds, k, p, &ctx.margins);
+        let (b, a) =
+            straddle::clipped_pair(&ctx.tris[t as usize], &node.bounds, k, p, &ctx.margins);
         (t, b, a)
     }));
     let kept_below = clipped.iter().filter(|c| c.1.is_some()).count();
@@ -344,20 +365,46 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let (budget_below, budget_above) = node.budget.split(n_below, n_above);
     new_below.clear();
     new_above.clear();
-    for axis in 0..3 {
-        let (start_b, start_a) = (new_below.len(), new_above.len());
-        for &(t, b, a) in clipped.iter() {
-            if let Some(b) = b {
-                events::push_axis(t, &b, axis, new_below);
-            }
-            if let Some(a) = a {
-                events::push_axis(t, &a, axis, new_above);
+    if clipped.len() < events::PACK_MAX {
+        // Sorted as packed words: only the order within a position differs from sorting
+        // events by their key, and nothing reads that order (the sweep counts a position's
+        // events together, the split classifies each triangle by its own events).
+        for axis in 0..3 {
+            for (keep, new) in [(0, &mut *new_below), (1, &mut *new_above)] {
+                words.clear();
+                for (i, c) in clipped.iter().enumerate() {
+                    if let Some(b) = if keep == 0 { c.1 } else { c.2 } {
+                        events::push_axis_packed(i as u32, &b, axis, words);
+                    }
+                }
+                words.sort_unstable();
+                let prim = |i: usize| clipped[i].0;
+                new.extend(words.iter().map(|&w| events::unpack(w, axis as u8, prim)));
             }
         }
-        new_below[start_b..].sort_unstable_by_key(events::axis_key);
-        new_above[start_a..].sort_unstable_by_key(events::axis_key);
+    } else {
+        for axis in 0..3 {
+            let (start_b, start_a) = (new_below.len(), new_above.len());
+            for &(t, b, a) in clipped.iter() {
+                if let Some(b) = b {
+                    events::push_axis(t, &b, axis, new_below);
+                }
+                if let Some(a) = a {
+                    events::push_axis(t, &a, axis, new_above);
+                }
+            }
+            new_below[start_b..].sort_unstable_by_key(events::axis_key);
+            new_above[start_a..].sort_unstable_by_key(events::axis_key);
+        }
     }
-    let (below, above) = distribute(&node.events, sides, new_below, new_above, out);
+    let (below, above) = distribute(
+        &node.events,
+        sides,
+        new_below,
+        new_above,
+        plane.below - straddling.len(),
+        plane.above - straddling.len(),
+    );
     Step::Split(
         k,
         p,
@@ -369,28 +416,25 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
 /// The children's event lists: the events of the triangles on one side only, which keep
 /// their order, with the sorted new events of the straddling ones merged in, in one pass.
 ///
-/// Every event is written to both lists and each list's length advanced by whether it
-/// belongs there, which spares a mispredicted branch per event; the lists are written in
-/// `out`, whose memory is reused from split to split, and then copied out at their size.
-/// A new event goes before the first parent event that follows it, whichever side that one
-/// goes to, and after those at its position.
+/// `only_below` and `only_above` count the triangles wholly on each side; each has at most
+/// two events per axis, which bounds the lists, so they are written in place at once, with
+/// no copy out. Every event is written to both lists and each list's length advanced by
+/// whether it belongs there, which spares a mispredicted branch per event. A new event goes
+/// before the first parent event that follows it, whichever side that one goes to, and after
+/// those at its position.
 fn distribute(
     events: &[Event],
     sides: &[u8],
     new_below: &[Event],
     new_above: &[Event],
-    out: &mut (Vec<Event>, Vec<Event>),
+    only_below: usize,
+    only_above: usize,
 ) -> (Vec<Event>, Vec<Event>) {
-    let Some(&fill) = events.first() else {
-        return (new_below.to_vec(), new_above.to_vec());
-    };
-    let (below, above) = out;
-    if below.len() < events.len() + new_below.len() {
-        below.resize(events.len() + new_below.len(), fill);
-    }
-    if above.len() < events.len() + new_above.len() {
-        above.resize(events.len() + new_above.len(), fill);
-    }
+    // The last unconditional write may land one past a list's end.
+    let room = |only: usize, new: usize| events.len().min(6 * only) + new + 1;
+    let mut below: Vec<Event> = Vec::with_capacity(room(only_below, new_below.len()));
+    let mut above: Vec<Event> = Vec::with_capacity(room(only_above, new_above.len()));
+    let (b_slots, a_slots) = (below.spare_capacity_mut(), above.spare_capacity_mut());
     let (mut n_b, mut n_a) = (0, 0);
     let (mut i_b, mut i_a) = (0, 0);
     let mut rest = events;
@@ -406,41 +450,42 @@ fn distribute(
         let (mut next_b, mut next_a) = (head(new_below, i_b), head(new_above, i_a));
         for &e in seg {
             while next_b < e.pos {
-                below[n_b] = new_below[i_b];
+                b_slots[n_b].write(new_below[i_b]);
                 (n_b, i_b) = (n_b + 1, i_b + 1);
                 next_b = head(new_below, i_b);
             }
             while next_a < e.pos {
-                above[n_a] = new_above[i_a];
+                a_slots[n_a].write(new_above[i_a]);
                 (n_a, i_a) = (n_a + 1, i_a + 1);
                 next_a = head(new_above, i_a);
             }
             let side = sides[e.prim as usize];
-            below[n_b] = e;
-            above[n_a] = e;
+            b_slots[n_b].write(e);
+            a_slots[n_a].write(e);
             n_b += usize::from(side == BELOW);
             n_a += usize::from(side == ABOVE);
         }
         // The rest of this axis's new events come after all of its parent events.
         while new_below.get(i_b).is_some_and(|e| e.axis == axis) {
-            below[n_b] = new_below[i_b];
+            b_slots[n_b].write(new_below[i_b]);
             (n_b, i_b) = (n_b + 1, i_b + 1);
         }
         while new_above.get(i_a).is_some_and(|e| e.axis == axis) {
-            above[n_a] = new_above[i_a];
+            a_slots[n_a].write(new_above[i_a]);
             (n_a, i_a) = (n_a + 1, i_a + 1);
         }
     }
-    let collect = |written: &[Event], rest: &[Event]| {
-        let mut v = Vec::with_capacity(written.len() + rest.len());
-        v.extend_from_slice(written);
-        v.extend_from_slice(rest);
-        v
-    };
-    (
-        collect(&below[..n_b], &new_below[i_b..]),
-        collect(&above[..n_a], &new_above[i_a..]),
-    )
+    // SAFETY: every slot below `n_b` (`n_a`) was written: each write goes to the slot at the
+    // current length, and the length only ever grows by one right after such a write.
+    // `distribute_partitions_and_merges` and every sah-full build in the tests run this.
+    unsafe {
+        below.set_len(n_b);
+        above.set_len(n_a);
+    }
+    // New events of no axis 0..3 cannot exist; kept for completeness of the merge.
+    below.extend_from_slice(&new_below[i_b..]);
+    above.extend_from_slice(&new_above[i_a..]);
+    (below, above)
 }
 
 #[cfg(test)]
@@ -611,8 +656,7 @@ mod tests {
             ev(0, 0.8, Kind::End, 2),
             ev(1, 0.0, Kind::Planar, 2),
         ];
-        let mut out = (Vec::new(), Vec::new());
-        let (below, above) = distribute(&events, &sides, &new_below, &new_above, &mut out);
+        let (below, above) = distribute(&events, &sides, &new_below, &new_above, 1, 1);
         let sorted = |v: &[Event]| {
             v.windows(2)
                 .all(|w| events::key(&w[0]) <= events::key(&w[1]))
