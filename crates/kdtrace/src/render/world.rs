@@ -87,6 +87,12 @@ pub struct World {
     /// Per instance, -1 where its transform mirrors (which turns the winding around), else 1:
     /// found once here rather than from a determinant at every hit.
     normal_sign: Vec<f32>,
+    /// Per instance, whether its transform is not the identity.
+    moved: Vec<bool>,
+    /// Per mesh, each triangle's unit winding normal (NaN for a degenerate one): what
+    /// [`World::surface`] would compute at every hit of an unmoved instance, a cross product
+    /// and a square root, found once.
+    unit_normals: Vec<Vec<Vec3>>,
 }
 
 /// A ray's hit, with what shading needs, in world space.
@@ -158,8 +164,24 @@ impl World {
                 }
             })
             .collect();
+        let moved = instances
+            .instances()
+            .iter()
+            .map(|inst| inst.to_world != Affine::IDENTITY)
+            .collect();
+        let unit_normals = geometry
+            .iter()
+            .map(|g| {
+                g.triangles
+                    .iter()
+                    .map(|t| t.normal().normalized())
+                    .collect()
+            })
+            .collect();
         Ok(World {
             normal_sign,
+            moved,
+            unit_normals,
             geometry,
             trees,
             instances,
@@ -179,7 +201,12 @@ impl World {
     pub fn bytes(&self) -> (usize, usize, usize) {
         (
             self.trees.iter().map(|t| t.stats().bytes).sum(),
-            self.geometry.iter().map(Geometry::bytes).sum(),
+            self.geometry.iter().map(Geometry::bytes).sum::<usize>()
+                + self
+                    .unit_normals
+                    .iter()
+                    .map(|n| n.len() * 12)
+                    .sum::<usize>(),
             self.instances.bytes(),
         )
     }
@@ -212,7 +239,12 @@ impl World {
         // winding, which decides the front.
         let flip = self.normal_sign[hit.instance as usize];
         let to_world_normal = |n: Vec3| (inst.to_object.transpose_vector(n) * flip).normalized();
-        let ng = to_world_normal(tri.normal());
+        // An unmoved instance's normal is its mesh's: the identity carries it unchanged.
+        let ng = if self.moved[hit.instance as usize] {
+            to_world_normal(tri.normal())
+        } else {
+            self.unit_normals[inst.object as usize][prim]
+        };
         let ng = if ng.is_finite() {
             ng
         } else {
