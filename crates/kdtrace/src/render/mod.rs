@@ -17,6 +17,7 @@ pub mod sampling;
 pub mod scene;
 pub mod shading;
 pub mod texture;
+pub mod wavefront;
 pub mod world;
 
 pub use camera::{Camera, CameraError};
