@@ -128,41 +128,6 @@ fn crops_put_together_equal_the_whole_frame() {
     }
 }
 
-/// The path tracer's wavefront (paths of many pixels advanced bounce by bounce, their rays in
-/// packets) gives every pixel the value, bit for bit, and the ray count of tracing one path
-/// at a time from the pixel's own generator; the room has every material and kind of light.
-#[test]
-fn wavefront_paths_equal_paths_traced_one_by_one() {
-    use kdtrace::render::integrators::radiance;
-    use kdtrace::render::sampling::{Pcg32, Sampler};
-    let dir = tempfile::tempdir().unwrap();
-    let mut scene = load_text(dir.path(), "room.toml", ROOM).unwrap();
-    scene.params.integrator = Integrator::Path;
-    scene.spp = 5;
-    let (film, rays) = render_frame(&scene.world, &scene.camera, &settings(&scene, None));
-    let mut sampler = Sampler::new(scene.spp);
-    let mut offsets = vec![(0.0, 0.0); scene.spp as usize];
-    let mut want_rays = 0;
-    for y in 0..film.height {
-        for x in 0..film.width {
-            let mut rng = Pcg32::for_pixel_seeded(x, y, scene.seed);
-            sampler.fill(&mut rng, &mut offsets);
-            let mut sum = Vec3::ZERO;
-            for &(dx, dy) in &offsets {
-                let ray = scene.camera.ray(x as f32 + dx, y as f32 + dy);
-                let l = radiance(&scene.world, &scene.params, &ray, &mut rng, &mut want_rays);
-                if l.is_finite() {
-                    sum = sum + l;
-                }
-            }
-            let want = sum / scene.spp as f32;
-            let got = film.pixels[(y * film.width + x) as usize];
-            assert!(got == want, "pixel ({x}, {y}): {got:?} against {want:?}");
-        }
-    }
-    assert_eq!(rays, want_rays);
-}
-
 /// The command line writes a crop as EXR at the crop's size, with the values of the library's
 /// render of that window.
 #[test]

@@ -3,14 +3,11 @@
 //!
 //! Every pixel draws its samples from its own generator, seeded from the pixel's coordinates
 //! and the render's seed, so a pixel's value depends on nothing else: crops of a frame put
-//! together equal the whole frame bit for bit, whatever the thread count. The path tracer
-//! advances a row's paths together ([`super::wavefront`]), the other integrators go pixel by
-//! pixel, a pixel's eight camera rays at a time in a packet.
+//! together equal the whole frame bit for bit, whatever the thread count.
 
 use super::camera::Camera;
-use super::integrators::{self, Integrator, Params};
+use super::integrators::{self, Params};
 use super::sampling::{Pcg32, Sampler};
-use super::wavefront::{SPAN, Wavefront};
 use super::world::World;
 use kdtrace_core::{Ray, Vec3};
 use rayon::prelude::*;
@@ -69,32 +66,6 @@ pub fn render_frame(world: &World, camera: &Camera, s: &FrameSettings) -> (Film,
     let mut pixels = vec![Vec3::ZERO; cw as usize * ch as usize];
     let bar = super::progress_bar(s.progress, u64::from(ch));
     let spp = s.spp as usize;
-    if s.params.integrator == Integrator::Path {
-        let rays = pixels
-            .par_chunks_mut(cw.max(1) as usize)
-            .enumerate()
-            .map_init(
-                || Wavefront::new(s.spp),
-                |wave, (row, out)| {
-                    let y = c.y0 + row as u32;
-                    let mut rays = 0;
-                    for (k, span) in out.chunks_mut(SPAN).enumerate() {
-                        let x0 = c.x0 + (k * SPAN) as u32;
-                        rays += wave.span(world, camera, &s.params, s.seed, x0, y, span);
-                    }
-                    bar.inc(1);
-                    rays
-                },
-            )
-            .sum();
-        bar.finish_and_clear();
-        let film = Film {
-            width: cw,
-            height: ch,
-            pixels,
-        };
-        return (film, rays);
-    }
     let rays: u64 = pixels
         .par_chunks_mut(cw.max(1) as usize)
         .enumerate()

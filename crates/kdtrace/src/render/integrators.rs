@@ -86,157 +86,72 @@ fn power_heuristic(a: f32, b: f32) -> f32 {
 fn path(
     world: &World,
     p: &Params,
-    ray: Ray,
+    mut ray: Ray,
     first: Option<InstanceHit>,
     rng: &mut Pcg32,
     rays: &mut u64,
 ) -> Vec3 {
-    let mut path = PathState::new(ray);
-    let mut found = first;
-    loop {
-        let (shadow, more) = path.step(world, p, found, rng, rays);
-        if let Some(shadow) = shadow
-            && !world.occluded(&shadow.ray)
-        {
-            path.unblocked(&shadow);
-        }
-        if !more {
-            return path.radiance();
-        }
-        found = world.intersect(&path.ray);
-    }
-}
-
-/// A path between two of its vertices: the path tracer's loop body as a state machine, so that
-/// [`super::wavefront`] can advance many paths bounce by bounce and trace their rays together.
-/// The random numbers a path draws do not depend on its shadow rays' answers, so a path's
-/// value is the same bit for bit however its rays are traced.
-#[derive(Clone, Copy, Debug)]
-pub struct PathState {
-    /// The segment to trace next.
-    pub ray: Ray,
-    /// Radiance gathered so far.
-    l: Vec3,
-    /// Throughput.
-    beta: Vec3,
-    /// The previous scattering point and its BSDF density, for the MIS weight of emission
-    /// found by chance; `None` after the camera and after a specular bounce.
-    prev: Option<(Vec3, f32)>,
-    /// Segments traced so far, the one in `ray` included.
-    depth: u32,
-}
-
-/// A light sample waiting for its shadow ray: what it adds to its path unless blocked.
-#[derive(Clone, Copy, Debug)]
-pub struct Shadow {
-    /// The shadow ray.
-    pub ray: Ray,
-    /// Throughput times the light sample's weighted contribution.
-    add: Vec3,
-}
-
-impl PathState {
-    /// A path starting with camera ray `ray`.
-    pub fn new(ray: Ray) -> PathState {
-        PathState {
-            ray,
-            l: Vec3::ZERO,
-            beta: Vec3::splat(1.0),
-            prev: None,
-            depth: 1,
-        }
-    }
-
-    /// The radiance gathered.
-    pub fn radiance(&self) -> Vec3 {
-        self.l
-    }
-
-    /// Adds a light sample whose shadow ray was not blocked. Called before the next
-    /// [`PathState::step`], so the sum is taken in the order of one path traced alone.
-    pub fn unblocked(&mut self, shadow: &Shadow) {
-        self.l = self.l + shadow.add;
-    }
-
-    /// Takes the path through the end of its segment, `found` being the closest hit of
-    /// [`PathState::ray`]: emission found there, a light sample to check (its shadow ray), and
-    /// the next segment. Returns the light sample, if any, and whether the path goes on (with
-    /// its next segment in `ray`).
-    pub fn step(
-        &mut self,
-        world: &World,
-        p: &Params,
-        found: Option<InstanceHit>,
-        rng: &mut Pcg32,
-        rays: &mut u64,
-    ) -> (Option<Shadow>, bool) {
-        if self.depth > p.max_depth {
-            return (None, false);
-        }
+    let mut l = Vec3::ZERO;
+    let mut beta = Vec3::splat(1.0);
+    // The previous scattering point and its BSDF density, for the MIS weight of emission found
+    // by chance; `None` after the camera and after a specular bounce.
+    let mut prev: Option<(Vec3, f32)> = None;
+    for depth in 1..=p.max_depth {
         *rays += 1;
-        let ray = self.ray;
+        let found = if depth == 1 {
+            first
+        } else {
+            world.intersect(&ray)
+        };
         let Some(hit) = found else {
-            self.l = self.l
-                + self
-                    .beta
-                    .mul_elem(world.background.radiance(ray.dir.normalized()));
-            return (None, false);
+            l = l + beta.mul_elem(world.background.radiance(ray.dir.normalized()));
+            break;
         };
         let s = world.surface(&ray, &hit);
         let m = &world.materials[s.material as usize];
         let visible = s.front || world.two_sided(&s);
         if visible && m.emission.max_elem() > 0.0 {
-            let w = match self.prev {
+            let w = match prev {
                 None => 1.0,
                 Some((from, pdf_bsdf)) => power_heuristic(
                     pdf_bsdf,
                     world.lights.pdf_hit(s.instance, s.prim, from, s.p),
                 ),
             };
-            self.l = self.l + self.beta.mul_elem(m.emission) * w;
+            l = l + beta.mul_elem(m.emission) * w;
         }
-        if self.depth == p.max_depth || !(visible || m.transmits()) {
-            return (None, false);
+        if depth == p.max_depth || !(visible || m.transmits()) {
+            break;
         }
         let wo = -ray.dir.normalized();
         let (n, ng) = facing(&s);
-        let shadow = if m.is_delta() {
-            None
-        } else {
-            next_event(world, m, &s, n, ng, wo, rng).map(|(ray, value)| {
-                *rays += 1;
-                Shadow {
-                    ray,
-                    add: self.beta.mul_elem(value),
-                }
-            })
-        };
+        if !m.is_delta() {
+            l = l + beta.mul_elem(next_event(world, m, &s, n, ng, wo, rng, rays));
+        }
         let u = (rng.next_f32(), rng.next_f32());
         let Some(bs) = m.sample(n, wo, s.front, u, rng.next_f32(), s.uv) else {
-            return (shadow, false);
+            break;
         };
         // A shading normal can send a reflected ray below the true surface: it is absorbed.
         if !m.transmits() && bs.wi.dot(ng) <= 0.0 {
-            return (shadow, false);
+            break;
         }
-        self.beta = self.beta.mul_elem(bs.weight);
-        self.prev = (bs.pdf > 0.0).then_some((s.p, bs.pdf));
-        self.ray = spawn(s.p, s.ng, bs.wi);
-        if self.depth >= p.rr_depth {
-            let q = self.beta.max_elem().min(0.95);
+        beta = beta.mul_elem(bs.weight);
+        prev = (bs.pdf > 0.0).then_some((s.p, bs.pdf));
+        ray = spawn(s.p, s.ng, bs.wi);
+        if depth >= p.rr_depth {
+            let q = beta.max_elem().min(0.95);
             if rng.next_f32() >= q {
-                return (shadow, false);
+                break;
             }
-            self.beta = self.beta / q;
+            beta = beta / q;
         }
-        self.depth += 1;
-        (shadow, true)
     }
+    l
 }
 
-/// One light sample at a non-specular hit, weighted against the BSDF's density: the shadow
-/// ray to trace and what the sample brings unless that ray is blocked. `None` when it brings
-/// nothing whatever the ray's answer.
+/// One light sample at a non-specular hit, weighted against the BSDF's density.
+#[allow(clippy::too_many_arguments)]
 fn next_event(
     world: &World,
     m: &Material,
@@ -245,25 +160,31 @@ fn next_event(
     ng: Vec3,
     wo: Vec3,
     rng: &mut Pcg32,
-) -> Option<(Ray, Vec3)> {
+    rays: &mut u64,
+) -> Vec3 {
     let pick = rng.next_f32();
     let u = (rng.next_f32(), rng.next_f32());
-    let ls = world.lights.sample(s.p, pick, u)?;
+    let Some(ls) = world.lights.sample(s.p, pick, u) else {
+        return Vec3::ZERO;
+    };
     let cos = ls.wi.dot(n);
     if cos <= 0.0 || ls.wi.dot(ng) <= 0.0 {
-        return None;
+        return Vec3::ZERO;
     }
     let f = m.eval(n, wo, ls.wi, s.uv);
     if f.max_elem() <= 0.0 {
-        return None;
+        return Vec3::ZERO;
     }
-    let value = if ls.pdf == 0.0 {
+    *rays += 1;
+    if world.occluded(&shadow_ray(s, &ls)) {
+        return Vec3::ZERO;
+    }
+    if ls.pdf == 0.0 {
         f.mul_elem(ls.radiance) * cos
     } else {
         let w = power_heuristic(ls.pdf, m.pdf(n, wo, ls.wi));
         f.mul_elem(ls.radiance) * (cos * w / ls.pdf)
-    };
-    Some((shadow_ray(s, &ls), value))
+    }
 }
 
 fn shadow_ray(s: &SurfaceHit, ls: &super::lights::LightSample) -> Ray {

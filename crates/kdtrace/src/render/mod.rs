@@ -17,7 +17,6 @@ pub mod sampling;
 pub mod scene;
 pub mod shading;
 pub mod texture;
-pub mod wavefront;
 pub mod world;
 
 pub use camera::{Camera, CameraError};

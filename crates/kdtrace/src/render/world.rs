@@ -227,12 +227,6 @@ impl World {
         self.instances.intersect8(&self.trees, rays)
     }
 
-    /// Whether each of eight rays is blocked, as one packet where the world allows
-    /// ([`Instances::occluded8`]).
-    pub fn occluded8(&self, rays: &[Ray; 8]) -> [bool; 8] {
-        self.instances.occluded8(&self.trees, rays)
-    }
-
     /// The shading record of `hit`, found by `ray`.
     pub fn surface(&self, ray: &Ray, hit: &InstanceHit) -> SurfaceHit {
         let inst = &self.instances.instances()[hit.instance as usize];
