@@ -353,3 +353,62 @@ pub fn shadow_to(p: Vec3, ng: Vec3, q: Vec3) -> Ray {
     let o = p + ng * (offset_scale(p) * side);
     Ray::segment(o, q - o, 0.0, 1.0 - 1e-4)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::material::Bsdf;
+
+    /// The normal table of unmoved instances gives the normal the transform gives moved ones,
+    /// and a mirroring placement still turns it round.
+    #[test]
+    fn unmoved_moved_and_mirrored_instances_face_as_their_winding_says() {
+        let tri = Triangle::new(
+            Vec3::ZERO,
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+        );
+        let geometry = vec![Geometry {
+            triangles: vec![tri],
+            normals: None,
+            uvs: None,
+            material: vec![0],
+        }];
+        let placement = Placement {
+            material: None,
+            two_sided: false,
+        };
+        let mirror = Affine::translate(Vec3::new(10.0, 0.0, 0.0))
+            .then_after(&Affine::scale(Vec3::new(-1.0, 1.0, 1.0)));
+        let placed = [
+            (0, Affine::IDENTITY, placement),
+            (0, Affine::translate(Vec3::new(5.0, 0.0, 0.0)), placement),
+            (0, mirror, placement),
+        ];
+        let white = Material {
+            name: "white".into(),
+            bsdf: Bsdf::Diffuse {
+                kd: Vec3::splat(0.5),
+                texture: None,
+            },
+            emission: Vec3::ZERO,
+        };
+        let world = World::build(
+            geometry,
+            &placed,
+            vec![white],
+            Lights::default(),
+            Background::Uniform(Vec3::ZERO),
+            &kdtrace_core::BuildOptions::default(),
+        )
+        .unwrap();
+        for (x, instance, ng) in [(0.2, 0, 1.0), (5.2, 1, 1.0), (9.8, 2, -1.0)] {
+            let ray = Ray::new(Vec3::new(x, 0.2, 1.0), Vec3::new(0.0, 0.0, -1.0));
+            let hit = world.intersect(&ray).expect("the ray hits the triangle");
+            assert_eq!(hit.instance, instance);
+            let s = world.surface(&ray, &hit);
+            assert_eq!(s.ng, Vec3::new(0.0, 0.0, ng), "instance {instance}");
+            assert_eq!(s.front, ng > 0.0, "instance {instance}");
+        }
+    }
+}
