@@ -87,6 +87,12 @@ pub struct World {
     /// Per instance, -1 where its transform mirrors (which turns the winding around), else 1:
     /// found once here rather than from a determinant at every hit.
     normal_sign: Vec<f32>,
+    /// Per instance, whether its transform is not the identity.
+    moved: Vec<bool>,
+    /// Per mesh, each triangle's unit winding normal (NaN for a degenerate one): what
+    /// [`World::surface`] would compute at every hit of an unmoved instance, a cross product
+    /// and a square root, found once.
+    unit_normals: Vec<Vec<Vec3>>,
 }
 
 /// A ray's hit, with what shading needs, in world space.
@@ -158,8 +164,24 @@ impl World {
                 }
             })
             .collect();
+        let moved = instances
+            .instances()
+            .iter()
+            .map(|inst| inst.to_world != Affine::IDENTITY)
+            .collect();
+        let unit_normals = geometry
+            .iter()
+            .map(|g| {
+                g.triangles
+                    .iter()
+                    .map(|t| t.normal().normalized())
+                    .collect()
+            })
+            .collect();
         Ok(World {
             normal_sign,
+            moved,
+            unit_normals,
             geometry,
             trees,
             instances,
@@ -179,7 +201,12 @@ impl World {
     pub fn bytes(&self) -> (usize, usize, usize) {
         (
             self.trees.iter().map(|t| t.stats().bytes).sum(),
-            self.geometry.iter().map(Geometry::bytes).sum(),
+            self.geometry.iter().map(Geometry::bytes).sum::<usize>()
+                + self
+                    .unit_normals
+                    .iter()
+                    .map(|n| n.len() * 12)
+                    .sum::<usize>(),
             self.instances.bytes(),
         )
     }
@@ -212,7 +239,12 @@ impl World {
         // winding, which decides the front.
         let flip = self.normal_sign[hit.instance as usize];
         let to_world_normal = |n: Vec3| (inst.to_object.transpose_vector(n) * flip).normalized();
-        let ng = to_world_normal(tri.normal());
+        // An unmoved instance's normal is its mesh's: the identity carries it unchanged.
+        let ng = if self.moved[hit.instance as usize] {
+            to_world_normal(tri.normal())
+        } else {
+            self.unit_normals[inst.object as usize][prim]
+        };
         let ng = if ng.is_finite() {
             ng
         } else {
@@ -320,4 +352,63 @@ pub fn shadow_to(p: Vec3, ng: Vec3, q: Vec3) -> Ray {
     let side = if d.dot(ng) >= 0.0 { 1.0 } else { -1.0 };
     let o = p + ng * (offset_scale(p) * side);
     Ray::segment(o, q - o, 0.0, 1.0 - 1e-4)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::material::Bsdf;
+
+    /// The normal table of unmoved instances gives the normal the transform gives moved ones,
+    /// and a mirroring placement still turns it round.
+    #[test]
+    fn unmoved_moved_and_mirrored_instances_face_as_their_winding_says() {
+        let tri = Triangle::new(
+            Vec3::ZERO,
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+        );
+        let geometry = vec![Geometry {
+            triangles: vec![tri],
+            normals: None,
+            uvs: None,
+            material: vec![0],
+        }];
+        let placement = Placement {
+            material: None,
+            two_sided: false,
+        };
+        let mirror = Affine::translate(Vec3::new(10.0, 0.0, 0.0))
+            .then_after(&Affine::scale(Vec3::new(-1.0, 1.0, 1.0)));
+        let placed = [
+            (0, Affine::IDENTITY, placement),
+            (0, Affine::translate(Vec3::new(5.0, 0.0, 0.0)), placement),
+            (0, mirror, placement),
+        ];
+        let white = Material {
+            name: "white".into(),
+            bsdf: Bsdf::Diffuse {
+                kd: Vec3::splat(0.5),
+                texture: None,
+            },
+            emission: Vec3::ZERO,
+        };
+        let world = World::build(
+            geometry,
+            &placed,
+            vec![white],
+            Lights::default(),
+            Background::Uniform(Vec3::ZERO),
+            &kdtrace_core::BuildOptions::default(),
+        )
+        .unwrap();
+        for (x, instance, ng) in [(0.2, 0, 1.0), (5.2, 1, 1.0), (9.8, 2, -1.0)] {
+            let ray = Ray::new(Vec3::new(x, 0.2, 1.0), Vec3::new(0.0, 0.0, -1.0));
+            let hit = world.intersect(&ray).expect("the ray hits the triangle");
+            assert_eq!(hit.instance, instance);
+            let s = world.surface(&ray, &hit);
+            assert_eq!(s.ng, Vec3::new(0.0, 0.0, ng), "instance {instance}");
+            assert_eq!(s.front, ng > 0.0, "instance {instance}");
+        }
+    }
 }
