@@ -55,22 +55,41 @@ proptest! {
     fn tree_equals_brute_force(seed in any::<u64>(), kind in prop_oneof![
         Just(Kind::Soup), Just(Kind::Blob), Just(Kind::Flat), Just(Kind::Mixed)
     ]) {
-        let mut rng = Rng(seed);
-        let tris = mesh(kind, &mut rng);
-        for opts in all_options() {
-            let tree = KdTree::build(&tris, &opts);
-            let mut rays: Vec<Ray> = (0..RAYS_PER_CASE / 2).map(|_| ray(&mut rng)).collect();
-            for _ in 0..RAYS_PER_CASE / 4 {
-                let t = tris[rng.below(tris.len())];
-
-                let (u, v) = (rng.f32(), rng.f32());
-                let (u, v) = if u + v > 1.0 { (1.0 - u, 1.0 - v) } else { (u, v) };
-                rays.push(ray_at(&mut rng, &t, u, v));
-            }
-            rays.extend(rays_in_split_planes(&mut rng, &tree, RAYS_PER_CASE / 4));
-            check_all(&tree, &tris, &rays, &format!("{kind:?} seed {seed}"));
-        }
+        tree_equals_brute_force_on(seed, kind);
     }
+}
+
+/// One case of the property: a mesh of `kind` from `seed`, every builder, random rays, rays
+/// aimed at triangles and rays lying in the tree's split planes.
+fn tree_equals_brute_force_on(seed: u64, kind: Kind) {
+    let mut rng = Rng(seed);
+    let tris = mesh(kind, &mut rng);
+    for opts in all_options() {
+        let tree = KdTree::build(&tris, &opts);
+        let mut rays: Vec<Ray> = (0..RAYS_PER_CASE / 2).map(|_| ray(&mut rng)).collect();
+        for _ in 0..RAYS_PER_CASE / 4 {
+            let t = tris[rng.below(tris.len())];
+
+            let (u, v) = (rng.f32(), rng.f32());
+            let (u, v) = if u + v > 1.0 {
+                (1.0 - u, 1.0 - v)
+            } else {
+                (u, v)
+            };
+            rays.push(ray_at(&mut rng, &t, u, v));
+        }
+        rays.extend(rays_in_split_planes(&mut rng, &tree, RAYS_PER_CASE / 4));
+        check_all(&tree, &tris, &rays, &format!("{kind:?} seed {seed}"));
+    }
+}
+
+/// A case the property found: a ray grazing the blob at a silhouette, where the Plücker test's
+/// rounding reports a hit on a triangle beside the one the ray was aimed at, whose point lies
+/// outside that triangle's cells; the tree reports the aimed-at triangle's own rounding hit,
+/// and exact arithmetic a hit behind both (see `common::rounding_hit_ahead_of_exact`).
+#[test]
+fn grazing_ray_at_a_silhouette() {
+    tree_equals_brute_force_on(11448601392239815829, Kind::Blob);
 }
 
 /// Rays aimed exactly at every vertex and every edge midpoint of a closed mesh.

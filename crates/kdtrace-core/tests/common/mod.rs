@@ -252,6 +252,30 @@ fn brute_reachable<T: TriangleTest>(tris: &[Triangle], ray: &Ray) -> Option<Hit>
     })
 }
 
+/// Whether `got` is a hit that test `T` reports on that triangle alone, no farther than the
+/// exact (f64) closest hit.
+///
+/// A test that is not watertight can report hits that exact arithmetic puts just outside a
+/// triangle, on a ray grazing the mesh near a silhouette edge. Brute force sees every such
+/// hit; the tree sees one only where it tests that triangle, in the cells its box overlaps,
+/// and the false hit's point may lie outside them. When each of the f32 answers is such a
+/// hit on a different triangle, none equals another, yet the tree has neither skipped a real
+/// hit ahead of its own (the exact one is no nearer) nor made one up (its triangle's own test
+/// gives exactly its hit).
+fn rounding_hit_ahead_of_exact<T: TriangleTest>(
+    tris: &[Triangle],
+    ray: &Ray,
+    got: Hit,
+    exact: Option<f64>,
+) -> bool {
+    let Some(own) = tris.get(got.prim as usize) else {
+        return false;
+    };
+    let alone = brute::intersect_among::<T>(tris, ray, |t| std::ptr::eq(t, own));
+    alone.is_some_and(|h| h.t == got.t)
+        && exact.is_none_or(|e| got.t as f64 <= e || t_agrees(e, got.t as f64))
+}
+
 /// Compares the tree's closest and any hit with brute force.
 ///
 /// Both use the same triangle test, so a hit on the same triangle has bit-identical `t`.
@@ -289,6 +313,12 @@ pub fn verdict<T: TriangleTest>(tree: &KdTree, tris: &[Triangle], ray: &Ray) -> 
         _ => false,
     };
     if reachable_ok && occluded == got.is_some() {
+        return Verdict::Exact;
+    }
+    if let Some(g) = got
+        && rounding_hit_ahead_of_exact::<T>(tris, ray, g, exact)
+        && occluded
+    {
         return Verdict::Exact;
     }
     Verdict::Wrong(format!(
