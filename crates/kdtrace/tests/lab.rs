@@ -160,16 +160,17 @@ fn sweep_writes_the_csv_columns_and_the_chart() {
     assert_eq!(
         lines[0],
         "param,build_ms,render_ms,total_ms,sah_cost,nodes,bytes,steps_per_ray,tests_per_ray,\
-         build_ms_min,build_ms_max,render_ms_min,render_ms_max,total_ms_min,total_ms_max,clock"
+         build_ms_min,build_ms_max,render_ms_min,render_ms_max,total_ms_min,total_ms_max,\
+         total_ms_q1,total_ms_q3,clock"
     );
     assert_eq!(lines.len(), 4, "{text}");
     let params: Vec<f64> = lines[1..]
         .iter()
         .map(|l| {
             let cols: Vec<&str> = l.split(',').collect();
-            assert_eq!(cols.len(), 16, "{l}");
-            assert_eq!(cols[15], "cpu", "{l}");
-            let n: Vec<f64> = cols[..15].iter().map(|c| c.parse().unwrap()).collect();
+            assert_eq!(cols.len(), 18, "{l}");
+            assert_eq!(cols[17], "cpu", "{l}");
+            let n: Vec<f64> = cols[..17].iter().map(|c| c.parse().unwrap()).collect();
             assert!(
                 (n[3] - n[1] - n[2]).abs() < 0.01,
                 "total is build + render: {l}"
@@ -180,6 +181,8 @@ fn sweep_writes_the_csv_columns_and_the_chart() {
                 assert!(n[lo] <= n[med] && n[med] <= n[hi], "{l}");
             }
             assert!(n[13] <= n[14] && n[13] > 0.0, "{l}");
+            // The total's quartiles lie within its least and most.
+            assert!(n[13] <= n[15] && n[15] <= n[16] && n[16] <= n[14], "{l}");
             n[0]
         })
         .collect();
@@ -350,7 +353,10 @@ fn calibrate_prints_the_probe_trees_a_non_negative_fit_and_its_spread() {
     if o.status.success() {
         assert!(out.contains("SAH costs: --cost-traversal "), "{out}");
         assert!(out.contains("resamples of the probe trees"), "{out}");
-        assert!(out.contains("| given (45.0, 20) |") && out.contains("| fitted ("));
+        // The given costs are the library's defaults, whatever they are today.
+        let costs = BuildOptions::default().costs;
+        let given = format!("| given ({:.1}, {}) |", costs.traversal, costs.intersection);
+        assert!(out.contains(&given) && out.contains("| fitted ("), "{out}");
         for what in [
             "trace (mixed rays): given ",
             "build + trace (mixed rays): given ",

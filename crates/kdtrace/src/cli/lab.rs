@@ -43,6 +43,10 @@ pub struct SweepArgs {
     /// Settings in the swept range.
     #[arg(long, default_value_t = 12, value_parser = parse_positive("--steps"))]
     pub steps: usize,
+    /// Threads the builds and renders run on. One by default, as in the paper: on more
+    /// threads the build, which parallelises less than the render, weighs less against it.
+    #[arg(long, default_value_t = 1, value_parser = parse_positive("--threads"))]
+    pub threads: usize,
     /// Frames rendered from each tree: a camera orbit around the model.
     #[arg(long, default_value_t = 4, value_parser = parse_positive("--frames"))]
     pub frames: usize,

@@ -22,7 +22,8 @@
 //! traversal cost, weighted by the leaf visits a split adds per visit to it. That weight, `f`,
 //! is measured on the given tree as the leaf visits beyond a ray's first per traversal step,
 //! so the fitted traversal cost is `intersection · (b + f·l) / c`, in the builders' unit (the
-//! given intersection cost, 20 by default, stays the unit).
+//! given intersection cost, the library's default unless `--cost-intersection` says
+//! otherwise, stays the unit).
 //!
 //! The right costs depend on the rays (`--rays`): coherent camera rays share cached nodes, so
 //! a step costs less next to a test than for incoherent rays.
@@ -185,7 +186,7 @@ fn probes(base: &BuildOptions, n: usize) -> Vec<(String, BuildOptions)> {
         max_depth: None,
         ..*base
     };
-    v.push(("sah t 45".to_string(), sah));
+    v.push((format!("sah t {}", base.costs.traversal), sah));
     for (split, leaf) in [
         (SplitMethod::SpatialMedian, 1),
         (SplitMethod::SpatialMedian, 2),

@@ -142,48 +142,28 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         }
     }
     let clock = args.clock.resolve();
-    let mesh = crate::commands::load_model(&args.model)?;
-    let bench = Bench::new(
-        Scene::from_mesh(&mesh),
-        args.frames as u32,
-        (args.width as u32, args.height as u32),
-        args.spp as u32,
-        clock,
-    )
-    .with_context(|| args.model.display().to_string())?;
-    drop(mesh);
-
-    let ticks = plan.settings.len() as u64 * 2 * args.repeat as u64;
-    let bar = progress_bar(ticks);
-    let mut samples = vec![Samples::default(); plan.settings.len()];
-    // Round robin: every round visits every setting once, so that drift in the machine's
-    // load spreads over all settings instead of falling on a few neighbours.
-    for round in 0..args.repeat {
-        for ((name, _, opts), s) in plan.settings.iter().zip(&mut samples) {
-            bar.set_message(format!("{name} (round {} of {})", round + 1, args.repeat));
-            bench.visit(opts, s, &|| bar.inc(1));
-        }
-    }
-    bar.finish_and_clear();
-    let rows: Vec<Row> = plan
-        .settings
-        .iter()
-        .zip(&samples)
-        .filter_map(|((name, value, _), s)| s.row(name.clone(), *value, clock))
-        .collect();
+    // The calling thread is one of the pool's workers: with one thread (the default) the
+    // whole sweep runs on it, and no idle worker spinning for work adds to the CPU clock.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .use_current_thread()
+        .build()
+        .context("making the sweep's thread pool")?;
+    let (rows, triangles) = pool.install(|| measure(args, &plan, clock))?;
 
     let what = match plan.swept {
         Some((p, _)) => p.flag().trim_start_matches("--").to_string(),
         None => "split".to_string(),
     };
     println!(
-        "{}: {} triangles, {} frame(s) of {}×{} at {} spp, medians of {} rounds, {} clock",
+        "{}: {} triangles, {} frame(s) of {}×{} at {} spp, {} thread(s), medians of {} rounds, {} clock",
         args.model.display(),
-        bench.triangles().len(),
+        triangles,
         args.frames,
         args.width,
         args.height,
         args.spp,
+        args.threads,
         args.repeat,
         clock.name()
     );
@@ -227,8 +207,13 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             Clock::Wall => "",
             Clock::Cpu | Clock::Thread => ", CPU time",
         };
+        let threads = if args.threads == 1 {
+            "1 thread".to_string()
+        } else {
+            format!("{} threads", args.threads)
+        };
         let setting = format!(
-            "{stem}: {frames} of {}×{}, {} spp, median of {}{clock}",
+            "{stem}: {frames} of {}×{}, {} spp, {threads}, median of {}{clock}",
             args.width, args.height, args.spp, args.repeat
         );
         match plan.swept {
@@ -254,14 +239,55 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Where the least total is, which settings the noise cannot tell from it, and by how much
-/// it beats those it is clear of on either side (`ordered`: the rows are values of one option,
+/// Loads the model and measures every setting of `plan`, `--repeat` rounds round robin, on
+/// the calling thread's rayon pool; returns the rows and the model's triangle count.
+fn measure(args: &SweepArgs, plan: &Plan, clock: Clock) -> anyhow::Result<(Vec<Row>, usize)> {
+    let mesh = crate::commands::load_model(&args.model)?;
+    let bench = Bench::new(
+        Scene::from_mesh(&mesh),
+        args.frames as u32,
+        (args.width as u32, args.height as u32),
+        args.spp as u32,
+        clock,
+    )
+    .with_context(|| args.model.display().to_string())?;
+    drop(mesh);
+
+    let ticks = plan.settings.len() as u64 * 2 * args.repeat as u64;
+    let bar = progress_bar(ticks);
+    let mut samples = vec![Samples::default(); plan.settings.len()];
+    // Round robin: every round visits every setting once, so that drift in the machine's
+    // load spreads over all settings instead of falling on a few neighbours.
+    for round in 0..args.repeat {
+        for ((name, _, opts), s) in plan.settings.iter().zip(&mut samples) {
+            bar.set_message(format!("{name} (round {} of {})", round + 1, args.repeat));
+            bench.visit(opts, s, &|| bar.inc(1));
+        }
+    }
+    bar.finish_and_clear();
+    let rows = plan
+        .settings
+        .iter()
+        .zip(&samples)
+        .filter_map(|((name, value, _), s)| s.row(name.clone(), *value, clock))
+        .collect();
+    Ok((rows, bench.triangles().len()))
+}
+
+/// Where the least total is, which settings the noise cannot tell from it (by the quartiles
+/// of the rounds, [`crate::lab::minimum`]), and by how much it beats those it is clear of on
+/// either side (`ordered`: the rows are values of one option,
 /// lowest first; otherwise split rules, which have no sides).
 fn print_minimum(rows: &[Row], m: &Minimum, what: &str, repeat: usize, ordered: bool) {
     let best = &rows[m.best];
     println!(
-        "least total: {:.1} ms at {what} {} (its rounds {:.1} to {:.1} ms)",
-        best.total_ms, best.param, best.spread.total.0, best.spread.total.1
+        "least total: {:.1} ms at {what} {} (its rounds {:.1} to {:.1} ms, the middle half {:.1} to {:.1})",
+        best.total_ms,
+        best.param,
+        best.spread.total.0,
+        best.spread.total.1,
+        best.spread.total_quartiles.0,
+        best.spread.total_quartiles.1
     );
     if repeat < 2 {
         println!(
@@ -277,11 +303,10 @@ fn print_minimum(rows: &[Row], m: &Minimum, what: &str, repeat: usize, ordered: 
     };
     if !m.close.is_empty() {
         println!(
-            "within its spread: {what} {} (a round of theirs was as fast as its slowest)",
+            "within its spread: {what} {} (their lower quartile at or below its upper quartile)",
             names(&m.close)
         );
     }
-    let worst = best.spread.total.1;
     let sides = if ordered {
         vec![(m.below.clone(), "below"), (m.above.clone(), "above")]
     } else {
@@ -304,10 +329,10 @@ fn print_minimum(rows: &[Row], m: &Minimum, what: &str, repeat: usize, ordered: 
         };
         match side {
             Some(s) => println!(
-                "clear of it{where_}: {what} {}: every round slower than its slowest, by {:.1} ms ({:.1} %) or more",
+                "clear of it{where_}: {what} {}: their lower quartile above its upper quartile, by {:.1} ms ({:.1} % of its median) or more",
                 names(&s.rows),
                 s.margin_ms,
-                100.0 * s.margin_ms / worst
+                100.0 * s.margin_ms / best.total_ms
             ),
             None => {
                 let at_end = match where_.trim() {
@@ -316,7 +341,7 @@ fn print_minimum(rows: &[Row], m: &Minimum, what: &str, repeat: usize, ordered: 
                     _ => false,
                 };
                 if at_end {
-                    println!("clear of it{where_}: no setting (there is none {where_} it)");
+                    println!("clear of it{where_}: no setting (there is none{where_} it)");
                 } else {
                     println!("clear of it{where_}: no setting");
                 }

@@ -31,8 +31,8 @@ pub struct Row {
     pub steps_per_ray: f64,
     /// Mean triangle tests per camera ray.
     pub tests_per_ray: f64,
-    /// The spread of the repeats, `(min, max)`: of the build, of the render, and of the two
-    /// added up within one repeat.
+    /// The spread of the repeats: `(min, max)` of the build, of the render and of the two
+    /// added up within one repeat, and the quartiles of the latter.
     pub spread: Spread,
     /// The clock the times were taken on.
     pub clock: Clock,
@@ -47,12 +47,15 @@ pub struct Spread {
     pub render: (f64, f64),
     /// Build plus render of one repeat, least and most.
     pub total: (f64, f64),
+    /// Build plus render of one repeat, lower and upper quartile ([`quartiles`]): the middle
+    /// half of the rounds, which [`super::minimum`] tells settings apart by.
+    pub total_quartiles: (f64, f64),
 }
 
-/// The CSV header: the issue's columns first, in [`Row`]'s order, then the spread and the
-/// clock.
+/// The CSV header: the issue's columns first, in [`Row`]'s order, then the spread, the
+/// quartiles of the total and the clock.
 pub const CSV_HEADER: &str = "param,build_ms,render_ms,total_ms,sah_cost,nodes,bytes,steps_per_ray,tests_per_ray,\
-build_ms_min,build_ms_max,render_ms_min,render_ms_max,total_ms_min,total_ms_max,clock";
+build_ms_min,build_ms_max,render_ms_min,render_ms_max,total_ms_min,total_ms_max,total_ms_q1,total_ms_q3,clock";
 
 impl Row {
     /// The row as a CSV line (no newline).
@@ -61,9 +64,10 @@ impl Row {
             build,
             render,
             total,
+            total_quartiles: q,
         } = self.spread;
         format!(
-            "{},{:.3},{:.3},{:.3},{:.3},{},{},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{}",
+            "{},{:.3},{:.3},{:.3},{:.3},{},{},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{}",
             self.param,
             self.build_ms,
             self.render_ms,
@@ -79,6 +83,8 @@ impl Row {
             render.1,
             total.0,
             total.1,
+            q.0,
+            q.1,
             self.clock.name()
         )
     }
@@ -116,7 +122,7 @@ impl Samples {
         let shape = self.shape?;
         let mut builds: Vec<f64> = self.times.iter().map(|t| t.0).collect();
         let mut renders: Vec<f64> = self.times.iter().map(|t| t.1).collect();
-        let totals: Vec<f64> = self.times.iter().map(|t| t.0 + t.1).collect();
+        let mut totals: Vec<f64> = self.times.iter().map(|t| t.0 + t.1).collect();
         let range = |v: &[f64]| {
             (
                 v.iter().copied().fold(f64::INFINITY, f64::min),
@@ -127,6 +133,7 @@ impl Samples {
             build: range(&builds),
             render: range(&renders),
             total: range(&totals),
+            total_quartiles: quartiles(&mut totals),
         };
         let build_ms = median(&mut builds);
         let render_ms = median(&mut renders);
@@ -283,5 +290,33 @@ pub fn median(v: &mut [f64]) -> f64 {
         v[n / 2]
     } else {
         (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+/// The lower and upper quartiles of `v`: Tukey's hinges, the medians of its lower and upper
+/// halves, each half taking the middle value when the count is odd. Of five rounds they are
+/// the second and the fourth, so neither the fastest nor the slowest round moves them;
+/// `(0, 0)` when empty.
+pub fn quartiles(v: &mut [f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (0.0, 0.0);
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let half = n.div_ceil(2);
+    (median(&mut v[..half]), median(&mut v[n - half..]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quartiles_leave_out_the_extreme_rounds() {
+        assert_eq!(quartiles(&mut [5.0, 1.0, 100.0, 3.0, 2.0]), (2.0, 5.0));
+        assert_eq!(quartiles(&mut [4.0, 1.0, 2.0, 3.0]), (1.5, 3.5));
+        assert_eq!(quartiles(&mut [3.0, 1.0, 2.0]), (1.5, 2.5));
+        assert_eq!(quartiles(&mut [7.0]), (7.0, 7.0));
+        assert_eq!(quartiles(&mut []), (0.0, 0.0));
     }
 }

@@ -181,18 +181,28 @@ impl Chart for SweepChart<'_> {
             .axis_desc_style((FONT, 13).into_font().color(&COST))
             .draw()
             .map_err(err)?;
-        let series: [(&str, RGBColor, Column, u32, Range); 3] = [
-            ("build", BUILD, |r| r.build_ms, 2, |r| r.spread.build),
-            ("render", RENDER, |r| r.render_ms, 2, |r| r.spread.render),
+        // Each series' whiskers, and for the total the middle half of its rounds, which
+        // decides what is clear of the minimum.
+        let series: [(&str, RGBColor, Column, u32, Range, Option<Range>); 3] = [
+            ("build", BUILD, |r| r.build_ms, 2, |r| r.spread.build, None),
+            (
+                "render",
+                RENDER,
+                |r| r.render_ms,
+                2,
+                |r| r.spread.render,
+                None,
+            ),
             (
                 "build + render",
                 TOTAL,
                 |r| r.total_ms,
                 3,
                 |r| r.spread.total,
+                Some(|r| r.spread.total_quartiles),
             ),
         ];
-        for (name, colour, get, width, range) in series {
+        for (name, colour, get, width, range, middle) in series {
             // Whiskers from the fastest repeat to the slowest: how far the noise reaches.
             chart
                 .draw_series(xs.iter().zip(self.rows).map(|(&x, r)| {
@@ -200,6 +210,14 @@ impl Chart for SweepChart<'_> {
                     PathElement::new([(x, lo), (x, hi)], colour.mix(0.6).stroke_width(1))
                 }))
                 .map_err(err)?;
+            if let Some(middle) = middle {
+                chart
+                    .draw_series(xs.iter().zip(self.rows).map(|(&x, r)| {
+                        let (q1, q3) = middle(r);
+                        PathElement::new([(x, q1), (x, q3)], colour.mix(0.6).stroke_width(5))
+                    }))
+                    .map_err(err)?;
+            }
             let pts: Vec<(f64, f64)> = xs
                 .iter()
                 .zip(self.rows)
