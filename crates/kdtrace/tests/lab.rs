@@ -239,10 +239,11 @@ fn bad_sweep_arguments_fail_before_any_work() {
     let m = model.to_str().unwrap();
     let csv = dir.path().join("out.csv");
     let c = csv.to_str().unwrap();
-    let cases: [(&[&str], &str); 9] = [
+    let cases: [(&[&str], &str); 10] = [
         (&["--sample-rate", "1..0.5"], "runs backwards"),
         (&["--sample-rate", "0..1"], "not in (0, 1]"),
         (&["--steps", "0"], "--steps must be at least 1"),
+        (&["--threads", "0"], "--threads must be at least 1"),
         (&["--split", "bogus"], "possible values"),
         (&["--bogus"], "unexpected argument '--bogus'"),
         (

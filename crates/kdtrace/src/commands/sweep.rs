@@ -212,9 +212,14 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         } else {
             format!("{} threads", args.threads)
         };
+        let rounds = if args.repeat == 1 {
+            "one round".to_string()
+        } else {
+            format!("median of {}", args.repeat)
+        };
         let setting = format!(
-            "{stem}: {frames} of {}×{}, {} spp, {threads}, median of {}{clock}",
-            args.width, args.height, args.spp, args.repeat
+            "{stem}: {frames} of {}×{}, {} spp, {threads}, {rounds}{clock}",
+            args.width, args.height, args.spp
         );
         match plan.swept {
             Some((p, span)) => plot::save(

@@ -90,6 +90,13 @@ pub fn save(chart: &impl Chart, path: &Path) -> anyhow::Result<()> {
     }
 }
 
+/// The caption's font size: 16 px, smaller for a title that would not fit the chart's width
+/// (DejaVu Sans averages about 0.55 em a character in such titles), never below 10.
+fn caption_size(title: &str) -> u32 {
+    let fits = (CHART_SIZE.0 as f64 - 16.0) / (0.55 * title.chars().count().max(1) as f64);
+    fits.floor().clamp(10.0, 16.0) as u32
+}
+
 fn err<E: std::error::Error + Send + Sync + 'static>(e: DrawingAreaErrorKind<E>) -> anyhow::Error {
     anyhow::anyhow!("drawing the chart: {e}")
 }
@@ -143,7 +150,7 @@ impl Chart for SweepChart<'_> {
         let (c0, c1) = bounds(&costs);
         let cpad = ((c1 - c0) * 0.1).max(c1 * 0.01);
         let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, (FONT, 16))
+            .caption(&self.title, (FONT, caption_size(&self.title)))
             .margin(8)
             .x_label_area_size(36)
             .y_label_area_size(64)
@@ -300,7 +307,7 @@ impl Chart for SplitChart<'_> {
         let c_max = self.rows.iter().map(|r| r.sah_cost).fold(0.0, f64::max) * 1.25;
         let names: Vec<String> = self.rows.iter().map(|r| r.param.clone()).collect();
         let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, (FONT, 16))
+            .caption(&self.title, (FONT, caption_size(&self.title)))
             .margin(8)
             .x_label_area_size(48)
             .y_label_area_size(64)
