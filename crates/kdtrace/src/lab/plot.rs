@@ -106,6 +106,19 @@ type Column = fn(&Row) -> f64;
 /// The least and most of a column over the repeats.
 type Range = fn(&Row) -> (f64, f64);
 
+/// One line of the sweep chart: a quantity, how it is drawn, and its whiskers.
+struct Series {
+    name: &'static str,
+    colour: RGBColor,
+    get: Column,
+    width: u32,
+    /// Whiskers from the fastest repeat to the slowest: how far the noise reaches.
+    range: Range,
+    /// The middle half of the rounds, drawn as a thick bar (the total's, which decides what
+    /// is clear of the minimum).
+    middle: Option<Range>,
+}
+
 /// Colours of the series, one per quantity, the same in both charts.
 const BUILD: RGBColor = RGBColor(31, 119, 180);
 const RENDER: RGBColor = RGBColor(255, 127, 14);
@@ -188,28 +201,41 @@ impl Chart for SweepChart<'_> {
             .axis_desc_style((FONT, 13).into_font().color(&COST))
             .draw()
             .map_err(err)?;
-        // Each series' whiskers, and for the total the middle half of its rounds, which
-        // decides what is clear of the minimum.
-        let series: [(&str, RGBColor, Column, u32, Range, Option<Range>); 3] = [
-            ("build", BUILD, |r| r.build_ms, 2, |r| r.spread.build, None),
-            (
-                "render",
-                RENDER,
-                |r| r.render_ms,
-                2,
-                |r| r.spread.render,
-                None,
-            ),
-            (
-                "build + render",
-                TOTAL,
-                |r| r.total_ms,
-                3,
-                |r| r.spread.total,
-                Some(|r| r.spread.total_quartiles),
-            ),
+        let series = [
+            Series {
+                name: "build",
+                colour: BUILD,
+                get: |r| r.build_ms,
+                width: 2,
+                range: |r| r.spread.build,
+                middle: None,
+            },
+            Series {
+                name: "render",
+                colour: RENDER,
+                get: |r| r.render_ms,
+                width: 2,
+                range: |r| r.spread.render,
+                middle: None,
+            },
+            Series {
+                name: "build + render",
+                colour: TOTAL,
+                get: |r| r.total_ms,
+                width: 3,
+                range: |r| r.spread.total,
+                middle: Some(|r| r.spread.total_quartiles),
+            },
         ];
-        for (name, colour, get, width, range, middle) in series {
+        for Series {
+            name,
+            colour,
+            get,
+            width,
+            range,
+            middle,
+        } in series
+        {
             // Whiskers from the fastest repeat to the slowest: how far the noise reaches.
             chart
                 .draw_series(xs.iter().zip(self.rows).map(|(&x, r)| {
