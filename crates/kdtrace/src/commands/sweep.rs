@@ -155,8 +155,13 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         Some((p, _)) => p.flag().trim_start_matches("--").to_string(),
         None => "split".to_string(),
     };
+    let rounds = if args.repeat == 1 {
+        "one round".to_string()
+    } else {
+        format!("medians of {} rounds", args.repeat)
+    };
     println!(
-        "{}: {} triangles, {} frame(s) of {}×{} at {} spp, {} thread(s), medians of {} rounds, {} clock",
+        "{}: {} triangles, {} frame(s) of {}×{} at {} spp, {} thread(s), {rounds}, {} clock",
         args.model.display(),
         triangles,
         args.frames,
@@ -164,7 +169,6 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         args.height,
         args.spp,
         args.threads,
-        args.repeat,
         clock.name()
     );
     println!(
