@@ -119,6 +119,20 @@ struct Series {
     middle: Option<Range>,
 }
 
+impl Series {
+    /// A series without a middle bar.
+    fn new(name: &'static str, colour: RGBColor, width: u32, get: Column, range: Range) -> Self {
+        Series {
+            name,
+            colour,
+            get,
+            width,
+            range,
+            middle: None,
+        }
+    }
+}
+
 /// Colours of the series, one per quantity, the same in both charts.
 const BUILD: RGBColor = RGBColor(31, 119, 180);
 const RENDER: RGBColor = RGBColor(255, 127, 14);
@@ -202,29 +216,17 @@ impl Chart for SweepChart<'_> {
             .draw()
             .map_err(err)?;
         let series = [
+            Series::new("build", BUILD, 2, |r| r.build_ms, |r| r.spread.build),
+            Series::new("render", RENDER, 2, |r| r.render_ms, |r| r.spread.render),
             Series {
-                name: "build",
-                colour: BUILD,
-                get: |r| r.build_ms,
-                width: 2,
-                range: |r| r.spread.build,
-                middle: None,
-            },
-            Series {
-                name: "render",
-                colour: RENDER,
-                get: |r| r.render_ms,
-                width: 2,
-                range: |r| r.spread.render,
-                middle: None,
-            },
-            Series {
-                name: "build + render",
-                colour: TOTAL,
-                get: |r| r.total_ms,
-                width: 3,
-                range: |r| r.spread.total,
                 middle: Some(|r| r.spread.total_quartiles),
+                ..Series::new(
+                    "build + render",
+                    TOTAL,
+                    3,
+                    |r| r.total_ms,
+                    |r| r.spread.total,
+                )
             },
         ];
         for Series {
