@@ -90,6 +90,13 @@ pub fn save(chart: &impl Chart, path: &Path) -> anyhow::Result<()> {
     }
 }
 
+/// The caption's font size: 16 px, smaller for a title that would not fit the chart's width
+/// (DejaVu Sans averages about 0.55 em a character in such titles), never below 10.
+fn caption_size(title: &str) -> u32 {
+    let fits = (CHART_SIZE.0 as f64 - 16.0) / (0.55 * title.chars().count().max(1) as f64);
+    fits.floor().clamp(10.0, 16.0) as u32
+}
+
 fn err<E: std::error::Error + Send + Sync + 'static>(e: DrawingAreaErrorKind<E>) -> anyhow::Error {
     anyhow::anyhow!("drawing the chart: {e}")
 }
@@ -98,6 +105,33 @@ fn err<E: std::error::Error + Send + Sync + 'static>(e: DrawingAreaErrorKind<E>)
 type Column = fn(&Row) -> f64;
 /// The least and most of a column over the repeats.
 type Range = fn(&Row) -> (f64, f64);
+
+/// One line of the sweep chart: a quantity, how it is drawn, and its whiskers.
+struct Series {
+    name: &'static str,
+    colour: RGBColor,
+    get: Column,
+    width: u32,
+    /// Whiskers from the fastest repeat to the slowest: how far the noise reaches.
+    range: Range,
+    /// The middle half of the rounds, drawn as a thick bar (the total's, which decides what
+    /// is clear of the minimum).
+    middle: Option<Range>,
+}
+
+impl Series {
+    /// A series without a middle bar.
+    fn new(name: &'static str, colour: RGBColor, width: u32, get: Column, range: Range) -> Self {
+        Series {
+            name,
+            colour,
+            get,
+            width,
+            range,
+            middle: None,
+        }
+    }
+}
 
 /// Colours of the series, one per quantity, the same in both charts.
 const BUILD: RGBColor = RGBColor(31, 119, 180);
@@ -143,7 +177,7 @@ impl Chart for SweepChart<'_> {
         let (c0, c1) = bounds(&costs);
         let cpad = ((c1 - c0) * 0.1).max(c1 * 0.01);
         let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, (FONT, 16))
+            .caption(&self.title, (FONT, caption_size(&self.title)))
             .margin(8)
             .x_label_area_size(36)
             .y_label_area_size(64)
@@ -181,18 +215,29 @@ impl Chart for SweepChart<'_> {
             .axis_desc_style((FONT, 13).into_font().color(&COST))
             .draw()
             .map_err(err)?;
-        let series: [(&str, RGBColor, Column, u32, Range); 3] = [
-            ("build", BUILD, |r| r.build_ms, 2, |r| r.spread.build),
-            ("render", RENDER, |r| r.render_ms, 2, |r| r.spread.render),
-            (
-                "build + render",
-                TOTAL,
-                |r| r.total_ms,
-                3,
-                |r| r.spread.total,
-            ),
+        let series = [
+            Series::new("build", BUILD, 2, |r| r.build_ms, |r| r.spread.build),
+            Series::new("render", RENDER, 2, |r| r.render_ms, |r| r.spread.render),
+            Series {
+                middle: Some(|r| r.spread.total_quartiles),
+                ..Series::new(
+                    "build + render",
+                    TOTAL,
+                    3,
+                    |r| r.total_ms,
+                    |r| r.spread.total,
+                )
+            },
         ];
-        for (name, colour, get, width, range) in series {
+        for Series {
+            name,
+            colour,
+            get,
+            width,
+            range,
+            middle,
+        } in series
+        {
             // Whiskers from the fastest repeat to the slowest: how far the noise reaches.
             chart
                 .draw_series(xs.iter().zip(self.rows).map(|(&x, r)| {
@@ -200,6 +245,14 @@ impl Chart for SweepChart<'_> {
                     PathElement::new([(x, lo), (x, hi)], colour.mix(0.6).stroke_width(1))
                 }))
                 .map_err(err)?;
+            if let Some(middle) = middle {
+                chart
+                    .draw_series(xs.iter().zip(self.rows).map(|(&x, r)| {
+                        let (q1, q3) = middle(r);
+                        PathElement::new([(x, q1), (x, q3)], colour.mix(0.6).stroke_width(5))
+                    }))
+                    .map_err(err)?;
+            }
             let pts: Vec<(f64, f64)> = xs
                 .iter()
                 .zip(self.rows)
@@ -282,7 +335,7 @@ impl Chart for SplitChart<'_> {
         let c_max = self.rows.iter().map(|r| r.sah_cost).fold(0.0, f64::max) * 1.25;
         let names: Vec<String> = self.rows.iter().map(|r| r.param.clone()).collect();
         let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, (FONT, 16))
+            .caption(&self.title, (FONT, caption_size(&self.title)))
             .margin(8)
             .x_label_area_size(48)
             .y_label_area_size(64)
