@@ -306,31 +306,74 @@ fn triangles_only(
     else {
         return false;
     };
-    // Below NONE too, which marks an absent attribute.
-    let limit = (b.vertex_count as u64).min(u64::from(NONE));
     let start = b.mesh.faces.len();
     if start + count >= NONE as usize {
         return false;
     }
-    let (normals, texcoords) = (b.has_normals, b.has_texcoords);
+    // Below NONE too, which marks an absent attribute. A negative `int` index read as `u32`
+    // is 2^31 or more, so below 2^31 for signed indices makes one unsigned compare check both
+    // ends: signedness changes the limit, not the decoding.
+    let mut limit = (b.vertex_count as u64).min(u64::from(NONE));
+    if signed {
+        limit = limit.min(1 << 31);
+    }
+    let limit = limit as u32;
+    let shape = (b.has_normals, b.has_texcoords);
+    let ok = if big {
+        decode_triangles::<true>(region, count, limit, shape, chunk, b)
+    } else {
+        decode_triangles::<false>(region, count, limit, shape, chunk, b)
+    };
+    if !ok {
+        b.mesh.faces.truncate(start);
+    }
+    ok
+}
+
+/// The index at byte `offset` of a face record, in the byte order `BIG` names.
+#[inline(always)]
+fn index_at<const BIG: bool>(record: &[u8], offset: usize) -> u32 {
+    let raw = record[offset..offset + 4].try_into().expect("4 bytes");
+    if BIG {
+        u32::from_be_bytes(raw)
+    } else {
+        u32::from_le_bytes(raw)
+    }
+}
+
+/// [`triangles_only`]'s loop for one byte order: each chunk is checked in bulk (every count
+/// byte 3, the largest index below `limit`: one compare a chunk, no branch a face, so the check
+/// vectorizes), then decoded while its records are in the cache. False if a chunk failed; the
+/// faces appended are then the caller's to truncate.
+fn decode_triangles<const BIG: bool>(
+    region: &[u8],
+    count: usize,
+    limit: u32,
+    (normals, texcoords): (bool, bool),
+    chunk: usize,
+    b: &mut Builder,
+) -> bool {
     let records = |r: Range<usize>| {
         region[r.start * TRIANGLE_RECORD..r.end * TRIANGLE_RECORD].chunks_exact(TRIANGLE_RECORD)
     };
     let bad = AtomicBool::new(false);
     memory::par_extend(&mut b.mesh.faces, count, chunk, |range| {
-        // Each chunk is checked first, in a loop of its own (no early exit, so it vectorizes),
-        // then decoded from the cache.
-        let fine = records(range.clone()).fold(true, |fine, r| {
-            let [a, b, c] = triangle(&r[1..], big, signed);
-            fine & (r[0] == 3) & ((a as u64) < limit) & ((b as u64) < limit) & ((c as u64) < limit)
+        let (counts, largest) = records(range.clone()).fold((0u8, 0u32), |(counts, largest), r| {
+            let top = index_at::<BIG>(r, 1)
+                .max(index_at::<BIG>(r, 5))
+                .max(index_at::<BIG>(r, 9));
+            (counts | (r[0] ^ 3), largest.max(top))
         });
-        if !fine {
+        if counts != 0 || largest >= limit {
             bad.store(true, Ordering::Relaxed);
         }
         // `move`: the flags copied into the loop, not read through a reference per face.
         records(range).map(move |r| {
-            let [a, b, c] = triangle(&r[1..], big, signed);
-            let v = [a as u32, b as u32, c as u32];
+            let v = [
+                index_at::<BIG>(r, 1),
+                index_at::<BIG>(r, 5),
+                index_at::<BIG>(r, 9),
+            ];
             Face {
                 v,
                 n: if normals { v } else { [NONE; 3] },
@@ -339,11 +382,7 @@ fn triangles_only(
             }
         })
     });
-    if bad.into_inner() {
-        b.mesh.faces.truncate(start);
-        return false;
-    }
-    true
+    !bad.into_inner()
 }
 
 /// The float at byte `offset` of `record`, in the byte order `BIG` names.
