@@ -247,13 +247,13 @@ fn obj_edge_cases_in_detail() {
         material_names(&m),
         [Some("None".to_string()), Some("None1".to_string())]
     );
-    assert_eq!(m.faces[1].n, [1, 1, 1]);
+    assert_eq!(m.faces.face(1).n, [1, 1, 1]);
 
     // Mixed `v/vt` and `v` faces.
     let m = load("issue-161-inconsistent-f.obj");
     assert_eq!(m.faces.len(), 12);
-    assert_eq!(m.faces[10].t, [0, 1, 2]);
-    assert_eq!(m.faces[11].t, [NONE; 3]);
+    assert_eq!(m.faces.face(10).t, [0, 1, 2]);
+    assert_eq!(m.faces.face(11).t, [NONE; 3]);
 
     // The PBR extension's emission.
     assert_eq!(load("pbr-mat-ext.obj").materials[0].ke, [0.1; 3]);

@@ -7,6 +7,9 @@
 use kdtrace_core::{Triangle, Vec3};
 use std::path::{Path, PathBuf};
 
+pub use faces::{Faces, Iter as FaceIter};
+
+mod faces;
 mod lexer;
 mod memory;
 mod mtl;
@@ -87,7 +90,7 @@ pub struct Mesh {
     /// Texture coordinates.
     pub texcoords: Vec<[f32; 2]>,
     /// The triangles, numbered as FORMAT.md says.
-    pub faces: Vec<Face>,
+    pub faces: Faces,
     /// Materials referenced by [`Face::material`].
     pub materials: Vec<Material>,
     /// Object / group names in file order.
@@ -98,15 +101,26 @@ impl Mesh {
     /// The triangles' vertex positions, in triangle-number order: what the kd-tree is built over.
     pub fn triangles(&self) -> Vec<Triangle> {
         self.faces
+            .positions()
             .iter()
-            .map(|f| {
+            .map(|v| {
                 Triangle::new(
-                    self.positions[f.v[0] as usize],
-                    self.positions[f.v[1] as usize],
-                    self.positions[f.v[2] as usize],
+                    self.positions[v[0] as usize],
+                    self.positions[v[1] as usize],
+                    self.positions[v[2] as usize],
                 )
             })
             .collect()
+    }
+
+    /// Triangle `i`'s indices. Panics past the end.
+    pub fn face(&self, i: usize) -> Face {
+        self.faces.face(i)
+    }
+
+    /// The number of triangles.
+    pub fn triangle_count(&self) -> usize {
+        self.faces.len()
     }
 }
 

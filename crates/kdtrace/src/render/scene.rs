@@ -296,8 +296,20 @@ mod tests {
             &[[0, 1, 2], [0, 2, 1]],
         );
         m.normals = vec![Vec3::new(0.0, 2.0, 0.0), Vec3::ZERO];
-        m.faces[0].n = [0, 1, NONE];
-        m.faces[1].material = 0;
+        m.faces.set(
+            0,
+            Face {
+                n: [0, 1, NONE],
+                ..m.face(0)
+            },
+        );
+        m.faces.set(
+            1,
+            Face {
+                material: 0,
+                ..m.face(1)
+            },
+        );
         m.materials = vec![Material {
             name: "red".into(),
             kd: [1.0, 0.0, 0.0],

@@ -151,7 +151,6 @@ fn join(chunks: Vec<Chunk>, path: &Path) -> Result<Mesh, LoadError> {
     mesh.positions.reserve(total(|c| c.positions.len()));
     mesh.normals.reserve(total(|c| c.normals.len()));
     mesh.texcoords.reserve(total(|c| c.texcoords.len()));
-    mesh.faces.reserve(total(|c| c.faces.len()));
     let mut libraries = Libraries::new(path);
     let mut current = NONE;
     let mut line_base = 0;
@@ -186,7 +185,7 @@ fn join(chunks: Vec<Chunk>, path: &Path) -> Result<Mesh, LoadError> {
         mesh.positions.append(&mut c.positions);
         mesh.normals.append(&mut c.normals);
         mesh.texcoords.append(&mut c.texcoords);
-        mesh.faces.append(&mut c.faces);
+        mesh.faces.extend(std::mem::take(&mut c.faces));
         mesh.groups.append(&mut c.groups);
         let at = |(line, text): (usize, String)| (line_base + line, text);
         if dangling.is_none() {
@@ -307,9 +306,9 @@ impl<'p> Libraries<'p> {
                 unknown.join(", ")
             );
         }
-        for f in &mut mesh.faces {
-            if f.material != NONE {
-                f.material = map[f.material as usize];
+        for m in mesh.faces.materials_mut() {
+            if *m != NONE {
+                *m = map[*m as usize];
             }
         }
     }

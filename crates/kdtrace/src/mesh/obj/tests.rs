@@ -53,16 +53,16 @@ fn every_index_form_and_mixed_forms() {
             .chain([[3, 0, 1]])
             .collect::<Vec<_>>()
     );
-    assert_eq!(m.faces[0].t, [NONE; 3]);
-    assert_eq!(m.faces[0].n, [NONE; 3]);
-    assert_eq!(m.faces[1].t, [0, 1, 2]);
-    assert_eq!(m.faces[1].n, [NONE; 3]);
-    assert_eq!(m.faces[2].t, [0, 1, 2]);
-    assert_eq!(m.faces[2].n, [0, 1, 0]);
-    assert_eq!(m.faces[3].t, [NONE; 3]);
-    assert_eq!(m.faces[3].n, [1, 1, 0]);
-    assert_eq!(m.faces[4].t, [NONE, 0, NONE]);
-    assert_eq!(m.faces[4].n, [NONE, NONE, 1]);
+    assert_eq!(m.faces.face(0).t, [NONE; 3]);
+    assert_eq!(m.faces.face(0).n, [NONE; 3]);
+    assert_eq!(m.faces.face(1).t, [0, 1, 2]);
+    assert_eq!(m.faces.face(1).n, [NONE; 3]);
+    assert_eq!(m.faces.face(2).t, [0, 1, 2]);
+    assert_eq!(m.faces.face(2).n, [0, 1, 0]);
+    assert_eq!(m.faces.face(3).t, [NONE; 3]);
+    assert_eq!(m.faces.face(3).n, [1, 1, 0]);
+    assert_eq!(m.faces.face(4).t, [NONE, 0, NONE]);
+    assert_eq!(m.faces.face(4).n, [NONE, NONE, 1]);
     assert_eq!(m.texcoords, vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]);
     assert!(m.faces.iter().all(|f| f.material == NONE));
 }
@@ -73,9 +73,9 @@ fn negative_indices_count_from_the_current_end() {
                v 5 5 5\nvt 1 1\nf -4 -1 -2/-2\n";
     let m = load_str(obj).unwrap();
     assert_eq!(vs(&m), vec![[0, 1, 2], [0, 3, 2]]);
-    assert_eq!(m.faces[0].t, [0, 0, 0]);
-    assert_eq!(m.faces[0].n, [0, 0, 0]);
-    assert_eq!(m.faces[1].t, [NONE, NONE, 0]);
+    assert_eq!(m.faces.face(0).t, [0, 0, 0]);
+    assert_eq!(m.faces.face(0).n, [0, 0, 0]);
+    assert_eq!(m.faces.face(1).t, [NONE, NONE, 0]);
 }
 
 #[test]
@@ -206,7 +206,7 @@ fn usemtl_before_mtllib_still_resolves() {
     let obj = format!("{SQUARE}usemtl late\nf 1 2 3\nmtllib late.mtl\n");
     let dir = dir_with(&[("m.obj", &obj), ("late.mtl", "newmtl late\nKd 1 0 1\n")]);
     let m = load(&dir.path().join("m.obj")).unwrap();
-    assert_eq!(m.faces[0].material, 0);
+    assert_eq!(m.faces.face(0).material, 0);
 }
 
 #[test]
@@ -283,7 +283,7 @@ fn dangling_normal_and_texture_indices_drop_the_attribute() {
         std::fs::write(&path, format!("{base}{line}")).unwrap();
         let m = load(&path).unwrap_or_else(|e| panic!("{line}: {e}"));
         assert_eq!(m.faces.len(), 1, "{line}");
-        let f = m.faces[0];
+        let f = m.faces.face(0);
         assert_eq!(f.v, [0, 1, 2], "{line}");
         assert!(f.n[0] == NONE || f.t[0] == NONE, "{line}: {f:?}");
     }

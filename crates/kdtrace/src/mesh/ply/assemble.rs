@@ -2,7 +2,7 @@
 
 use super::header::Header;
 use super::header::Kind;
-use crate::mesh::{Face, Mesh, NONE, memory};
+use crate::mesh::{Faces, Mesh, NONE, memory};
 use kdtrace_core::Vec3;
 
 /// Collects vertices and triangles as instances are read.
@@ -19,7 +19,11 @@ pub(super) struct Builder {
 
 impl Builder {
     pub(super) fn new(header: &Header, body_len: usize) -> Self {
-        let mut mesh = Mesh::default();
+        // Every PLY face's normal and texture coordinate are its position's.
+        let mut mesh = Mesh {
+            faces: Faces::from_positions(Vec::new(), header.has_normals, header.has_texcoords),
+            ..Mesh::default()
+        };
         // Bounded by the file size, so that a lying header cannot make us allocate terabytes.
         let vertices = header.vertex_count.min(body_len);
         memory::reserve(&mut mesh.positions, vertices);
@@ -34,7 +38,7 @@ impl Builder {
             .iter()
             .filter(|e| e.kind == Kind::Face)
             .fold(0usize, |sum, e| sum.saturating_add(e.count));
-        memory::reserve(&mut mesh.faces, faces.min(body_len));
+        memory::reserve(mesh.faces.positions_mut(), faces.min(body_len));
         Builder {
             mesh,
             vertex_count: header.vertex_count,
@@ -86,12 +90,7 @@ impl Builder {
         if self.mesh.faces.len() >= NONE as usize {
             return Err("more than 2^32 - 1 triangles".into());
         }
-        self.mesh.faces.push(Face {
-            v,
-            n: if self.has_normals { v } else { [NONE; 3] },
-            t: if self.has_texcoords { v } else { [NONE; 3] },
-            material: NONE,
-        });
+        self.mesh.faces.positions_mut().push(v);
         Ok(())
     }
 
@@ -103,13 +102,7 @@ impl Builder {
         if !v.iter().all(|&i| (i as u64) < limit) || self.mesh.faces.len() >= NONE as usize {
             return false;
         }
-        let v = v.map(|i| i as u32);
-        self.mesh.faces.push(Face {
-            v,
-            n: if self.has_normals { v } else { [NONE; 3] },
-            t: if self.has_texcoords { v } else { [NONE; 3] },
-            material: NONE,
-        });
+        self.mesh.faces.positions_mut().push(v.map(|i| i as u32));
         true
     }
 

@@ -3,7 +3,7 @@
 use super::Source;
 use super::assemble::Builder;
 use super::header::{Element, Kind, Role, Scalar};
-use crate::mesh::{Face, NONE, memory};
+use crate::mesh::{NONE, memory};
 use kdtrace_core::Vec3;
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -318,14 +318,14 @@ fn triangles_only(
         limit = limit.min(1 << 31);
     }
     let limit = limit as u32;
-    let shape = (b.has_normals, b.has_texcoords);
+    let faces = b.mesh.faces.positions_mut();
     let ok = if big {
-        decode_triangles::<true>(region, count, limit, shape, chunk, b)
+        decode_triangles::<true>(region, count, limit, chunk, faces)
     } else {
-        decode_triangles::<false>(region, count, limit, shape, chunk, b)
+        decode_triangles::<false>(region, count, limit, chunk, faces)
     };
     if !ok {
-        b.mesh.faces.truncate(start);
+        faces.truncate(start);
     }
     ok
 }
@@ -349,15 +349,14 @@ fn decode_triangles<const BIG: bool>(
     region: &[u8],
     count: usize,
     limit: u32,
-    (normals, texcoords): (bool, bool),
     chunk: usize,
-    b: &mut Builder,
+    faces: &mut Vec<[u32; 3]>,
 ) -> bool {
     let records = |r: Range<usize>| {
         region[r.start * TRIANGLE_RECORD..r.end * TRIANGLE_RECORD].chunks_exact(TRIANGLE_RECORD)
     };
     let bad = AtomicBool::new(false);
-    memory::par_extend(&mut b.mesh.faces, count, chunk, |range| {
+    memory::par_extend(faces, count, chunk, |range| {
         let (counts, largest) = records(range.clone()).fold((0u8, 0u32), |(counts, largest), r| {
             let top = index_at::<BIG>(r, 1)
                 .max(index_at::<BIG>(r, 5))
@@ -367,19 +366,12 @@ fn decode_triangles<const BIG: bool>(
         if counts != 0 || largest >= limit {
             bad.store(true, Ordering::Relaxed);
         }
-        // `move`: the flags copied into the loop, not read through a reference per face.
-        records(range).map(move |r| {
-            let v = [
+        records(range).map(|r| {
+            [
                 index_at::<BIG>(r, 1),
                 index_at::<BIG>(r, 5),
                 index_at::<BIG>(r, 9),
-            ];
-            Face {
-                v,
-                n: if normals { v } else { [NONE; 3] },
-                t: if texcoords { v } else { [NONE; 3] },
-                material: NONE,
-            }
+            ]
         })
     });
     !bad.into_inner()

@@ -99,9 +99,9 @@ fn normals_and_texcoords_share_the_position_indices() {
     assert_eq!(m.normals, vec![Vec3::new(0.0, 0.0, 1.0); 3]);
     assert_eq!(m.texcoords, vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]);
     assert_eq!(m.positions[1], Vec3::new(1.0, 0.0, 0.0));
-    assert_eq!(m.faces[0].v, [2, 1, 0]);
-    assert_eq!(m.faces[0].n, [2, 1, 0]);
-    assert_eq!(m.faces[0].t, [2, 1, 0]);
+    assert_eq!(m.faces.face(0).v, [2, 1, 0]);
+    assert_eq!(m.faces.face(0).n, [2, 1, 0]);
+    assert_eq!(m.faces.face(0).t, [2, 1, 0]);
 }
 
 #[test]
@@ -565,7 +565,7 @@ fn common_binary_layout_reads_as_its_ascii_twin() {
     for big in [false, true] {
         // Triangles only (the two-pass path), then with a quad (the record loop).
         let tris = load_bytes(&binary(big, &faces[..2], &vertex)).unwrap();
-        assert_eq!(tris.faces, want.faces[..2]);
+        assert!(tris.faces.iter().eq(want.faces.iter().take(2)));
         let got = load_bytes(&binary(big, &faces, &vertex)).unwrap();
         assert_eq!(got, want);
 
@@ -575,6 +575,13 @@ fn common_binary_layout_reads_as_its_ascii_twin() {
         let negative: [&[i32]; 2] = [&[0, 1, 2], &[0, 1, -1]];
         let msg = "face 1: negative vertex index -1";
         assert_error(&binary(big, &negative, &vertex), None, msg);
+        // The bulk check's edges: the last vertex is in range, the most negative index is not.
+        let last: [&[i32]; 2] = [&[3, 3, 3], &[0, 3, 1]];
+        let m = load_bytes(&binary(big, &last, &vertex)).unwrap();
+        assert_eq!(vs(&m), [[3, 3, 3], [0, 3, 1]]);
+        let lowest: [&[i32]; 2] = [&[0, 1, 2], &[i32::MIN, 1, 2]];
+        let msg = "face 1: negative vertex index -2147483648";
+        assert_error(&binary(big, &lowest, &vertex), None, msg);
         let nan_normal = |i: usize| {
             let mut v = vertex(i);
             if i == 2 {
