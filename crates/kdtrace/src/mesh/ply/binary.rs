@@ -125,8 +125,21 @@ impl Binary<'_> {
         let all_there = at[..3].iter().all(Option::is_some)
             && (!b.has_normals || at[3..6].iter().all(Option::is_some))
             && (!b.has_texcoords || at[6..].iter().all(Option::is_some));
-        let result = if all_there && fields.iter().all(|&(_, ty, _)| ty == Scalar::F32) {
-            // The common layout, float properties only: no conversion, no type dispatch.
+        // Each attribute's floats side by side, in the order x y z (nx ny nz, u v), as every
+        // writer puts them: read with one bounds check an attribute.
+        let side_by_side = |slots: std::ops::Range<usize>| {
+            at[slots.clone()]
+                .iter()
+                .zip(0..)
+                .all(|(o, k)| *o == at[slots.start].map(|first| first + 4 * k))
+        };
+        let common = all_there
+            && fields.iter().all(|&(_, ty, _)| ty == Scalar::F32)
+            && side_by_side(0..3)
+            && (!b.has_normals || side_by_side(3..6))
+            && (!b.has_texcoords || side_by_side(6..8));
+        let result = if common {
+            // The common layout: no conversion, no type dispatch.
             if self.big_endian {
                 float_vertices::<true>(data, size, &at, self.chunk, b)
             } else {
@@ -332,7 +345,7 @@ fn triangles_only(
 
 /// The index at byte `offset` of a face record, in the byte order `BIG` names.
 #[inline(always)]
-fn index_at<const BIG: bool>(record: &[u8], offset: usize) -> u32 {
+fn index_at<const BIG: bool>(record: &[u8; TRIANGLE_RECORD], offset: usize) -> u32 {
     let raw = record[offset..offset + 4].try_into().expect("4 bytes");
     if BIG {
         u32::from_be_bytes(raw)
@@ -341,10 +354,10 @@ fn index_at<const BIG: bool>(record: &[u8], offset: usize) -> u32 {
     }
 }
 
-/// [`triangles_only`]'s loop for one byte order: each chunk is checked in bulk (every count
-/// byte 3, the largest index below `limit`: one compare a chunk, no branch a face, so the check
-/// vectorizes), then decoded while its records are in the cache. False if a chunk failed; the
-/// faces appended are then the caller's to truncate.
+/// [`triangles_only`]'s loop for one byte order, one pass over the records: each is decoded
+/// and checked as it goes (count byte 3, largest index below `limit`), a failure only raising
+/// a flag, so the loop has one branch a face that is never taken in a good file. False if a
+/// record failed; the faces appended are then the caller's to truncate.
 fn decode_triangles<const BIG: bool>(
     region: &[u8],
     count: usize,
@@ -352,45 +365,49 @@ fn decode_triangles<const BIG: bool>(
     chunk: usize,
     faces: &mut Vec<[u32; 3]>,
 ) -> bool {
-    let records = |r: Range<usize>| {
-        region[r.start * TRIANGLE_RECORD..r.end * TRIANGLE_RECORD].chunks_exact(TRIANGLE_RECORD)
-    };
+    // Records as arrays of their size: the offsets inside are checked at compile time.
+    let (records, _) = region.as_chunks::<TRIANGLE_RECORD>();
     let bad = AtomicBool::new(false);
+    let bad_ref = &bad;
     memory::par_extend(faces, count, chunk, |range| {
-        let (counts, largest) = records(range.clone()).fold((0u8, 0u32), |(counts, largest), r| {
-            let top = index_at::<BIG>(r, 1)
-                .max(index_at::<BIG>(r, 5))
-                .max(index_at::<BIG>(r, 9));
-            (counts | (r[0] ^ 3), largest.max(top))
-        });
-        if counts != 0 || largest >= limit {
-            bad.store(true, Ordering::Relaxed);
-        }
-        records(range).map(|r| {
-            [
+        records[range].iter().map(move |r| {
+            let v = [
                 index_at::<BIG>(r, 1),
                 index_at::<BIG>(r, 5),
                 index_at::<BIG>(r, 9),
-            ]
+            ];
+            if (r[0] != 3) | (v[0].max(v[1]).max(v[2]) >= limit) {
+                bad_ref.store(true, Ordering::Relaxed);
+            }
+            v
         })
     });
     !bad.into_inner()
 }
 
-/// The float at byte `offset` of `record`, in the byte order `BIG` names.
+/// The `N` floats from byte `offset` of `record` on, in the byte order `BIG` names.
 #[inline(always)]
-fn f32_at<const BIG: bool>(record: &[u8], offset: usize) -> f32 {
-    let raw = record[offset..offset + 4].try_into().expect("4 bytes");
-    if BIG {
-        f32::from_be_bytes(raw)
-    } else {
-        f32::from_le_bytes(raw)
-    }
+fn floats_at<const BIG: bool, const N: usize>(record: &[u8], offset: usize) -> [f32; N] {
+    // One bounds check for the N values.
+    let (words, _) = record[offset..offset + 4 * N].as_chunks::<4>();
+    std::array::from_fn(|k| {
+        if BIG {
+            f32::from_be_bytes(words[k])
+        } else {
+            f32::from_le_bytes(words[k])
+        }
+    })
 }
 
-/// Vertex records of float properties only (`at`: each slot's byte offset in the record),
-/// decoded in the byte order `BIG` names, each attribute in one pass over the records on all
-/// threads; the positions' pass checks every value finite.
+/// Whether every value is finite, without an early exit.
+#[inline(always)]
+fn all_finite<const N: usize>(values: [f32; N]) -> bool {
+    values.iter().fold(true, |fine, c| fine & c.is_finite())
+}
+
+/// Vertex records of float properties only, each attribute's side by side (`at`: each slot's
+/// byte offset in the record), decoded in the byte order `BIG` names, each attribute in one
+/// pass over the records on all threads that also checks its values finite.
 fn float_vertices<const BIG: bool>(
     data: &[u8],
     size: usize,
@@ -398,40 +415,47 @@ fn float_vertices<const BIG: bool>(
     chunk: usize,
     b: &mut Builder,
 ) -> Result<(), (usize, String)> {
-    let [x, y, z, nx, ny, nz, u, v] = at.map(|o| o.unwrap_or(0));
+    let [p, _, _, n, _, _, t, _] = at.map(|o| o.unwrap_or(0));
     let count = data.len() / size;
     let records = |r: Range<usize>| data[r.start * size..r.end * size].chunks_exact(size);
-    let vec3 = |r: &[u8], [x, y, z]: [usize; 3]| {
-        Vec3::new(
-            f32_at::<BIG>(r, x),
-            f32_at::<BIG>(r, y),
-            f32_at::<BIG>(r, z),
-        )
-    };
     let (normals, texcoords) = (b.has_normals, b.has_texcoords);
     let finite = |r: &[u8]| {
-        let c = |o| f32_at::<BIG>(r, o).is_finite();
-        (c(x) & c(y) & c(z)) & (!normals || (c(nx) & c(ny) & c(nz))) & (!texcoords || (c(u) & c(v)))
+        all_finite(floats_at::<BIG, 3>(r, p))
+            & (!normals || all_finite(floats_at::<BIG, 3>(r, n)))
+            & (!texcoords || all_finite(floats_at::<BIG, 2>(r, t)))
     };
     let bad = AtomicBool::new(false);
-    let m = &mut b.mesh;
-    memory::par_extend(&mut m.positions, count, chunk, |range| {
-        if !records(range.clone()).fold(true, |fine, r| fine & finite(r)) {
+    let bad = &bad;
+    // A record is checked as it is decoded, a failure only raising the flag: one branch a
+    // value, never taken in a good file.
+    let decoded = |r: &[u8], offset| {
+        let v = floats_at::<BIG, 3>(r, offset);
+        if !all_finite(v) {
             bad.store(true, Ordering::Relaxed);
         }
-        records(range).map(move |r| vec3(r, [x, y, z]))
+        Vec3::new(v[0], v[1], v[2])
+    };
+    let m = &mut b.mesh;
+    memory::par_extend(&mut m.positions, count, chunk, |range| {
+        records(range).map(move |r| decoded(r, p))
     });
     if normals {
         memory::par_extend(&mut m.normals, count, chunk, |range| {
-            records(range).map(move |r| vec3(r, [nx, ny, nz]))
+            records(range).map(move |r| decoded(r, n))
         });
     }
     if texcoords {
         memory::par_extend(&mut m.texcoords, count, chunk, |range| {
-            records(range).map(move |r| [f32_at::<BIG>(r, u), f32_at::<BIG>(r, v)])
+            records(range).map(move |r| {
+                let uv = floats_at::<BIG, 2>(r, t);
+                if !all_finite(uv) {
+                    bad.store(true, Ordering::Relaxed);
+                }
+                uv
+            })
         });
     }
-    if !bad.into_inner() {
+    if !bad.load(Ordering::Relaxed) {
         return Ok(());
     }
     // The first vertex with a non-finite value gets the record-by-record path's message.
@@ -441,7 +465,7 @@ fn float_vertices<const BIG: bool>(
     let record = &data[i * size..(i + 1) * size];
     for (slot, o) in at.iter().enumerate() {
         if let Some(o) = *o {
-            b.vertex[slot] = f32_at::<BIG>(record, o);
+            [b.vertex[slot]] = floats_at::<BIG, 1>(record, o);
         }
     }
     Err((i, b.push_vertex().expect_err("a non-finite value")))
