@@ -688,3 +688,39 @@ fn bulk_paths_split_over_threads_keep_order_and_first_error() {
         });
     }
 }
+
+/// Float vertex properties not side by side in x y z order (another order, a property in
+/// between) leave the bulk path for the record-by-record one: the same positions, and a
+/// non-finite value still names its vertex.
+#[test]
+fn float_vertices_in_any_property_order_read_alike() {
+    let file = |props: &str, rows: &[[f32; 4]]| {
+        let mut b = Body {
+            out: format!(
+                "ply\nformat binary_little_endian 1.0\nelement vertex 3\n{props}\
+                 element face 1\nproperty list uchar uint vertex_indices\nend_header\n"
+            )
+            .into_bytes(),
+            big: false,
+        };
+        for row in rows {
+            row.iter().for_each(|&c| {
+                b.f32(c);
+            });
+        }
+        b.u8(3).u32(0).u32(1).u32(2);
+        b.out
+    };
+    let want = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]].map(Vec3::from);
+    let p = |n: &str| format!("property float {n}\n");
+    // z y x w, and x w y z: the w column holds a marker that must not be read.
+    let zyx = [p("z"), p("y"), p("x"), p("w")].concat();
+    let rows = want.map(|v| [v.z, v.y, v.x, -1.0]);
+    assert_eq!(load_bytes(&file(&zyx, &rows)).unwrap().positions, want);
+    let xwyz = [p("x"), p("w"), p("y"), p("z")].concat();
+    let mut rows = want.map(|v| [v.x, -1.0, v.y, v.z]);
+    assert_eq!(load_bytes(&file(&xwyz, &rows)).unwrap().positions, want);
+    rows[1][3] = f32::NAN;
+    let msg = "vertex 1: non-finite position (4, 5, NaN)";
+    assert_error(&file(&xwyz, &rows), None, msg);
+}
