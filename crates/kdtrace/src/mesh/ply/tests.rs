@@ -99,9 +99,9 @@ fn normals_and_texcoords_share_the_position_indices() {
     assert_eq!(m.normals, vec![Vec3::new(0.0, 0.0, 1.0); 3]);
     assert_eq!(m.texcoords, vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]);
     assert_eq!(m.positions[1], Vec3::new(1.0, 0.0, 0.0));
-    assert_eq!(m.faces[0].v, [2, 1, 0]);
-    assert_eq!(m.faces[0].n, [2, 1, 0]);
-    assert_eq!(m.faces[0].t, [2, 1, 0]);
+    assert_eq!(m.faces.face(0).v, [2, 1, 0]);
+    assert_eq!(m.faces.face(0).n, [2, 1, 0]);
+    assert_eq!(m.faces.face(0).t, [2, 1, 0]);
 }
 
 #[test]
@@ -565,7 +565,7 @@ fn common_binary_layout_reads_as_its_ascii_twin() {
     for big in [false, true] {
         // Triangles only (the two-pass path), then with a quad (the record loop).
         let tris = load_bytes(&binary(big, &faces[..2], &vertex)).unwrap();
-        assert_eq!(tris.faces, want.faces[..2]);
+        assert!(tris.faces.iter().eq(want.faces.iter().take(2)));
         let got = load_bytes(&binary(big, &faces, &vertex)).unwrap();
         assert_eq!(got, want);
 
@@ -575,6 +575,13 @@ fn common_binary_layout_reads_as_its_ascii_twin() {
         let negative: [&[i32]; 2] = [&[0, 1, 2], &[0, 1, -1]];
         let msg = "face 1: negative vertex index -1";
         assert_error(&binary(big, &negative, &vertex), None, msg);
+        // The bulk check's edges: the last vertex is in range, the most negative index is not.
+        let last: [&[i32]; 2] = [&[3, 3, 3], &[0, 3, 1]];
+        let m = load_bytes(&binary(big, &last, &vertex)).unwrap();
+        assert_eq!(vs(&m), [[3, 3, 3], [0, 3, 1]]);
+        let lowest: [&[i32]; 2] = [&[0, 1, 2], &[i32::MIN, 1, 2]];
+        let msg = "face 1: negative vertex index -2147483648";
+        assert_error(&binary(big, &lowest, &vertex), None, msg);
         let nan_normal = |i: usize| {
             let mut v = vertex(i);
             if i == 2 {
@@ -680,4 +687,40 @@ fn bulk_paths_split_over_threads_keep_order_and_first_error() {
             }
         });
     }
+}
+
+/// Float vertex properties not side by side in x y z order (another order, a property in
+/// between) leave the bulk path for the record-by-record one: the same positions, and a
+/// non-finite value still names its vertex.
+#[test]
+fn float_vertices_in_any_property_order_read_alike() {
+    let file = |props: &str, rows: &[[f32; 4]]| {
+        let mut b = Body {
+            out: format!(
+                "ply\nformat binary_little_endian 1.0\nelement vertex 3\n{props}\
+                 element face 1\nproperty list uchar uint vertex_indices\nend_header\n"
+            )
+            .into_bytes(),
+            big: false,
+        };
+        for row in rows {
+            row.iter().for_each(|&c| {
+                b.f32(c);
+            });
+        }
+        b.u8(3).u32(0).u32(1).u32(2);
+        b.out
+    };
+    let want = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]].map(Vec3::from);
+    let p = |n: &str| format!("property float {n}\n");
+    // z y x w, and x w y z: the w column holds a marker that must not be read.
+    let zyx = [p("z"), p("y"), p("x"), p("w")].concat();
+    let rows = want.map(|v| [v.z, v.y, v.x, -1.0]);
+    assert_eq!(load_bytes(&file(&zyx, &rows)).unwrap().positions, want);
+    let xwyz = [p("x"), p("w"), p("y"), p("z")].concat();
+    let mut rows = want.map(|v| [v.x, -1.0, v.y, v.z]);
+    assert_eq!(load_bytes(&file(&xwyz, &rows)).unwrap().positions, want);
+    rows[1][3] = f32::NAN;
+    let msg = "vertex 1: non-finite position (4, 5, NaN)";
+    assert_error(&file(&xwyz, &rows), None, msg);
 }
