@@ -79,6 +79,25 @@
 //!   and 6.0 in its 2.6 leaf tests (the regrouped nodes: 3.79 in the walk); 30.6
 //!   mispredicted branches a ray.
 //!
+//! Measured in a fourth sitting (kdtrace's single-ray rate on the thread's CPU clock, the
+//! variants switched at run time in one quick build and alternated model by model, 2 rounds
+//! over the 12 close-up files at `--cost-traversal 45`, 1 at 90; load 16–21; between rounds a
+//! file's rate moved by up to 3 %, teapot's up to 10 %):
+//! - The distance form of a step: `t = (split − o)·(1/d)` against the segment's ends, with
+//!   the rounding bound carried to distances (`32ε·(|o|/|d| + t_far)` a side, zero where
+//!   `d = 0`, whose `±∞·0 = NaN` keeps the whole segment below), near/far branches. Answers
+//!   equal to this form's on the brute-force, hard-geometry and kernel tests; 9 % fewer
+//!   instructions in the walk (callgrind, bunny diffuse: 40.8 M → 37.0 M) but 9 % more
+//!   mispredicted branches in callgrind's model (750 k → 817 k) and slower on all 12 files:
+//!   median 0.968× (0.936–0.987). With unchecked node loads besides, 0.972×. As with the
+//!   negated coordinates above, the near/far choice predicts worse than below/above, and
+//!   the instructions saved do not pay for it: the step is bound by its branches.
+//! - Kept: the eight-lane test's broadcasts of the ray's origin and shear made once a leaf
+//!   and passed in (`lanes8::RayLanes`), not once every eight triangles: 1.024× median
+//!   (0.997–1.10) at cost 45 and 1.033× (0.887–1.05, teapot diffuse the one loss, the
+//!   noisiest file) at 90; a first form of it (the test's body inlined into the leaf loop as
+//!   a plain function, whose closures then became calls) measured 1.008× (0.987–1.023).
+//!
 //! Where a bunny diffuse ray's work goes (callgrind, 27 359 rays): 36.2 steps (10.5 below,
 //! 16.5 above, 7.0 straddling with 3.4 pushes), 1.7 leaves, 2.4 eight-lane tests, about
 //! 2 200 instructions: 200 of setup, 1 240 in the stepping loop (34 a step), 650 in the leaf
