@@ -81,22 +81,26 @@
 //!
 //! Measured in a fourth sitting (kdtrace's single-ray rate on the thread's CPU clock, the
 //! variants switched at run time in one quick build and alternated model by model, 2 rounds
-//! over the 12 close-up files at `--cost-traversal 45`, 1 at 90; load 16–21; between rounds a
-//! file's rate moved by up to 3 %, teapot's up to 10 %):
+//! over the 12 close-up files at `--cost-traversal 45`, 1 at 90; load 2–21; between rounds a
+//! file's rate moved by up to 4 %, teapot's up to 10 %):
 //! - The distance form of a step: `t = (split − o)·(1/d)` against the segment's ends, with
 //!   the rounding bound carried to distances (`32ε·(|o|/|d| + t_far)` a side, zero where
 //!   `d = 0`, whose `±∞·0 = NaN` keeps the whole segment below), near/far branches. Answers
 //!   equal to this form's on the brute-force, hard-geometry and kernel tests; 9 % fewer
 //!   instructions in the walk (callgrind, bunny diffuse: 40.8 M → 37.0 M) but 9 % more
-//!   mispredicted branches in callgrind's model (750 k → 817 k) and slower on all 12 files:
-//!   median 0.968× (0.936–0.987). With unchecked node loads besides, 0.972×. As with the
-//!   negated coordinates above, the near/far choice predicts worse than below/above, and
-//!   the instructions saved do not pay for it: the step is bound by its branches.
+//!   mispredicted branches in callgrind's model (750 k → 817 k), and slower on all 12 files:
+//!   median 0.853× (0.80–0.92). As with the negated coordinates above, the near/far choice
+//!   predicts worse than below/above, and the instructions saved do not pay for it: the
+//!   step is bound by its branches. Unchecked node loads on top of it: no change.
 //! - Kept: the eight-lane test's broadcasts of the ray's origin and shear made once a leaf
 //!   and passed in (`lanes8::RayLanes`), not once every eight triangles: 1.024× median
-//!   (0.997–1.10) at cost 45 and 1.033× (0.887–1.05, teapot diffuse the one loss, the
-//!   noisiest file) at 90; a first form of it (the test's body inlined into the leaf loop as
-//!   a plain function, whose closures then became calls) measured 1.008× (0.987–1.023).
+//!   (0.997–1.10) at cost 45 and 1.033× (0.887–1.05, teapot diffuse, the noisiest file, the
+//!   one loss) at 90, against the same test making its own broadcasts behind one call more
+//!   than before; callgrind, bunny diffuse, both with the switch: 65.1 M → 62.6 M instructions.
+//! - A trap met on the way: the test's body as a plain `#[inline(always)]` function (to force
+//!   it into the leaf loop) left its closures without AVX, so every `_mm256_*` in them became
+//!   a call (perf: 30 % of the time in `_mm256_sub_ps` / `_mm256_mul_ps`), 2.2× slower.
+//!   Helpers holding intrinsics must themselves be `#[target_feature]` functions.
 //!
 //! Where a bunny diffuse ray's work goes (callgrind, 27 359 rays): 36.2 steps (10.5 below,
 //! 16.5 above, 7.0 straddling with 3.4 pushes), 1.7 leaves, 2.4 eight-lane tests, about
