@@ -92,11 +92,12 @@
 //!   median 0.853× (0.80–0.92). As with the negated coordinates above, the near/far choice
 //!   predicts worse than below/above, and the instructions saved do not pay for it: the
 //!   step is bound by its branches. Unchecked node loads on top of it: no change.
-//! - Kept: the eight-lane test's broadcasts of the ray's origin and shear made once a leaf
-//!   and passed in (`lanes8::RayLanes`), not once every eight triangles: 1.024× median
-//!   (0.997–1.10) at cost 45 and 1.033× (0.887–1.05, teapot diffuse, the noisiest file, the
-//!   one loss) at 90, against the same test making its own broadcasts behind one call more
-//!   than before; callgrind, bunny diffuse, both with the switch: 65.1 M → 62.6 M instructions.
+//! - The eight-lane test's broadcasts of the ray's origin and shear made once a leaf and
+//!   passed in, not once every eight triangles: 1.024× median (0.997–1.10) at cost 45 and
+//!   1.033× (0.887–1.05) at 90, but against the same test behind one call more than main's;
+//!   against main's own quick build it has 0.4 % more instructions (callgrind, bunny
+//!   diffuse: 61.50 M → 61.74 M: the broadcasts saved are spent passing them through
+//!   memory), so it was not kept.
 //! - A trap met on the way: the test's body as a plain `#[inline(always)]` function (to force
 //!   it into the leaf loop) left its closures without AVX, so every `_mm256_*` in them became
 //!   a call (perf: 30 % of the time in `_mm256_sub_ps` / `_mm256_mul_ps`), 2.2× slower.

@@ -9,8 +9,7 @@
 //! special paths are handed to it. Everything here runs only on CPUs with AVX2: the callers are
 //! the traversal kernel compiled for it, entered after a run-time check. They are called, not
 //! forced inline (a `#[target_feature]` function cannot be): inlining them into the kernel, by
-//! making them plain `#[inline(always)]` functions, measured no faster. The ray's origin and
-//! shear are broadcast once a leaf ([`RayLanes`]), not once every eight triangles.
+//! making them plain `#[inline(always)]` functions, measured no faster.
 
 use super::lanes4::{BLOCK, Tri4, keep_lanes};
 use super::scalar::{self, ILL_CONDITIONED, WatertightRay};
@@ -45,14 +44,13 @@ pub(super) fn test_leaf<const ANY_HIT: bool>(
     t_best: &mut f32,
 ) -> bool {
     debug_assert!(start.is_multiple_of(BLOCK));
-    let c = RayLanes::new(pre, ray);
     let blocks = &tree.leaf_blocks()[start / BLOCK..(start + count).div_ceil(BLOCK)];
     let prims = &tree.leaf_prims()[start..start + count];
     for (p, pair) in blocks.chunks(2).enumerate() {
         // A last single block is tested twice over; its second copy's lanes are not live.
         let (lo, hi) = (&pair[0], pair.get(1).unwrap_or(&pair[0]));
         let lanes = (count - p * LANES).min(LANES);
-        let h = intersect8_with(&c, pre, ray, lo, hi, lanes, ray.t_min, *t_best);
+        let h = intersect8(pre, ray, lo, hi, lanes, ray.t_min, *t_best);
         if keep_lanes::<ANY_HIT>(h.mask, &h.t, &h.u, &h.v, &prims[p * LANES..], best, t_best) {
             return true;
         }
@@ -110,36 +108,12 @@ fn to_array(x: __m256) -> [f32; LANES] {
     out
 }
 
-/// The ray's origin and shear in all eight lanes, made once a leaf: [`intersect8_with`] takes
-/// them from its caller rather than broadcasting them for every eight triangles.
-struct RayLanes {
-    o: [__m256; 3],
-    sx: __m256,
-    sy: __m256,
-    sz: __m256,
-}
-
-impl RayLanes {
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    fn new(r: &WatertightRay, ray: &Ray) -> Self {
-        RayLanes {
-            o: [ray.origin.x, ray.origin.y, ray.origin.z].map(|c| _mm256_set1_ps(c)),
-            sx: _mm256_set1_ps(r.sx),
-            sy: _mm256_set1_ps(r.sy),
-            sz: _mm256_set1_ps(r.sz),
-        }
-    }
-}
-
-/// The watertight test of `ray` (prepared as `r`, its lanes `c`) on the first `lanes` of the
-/// eight triangles of `lo` and `hi`, accepting `t_min <= t <= t_max`: the same answers as the
-/// scalar test on each. The operations are those of `lanes4`'s SSE body, eight wide.
+/// The watertight test of `ray` (prepared as `r`) on the first `lanes` of the eight triangles
+/// of `lo` and `hi`, accepting `t_min <= t <= t_max`: the same answers as the scalar test on
+/// each. The operations are those of `lanes4`'s SSE body, eight wide.
 #[target_feature(enable = "avx2")]
 #[inline]
-#[allow(clippy::too_many_arguments)]
-fn intersect8_with(
-    c: &RayLanes,
+pub(crate) fn intersect8(
     r: &WatertightRay,
     ray: &Ray,
     lo: &Tri4,
@@ -148,9 +122,13 @@ fn intersect8_with(
     t_min: f32,
     t_max: f32,
 ) -> Hits8 {
-    let o = c.o;
+    let o = [ray.origin.x, ray.origin.y, ray.origin.z].map(|c| _mm256_set1_ps(c));
     let rel = |k: usize, axis: usize| _mm256_sub_ps(load(lo, hi, k, axis), o[axis]);
-    let (sx, sy, sz) = (c.sx, c.sy, c.sz);
+    let (sx, sy, sz) = (
+        _mm256_set1_ps(r.sx),
+        _mm256_set1_ps(r.sy),
+        _mm256_set1_ps(r.sz),
+    );
     let shear = |k: usize| {
         let pz = rel(k, r.kz);
         (
@@ -290,18 +268,7 @@ mod tests {
             let hi = Tri4::pack(&tris[BLOCK.min(lanes)..lanes]);
             let t_max = if case % 5 == 0 { r(0.0, 2.0) } else { f32::MAX };
             // SAFETY: the CPU has AVX2, checked above.
-            let h = unsafe {
-                intersect8_with(
-                    &RayLanes::new(&pre, &ray),
-                    &pre,
-                    &ray,
-                    &lo,
-                    &hi,
-                    lanes,
-                    1e-4,
-                    t_max,
-                )
-            };
+            let h = unsafe { intersect8(&pre, &ray, &lo, &hi, lanes, 1e-4, t_max) };
             for (i, tri) in tris.iter().enumerate() {
                 let want = if i < lanes {
                     scalar::intersect(&pre, &ray, tri, 1e-4, t_max)
