@@ -91,7 +91,8 @@
 //!   mispredicted branches in callgrind's model (750 k → 817 k), and slower on all 12 files:
 //!   median 0.853× (0.80–0.92). As with the negated coordinates above, the near/far choice
 //!   predicts worse than below/above, and the instructions saved do not pay for it: the
-//!   step is bound by its branches. Unchecked node loads on top of it: no change.
+//!   step is bound by its branches. Unchecked node loads on top of it: no change (measured
+//!   in the build slowed by the trap below, so only a coarse answer).
 //! - The eight-lane test's broadcasts of the ray's origin and shear made once a leaf and
 //!   passed in, not once every eight triangles: 1.024× median (0.997–1.10) at cost 45 and
 //!   1.033× (0.887–1.05) at 90, but against the same test behind one call more than main's;
