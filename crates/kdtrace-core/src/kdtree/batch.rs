@@ -5,9 +5,10 @@
 //! (`par_chunks`: whatever pool the call runs in, `rayon::current_num_threads` workers). In a
 //! chunk, each run of eight consecutive rays goes through the tree as one eight-ray packet
 //! ([`KdTree::intersect8`]) when their direction signs agree and no component is zero, and
-//! as eight single rays otherwise (the packet would fall back to them after its setup). Callers that produce coherent
-//! rays side by side (camera rays of neighbouring pixels, shadow rays from them towards one
-//! light) get packets; incoherent rays cost about what single rays do.
+//! as eight single rays otherwise (the packet would fall back to them after its setup).
+//! Callers that produce coherent rays side by side (camera rays of neighbouring pixels,
+//! shadow rays from them towards one light) get packets; incoherent rays cost about what
+//! single rays do.
 //!
 //! Reordering the incoherent rays first, so that rays from nearby origins in one direction
 //! octant meet in a packet, was measured and does not pay (so the batch keeps the caller's
@@ -17,16 +18,16 @@
 //! also costs. The orders measured stay here, hidden ([`BatchOrder`]), for `kdtrace bench
 //! --rays FILE --batch-order ...` to measure again on other scenes.
 //!
-//! Measured too and not the default: camera rays of a scanline image regrouped into 2×4-pixel
-//! packets ([`BatchOrder::Tiled`], the rows found from the directions alone), against the
-//! given 8×1 strips, on the four shared close-up camera files (one thread, thread CPU time,
-//! loaded machine, two alternated runs, tiled / given): bunny 1.10 and 1.12, Sibenik 1.15 and
-//! 0.93, spot 1.04 and 1.00, teapot 0.96 and 0.96 (median 1.02): a gain on the bunny alone,
-//! whose triangles are smaller than a pixel. A cone test on every run of eight (packets only
-//! where it passes, single rays otherwise) cost 5–15 % on camera rays and gained nothing on
-//! diffuse ones: the packet's own sign check already sends them to single rays, at the
-//! single-ray loop's speed less the packet's setup (batch / single rays 0.95–0.97 on the four
-//! diffuse files, two runs).
+//! Measured too and not kept: camera rays of a scanline image regrouped into 2×4-pixel
+//! packets (tiled / given: median 1.02 on the four close-up camera files, a gain on the bunny
+//! alone); runs of sixteen rays as one packet of two eight-lane halves sharing each
+//! traversal step (3–9 % slower than runs of eight on all four close-up camera and shadow
+//! files, thread CPU time, loaded machine: the wider packet visits the union of more rays'
+//! cells); a cone test on every run of eight (packets only where it passes, single rays
+//! otherwise), which cost 5–15 % on camera rays and gained nothing on diffuse ones: the
+//! packet's own sign check already sends them to single rays, at the single-ray loop's speed
+//! less the packet's setup (batch / single rays 0.95–0.97 on the four diffuse files, two
+//! runs).
 //!
 //! Packets answer as single rays do, bit for bit (see [`packet`](super::packet)), so a batch
 //! gives exactly the answers of one [`KdTree::intersect`] or [`KdTree::occluded`] per ray,
@@ -57,9 +58,6 @@ pub enum BatchOrder {
     Singles,
     /// Every run of eight as a packet, in the caller's order.
     Given,
-    /// As `Given`, but where the rays are a camera's pixels row by row, packets of 2×4
-    /// pixels rather than a row's 8×1 strips (the rows found as `Rows` finds them).
-    Tiled,
     /// Coherent runs (one octant, a narrow cone) as given; the rest sorted by origin cell and
     /// octant, then coherent runs of the sorted rays as packets and the others alone.
     Sorted,
@@ -74,10 +72,9 @@ pub enum BatchOrder {
 
 impl BatchOrder {
     /// Every order.
-    pub const ALL: [BatchOrder; 7] = [
+    pub const ALL: [BatchOrder; 6] = [
         BatchOrder::Singles,
         BatchOrder::Given,
-        BatchOrder::Tiled,
         BatchOrder::Sorted,
         BatchOrder::SortedPackets,
         BatchOrder::Morton,
@@ -89,7 +86,6 @@ impl BatchOrder {
         match self {
             BatchOrder::Singles => "singles",
             BatchOrder::Given => "given",
-            BatchOrder::Tiled => "tiled",
             BatchOrder::Sorted => "sorted",
             BatchOrder::SortedPackets => "sorted-packets",
             BatchOrder::Morton => "morton",
@@ -225,10 +221,6 @@ fn chunk<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q:
             }
             return;
         }
-        BatchOrder::Tiled => {
-            tiled::<Q>(tree, rays, out);
-            return;
-        }
         BatchOrder::Morton | BatchOrder::MortonPackets => {
             let keys = Keys::new(tree);
             let mut all: Vec<(u64, u32)> = rays
@@ -280,118 +272,6 @@ fn chunk<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q:
         n,
         all_packets,
     );
-}
-
-/// The `Tiled` order on one chunk: the rows of a camera's image that the chunk holds whole
-/// (see [`Rows`]) as packets of 2×4 pixels (two columns of four rows), the other rays in
-/// runs of eight in the caller's order, as `Given` takes them.
-fn tiled<Q: Query>(tree: &KdTree, rays: &[Ray], out: &mut [Q::Out]) {
-    let Some(rows) = Rows::find(rays) else {
-        return chunk::<Q>(tree, BatchOrder::Given, rays, out);
-    };
-    let band = if rows.count >= 4 { 4 } else { 2 };
-    let (w, first) = (rows.width, rows.first);
-    let tiled_rows = rows.count / band * band;
-    let mut places: Vec<u32> = Vec::with_capacity(rays.len());
-    for b in (0..tiled_rows).step_by(band) {
-        for c in (0..w / 2 * 2).step_by(2) {
-            for r in b..b + band {
-                let at = first + r * w + c;
-                places.extend([at as u32, at as u32 + 1]);
-            }
-        }
-    }
-    let tiled = places.len();
-    // The rest (rows before and after, the odd last column, the last rows short of a band)
-    // in the caller's order, after the tiles.
-    let end = first + tiled_rows * w;
-    places.extend((0..first).map(|i| i as u32));
-    if w % 2 == 1 {
-        places.extend((0..tiled_rows).map(|r| (first + r * w + w - 1) as u32));
-    }
-    places.extend((end..rays.len()).map(|i| i as u32));
-    debug_assert_eq!(places.len(), rays.len());
-    // Every run of eight as a packet, as `Given` takes them: the packet itself sends rays
-    // whose direction signs differ to single rays, and a test of the cone first costs cheap
-    // camera rays more than it saves.
-    sorted_runs::<Q>(
-        tree,
-        rays,
-        out,
-        places[..tiled].iter().copied(),
-        tiled,
-        true,
-    );
-    let rest = &places[tiled..];
-    sorted_runs::<Q>(tree, rays, out, rest.iter().copied(), rest.len(), true);
-}
-
-/// Rows of a camera's image in scanline order: from ray `first` on, `count` rows of `width`
-/// rays, where each ray's unit direction is near its right and lower neighbours' (within
-/// [`ROW_STEP`] times the first step) and the ray after a row's last is not (the jump back
-/// to the next row's start). Found from the directions alone, so any caller that passes
-/// pixels row by row gets tiles, whatever its image's width.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct Rows {
-    first: usize,
-    width: usize,
-    count: usize,
-}
-
-/// How much longer than the first step between neighbouring pixels' directions a step
-/// within the image may be (a wide lens's steps shrink towards the image's edges), and how
-/// much shorter the jump back from a row's end to the next row's start may not be.
-const ROW_STEP: f32 = 4.0;
-
-impl Rows {
-    /// The rows in `rays`, if they hold at least two whole rows of at least four rays.
-    fn find(rays: &[Ray]) -> Option<Rows> {
-        let d = |i: usize| rays[i].dir.normalized();
-        let step = |i: usize, j: usize| (d(j) - d(i)).length();
-        if rays.len() < 16 {
-            return None;
-        }
-        // Two steps, in case the chunk starts on a row's last ray.
-        let s = step(0, 1).min(step(1, 2)) * ROW_STEP;
-        if s.is_nan() || s <= 0.0 || s.is_infinite() {
-            return None;
-        }
-        // The first two jumps back give the width and where the first whole row starts.
-        let mut jumps = (0..rays.len() - 1)
-            .filter(|&i| {
-                let x = step(i, i + 1);
-                x > s || x.is_nan()
-            })
-            .take(2);
-        let (a, b) = (jumps.next()?, jumps.next()?);
-        let width = b - a;
-        // A chunk that starts at a row's start holds that row whole.
-        let first = if a + 1 == width { 0 } else { a + 1 };
-        if width < 4 || rays.len() < first + 2 * width {
-            return None;
-        }
-        // Each row checked at its ends and middle only: a wrong guess costs speed, never an
-        // answer, and checking every ray would cost cheap camera rays (a third of them miss)
-        // more than the tiles gain.
-        let near = |i: usize, j: usize| step(i, j) <= s;
-        let row_ok = |r: usize| {
-            let start = first + r * width;
-            let end = start + width;
-            let probes = [start, start + width / 2, end - 1];
-            probes[..2].iter().all(|&i| near(i, i + 1))
-                && near(end - 2, end - 1)
-                && (end >= rays.len() || !near(end - 1, end))
-                && (r == 0 || probes.iter().all(|&i| near(i - width, i)))
-        };
-        let count = (0..(rays.len() - first) / width)
-            .take_while(|&r| row_ok(r))
-            .count();
-        (count >= 2).then_some(Rows {
-            first,
-            width,
-            count,
-        })
-    }
 }
 
 /// Traces the rays at `places` (a permutation of some of the chunk's, `n` of them) in that
@@ -551,55 +431,6 @@ mod tests {
         assert_eq!(spread3(0b1), 0b1);
         assert_eq!(spread3(0b11), 0b1001);
         assert_eq!(spread3(0x3ff), 0x0924_9249);
-    }
-
-    /// Camera rays of a `w`×`h` image, row by row, from ray `skip` of it on.
-    fn camera(w: usize, h: usize, skip: usize) -> Vec<Ray> {
-        let eye = Vec3::new(0.1, 0.2, 3.0);
-        (0..w * h)
-            .skip(skip)
-            .map(|i| {
-                let (x, y) = ((i % w) as f32 / w as f32, (i / w) as f32 / h as f32);
-                Ray::new(eye, Vec3::new(x * 1.6 - 0.8, 0.6 - y * 1.2, -1.0))
-            })
-            .collect()
-    }
-
-    #[test]
-    fn rows_are_found_in_scanline_camera_rays() {
-        let rows = |w, first, count| {
-            Some(Rows {
-                first,
-                width: w,
-                count,
-            })
-        };
-        assert_eq!(Rows::find(&camera(64, 40, 0)), rows(64, 0, 40));
-        assert_eq!(Rows::find(&camera(64, 40, 10)), rows(64, 54, 39));
-        assert_eq!(Rows::find(&camera(64, 40, 63)), rows(64, 1, 39));
-        assert_eq!(Rows::find(&camera(37, 30, 0)), rows(37, 0, 30));
-        // Rows, then something else: only the rows.
-        let mut mixed = camera(32, 20, 0);
-        mixed.extend(
-            camera(32, 20, 0)
-                .iter()
-                .map(|r| Ray::new(r.origin, r.dir.cross(Vec3::new(1.0, 0.0, 0.0)))),
-        );
-        assert_eq!(Rows::find(&mixed), rows(32, 0, 20));
-        // One row, random directions, parallel rays: none.
-        assert_eq!(Rows::find(&camera(200, 1, 0)), None);
-        let mut rng = crate::splitmix::SplitMix64::new(3);
-        let random: Vec<Ray> = (0..500)
-            .map(|_| {
-                let mut c = || rng.next_f64() as f32 * 2.0 - 1.0;
-                Ray::new(Vec3::ZERO, Vec3::new(c(), c(), c()))
-            })
-            .collect();
-        assert_eq!(Rows::find(&random), None);
-        assert_eq!(
-            Rows::find(&vec![Ray::new(Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0)); 100]),
-            None
-        );
     }
 
     #[test]

@@ -7,13 +7,20 @@
 //! stack with each lane's part of it and the mask of lanes that need it. At a leaf, the
 //! watertight test meets one triangle with every lane at once. That pays when the rays are
 //! coherent (camera rays, shadow rays towards one light), which take the same path most of the
-//! time; eight lanes pay for the ones that do not need a step with the ones that do.
+//! time; eight lanes pay for the ones that do not need a step with the ones that do. A leaf
+//! that few lanes visit (three or more triangles for each) is tested lane by lane instead,
+//! each lane running its single ray's own leaf test, four or eight triangles at once: one
+//! triangle against mostly idle lanes costs more (batch / single rays +2–6 % on the close-up
+//! camera files, +5–25 % on the shadow files, against never doing so).
 //!
 //! The answers are those of single-ray traversal bit for bit (same triangle, same `t`, `u`,
 //! `v`): each lane makes the single ray's own decisions in the single ray's arithmetic, and a
 //! lane that the watertight test would send down a special path (an edge function exactly
-//! zero, an ill-conditioned hit) gets the scalar test itself. Other triangle tests run lane by
-//! lane at the leaves, with the packet still sharing the traversal.
+//! zero, an ill-conditioned hit) gets the scalar test itself. Packets whose lanes need
+//! different watertight permutations (the directions' largest axes differ), and the other
+//! triangle tests, run every leaf lane by lane, reading the tree's blocks as single rays do
+//! (no unpacked copy of the triangles is built for the watertight test), with the packet
+//! still sharing the traversal.
 //!
 //! Rays travel together only if their direction signs agree on every axis and no direction
 //! component is zero (the near/far order and the division need both), and nothing is NaN;
@@ -311,15 +318,19 @@ mod tests {
     }
 
     /// Traces each packet on every path this CPU has (failing without AVX2 unless told, see
-    /// `avx2_for_tests`), checks the answers against single rays, and returns the lanes
-    /// handed to the scalar test (on an edge, ill-conditioned) and the lanes that travelled
-    /// in packets.
+    /// `avx2_for_tests`), as it goes and with every leaf through the packet leaf (none lane
+    /// by lane), checks the answers against single rays, and returns the lanes handed to the
+    /// scalar test (on an edge, ill-conditioned) and the lanes that travelled in packets.
     fn check(tree: &KdTree, packets: &[[Ray; 8]]) -> ((usize, usize), u32) {
         #[cfg(target_arch = "x86_64")]
         let _ = avx2_for_tests();
         let before = trace::SCALAR_LANES.with(|c| c.get());
         let mut packed = 0;
-        for path in PacketPath::ALL {
+        for (path, packet_leaves) in PacketPath::ALL
+            .into_iter()
+            .flat_map(|p| [(p, false), (p, true)])
+        {
+            trace::PACKET_LEAVES_ONLY.with(|c| c.set(packet_leaves));
             if !path.available() {
                 continue;
             }
@@ -341,6 +352,7 @@ mod tests {
                 packed += got.packed.count_ones();
             }
         }
+        trace::PACKET_LEAVES_ONLY.with(|c| c.set(false));
         let after = trace::SCALAR_LANES.with(|c| c.get());
         ((after.0 - before.0, after.1 - before.1), packed)
     }
@@ -374,6 +386,42 @@ mod tests {
         let (scalar, packed) = check(&tree, &packets);
         assert!(packed > 0, "no packet travelled");
         assert!(scalar.0 > 0, "no lane met an exactly zero edge function");
+    }
+
+    /// Packets whose lanes' directions have different largest axes (the watertight test's
+    /// permutation differs), and leaves that few lanes of a packet visit, are tested lane by
+    /// lane, each lane with its single ray's own leaf test, and answer as single rays do.
+    #[test]
+    fn leaves_tested_lane_by_lane() {
+        let mut rng = crate::splitmix::SplitMix64::new(5);
+        let mut tris = Vec::new();
+        for _ in 0..400 {
+            let mut c = || rng.next_f64() as f32;
+            let p = Vec3::new(c(), c(), c());
+            let q = Vec3::new(c(), c(), c()) * 0.1;
+            let r = Vec3::new(c(), c(), c()) * 0.1;
+            tris.push(Triangle::new(p, p + q, p + r));
+        }
+        let tree = KdTree::build(&tris, &BuildOptions::default());
+        let eye = Vec3::new(-0.5, -0.4, -0.6);
+        let mut packets = Vec::new();
+        for k in 0..200 {
+            let a = k as f32 * 0.004;
+            // Directions fanned across the diagonal x = z (the largest axis changes within
+            // the packet), all components positive; and the same rays turned off it.
+            for z in [1.0, 2.0] {
+                packets.push(std::array::from_fn(|l| {
+                    let x = (0.85 + l as f32 * 0.04) * (1.0 + a);
+                    Ray::new(eye, Vec3::new(x, 0.5 + a * 0.5, z * (1.0 + a)))
+                }));
+            }
+        }
+        let before = trace::LANE_LEAVES.with(|c| c.get());
+        let (_, packed) = check(&tree, &packets);
+        assert!(packed > 0, "no packet travelled");
+        let after = trace::LANE_LEAVES.with(|c| c.get());
+        assert!(after.0 > before.0, "no packet of mixed permutations");
+        assert!(after.1 > before.1, "no leaf that few lanes visit");
     }
 
     /// Slivers (one vertex almost on the opposite edge) seen by coherent rays: their

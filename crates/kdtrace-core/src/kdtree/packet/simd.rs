@@ -11,6 +11,9 @@
 //! that the CPU has AVX2, because the only way to get one is [`Avx8::detect`]. That keeps the
 //! AVX2 instructions sound to call from safe code, and the traversal generic over the width.
 
+use crate::triangle::TriangleTest;
+use crate::{Hit, KdTree, Ray};
+
 /// The longest lane type: per-lane scalar state is kept in arrays this long.
 pub(crate) const MAX_LANES: usize = 8;
 
@@ -52,6 +55,24 @@ pub(crate) trait Lanes: Copy {
     fn mask(self, bits: u32) -> Self::M;
     /// `m ? a : b`, lane by lane.
     fn select(self, m: Self::M, a: Self::F, b: Self::F) -> Self::F;
+
+    /// One ray's leaf test, the one its single-ray traversal would run on this CPU (the
+    /// AVX2 one where the token proves AVX2): for leaves that few lanes visit, where testing
+    /// several triangles against one ray beats one triangle against mostly idle lanes.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn test_leaf<T: TriangleTest, const ANY_HIT: bool>(
+        self,
+        pre: &T::RayData,
+        ray: &Ray,
+        tree: &KdTree,
+        start: usize,
+        count: usize,
+        best: &mut Option<Hit>,
+        t_best: &mut f32,
+    ) -> bool {
+        T::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
+    }
 }
 
 /// Four lanes in plain arrays: the fallback for targets without a SIMD path here, and a
@@ -169,6 +190,8 @@ pub(crate) use x86::{Avx8, Sse4};
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::{Lanes, MAX_LANES};
+    use crate::triangle::TriangleTest;
+    use crate::{Hit, KdTree, Ray};
     use std::arch::x86_64::*;
 
     /// Four lanes in SSE registers. SSE2 is part of x86-64, so this needs no detection.
@@ -408,6 +431,21 @@ mod x86 {
         #[inline(always)]
         fn select(self, m: __m256, a: __m256, b: __m256) -> __m256 {
             avx!(_mm256_blendv_ps(b, a, m))
+        }
+
+        #[inline(always)]
+        fn test_leaf<T: TriangleTest, const ANY_HIT: bool>(
+            self,
+            pre: &T::RayData,
+            ray: &Ray,
+            tree: &KdTree,
+            start: usize,
+            count: usize,
+            best: &mut Option<Hit>,
+            t_best: &mut f32,
+        ) -> bool {
+            // SAFETY: `self` is an `Avx8`, so the CPU has AVX2, all the test needs.
+            unsafe { T::test_leaf_avx2::<ANY_HIT>(pre, ray, tree, start, count, best, t_best) }
         }
     }
 }

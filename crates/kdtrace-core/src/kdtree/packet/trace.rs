@@ -28,6 +28,15 @@ thread_local! {
     /// that both hand-overs happen.
     pub(super) static SCALAR_LANES: std::cell::Cell<(usize, usize)> =
         const { std::cell::Cell::new((0, 0)) };
+
+    /// Lanes that met a leaf lane by lane (`leaf_lanes`) on this thread: because the lanes'
+    /// watertight permutations differ, and because few lanes visited the leaf.
+    pub(super) static LANE_LEAVES: std::cell::Cell<(usize, usize)> =
+        const { std::cell::Cell::new((0, 0)) };
+
+    /// Set by tests of the packet leaf itself, so that leaves few lanes visit still take it.
+    pub(super) static PACKET_LEAVES_ONLY: std::cell::Cell<bool> =
+        const { std::cell::Cell::new(false) };
 }
 
 /// A far child waiting on the stack: the lanes that take part in it, each with its segment.
@@ -57,6 +66,28 @@ impl<L: Lanes> Best<L> {
     #[inline(always)]
     fn t_of(&self, s: L, i: usize) -> f32 {
         s.store(self.t)[i]
+    }
+
+    /// Lane `i`'s hit so far.
+    #[inline(always)]
+    fn hit(&self, s: L, i: usize) -> Option<Hit> {
+        (s.bits(self.has) >> i & 1 != 0).then(|| Hit {
+            t: s.store(self.t)[i],
+            prim: self.prim[i],
+            u: s.store(self.u)[i],
+            v: s.store(self.v)[i],
+        })
+    }
+
+    /// Makes `h` lane `i`'s hit.
+    #[inline(always)]
+    fn set(&mut self, s: L, i: usize, h: Hit) {
+        let lane = s.mask(1 << i);
+        self.t = s.select(lane, s.splat(h.t), self.t);
+        self.u = s.select(lane, s.splat(h.u), self.u);
+        self.v = s.select(lane, s.splat(h.v), self.v);
+        self.has = s.or(self.has, lane);
+        self.prim[i] = h.prim;
     }
 
     /// Offers lane `i` a hit with `t <= self.t_of(i)`, which it takes by the single-ray rule:
@@ -396,7 +427,28 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
             let start = node.offset() as usize;
             let end = start + node.count() as usize;
             if start < end {
+                let lanes = s.bits(mask);
+                #[cfg(test)]
+                LANE_LEAVES.with(|c| {
+                    let (mixed, few) = c.get();
+                    let n = lanes.count_ones() as usize;
+                    c.set(match &shear {
+                        None => (mixed + n, few),
+                        Some(_) if few_lanes(lanes, end - start) => (mixed, few + n),
+                        Some(_) => (mixed, few),
+                    });
+                });
                 match &shear {
+                    Some(_) if few_lanes(lanes, end - start) => leaf_lanes::<L, T, ANY_HIT>(
+                        s,
+                        lanes,
+                        &mut pre,
+                        rays,
+                        tree,
+                        start,
+                        end - start,
+                        &mut best,
+                    ),
                     Some(sh) => {
                         let leaf = Leaf {
                             s,
@@ -419,15 +471,14 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
                             _ => leaf_watertight::<L, 1, 0, 2, ANY_HIT>(leaf, &mut best),
                         }
                     }
-                    None => leaf_scalar::<L, T, ANY_HIT>(
+                    None => leaf_lanes::<L, T, ANY_HIT>(
                         s,
-                        s.bits(mask),
-                        &pre,
+                        lanes,
+                        &mut pre,
                         rays,
-                        // Fetched here, not once up front: for the watertight test it
-                        // is built on first use, and its blocks above serve instead.
-                        &T::leaf_data(tree)[start..end],
-                        &prims[start..end],
+                        tree,
+                        start,
+                        end - start,
                         &mut best,
                     ),
                 }
@@ -500,28 +551,47 @@ fn shear<L: Lanes, const KX: usize, const KY: usize, const KZ: usize>(
     (s.sub(x, s.mul(sh.sx, z)), s.sub(y, s.mul(sh.sy, z)), z)
 }
 
-/// A leaf for test `T`, lane by lane: each lane in `lanes` tests the triangles in order as
-/// the single ray does.
+/// A leaf with at least this many triangles for each lane that visits it is tested lane by
+/// lane ([`leaf_lanes`]): a ray's own leaf test takes four or eight triangles at once, which
+/// beats one triangle against eight lanes mostly idle. Measured on the 12 close-up files
+/// (thread CPU time, batch / single rays, one round each of 0 (never), 1, 2, 3, 4, 6): 1
+/// lost camera rays 5–15 %, 3 and 4 were best and alike (camera +2–6 %, shadow +5–25 %
+/// against never), 6 gave back some of the shadow gain.
+const TRIANGLES_PER_LANE: usize = 3;
+
+/// Whether a leaf of `count` triangles that the lanes `lanes` visit is tested lane by lane.
 #[inline(always)]
-fn leaf_scalar<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
+fn few_lanes(lanes: u32, count: usize) -> bool {
+    #[cfg(test)]
+    if PACKET_LEAVES_ONLY.with(|c| c.get()) {
+        return false;
+    }
+    lanes.count_ones() as usize * TRIANGLES_PER_LANE <= count
+}
+
+/// A leaf lane by lane: each lane in `lanes` runs its single ray's own leaf test (for the
+/// watertight test, several triangles of the `Tri4` blocks at once), so its answer is that
+/// ray's by construction.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn leaf_lanes<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
     s: L,
     lanes: u32,
-    pre: &[Option<T::RayData>; MAX_LANES],
+    pre: &mut [Option<T::RayData>; MAX_LANES],
     rays: &[Ray],
-    tris: &[T::Tri],
-    prims: &[u32],
+    tree: &KdTree,
+    start: usize,
+    count: usize,
     best: &mut Best<L>,
 ) {
     for i in SetBits(lanes) {
         let r = &rays[i];
-        let pre = pre[i].unwrap_or_else(|| T::prepare(r));
-        for (tri, &prim) in tris.iter().zip(prims) {
-            if let Some((t, u, v)) = T::intersect(&pre, r, tri, r.t_min, best.t_of(s, i))
-                && best.offer(s, i, t, prim, u, v)
-                && ANY_HIT
-            {
-                break;
-            }
+        let pre = *pre[i].get_or_insert_with(|| T::prepare(r));
+        let mut t_best = best.t_of(s, i);
+        let mut hit = best.hit(s, i);
+        s.test_leaf::<T, ANY_HIT>(&pre, r, tree, start, count, &mut hit, &mut t_best);
+        if let Some(h) = hit {
+            best.set(s, i, h);
         }
     }
 }
