@@ -8,6 +8,10 @@
 //! step, and a lane with nothing to do in a subtree rides along masked out. So every lane
 //! meets the same triangles in the same order with the same `t_max`, and its answer is the
 //! single ray's bit for bit; the tests check that, not approximately.
+//!
+//! Measured and not kept: prefetching, when a packet pushes a far child, that child's leaf
+//! blocks or its children's nodes (far / not, batch over single rays, two rounds of the four
+//! close-up camera and shadow files on thread CPU time: 0.98–1.10, median 1.01).
 
 use super::simd::{Lanes, MAX_LANES};
 use crate::kdtree::{KdTree, MAX_DEPTH};
