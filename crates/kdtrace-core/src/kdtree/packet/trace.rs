@@ -13,7 +13,7 @@
 //! blocks or its children's nodes (far / not, batch over single rays, two rounds of the four
 //! close-up camera and shadow files on thread CPU time: 0.98–1.10, median 1.01); an any-hit
 //! packet handing its last two or four unoccluded lanes to single rays from the root (two
-//! rounds of the four shadow files: with two 0.94–1.08, with four 0.90–1.05, Sibenik, 36 %
+//! rounds of the four shadow files: with two 0.94–1.08, with four 0.93–1.05; Sibenik, 36 %
 //! occluded, 0.95–0.99 both ways: the single rays redo the walk down to where the packet was).
 
 use super::simd::{Lanes, MAX_LANES};
