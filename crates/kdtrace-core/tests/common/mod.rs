@@ -252,27 +252,32 @@ fn brute_reachable<T: TriangleTest>(tris: &[Triangle], ray: &Ray) -> Option<Hit>
     })
 }
 
-/// Whether `got` is a hit that test `T` reports on that triangle alone, no farther than the
-/// exact (f64) closest hit.
+/// Whether the tree's hit `got` and brute force's nearer hit `want` are both rounding hits
+/// of a test that is not watertight, neither of which the tree can be blamed for.
 ///
-/// A test that is not watertight can report hits that exact arithmetic puts just outside a
-/// triangle, on a ray grazing the mesh near a silhouette edge. Brute force sees every such
-/// hit; the tree sees one only where it tests that triangle, in the cells its box overlaps,
-/// and the false hit's point may lie outside them. When each of the f32 answers is such a
-/// hit on a different triangle, none equals another, yet the tree has neither skipped a real
-/// hit ahead of its own (the exact one is no nearer) nor made one up (its triangle's own test
-/// gives exactly its hit).
+/// Such a test can report hits that exact arithmetic puts just outside a triangle, on a ray
+/// grazing the mesh near a silhouette edge. Brute force sees every such hit; the tree sees
+/// one only where it tests that triangle, in the cells its clipped box overlaps, and the
+/// false hit's point may lie outside them. So this excuses the tree only when brute force's
+/// hit is on another triangle that exact (f64) arithmetic misses, the tree's hit is exactly
+/// what its triangle's own test gives (it made nothing up), and no exact hit lies nearer
+/// than the tree's (it skipped nothing real).
 fn rounding_hit_ahead_of_exact<T: TriangleTest>(
     tris: &[Triangle],
     ray: &Ray,
+    want: Option<Hit>,
     got: Hit,
     exact: Option<f64>,
 ) -> bool {
-    let Some(own) = tris.get(got.prim as usize) else {
+    let (Some(w), Some(own)) = (want, tris.get(got.prim as usize)) else {
         return false;
     };
+    let wanted = &tris[w.prim as usize];
+    let wanted_is_rounding = w.prim != got.prim
+        && brute_f64(std::slice::from_ref(wanted), ray).is_none_or(|e| !t_agrees(e, w.t as f64));
     let alone = brute::intersect_among::<T>(tris, ray, |t| std::ptr::eq(t, own));
-    alone.is_some_and(|h| h.t == got.t)
+    wanted_is_rounding
+        && alone.is_some_and(|h| h.t == got.t)
         && exact.is_none_or(|e| got.t as f64 <= e || t_agrees(e, got.t as f64))
 }
 
@@ -316,7 +321,7 @@ pub fn verdict<T: TriangleTest>(tree: &KdTree, tris: &[Triangle], ray: &Ray) -> 
         return Verdict::Exact;
     }
     if let Some(g) = got
-        && rounding_hit_ahead_of_exact::<T>(tris, ray, g, exact)
+        && rounding_hit_ahead_of_exact::<T>(tris, ray, want, g, exact)
         && occluded
     {
         return Verdict::Exact;

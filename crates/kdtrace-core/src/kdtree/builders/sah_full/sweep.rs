@@ -437,7 +437,12 @@ mod tests {
                 .collect();
             assert_eq!(empty.axis(k), want.as_slice(), "axis {k}");
         }
-        let costs = SahCosts::default();
+        // A step of 45, as the other shape tests: at the default 90 no cut of these boxes
+        // pays, and the comparison below would hold vacuously.
+        let costs = SahCosts {
+            traversal: 45.0,
+            ..SahCosts::default()
+        };
         assert!(only_empty_cuts_can_win(boxes.len(), &costs));
         let leaf = f64::from(costs.intersection) * costs.tests(boxes.len());
         for node in [
