@@ -482,9 +482,8 @@ fn distribute(
         below.set_len(n_b);
         above.set_len(n_a);
     }
-    // New events of no axis 0..3 cannot exist; kept for completeness of the merge.
-    below.extend_from_slice(&new_below[i_b..]);
-    above.extend_from_slice(&new_above[i_a..]);
+    // Every new event has an axis 0..3, so the merge above took them all.
+    debug_assert!(i_b == new_below.len() && i_a == new_above.len());
     (below, above)
 }
 

@@ -435,28 +435,21 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
             let end = start + node.count() as usize;
             if start < end {
                 let lanes = s.bits(mask);
+                // Watertight packets of one permutation go lane by lane only where few lanes
+                // visit; every other packet always does.
+                let few = shear.is_some() && few_lanes(lanes, end - start);
                 #[cfg(test)]
                 LANE_LEAVES.with(|c| {
-                    let (mixed, few) = c.get();
+                    let (mixed, few_lane) = c.get();
                     let n = lanes.count_ones() as usize;
                     c.set(match &shear {
-                        None => (mixed + n, few),
-                        Some(_) if few_lanes(lanes, end - start) => (mixed, few + n),
-                        Some(_) => (mixed, few),
+                        None => (mixed + n, few_lane),
+                        Some(_) if few => (mixed, few_lane + n),
+                        Some(_) => (mixed, few_lane),
                     });
                 });
                 match &shear {
-                    Some(_) if few_lanes(lanes, end - start) => leaf_lanes::<L, T, ANY_HIT>(
-                        s,
-                        lanes,
-                        &mut pre,
-                        rays,
-                        tree,
-                        start,
-                        end - start,
-                        &mut best,
-                    ),
-                    Some(sh) => {
+                    Some(sh) if !few => {
                         let leaf = Leaf {
                             s,
                             sh,
@@ -478,7 +471,7 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
                             _ => leaf_watertight::<L, 1, 0, 2, ANY_HIT>(leaf, &mut best),
                         }
                     }
-                    None => leaf_lanes::<L, T, ANY_HIT>(
+                    _ => leaf_lanes::<L, T, ANY_HIT>(
                         s,
                         lanes,
                         &mut pre,
