@@ -104,6 +104,23 @@
 //!   a call (perf: 30 % of the time in `_mm256_sub_ps` / `_mm256_mul_ps`), 2.2× slower.
 //!   Helpers holding intrinsics must themselves be `#[target_feature]` functions.
 //!
+//! Measured in a fifth sitting, by callgrind's instruction counts alone (instructions a ray in
+//! `walk_avx2` and what it calls, bunny close-up diffuse / shadow files, `kdtrace bench
+//! ../shared/models/stanford-bunny.obj --split sah-full --threads 1 --min-time 0.001 --rays
+//! FILE` under `valgrind --tool=callgrind --toggle-collect='*walk_avx2*'`, `--profile quick`
+//! builds, variants switched at run time in one binary). Time could not be measured: at load
+//! 12 on two cores a file's ratio to Embree moved between 0.12 and 0.48 from run to run.
+//! Main: 2 394 / 2 243.
+//! - Kept: the set-up in SSE lanes ([`setup`]): the three reciprocals in one division, the
+//!   three slabs of the box clip side by side and reduced by two shuffles, the tolerances
+//!   and near sides by one comparison each; bit for bit [`setup_scalar`]'s answer, tested
+//!   with NaN slabs, signed zeros and NaN segment ends. 61 / 61 fewer a ray than the same
+//!   code with the scalar set-up.
+//! - Kept: the watertight test's per-ray axes read from arrays instead of `Vec3`'s `match`
+//!   (which compiled to a chain of branches and moves for each component read) and the
+//!   eight-lane leaf test inlined into the kernel (`lanes8`'s docs): with the two above,
+//!   2 132 / 2 029 a ray (−10.9 % / −9.6 %), of which the leaf test inlined 56 / 81.
+//!
 //! Where a bunny diffuse ray's work goes (callgrind, 27 359 rays): 36.2 steps (10.5 below,
 //! 16.5 above, 7.0 straddling with 3.4 pushes), 1.7 leaves, 2.4 eight-lane tests, about
 //! 2 200 instructions: 200 of setup, 1 240 in the stepping loop (34 a step), 650 in the leaf
@@ -114,7 +131,7 @@
 use super::counters::Counter;
 use super::{KdTree, MAX_DEPTH};
 use crate::triangle::TriangleTest;
-use crate::{Hit, Ray};
+use crate::{Aabb, Hit, Ray, Vec3};
 use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicU8, Ordering};
 
@@ -204,6 +221,7 @@ const STACK: usize = MAX_DEPTH as usize + 1;
 
 /// Per-ray constants, padded to four lanes so that the node's two axis bits index them with no
 /// bounds check.
+#[derive(Debug, PartialEq)]
 struct RayConsts {
     o: [f32; 4],
     d: [f32; 4],
@@ -211,7 +229,7 @@ struct RayConsts {
     tol: [f32; 4],
     /// The side (0 below, 1 above) of the near child on each axis: above where the ray goes
     /// down the axis.
-    near_above: [usize; 4],
+    near_above: [u32; 4],
 }
 
 impl RayConsts {
@@ -236,8 +254,97 @@ impl RayConsts {
             d,
             inv_d: [inv_d[0], inv_d[1], inv_d[2], f32::INFINITY],
             tol,
-            near_above: std::array::from_fn(|a| (d[a] <= 0.0) as usize),
+            near_above: std::array::from_fn(|a| (d[a] <= 0.0) as u32),
         }
+    }
+}
+
+/// The ray's segment in `bounds` (`None` where it misses the box) and its constants: the
+/// reciprocals, the box clip and the tolerances axis by axis, as [`setup`] does in lanes.
+#[inline(always)]
+fn setup_scalar(ray: &Ray, bounds: &Aabb) -> Option<(f32, f32, RayConsts)> {
+    let d = ray.dir;
+    let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
+    let (t_en, t_ex) = bounds.clip_ray_inv(ray, inv_d)?;
+    let rc = RayConsts::new(ray, inv_d, t_en.abs().max(t_ex.abs()));
+    Some((t_en, t_ex, rc))
+}
+
+/// [`setup_scalar`]'s answer, the three axes at once in SSE lanes (part of every x86-64 CPU):
+/// one division for the three reciprocals, the clip's slabs side by side, the tolerances
+/// and near sides from one comparison each.
+#[inline(always)]
+fn setup(ray: &Ray, bounds: &Aabb) -> Option<(f32, f32, RayConsts)> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        setup_sse(ray, bounds)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        setup_scalar(ray, bounds)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn setup_sse(ray: &Ray, bounds: &Aabb) -> Option<(f32, f32, RayConsts)> {
+    use std::arch::x86_64::*;
+    // SAFETY: SSE and SSE2 are part of every x86-64 CPU; the stores write arrays of four.
+    unsafe {
+        let lanes = |p: Vec3| _mm_setr_ps(p.x, p.y, p.z, 0.0);
+        let o = lanes(ray.origin);
+        let d = lanes(ray.dir);
+        // The fourth lane: 1/0 = ∞, as `RayConsts::new` pads it.
+        let inv = _mm_div_ps(_mm_set1_ps(1.0), d);
+        // The slabs as `Aabb::clip_ray_inv` orders them. Where `0·∞` gives NaN (an origin on
+        // a slab plane, and the fourth lane), `min`/`max` below return their second operand,
+        // so the NaN is dropped as `f32::max`/`min` drop it.
+        let tn = _mm_mul_ps(_mm_sub_ps(lanes(bounds.min), o), inv);
+        let tf = _mm_mul_ps(_mm_sub_ps(lanes(bounds.max), o), inv);
+        let lo = _mm_max_ps(_mm_min_ps(tf, tn), _mm_set1_ps(ray.t_min));
+        let hi = _mm_min_ps(_mm_max_ps(tn, tf), _mm_set1_ps(ray.t_max));
+        // The largest entry and the smallest exit of the three slabs.
+        let lo = _mm_max_ps(lo, _mm_shuffle_ps::<0b01_00_11_10>(lo, lo));
+        let lo = _mm_max_ps(lo, _mm_shuffle_ps::<0b10_11_00_01>(lo, lo));
+        let hi = _mm_min_ps(hi, _mm_shuffle_ps::<0b01_00_11_10>(hi, hi));
+        let hi = _mm_min_ps(hi, _mm_shuffle_ps::<0b10_11_00_01>(hi, hi));
+        let (t_en, t_ex) = (_mm_cvtss_f32(lo), _mm_cvtss_f32(hi));
+        if !(t_en <= t_ex) {
+            // A NaN `t_min` or `t_max`, which `f32::max`/`min` drop and `_mm_max_ps` keeps:
+            // left to the scalar clip, so that even such rays get its answers.
+            return if t_en > t_ex {
+                None
+            } else {
+                setup_scalar(ray, bounds)
+            };
+        }
+        let t_far = _mm_set1_ps(t_en.abs().max(t_ex.abs()));
+        let sign = _mm_set1_ps(-0.0);
+        let zero = _mm_setzero_ps();
+        let tol = _mm_and_ps(
+            _mm_cmpneq_ps(d, zero),
+            _mm_mul_ps(
+                _mm_set1_ps(16.0 * f32::EPSILON),
+                _mm_add_ps(
+                    _mm_andnot_ps(sign, o),
+                    _mm_mul_ps(_mm_andnot_ps(sign, d), t_far),
+                ),
+            ),
+        );
+        let near = _mm_and_si128(_mm_castps_si128(_mm_cmple_ps(d, zero)), _mm_set1_epi32(1));
+        let mut rc = RayConsts {
+            o: [0.0; 4],
+            d: [0.0; 4],
+            inv_d: [0.0; 4],
+            tol: [0.0; 4],
+            near_above: [0; 4],
+        };
+        _mm_storeu_ps(rc.o.as_mut_ptr(), o);
+        _mm_storeu_ps(rc.d.as_mut_ptr(), d);
+        _mm_storeu_ps(rc.inv_d.as_mut_ptr(), inv);
+        _mm_storeu_ps(rc.tol.as_mut_ptr(), tol);
+        _mm_storeu_si128(rc.near_above.as_mut_ptr().cast(), near);
+        Some((t_en, t_ex, rc))
     }
 }
 
@@ -287,10 +394,7 @@ fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
     ray: &Ray,
     counter: &mut C,
 ) -> Option<Hit> {
-    let d = ray.dir;
-    let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
-    let (mut t_en, mut t_ex) = tree.bounds.clip_ray_inv(ray, inv_d)?;
-    let rc = RayConsts::new(ray, inv_d, t_en.abs().max(t_ex.abs()));
+    let (mut t_en, mut t_ex, rc) = setup(ray, &tree.bounds)?;
     let pre = T::prepare(ray);
     let nodes = tree.nodes.as_slice();
 
@@ -330,7 +434,7 @@ fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
                 } else {
                     // N4 / P4 (or a segment ending within rounding of the plane): near child
                     // now, far child from the crossing on; an empty child is not visited.
-                    let near_side = rc.near_above[axis];
+                    let near_side = rc.near_above[axis] as usize;
                     // d ≠ 0 here: with d = 0 the tolerance is zero and a = b, so one of the
                     // branches above was taken.
                     let t = (split - rc.o[axis]) * rc.inv_d[axis];
@@ -406,5 +510,70 @@ fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
                 break;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lanes' set-up equals the scalar one exactly, on random rays and on the cases where
+    /// SIMD and scalar semantics could part: zero and negative-zero direction components,
+    /// origins on the box's planes (where the slab gives `0·∞ = NaN`), rays along a face,
+    /// segments that end before the box or start past it, NaN and infinite ends.
+    #[test]
+    fn lanes_setup_equals_the_scalar_one() {
+        let bounds = Aabb::new(Vec3::new(-1.0, -0.5, 0.25), Vec3::new(2.0, 1.5, 0.75));
+        let mut s = 3u64;
+        let mut r = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let corners = [bounds.min, bounds.max];
+        let specials = [0.0, -0.0, 1.0, -1.0, f32::MIN_POSITIVE, 1e-30, 1e30];
+        let ends = [
+            (0.0, f32::INFINITY),
+            (0.0, f32::MAX),
+            (1e-4, 0.5),
+            (-3.0, 3.0),
+            (2.0, 1.0),
+            (0.0, 0.0),
+            (f32::NAN, 1.0),
+            (0.0, f32::NAN),
+            (f32::NEG_INFINITY, f32::INFINITY),
+        ];
+        let mut seen = [0usize; 2];
+        for case in 0..200_000 {
+            let mut o = Vec3::new(4.0 * r() - 1.5, 4.0 * r() - 1.5, 4.0 * r() - 1.5);
+            let mut d = Vec3::new(2.0 * r() - 1.0, 2.0 * r() - 1.0, 2.0 * r() - 1.0);
+            for a in 0..3 {
+                match (case >> (2 * a)) % 8 {
+                    // The origin on a face plane of the box.
+                    0 => o[a] = corners[case % 2][a],
+                    1 => d[a] = specials[(case / 7) % specials.len()],
+                    2 => d[a] = 0.0,
+                    _ => {}
+                }
+            }
+            let (t_min, t_max) = ends[case % ends.len()];
+            let ray = Ray::segment(o, d, t_min, t_max);
+            let want = setup_scalar(&ray, &bounds);
+            let got = setup(&ray, &bounds);
+            let bits = |x: &Option<(f32, f32, RayConsts)>| {
+                x.as_ref().map(|(a, b, rc)| {
+                    let f = |v: [f32; 4]| v.map(f32::to_bits);
+                    (
+                        [a.to_bits(), b.to_bits()],
+                        [f(rc.o), f(rc.d), f(rc.inv_d), f(rc.tol)],
+                        rc.near_above,
+                    )
+                })
+            };
+            assert_eq!(bits(&got), bits(&want), "case {case}: {ray:?}");
+            seen[want.is_some() as usize] += 1;
+        }
+        assert!(seen[0] > 10_000 && seen[1] > 10_000, "{seen:?}");
     }
 }

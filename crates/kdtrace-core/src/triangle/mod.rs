@@ -107,6 +107,10 @@ pub trait TriangleTest: 'static {
     /// [`TriangleTest::test_leaf`] as the traversal kernel compiled for AVX2 calls it: a test
     /// may override it with wider lanes, with the same answers. The default is `test_leaf`.
     ///
+    /// Call it from a function compiled with AVX2 (`#[target_feature(enable = "avx2")]`, or
+    /// code forced inline into one): the watertight test's body is forced inline here, and
+    /// its intrinsics inline only into code compiled with AVX2 (elsewhere each is a call).
+    ///
     /// # Safety
     ///
     /// The CPU must have AVX2.

@@ -59,7 +59,8 @@ impl TriangleTest for Watertight {
         lanes4::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
     }
 
-    /// Eight triangles (two blocks) at a time.
+    /// Eight triangles (two blocks) at a time, forced inline: the caller must be compiled
+    /// with AVX2 for the eight-lane test's intrinsics to inline (see `lanes8`).
     #[inline(always)]
     unsafe fn test_leaf_avx2<const ANY_HIT: bool>(
         pre: &WatertightRay,
@@ -73,7 +74,7 @@ impl TriangleTest for Watertight {
         #[cfg(target_arch = "x86_64")]
         {
             // SAFETY: the caller promises that the CPU has AVX2, all `lanes8` needs.
-            unsafe { lanes8::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best) }
+            unsafe { lanes8::leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best) }
         }
         #[cfg(not(target_arch = "x86_64"))]
         {

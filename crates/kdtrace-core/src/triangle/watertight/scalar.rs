@@ -20,11 +20,22 @@ pub struct WatertightRay {
 /// The per-ray permutation and shear of `ray`.
 #[inline]
 pub(crate) fn prepare(ray: &Ray) -> WatertightRay {
-    let d = ray.dir;
-    let kz = d.abs().max_axis().index();
-    let mut kx = (kz + 1) % 3;
-    let mut ky = (kx + 1) % 3;
-    // Keep the winding: a mirrored permutation would flip the edge functions' signs.
+    // Arrays indexed by axis, not `Vec3`'s `match`, which compiled to a chain of branches and
+    // moves for every component read (about 40 instructions a ray).
+    let d = [ray.dir.x, ray.dir.y, ray.dir.z];
+    let a = [d[0].abs(), d[1].abs(), d[2].abs()];
+    // `Vec3::max_axis`: the first of the largest |components|.
+    let kz = if a[0] >= a[1] && a[0] >= a[2] {
+        0
+    } else if a[1] >= a[2] {
+        1
+    } else {
+        2
+    };
+    // The next two axes in cyclic order, swapped where the ray goes down `kz`: a mirrored
+    // permutation would flip the edge functions' signs.
+    const NEXT: [[usize; 2]; 3] = [[1, 2], [2, 0], [0, 1]];
+    let [mut kx, mut ky] = NEXT[kz];
     if d[kz] < 0.0 {
         std::mem::swap(&mut kx, &mut ky);
     }
@@ -158,4 +169,33 @@ fn precise(
     let (t0, t1) =
         crate::triangle::padded_bounds(tri).clip_ray(&Ray::segment(o, d, t_min, t_max))?;
     Some((t.clamp(t0, t1), bu, bv))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `prepare` picks the axes `Vec3::max_axis` and the winding rule give, and the same
+    /// shear, on directions with ties, zeros of both signs, and every sign pattern.
+    #[test]
+    fn prepare_follows_max_axis() {
+        let values = [0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 3.0, -3.0, 1e-30, f32::NAN];
+        for &x in &values {
+            for &y in &values {
+                for &z in &values {
+                    let dir = Vec3::new(x, y, z);
+                    let kz = dir.abs().max_axis().index();
+                    let (mut kx, mut ky) = ((kz + 1) % 3, (kz + 2) % 3);
+                    if dir[kz] < 0.0 {
+                        std::mem::swap(&mut kx, &mut ky);
+                    }
+                    let r = prepare(&Ray::new(Vec3::ZERO, dir));
+                    assert_eq!((r.kx, r.ky, r.kz), (kx, ky, kz), "{dir:?}");
+                    let want = [dir[kx] / dir[kz], dir[ky] / dir[kz], 1.0 / dir[kz]];
+                    let got = [r.sx, r.sy, r.sz];
+                    assert_eq!(got.map(f32::to_bits), want.map(f32::to_bits), "{dir:?}");
+                }
+            }
+        }
+    }
 }
