@@ -309,14 +309,12 @@ fn setup_sse(ray: &Ray, bounds: &Aabb) -> Option<(f32, f32, RayConsts)> {
         let hi = _mm_min_ps(hi, _mm_shuffle_ps::<0b01_00_11_10>(hi, hi));
         let hi = _mm_min_ps(hi, _mm_shuffle_ps::<0b10_11_00_01>(hi, hi));
         let (t_en, t_ex) = (_mm_cvtss_f32(lo), _mm_cvtss_f32(hi));
-        if !(t_en <= t_ex) {
+        match t_en.partial_cmp(&t_ex) {
+            Some(std::cmp::Ordering::Greater) => return None,
             // A NaN `t_min` or `t_max`, which `f32::max`/`min` drop and `_mm_max_ps` keeps:
             // left to the scalar clip, so that even such rays get its answers.
-            return if t_en > t_ex {
-                None
-            } else {
-                setup_scalar(ray, bounds)
-            };
+            None => return setup_scalar(ray, bounds),
+            _ => {}
         }
         let t_far = _mm_set1_ps(t_en.abs().max(t_ex.abs()));
         let sign = _mm_set1_ps(-0.0);
