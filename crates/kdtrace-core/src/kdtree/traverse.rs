@@ -119,7 +119,17 @@
 //! - Kept: the watertight test's per-ray axes read from arrays instead of `Vec3`'s `match`
 //!   (which compiled to a chain of branches and moves for each component read) and the
 //!   eight-lane leaf test inlined into the kernel (`lanes8`'s docs): with the two above,
-//!   2 132 / 2 029 a ray (−10.9 % / −9.6 %), of which the leaf test inlined 56 / 81.
+//!   2 132 / 2 029 a ray in the build with the switches, of which the leaf test inlined 56
+//!   / 81; in the build without them **2 157 / 1 925 (−9.9 % / −14.2 % against main)**: per
+//!   ray about 120 instructions of set-up and return, 53 a leaf, 167 an eight-lane test.
+//! - Time, main's quick build and this one alternated, 3 rounds of the 12 close-up files at
+//!   load 11–12: median of the files' ratios 1.02× main's (0.82–1.67). The load made the
+//!   runs bimodal (spot shadow 0.15 or 0.25 against Embree, teapot diffuse 0.15 against
+//!   0.44 idle), so this says nothing either way; the counts are the evidence.
+//! - Not found cheaper: rejecting the origin's own triangle (the hit at `t < t_min` of a
+//!   shadow or diffuse ray) before the leaf test. It is one lane of the eight-lane test,
+//!   whose cost does not depend on which lanes fail; skipping it would need its index in
+//!   the leaf, which a ray does not carry.
 //!
 //! Where a bunny diffuse ray's work goes (callgrind, 27 359 rays): 36.2 steps (10.5 below,
 //! 16.5 above, 7.0 straddling with 3.4 pushes), 1.7 leaves, 2.4 eight-lane tests, about
