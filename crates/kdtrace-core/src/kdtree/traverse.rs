@@ -122,6 +122,9 @@
 //!   2 132 / 2 029 a ray in the build with the switches, of which the leaf test inlined 56
 //!   / 81; in the build without them **2 157 / 1 925 (−9.9 % / −14.2 % against main)**: per
 //!   ray about 120 instructions of set-up and return, 53 a leaf, 167 an eight-lane test.
+//!   With callgrind's branch and cache simulation (`--branch-sim=yes --cache-sim=yes`), main
+//!   against this build, a ray: conditional branches 235 → 212 / 229 → 202, mispredicted
+//!   28.0 → 26.4 / 23.0 → 24.1, L1 data misses 11.1 → 11.1 / 7.5 → 7.5.
 //! - Time, main's quick build and this one alternated, 3 rounds of the 12 close-up files at
 //!   load 11–12: median of the files' ratios 1.02× main's (0.82–1.67). The load made the
 //!   runs bimodal (spot shadow 0.15 or 0.25 against Embree, teapot diffuse 0.15 against
