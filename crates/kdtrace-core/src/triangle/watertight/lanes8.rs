@@ -69,10 +69,11 @@ impl Hits8 {
 /// Tests one leaf of `tree` (entries `start..start + count` of its leaf order, `start` a
 /// multiple of four) eight triangles at a time, as [`TriangleTest::test_leaf`](
 /// crate::triangle::TriangleTest::test_leaf) says. Forced inline so that it becomes part of
-/// the traversal kernel that calls it, which must be compiled with AVX2: only there do its intrinsics inline (called
-/// from code compiled without AVX2, each would be a call: right answers, a fraction of the
-/// speed). So neither this nor its helpers hold closures: a closure is a function of its
-/// own, compiled with the features of the function it is written in.
+/// the traversal kernel that calls it, which must be compiled with AVX2: only there do its
+/// intrinsics inline (called from code compiled without AVX2, each would be a call: right
+/// answers, a fraction of the speed). So neither this nor its helpers hold closures: a
+/// closure is a function of its own, compiled with the features of the function it is
+/// written in.
 ///
 /// # Safety
 ///
