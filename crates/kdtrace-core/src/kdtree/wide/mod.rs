@@ -25,6 +25,8 @@
 //! never hide a nearer one in the next. Any-hit stops at the first hit.
 
 pub mod node;
+#[cfg(target_arch = "x86_64")]
+mod simd;
 pub mod walk;
 
 use super::{KdTree, Kernel};

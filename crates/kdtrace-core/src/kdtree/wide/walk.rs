@@ -1,6 +1,6 @@
 //! The walk over wide nodes (see the module docs of [`wide`](super)).
 
-use super::node::{EMPTY, INNER, WideNodes};
+use super::node::{EMPTY, INNER, WideNode, WideNodes};
 use crate::kdtree::{KdTree, Kernel};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
@@ -9,7 +9,7 @@ use std::mem::MaybeUninit;
 /// A cell waiting on the stack with its (widened) segment: 16 bytes, one vector store.
 #[derive(Clone, Copy)]
 #[repr(C, align(16))]
-struct Entry {
+pub(super) struct Entry {
     child: u32,
     count: u32,
     t_en: f32,
@@ -100,6 +100,9 @@ fn walk<T: TriangleTest, const N: usize, const ANY_HIT: bool, const AVX2: bool>(
     let neg: [usize; 4] = std::array::from_fn(|a| inv[a].is_sign_negative() as usize);
     let pre = T::prepare(ray);
     let nodes = wide.nodes.as_slice();
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: `AVX2` is set only by `walk_avx2`, which runs only on CPUs with AVX2.
+    let vecs = AVX2.then(|| unsafe { super::simd::RayVecs::new(o, inv, tol) });
 
     // Not initialised: a ray reads back only entries below the top, all written by pushes.
     let mut stack = [const { MaybeUninit::<Entry>::uninit() }; STACK];
@@ -146,6 +149,26 @@ fn walk<T: TriangleTest, const N: usize, const ANY_HIT: bool, const AVX2: bool>(
         }
         let node = &nodes[e.child as usize];
         let t_ex = min_or(t_best, e.t_ex);
+        #[cfg(target_arch = "x86_64")]
+        if let Some(vecs) = &vecs
+            && (N == 4 || N == 8)
+        {
+            assert!(sp + N <= STACK);
+            let top = stack[sp..].as_mut_ptr().cast::<Entry>();
+            // SAFETY: the CPU has AVX2 (`vecs` is made only then); `top` is the stack's
+            // aligned slot `sp`, with the `N` slots past it in the stack (just checked; `fits`
+            // makes it hold for every tree). A node of `N` cells is the `WideNode<N>` cast.
+            sp += unsafe {
+                if N == 4 {
+                    let node = &*(node as *const WideNode<N>).cast::<WideNode<4>>();
+                    super::simd::step4(node, vecs, e.t_en, t_ex, top)
+                } else {
+                    let node = &*(node as *const WideNode<N>).cast::<WideNode<8>>();
+                    super::simd::step8(node, vecs, e.t_en, t_ex, top)
+                }
+            };
+            continue;
+        }
         // Every plane's crossing, widened a side; `d = 0` gives ±∞, or NaN in the plane,
         // which becomes `inv` (±∞ of the sign of d): below is then near and takes it all.
         let mut near_hi = [0f32; N];
