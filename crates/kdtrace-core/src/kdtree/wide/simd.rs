@@ -72,13 +72,9 @@ const fn order8() -> [[u8; 8]; 128] {
     t
 }
 
-/// `-0.0` in the lanes given, `0.0` elsewhere: the sign to flip for the cells above a plane.
-fn sign_in(lanes: [bool; 8]) -> [f32; 8] {
-    lanes.map(|b| if b { -0.0 } else { 0.0 })
-}
-
 /// One two-level node: the cells of `node` that the segment `[t_en, t_ex]` enters, stored at
-/// `top` onwards far to near (four stores, whatever enters); returns how many entered.
+/// `top` onwards far to near (four stores, whatever enters) but for the nearest, which it
+/// returns with the number stored.
 ///
 /// # Safety
 ///
@@ -91,7 +87,7 @@ pub(super) unsafe fn step4(
     t_en: f32,
     t_ex: f32,
     top: *mut Entry,
-) -> usize {
+) -> (usize, Option<Entry>) {
     // SAFETY: the node's arrays are four lanes of 4 bytes each.
     let pos = unsafe { _mm_loadu_ps(node.pos.as_ptr()) };
     let axis = unsafe { _mm_loadu_si128(node.axis.as_ptr().cast()) };
@@ -107,26 +103,21 @@ pub(super) unsafe fn step4(
     let mut lo = _mm_set1_ps(t_en);
     let mut hi = _mm_set1_ps(t_ex);
     // Level 0: plane 0 for every cell, cells 2 and 3 above it; level 1: planes 1, 1, 2, 2,
-    // odd cells above.
-    for (idx, above) in [
-        ([0, 0, 0, 0], [false, false, true, true]),
-        ([1, 1, 2, 2], [false, true, false, true]),
-    ] {
-        let idx = _mm_setr_epi32(idx[0], idx[1], idx[2], idx[3]);
-        let s = sign_in([
-            above[0], above[1], above[2], above[3], false, false, false, false,
-        ]);
-        // The sign bit of `far` says the cell lies on the side the ray meets second.
-        let far = _mm_xor_ps(
-            _mm_permutevar_ps(inv, idx),
-            _mm_setr_ps(s[0], s[1], s[2], s[3]),
-        );
-        let fl = _mm_permutevar_ps(far_lo, idx);
-        let nh = _mm_permutevar_ps(near_hi, idx);
-        // max/min return the second operand where the first is NaN (∞ − ∞ in a bound).
-        lo = _mm_max_ps(_mm_blendv_ps(_mm_set1_ps(f32::NEG_INFINITY), fl, far), lo);
-        hi = _mm_min_ps(_mm_blendv_ps(nh, _mm_set1_ps(f32::INFINITY), far), hi);
+    // odd cells above. The sign bit of `far` says the cell lies on the side the ray meets
+    // second; max/min return the second operand where the first is NaN (∞ − ∞ in a bound).
+    macro_rules! level {
+        ($i0:expr, $i1:expr, $i2:expr, $i3:expr, $above:expr) => {{
+            let idx = _mm_setr_epi32($i0, $i1, $i2, $i3);
+            let far = _mm_xor_ps(_mm_permutevar_ps(inv, idx), _mm_castsi128_ps($above));
+            let fl = _mm_permutevar_ps(far_lo, idx);
+            let nh = _mm_permutevar_ps(near_hi, idx);
+            lo = _mm_max_ps(_mm_blendv_ps(_mm_set1_ps(f32::NEG_INFINITY), fl, far), lo);
+            hi = _mm_min_ps(_mm_blendv_ps(nh, _mm_set1_ps(f32::INFINITY), far), hi);
+        }};
     }
+    const S: i32 = i32::MIN;
+    level!(0, 0, 0, 0, _mm_setr_epi32(0, 0, S, S));
+    level!(1, 1, 2, 2, _mm_setr_epi32(0, S, 0, S));
     let signs = (_mm_movemask_ps(inv) & 7) as usize;
     let order = &ORDER4[signs];
     // SAFETY: `order` is four i32.
@@ -142,24 +133,40 @@ pub(super) unsafe fn step4(
     let lo = _mm_permutevar_ps(lo, order);
     let hi = _mm_permutevar_ps(hi, order);
     let entered = _mm_movemask_ps(live) as usize;
+    let rest = entered & entered.wrapping_sub(1);
     // Entries by rank: [child, count, lo, hi] of each cell.
     let a = _mm_unpacklo_ps(child, count);
     let b = _mm_unpackhi_ps(child, count);
     let c = _mm_unpacklo_ps(lo, hi);
     let d = _mm_unpackhi_ps(lo, hi);
-    let e = [
-        _mm_movelh_ps(a, c),
-        _mm_movehl_ps(c, a),
-        _mm_movelh_ps(b, d),
-        _mm_movehl_ps(d, b),
-    ];
     let mut n = 0;
-    for rank in (0..4).rev() {
-        // SAFETY: `top` holds four entries, and `n` counts at most the three stored before.
-        unsafe { _mm_store_ps(top.add(n).cast(), e[rank]) };
-        n += (entered >> rank) & 1;
+    macro_rules! store {
+        ($e:expr, $rank:expr) => {
+            // SAFETY: `top` holds four entries, and `n` counts at most the three before.
+            unsafe { _mm_store_ps(top.add(n).cast(), $e) };
+            n += (rest >> $rank) & 1;
+        };
     }
-    n
+    store!(_mm_movehl_ps(d, b), 3);
+    store!(_mm_movelh_ps(b, d), 2);
+    store!(_mm_movehl_ps(c, a), 1);
+    store!(_mm_movelh_ps(a, c), 0);
+    if entered == 0 {
+        return (n, None);
+    }
+    let i = _mm_set1_epi32(entered.trailing_zeros() as i32);
+    macro_rules! pick {
+        ($v:expr) => {
+            _mm_cvtss_f32(_mm_permutevar_ps($v, i))
+        };
+    }
+    let first = Entry {
+        child: pick!(child).to_bits(),
+        count: pick!(count).to_bits(),
+        t_en: pick!(lo),
+        t_ex: pick!(hi),
+    };
+    (n, Some(first))
 }
 
 /// One three-level node, as [`step4`] (eight stores).
@@ -175,7 +182,7 @@ pub(super) unsafe fn step8(
     t_en: f32,
     t_ex: f32,
     top: *mut Entry,
-) -> usize {
+) -> (usize, Option<Entry>) {
     // SAFETY: the node's arrays are eight lanes of 4 bytes each.
     let pos = unsafe { _mm256_loadu_ps(node.pos.as_ptr()) };
     let axis = unsafe { _mm256_loadu_si256(node.axis.as_ptr().cast()) };
@@ -188,36 +195,24 @@ pub(super) unsafe fn step8(
     let far_lo = _mm256_sub_ps(t, tol);
     let mut lo = _mm256_set1_ps(t_en);
     let mut hi = _mm256_set1_ps(t_ex);
-    for (idx, above) in [
-        (
-            [0, 0, 0, 0, 0, 0, 0, 0],
-            [false, false, false, false, true, true, true, true],
-        ),
-        (
-            [1, 1, 1, 1, 2, 2, 2, 2],
-            [false, false, true, true, false, false, true, true],
-        ),
-        (
-            [3, 3, 4, 4, 5, 5, 6, 6],
-            [false, true, false, true, false, true, false, true],
-        ),
-    ] {
-        let idx = _mm256_setr_epi32(
-            idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6], idx[7],
-        );
-        let s = sign_in(above);
-        let far = _mm256_xor_ps(
-            _mm256_permutevar8x32_ps(inv, idx),
-            _mm256_setr_ps(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]),
-        );
-        let fl = _mm256_permutevar8x32_ps(far_lo, idx);
-        let nh = _mm256_permutevar8x32_ps(near_hi, idx);
-        lo = _mm256_max_ps(
-            _mm256_blendv_ps(_mm256_set1_ps(f32::NEG_INFINITY), fl, far),
-            lo,
-        );
-        hi = _mm256_min_ps(_mm256_blendv_ps(nh, _mm256_set1_ps(f32::INFINITY), far), hi);
+    macro_rules! level {
+        ([$($i:expr),*], [$($a:expr),*]) => {{
+            let idx = _mm256_setr_epi32($($i),*);
+            let above = _mm256_castsi256_ps(_mm256_setr_epi32($($a),*));
+            let far = _mm256_xor_ps(_mm256_permutevar8x32_ps(inv, idx), above);
+            let fl = _mm256_permutevar8x32_ps(far_lo, idx);
+            let nh = _mm256_permutevar8x32_ps(near_hi, idx);
+            lo = _mm256_max_ps(
+                _mm256_blendv_ps(_mm256_set1_ps(f32::NEG_INFINITY), fl, far),
+                lo,
+            );
+            hi = _mm256_min_ps(_mm256_blendv_ps(nh, _mm256_set1_ps(f32::INFINITY), far), hi);
+        }};
     }
+    const S: i32 = i32::MIN;
+    level!([0, 0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, S, S, S, S]);
+    level!([1, 1, 1, 1, 2, 2, 2, 2], [0, 0, S, S, 0, 0, S, S]);
+    level!([3, 3, 4, 4, 5, 5, 6, 6], [0, S, 0, S, 0, S, 0, S]);
     let signs = (_mm256_movemask_ps(inv) & 0x7f) as usize;
     // SAFETY: an ORDER8 row is eight bytes.
     let order = _mm256_cvtepu8_epi32(unsafe { _mm_loadl_epi64(ORDER8[signs].as_ptr().cast()) });
@@ -232,27 +227,46 @@ pub(super) unsafe fn step8(
     let lo = _mm256_permutevar8x32_ps(lo, order);
     let hi = _mm256_permutevar8x32_ps(hi, order);
     let entered = _mm256_movemask_ps(live) as usize;
+    let rest = entered & entered.wrapping_sub(1);
     // Entries by rank, ranks k and k + 4 in the two halves of e[k].
     let a = _mm256_unpacklo_ps(child, count);
     let b = _mm256_unpackhi_ps(child, count);
     let c = _mm256_unpacklo_ps(lo, hi);
     let d = _mm256_unpackhi_ps(lo, hi);
-    let e = [
-        _mm256_shuffle_ps::<0b01_00_01_00>(a, c),
-        _mm256_shuffle_ps::<0b11_10_11_10>(a, c),
-        _mm256_shuffle_ps::<0b01_00_01_00>(b, d),
-        _mm256_shuffle_ps::<0b11_10_11_10>(b, d),
-    ];
+    let e0 = _mm256_shuffle_ps::<0b01_00_01_00>(a, c);
+    let e1 = _mm256_shuffle_ps::<0b11_10_11_10>(a, c);
+    let e2 = _mm256_shuffle_ps::<0b01_00_01_00>(b, d);
+    let e3 = _mm256_shuffle_ps::<0b11_10_11_10>(b, d);
     let mut n = 0;
-    for rank in (4..8).rev() {
-        // SAFETY: `top` holds eight entries, and `n` counts at most the seven stored before.
-        unsafe { _mm_store_ps(top.add(n).cast(), _mm256_extractf128_ps::<1>(e[rank - 4])) };
-        n += (entered >> rank) & 1;
+    macro_rules! store {
+        ($e:expr, $rank:expr) => {
+            // SAFETY: `top` holds eight entries, and `n` counts at most the seven before.
+            unsafe { _mm_store_ps(top.add(n).cast(), $e) };
+            n += (rest >> $rank) & 1;
+        };
     }
-    for rank in (0..4).rev() {
-        // SAFETY: as above.
-        unsafe { _mm_store_ps(top.add(n).cast(), _mm256_castps256_ps128(e[rank])) };
-        n += (entered >> rank) & 1;
+    store!(_mm256_extractf128_ps::<1>(e3), 7);
+    store!(_mm256_extractf128_ps::<1>(e2), 6);
+    store!(_mm256_extractf128_ps::<1>(e1), 5);
+    store!(_mm256_extractf128_ps::<1>(e0), 4);
+    store!(_mm256_castps256_ps128(e3), 3);
+    store!(_mm256_castps256_ps128(e2), 2);
+    store!(_mm256_castps256_ps128(e1), 1);
+    store!(_mm256_castps256_ps128(e0), 0);
+    if entered == 0 {
+        return (n, None);
     }
-    n
+    let i = _mm256_set1_epi32(entered.trailing_zeros() as i32);
+    macro_rules! pick {
+        ($v:expr) => {
+            _mm256_cvtss_f32(_mm256_permutevar8x32_ps($v, i))
+        };
+    }
+    let first = Entry {
+        child: pick!(child).to_bits(),
+        count: pick!(count).to_bits(),
+        t_en: pick!(lo),
+        t_ex: pick!(hi),
+    };
+    (n, Some(first))
 }

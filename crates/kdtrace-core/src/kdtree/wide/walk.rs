@@ -10,10 +10,10 @@ use std::mem::MaybeUninit;
 #[derive(Clone, Copy)]
 #[repr(C, align(16))]
 pub(super) struct Entry {
-    child: u32,
-    count: u32,
-    t_en: f32,
-    t_ex: f32,
+    pub(super) child: u32,
+    pub(super) count: u32,
+    pub(super) t_en: f32,
+    pub(super) t_ex: f32,
 }
 
 /// Entries the stack holds: each wide node pops one and pushes at most `N`, writing all `N`
@@ -106,113 +106,130 @@ fn walk<T: TriangleTest, const N: usize, const ANY_HIT: bool, const AVX2: bool>(
 
     // Not initialised: a ray reads back only entries below the top, all written by pushes.
     let mut stack = [const { MaybeUninit::<Entry>::uninit() }; STACK];
-    stack[0].write(Entry {
+    let mut sp = 0usize;
+    let mut best: Option<Hit> = None;
+    // f32::MAX, not ∞: a test must never report an infinite t as a hit.
+    let mut t_best = ray.t_max.min(f32::MAX);
+    let mut e = Entry {
         child: wide.root.child,
         count: wide.root.count,
         t_en,
         t_ex,
-    });
-    let mut sp = 1usize;
-    let mut best: Option<Hit> = None;
-    // f32::MAX, not ∞: a test must never report an infinite t as a hit.
-    let mut t_best = ray.t_max.min(f32::MAX);
-    while sp > 0 {
-        sp -= 1;
-        // SAFETY: entries below `sp` were written: the root before the loop, and a push moves
-        // `sp` past an entry only after writing it.
-        let e = unsafe { stack[sp].assume_init() };
-        if e.t_en > t_best {
-            continue;
-        }
-        if e.count != INNER {
-            let (start, count) = (e.child as usize, e.count as usize);
-            let done = if AVX2 {
-                // SAFETY: `AVX2` is set only by `walk_avx2`, which runs only on CPUs with AVX2.
-                unsafe {
-                    T::test_leaf_avx2::<ANY_HIT>(
-                        &pre,
-                        ray,
-                        tree,
-                        start,
-                        count,
-                        &mut best,
-                        &mut t_best,
-                    )
+    };
+    'walk: loop {
+        'next: {
+            if e.count != INNER {
+                let (start, count) = (e.child as usize, e.count as usize);
+                let done = if AVX2 {
+                    // SAFETY: `AVX2` is set only by `walk_avx2`, which runs only on CPUs with
+                    // AVX2.
+                    unsafe {
+                        T::test_leaf_avx2::<ANY_HIT>(
+                            &pre,
+                            ray,
+                            tree,
+                            start,
+                            count,
+                            &mut best,
+                            &mut t_best,
+                        )
+                    }
+                } else {
+                    T::test_leaf::<ANY_HIT>(&pre, ray, tree, start, count, &mut best, &mut t_best)
+                };
+                if done {
+                    return best;
                 }
-            } else {
-                T::test_leaf::<ANY_HIT>(&pre, ray, tree, start, count, &mut best, &mut t_best)
-            };
-            if done {
+                break 'next;
+            }
+            let node = &nodes[e.child as usize];
+            let t_ex = min_or(t_best, e.t_ex);
+            #[cfg(target_arch = "x86_64")]
+            if let Some(vecs) = &vecs
+                && (N == 4 || N == 8)
+            {
+                assert!(sp + N <= STACK);
+                let top = stack[sp..].as_mut_ptr().cast::<Entry>();
+                // SAFETY: the CPU has AVX2 (`vecs` is made only then); `top` is the stack's
+                // aligned slot `sp`, with the `N` slots past it in the stack (just checked;
+                // `fits` makes it hold for every tree). A node of `N` cells is the
+                // `WideNode<N>` cast.
+                let (pushed, first) = unsafe {
+                    if N == 4 {
+                        let node = &*(node as *const WideNode<N>).cast::<WideNode<4>>();
+                        super::simd::step4(node, vecs, e.t_en, t_ex, top)
+                    } else {
+                        let node = &*(node as *const WideNode<N>).cast::<WideNode<8>>();
+                        super::simd::step8(node, vecs, e.t_en, t_ex, top)
+                    }
+                };
+                sp += pushed;
+                match first {
+                    Some(f) => {
+                        e = f;
+                        continue 'walk;
+                    }
+                    None => break 'next,
+                }
+            }
+            // Every plane's crossing, widened a side; `d = 0` gives ±∞, or NaN in the plane,
+            // which becomes `inv` (±∞ of the sign of d): below is then near and takes it all.
+            let mut near_hi = [0f32; N];
+            let mut far_lo = [0f32; N];
+            let mut near_side = [0usize; N];
+            for p in 0..N - 1 {
+                let a = node.axis[p] as usize & 3;
+                let t = (node.pos[p] - o[a]) * inv[a];
+                let t = if t.is_nan() { inv[a] } else { t };
+                near_hi[p] = t + tol[a];
+                far_lo[p] = t - tol[a];
+                near_side[p] = neg[a];
+            }
+            // Each cell's segment, and its rank in the ray's order: the bits of its path, each
+            // flipped where the ray meets that side of the plane second.
+            let mut slots = [const { MaybeUninit::<Entry>::uninit() }; N];
+            let mut entered = 0usize;
+            for c in 0..N {
+                let (mut lo, mut hi, mut rank) = (e.t_en, t_ex, 0usize);
+                for l in 0..levels {
+                    let p = (1 << l) - 1 + (c >> (levels - l));
+                    let side = (c >> (levels - 1 - l)) & 1;
+                    let far = side ^ near_side[p];
+                    if far == 1 {
+                        lo = max_or(far_lo[p], lo);
+                    } else {
+                        hi = min_or(near_hi[p], hi);
+                    }
+                    rank |= far << (levels - 1 - l);
+                }
+                let live = lo <= hi && node.count[c] != EMPTY;
+                slots[rank].write(Entry {
+                    child: node.child[c],
+                    count: node.count[c],
+                    t_en: lo,
+                    t_ex: hi,
+                });
+                entered |= (live as usize) << rank;
+            }
+            for r in (0..N).rev() {
+                // SAFETY: every rank 0..N was written above, each cell having its own.
+                stack[sp].write(unsafe { slots[r].assume_init() });
+                sp += (entered >> r) & 1;
+            }
+        }
+        // The nearest cell waiting that starts before the best hit.
+        loop {
+            if sp == 0 {
                 return best;
             }
-            continue;
-        }
-        let node = &nodes[e.child as usize];
-        let t_ex = min_or(t_best, e.t_ex);
-        #[cfg(target_arch = "x86_64")]
-        if let Some(vecs) = &vecs
-            && (N == 4 || N == 8)
-        {
-            assert!(sp + N <= STACK);
-            let top = stack[sp..].as_mut_ptr().cast::<Entry>();
-            // SAFETY: the CPU has AVX2 (`vecs` is made only then); `top` is the stack's
-            // aligned slot `sp`, with the `N` slots past it in the stack (just checked; `fits`
-            // makes it hold for every tree). A node of `N` cells is the `WideNode<N>` cast.
-            sp += unsafe {
-                if N == 4 {
-                    let node = &*(node as *const WideNode<N>).cast::<WideNode<4>>();
-                    super::simd::step4(node, vecs, e.t_en, t_ex, top)
-                } else {
-                    let node = &*(node as *const WideNode<N>).cast::<WideNode<8>>();
-                    super::simd::step8(node, vecs, e.t_en, t_ex, top)
-                }
-            };
-            continue;
-        }
-        // Every plane's crossing, widened a side; `d = 0` gives ±∞, or NaN in the plane,
-        // which becomes `inv` (±∞ of the sign of d): below is then near and takes it all.
-        let mut near_hi = [0f32; N];
-        let mut far_lo = [0f32; N];
-        let mut near_side = [0usize; N];
-        for p in 0..N - 1 {
-            let a = node.axis[p] as usize & 3;
-            let t = (node.pos[p] - o[a]) * inv[a];
-            let t = if t.is_nan() { inv[a] } else { t };
-            near_hi[p] = t + tol[a];
-            far_lo[p] = t - tol[a];
-            near_side[p] = neg[a];
-        }
-        // Each cell's segment, and its rank in the ray's order: the bits of its path, each
-        // flipped where the ray meets that side of the plane second.
-        let mut slots = [const { MaybeUninit::<Entry>::uninit() }; N];
-        let mut entered = 0usize;
-        for c in 0..N {
-            let (mut lo, mut hi, mut rank) = (e.t_en, t_ex, 0usize);
-            for l in 0..levels {
-                let p = (1 << l) - 1 + (c >> (levels - l));
-                let side = (c >> (levels - 1 - l)) & 1;
-                let far = side ^ near_side[p];
-                if far == 1 {
-                    lo = max_or(far_lo[p], lo);
-                } else {
-                    hi = min_or(near_hi[p], hi);
-                }
-                rank |= far << (levels - 1 - l);
+            sp -= 1;
+            // SAFETY: entries below `sp` were written: a push moves `sp` past an entry only
+            // after writing it.
+            let p = unsafe { stack[sp].assume_init() };
+            if p.t_en <= t_best {
+                e = p;
+                break;
             }
-            let live = lo <= hi && node.count[c] != EMPTY;
-            slots[rank].write(Entry {
-                child: node.child[c],
-                count: node.count[c],
-                t_en: lo,
-                t_ex: hi,
-            });
-            entered |= (live as usize) << rank;
-        }
-        for r in (0..N).rev() {
-            // SAFETY: every rank 0..N was written above, each cell having its own.
-            stack[sp].write(unsafe { slots[r].assume_init() });
-            sp += (entered >> r) & 1;
         }
     }
-    best
 }
