@@ -18,7 +18,6 @@ pub mod packet;
 pub mod ropes;
 pub mod stats;
 mod traverse;
-pub mod wide;
 
 pub use counters::{Counter, Counts, NoCount};
 pub use node::Node;
@@ -57,8 +56,6 @@ pub struct KdTree {
     /// `leaf_tris` as [`WaldProjection`](crate::triangle::WaldProjection) records, built on
     /// first use so that trees never queried with that test do not pay for it.
     wald: std::sync::OnceLock<Vec<crate::triangle::WaldTri>>,
-    /// The nodes compiled to wide nodes, when `KDTRACE_WIDE` asks for them ([`wide`]).
-    wide: std::sync::OnceLock<wide::Compiled>,
 }
 
 impl KdTree {
@@ -98,7 +95,6 @@ impl KdTree {
             capped_leaves: built.capped_leaves,
             options: *opts,
             wald: std::sync::OnceLock::new(),
-            wide: std::sync::OnceLock::new(),
         }
     }
 
@@ -187,10 +183,7 @@ impl KdTree {
     /// [`KdTree::intersect`] with triangle test `T`.
     #[inline]
     pub fn intersect_with<T: TriangleTest>(&self, ray: &Ray) -> Option<Hit> {
-        match wide::chosen() {
-            0 => traverse::traverse::<T, NoCount, false>(self, ray, &mut NoCount),
-            n => self.wide_nodes(n).walk::<T, false>(self, ray),
-        }
+        traverse::traverse::<T, NoCount, false>(self, ray, &mut NoCount)
     }
 
     /// [`KdTree::intersect`], adding the traversal steps and triangle tests it took to
@@ -209,16 +202,7 @@ impl KdTree {
     /// [`KdTree::occluded`] with triangle test `T`.
     #[inline]
     pub fn occluded_with<T: TriangleTest>(&self, ray: &Ray) -> bool {
-        match wide::chosen() {
-            0 => traverse::traverse::<T, NoCount, true>(self, ray, &mut NoCount).is_some(),
-            n => self.wide_nodes(n).walk::<T, true>(self, ray).is_some(),
-        }
-    }
-
-    /// The wide nodes of `cells` cells, compiled on the first call.
-    #[inline]
-    fn wide_nodes(&self, cells: u8) -> &wide::Compiled {
-        self.wide.get_or_init(|| wide::Compiled::new(self, cells))
+        traverse::traverse::<T, NoCount, true>(self, ray, &mut NoCount).is_some()
     }
 
     /// [`KdTree::intersect_with`] on traversal kernel `kernel` (the portable one where the

@@ -110,6 +110,39 @@
 //! tests. With a 512 KiB cache simulated as the last level the ray misses it 3.3 times, so
 //! the loop is bound by its dependent steps and mispredicted branches (about 30 a ray in
 //! callgrind's model), not by memory.
+//!
+//! Measured in a fifth sitting and removed (branch `wide`; the code is in its history, `git
+//! show c15a2b4:crates/kdtrace-core/src/kdtree/wide/simd.rs` and the files beside it):
+//! multi-level SIMD nodes. The tree was compiled in one pass into nodes of two levels (3
+//! planes, 4 cells) or three (7 planes, 8 cells; a leaf one level down padded by repeating its
+//! parent's plane, the leaf on its own side of every copy), 64 or 128 bytes, and walked with
+//! AVX2: every plane's crossing in one vector (the ray's origin, reciprocal and rounding bound
+//! gathered by the planes' axes with `permutevar`), each cell's segment the max / min of the
+//! crossings on its path, each widened by the distance form's bound above, the entered cells
+//! as a mask, stored on the stack far to near without a branch (the order a table indexed by
+//! the planes' direction signs), the nearest going straight on; a popped cell starting beyond
+//! the best hit is skipped and nothing else ends the walk, so a widened cell cannot hide a
+//! nearer hit. The answers equalled this walk's: the bunny's and teapot's close-up `.hits`
+//! byte for byte, `kdtree_vs_brute`, `hard_geometry` and `kernels` green with `KdTree::intersect`
+//! routed through it, and a test of its own against this walk and brute force on both kernels
+//! (differences only at ties between triangles meeting at one t, where it keeps brute force's).
+//! Callgrind, bunny diffuse (27 359 rays, the walk with its leaf tests): this walk 65.6 M
+//! instructions and 768 k mispredicted branches (28 a ray); 4 cells 79.8 M and 206 k (7.5);
+//! 8 cells 75.0–76.5 M and 159–206 k (5.8–7.5); teapot diffuse 26.1 M / 272 k against 8
+//! cells' 30.0 M / 82 k; the leaf tests identical. Three to five times fewer mispredictions
+//! for 15–25 % more instructions, and slower: kdtrace/Embree on the 12 close-up files (one
+//! thread, `--split sah-full`, quick build, the walks switched by an environment variable in
+//! one binary and alternated, load 9–13) median 0.36 / 0.37 / 0.40 with 8 cells (three rounds)
+//! and 0.36 with 4 against 0.46 / 0.47 for this walk (two rounds); camera files 0.38–0.53
+//! against 0.46–0.88, bunny and Sibenik diffuse level (0.35–0.44 against 0.33–0.48), no file
+//! clearly faster. The mispredictions were not what bound the step: a wide node is a chain of
+//! dependent latencies (the popped or chosen cell, the node's load, the gathers, the crossing,
+//! a max / min per level, the compare, the mask, the next cell's index) of some 50 cycles,
+//! which no speculation can run ahead of, where this walk's predicted branches let the next
+//! node's load start early. What would have to change for such nodes to pay: a shorter chain
+//! (the crossing as one FMA with `o·(1/d)` precomputed, which needs another answer for `d = 0`
+//! than `0·∞`; the max / min as a tree, not a chain; planes stored by axis so that no gather
+//! waits), as Embree's BVH8 step is one FMA, a min / max and a compare from load to mask.
 
 use super::counters::Counter;
 use super::{KdTree, MAX_DEPTH};
