@@ -139,9 +139,12 @@
 //! dependent latencies (the popped or chosen cell, the node's load, the gathers, the crossing,
 //! a max / min per level, the compare, the mask, the next cell's index) of some 50 cycles,
 //! which no speculation can run ahead of, where this walk's predicted branches let the next
-//! node's load start early. What would have to change for such nodes to pay: a shorter chain
-//! (the crossing as one FMA with `o·(1/d)` precomputed, which needs another answer for `d = 0`
-//! than `0·∞`; the max / min as a tree, not a chain; planes stored by axis so that no gather
+//! node's load start early. The cells' max / min as a tree instead of a chain (8 cells) made
+//! no difference beyond noise (the bunny's three files 0.44 / 0.39 / 0.43 and 0.45 / 0.36 /
+//! 0.32 against the chain's 0.47 / 0.39 / 0.35 and 0.43 / 0.34 / 0.39, this walk 0.55 / 0.50 /
+//! 0.40 and 0.59 / 0.50 / 0.37, alternated, load 11–14). What would have to change for such
+//! nodes to pay: a shorter chain (the crossing as one FMA with `o·(1/d)` precomputed, which
+//! needs another answer for `d = 0` than `0·∞`; planes stored by axis so that no gather
 //! waits), as Embree's BVH8 step is one FMA, a min / max and a compare from load to mask.
 
 use super::counters::Counter;
