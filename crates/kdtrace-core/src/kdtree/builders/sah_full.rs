@@ -46,7 +46,7 @@ mod sweep;
 use std::sync::Mutex;
 
 use self::clip::Margins;
-use self::events::{Event, Kind};
+use self::events::{Event, Events, Kind};
 use self::sweep::{Candidates, Plane};
 use super::budget::Budget;
 use super::{BuildNode, CapCounter, sah_binned};
@@ -70,6 +70,9 @@ const PARALLEL_MIN: usize = 4096;
 /// 1251.2; 2048 −1.7 % and 1252.8; 1024 −3.6 % and 1249.4; 512 −5.7 % and 1252.3; 256
 /// −7.7 % and 1255.3. Too little for a changed tree, so 4096 stays.
 pub(crate) const FULL_SWEEP_BELOW: usize = 4096;
+
+// The sweep's packed counters hold any node's counts.
+const _: () = assert!(FULL_SWEEP_BELOW < sweep::COUNT_LIMIT);
 
 /// Where a triangle goes, written per triangle while a node is split.
 const BELOW: u8 = 0;
@@ -97,9 +100,10 @@ struct Scratch {
     straddling: Vec<u32>,
     /// The straddling triangles' boxes in the child below and above, where they have one.
     clipped: Vec<(u32, Option<Aabb>, Option<Aabb>)>,
+    /// The straddlers' new events in each child, axis after axis.
     new_below: Vec<Event>,
     new_above: Vec<Event>,
-    /// The straddlers' new events of one axis and side, packed for sorting.
+    /// The straddlers' new events of one axis and side, as words for sorting.
     words: Vec<u64>,
 }
 
@@ -128,14 +132,25 @@ impl Ctx<'_> {
 struct Node {
     bounds: Aabb,
     /// The sorted events of the node's triangles.
-    events: Vec<Event>,
+    events: Events,
     /// How many triangles.
     n: usize,
     depth: u32,
     /// The candidate planes, when the parent already knew them (see [`Candidates`]).
-    candidates: Option<Candidates>,
+    candidates: Known,
     /// The references the subtree may hold.
     budget: Budget,
+}
+
+/// A node's candidate planes, when its parent's sweep found them.
+enum Known {
+    /// Not known: the node sweeps its events.
+    No,
+    /// Left in the scratch space by the parent, on the same thread: the next node it
+    /// splits.
+    InScratch,
+    /// Handed over, to a node that may be split on another thread.
+    Owned(Candidates),
 }
 
 /// Builds the `sah-full` tree, the Wald–Havran SAH tree below a binned top, over triangles `prims` of `tris` inside `root`.
@@ -154,6 +169,10 @@ pub(crate) fn build(
     if prims.is_empty() || root.is_empty() {
         return BuildNode::Leaf(prims);
     }
+    if tris.len() >= events::PRIM_LIMIT {
+        // Beyond an event's triangle numbers (a billion triangles): binned all the way down.
+        return sah_binned::build(tris, prims, root, opts, budget, capped);
+    }
     let ctx = Ctx {
         tris,
         costs: opts.costs,
@@ -168,7 +187,7 @@ pub(crate) fn build(
             events,
             n,
             depth,
-            candidates: None,
+            candidates: Known::No,
             budget,
         };
         subdivide(&ctx, node)
@@ -249,30 +268,39 @@ fn step(ctx: &Ctx, mut node: Node, scratch: &mut Scratch) -> Step {
     if node.depth >= ctx.depth_limit {
         return Step::Leaf(leaf(&node.events, node.n));
     }
-    match node.candidates.take() {
-        Some(known) => scratch.candidates = known,
-        None if sweep::only_empty_cuts_can_win(node.n, &ctx.costs) => scratch
-            .candidates
-            .sweep_empty_cuts(&node.events, node.n, ctx.margins.clearance),
-        None => scratch
-            .candidates
-            .sweep(&node.events, node.n, ctx.margins.clearance),
-    }
+    let (bounds, costs, clearance) = (&node.bounds, &ctx.costs, ctx.margins.clearance);
+    let plane = match std::mem::replace(&mut node.candidates, Known::No) {
+        Known::InScratch => sweep::cheapest(&scratch.candidates, bounds, costs),
+        Known::Owned(known) => {
+            scratch.candidates = known;
+            sweep::cheapest(&scratch.candidates, bounds, costs)
+        }
+        Known::No if sweep::only_empty_cuts_can_win(node.n, costs) => {
+            let c = &mut scratch.candidates;
+            c.sweep_empty_cuts(&node.events, node.n, clearance);
+            sweep::cheapest(c, bounds, costs)
+        }
+        Known::No => {
+            let c = &mut scratch.candidates;
+            c.sweep(&node.events, node.n, clearance);
+            sweep::cheapest(c, bounds, costs)
+        }
+    };
     let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(node.n);
-    match sweep::cheapest(&scratch.candidates, &node.bounds, &ctx.costs) {
+    match plane {
         Some(plane) if plane.cost < leaf_cost => split(ctx, node, &plane, scratch),
         _ => Step::Leaf(leaf(&node.events, node.n)),
     }
 }
 
 /// A leaf holding the node's triangles, in ascending index order.
-fn leaf(events: &[Event], n: usize) -> BuildNode {
+fn leaf(events: &Events, n: usize) -> BuildNode {
     // Each triangle has exactly one start or planar event on the x axis.
     let mut prims: Vec<u32> = events
+        .axis(0)
         .iter()
-        .take_while(|e| e.axis == 0)
-        .filter(|e| e.kind != Kind::End)
-        .map(|e| e.prim)
+        .filter(|e| e.kind() != Kind::End as usize)
+        .map(|e| e.prim())
         .collect();
     debug_assert_eq!(prims.len(), n);
     prims.sort_unstable();
@@ -296,17 +324,24 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     // candidate planes are the child's as they stand. With the empty bonus, most splits of
     // a SAH tree are such cuts.
     if plane.below == 0 || plane.above == 0 {
-        // The scratch list gets a fresh buffer when next swept.
-        let known = Some(std::mem::take(&mut scratch.candidates));
+        // A node split on one thread goes on with its children on the same (see
+        // `subdivide`), the empty one first, which is a leaf at once: the next node to use
+        // the scratch space is the other child.
+        let known = if node.n <= PARALLEL_MIN {
+            Known::InScratch
+        } else {
+            Known::Owned(std::mem::take(&mut scratch.candidates))
+        };
+        let none = Events::default();
         let (below, above) = if plane.below == 0 {
             (
-                child(lo, Vec::new(), 0, None, Budget::root(0)),
+                child(lo, none, 0, Known::No, Budget::root(0)),
                 child(hi, node.events, node.n, known, node.budget),
             )
         } else {
             (
                 child(lo, node.events, node.n, known, node.budget),
-                child(hi, Vec::new(), 0, None, Budget::root(0)),
+                child(hi, none, 0, Known::No, Budget::root(0)),
             )
         };
         return Step::Split(k, p, below, above);
@@ -326,21 +361,21 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     // its end, so the end can overrule the start's "both". The events are sorted by
     // position, so the comparisons with `p` are predictable; the kind is not, hence a table.
     const KEEP: u8 = u8::MAX;
-    // Indexed by kind (end, planar, start) and by position below, at or above `p`.
-    const SIDE: [[u8; 3]; 3] = [
+    // Indexed by kind (end, planar, start, and a row no event has, so that two bits index
+    // it without a bounds check) and by position below, at or above `p`.
+    const SIDE: [[u8; 3]; 4] = [
         [BELOW, KEEP, KEEP],
         [BELOW, BOTH, ABOVE],
         [BOTH, BOTH, ABOVE],
+        [KEEP; 3],
     ];
     straddling.clear();
-    let first = node.events.partition_point(|e| (e.axis as usize) < k);
-    let last = first + node.events[first..].partition_point(|e| e.axis as usize == k);
-    for e in &node.events[first..last] {
-        let at = usize::from(e.pos >= p) + usize::from(e.pos > p);
-        let new = SIDE[e.kind as usize][at];
-        let side = &mut sides[e.prim as usize];
+    for e in node.events.axis(k) {
+        let at = usize::from(e.pos() >= p) + usize::from(e.pos() > p);
+        let new = SIDE[e.kind()][at];
+        let side = &mut sides[e.prim() as usize];
         if new == BOTH {
-            straddling.push(e.prim);
+            straddling.push(e.prim());
         }
         *side = if new == KEEP { *side } else { new };
     }
@@ -350,8 +385,8 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     // axis by axis so that each axis's few are sorted on their own.
     clipped.clear();
     clipped.extend(straddling.iter().map(|&t| {
-        let (b, a) =
-            straddle::clipped_pair(&ctx.tris[t as usize], &node.bounds, k, p, &ctx.margins);
+        let tri = &ctx.tris[t as usize];
+        let (b, a) = straddle::child_boxes(tri, &node.bounds, k, p, &ctx.margins);
         (t, b, a)
     }));
     let kept_below = clipped.iter().filter(|c| c.1.is_some()).count();
@@ -365,115 +400,99 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let (budget_below, budget_above) = node.budget.split(n_below, n_above);
     new_below.clear();
     new_above.clear();
-    if clipped.len() < events::PACK_MAX {
-        // Sorted as packed words: only the order within a position differs from sorting
-        // events by their key, and nothing reads that order (the sweep counts a position's
-        // events together, the split classifies each triangle by its own events).
-        for axis in 0..3 {
-            for (keep, new) in [(0, &mut *new_below), (1, &mut *new_above)] {
-                words.clear();
-                for (i, c) in clipped.iter().enumerate() {
-                    if let Some(b) = if keep == 0 { c.1 } else { c.2 } {
-                        events::push_axis_packed(i as u32, &b, axis, words);
-                    }
-                }
-                words.sort_unstable();
-                let prim = |i: usize| clipped[i].0;
-                new.extend(words.iter().map(|&w| events::unpack(w, axis as u8, prim)));
-            }
-        }
-    } else {
-        for axis in 0..3 {
-            let (start_b, start_a) = (new_below.len(), new_above.len());
+    let (mut lens_below, mut lens_above) = ([0; 3], [0; 3]);
+    for axis in 0..3 {
+        for (keep, new, lens) in [
+            (0, &mut *new_below, &mut lens_below),
+            (1, &mut *new_above, &mut lens_above),
+        ] {
+            words.clear();
             for &(t, b, a) in clipped.iter() {
-                if let Some(b) = b {
-                    events::push_axis(t, &b, axis, new_below);
-                }
-                if let Some(a) = a {
-                    events::push_axis(t, &a, axis, new_above);
+                if let Some(b) = if keep == 0 { b } else { a } {
+                    events::push_axis_words(t, &b, axis, words);
                 }
             }
-            new_below[start_b..].sort_unstable_by_key(events::axis_key);
-            new_above[start_a..].sort_unstable_by_key(events::axis_key);
+            lens[axis] = words.len();
+            events::sort_words(words, new);
         }
     }
     let (below, above) = distribute(
         &node.events,
         sides,
-        new_below,
-        new_above,
+        (new_below, lens_below),
+        (new_above, lens_above),
         plane.below - straddling.len(),
         plane.above - straddling.len(),
     );
     Step::Split(
         k,
         p,
-        child(lo, below, n_below, None, budget_below),
-        child(hi, above, n_above, None, budget_above),
+        child(lo, below, n_below, Known::No, budget_below),
+        child(hi, above, n_above, Known::No, budget_above),
     )
 }
 
 /// The children's event lists: the events of the triangles on one side only, which keep
 /// their order, with the sorted new events of the straddling ones merged in, in one pass.
 ///
-/// `only_below` and `only_above` count the triangles wholly on each side; each has at most
-/// two events per axis, which bounds the lists, so they are written in place at once, with
-/// no copy out. Every event is written to both lists and each list's length advanced by
-/// whether it belongs there, which spares a mispredicted branch per event. A new event goes
-/// before the first parent event that follows it, whichever side that one goes to, and after
-/// those at its position.
+/// The new events come as one list and the lengths of its axes' parts. `only_below` and
+/// `only_above` count the triangles wholly on each side; each has at most two events per
+/// axis, which bounds the lists, so they are written in place at once, with no copy out.
+/// Every event is written to both lists and each list's length advanced by whether it
+/// belongs there, which spares a mispredicted branch per event. A new event goes before the
+/// first parent event that follows it, whichever side that one goes to, and after those at
+/// its position.
 fn distribute(
-    events: &[Event],
+    events: &Events,
     sides: &[u8],
-    new_below: &[Event],
-    new_above: &[Event],
+    (new_below, lens_below): (&[Event], [usize; 3]),
+    (new_above, lens_above): (&[Event], [usize; 3]),
     only_below: usize,
     only_above: usize,
-) -> (Vec<Event>, Vec<Event>) {
+) -> (Events, Events) {
     // The last unconditional write may land one past a list's end.
     let room = |only: usize, new: usize| events.len().min(6 * only) + new + 1;
     let mut below: Vec<Event> = Vec::with_capacity(room(only_below, new_below.len()));
     let mut above: Vec<Event> = Vec::with_capacity(room(only_above, new_above.len()));
     let (b_slots, a_slots) = (below.spare_capacity_mut(), above.spare_capacity_mut());
     let (mut n_b, mut n_a) = (0, 0);
-    let (mut i_b, mut i_a) = (0, 0);
-    let mut rest = events;
-    for axis in 0..3u8 {
-        let (seg, after) = rest.split_at(rest.partition_point(|e| e.axis == axis));
-        rest = after;
-        // The next new event's position if it is on this axis: within an axis, the order
-        // is the positions'.
-        let head = |list: &[Event], i: usize| match list.get(i) {
-            Some(e) if e.axis == axis => e.pos,
-            _ => f32::INFINITY,
-        };
-        let (mut next_b, mut next_a) = (head(new_below, i_b), head(new_above, i_a));
+    let (mut rest_b, mut rest_a) = (new_below, new_above);
+    let (mut out_b, mut out_a) = ([0; 3], [0; 3]);
+    for (axis, seg) in events.axes().into_iter().enumerate() {
+        let (new_b, after_b) = rest_b.split_at(lens_below[axis]);
+        let (new_a, after_a) = rest_a.split_at(lens_above[axis]);
+        (rest_b, rest_a) = (after_b, after_a);
+        let (start_b, start_a) = (n_b, n_a);
+        let (mut i_b, mut i_a) = (0, 0);
+        let head = |list: &[Event], i: usize| list.get(i).map_or(f32::INFINITY, |e| e.pos());
+        let (mut next_b, mut next_a) = (head(new_b, 0), head(new_a, 0));
         for &e in seg {
-            while next_b < e.pos {
-                b_slots[n_b].write(new_below[i_b]);
+            while next_b < e.pos() {
+                b_slots[n_b].write(new_b[i_b]);
                 (n_b, i_b) = (n_b + 1, i_b + 1);
-                next_b = head(new_below, i_b);
+                next_b = head(new_b, i_b);
             }
-            while next_a < e.pos {
-                a_slots[n_a].write(new_above[i_a]);
+            while next_a < e.pos() {
+                a_slots[n_a].write(new_a[i_a]);
                 (n_a, i_a) = (n_a + 1, i_a + 1);
-                next_a = head(new_above, i_a);
+                next_a = head(new_a, i_a);
             }
-            let side = sides[e.prim as usize];
+            let side = sides[e.prim() as usize];
             b_slots[n_b].write(e);
             a_slots[n_a].write(e);
             n_b += usize::from(side == BELOW);
             n_a += usize::from(side == ABOVE);
         }
         // The rest of this axis's new events come after all of its parent events.
-        while new_below.get(i_b).is_some_and(|e| e.axis == axis) {
-            b_slots[n_b].write(new_below[i_b]);
-            (n_b, i_b) = (n_b + 1, i_b + 1);
+        for &e in &new_b[i_b..] {
+            b_slots[n_b].write(e);
+            n_b += 1;
         }
-        while new_above.get(i_a).is_some_and(|e| e.axis == axis) {
-            a_slots[n_a].write(new_above[i_a]);
-            (n_a, i_a) = (n_a + 1, i_a + 1);
+        for &e in &new_a[i_a..] {
+            a_slots[n_a].write(e);
+            n_a += 1;
         }
+        (out_b[axis], out_a[axis]) = (n_b - start_b, n_a - start_a);
     }
     // SAFETY: every slot below `n_b` (`n_a`) was written: each write goes to the slot at the
     // current length, and the length only ever grows by one right after such a write.
@@ -482,9 +501,10 @@ fn distribute(
         below.set_len(n_b);
         above.set_len(n_a);
     }
-    // Every new event has an axis 0..3, so the merge above took them all.
-    debug_assert!(i_b == new_below.len() && i_a == new_above.len());
-    (below, above)
+    (
+        Events::from_parts(below, out_b),
+        Events::from_parts(above, out_a),
+    )
 }
 
 #[cfg(test)]
@@ -626,63 +646,74 @@ mod tests {
     /// merged in, and the straddlers' old events are dropped.
     #[test]
     fn distribute_partitions_and_merges() {
-        let ev = |axis: u8, pos: f32, kind: Kind, prim: u32| Event {
-            pos,
-            prim,
-            kind,
-            axis,
-        };
+        let ev = Event::new;
         // Triangle 0 below, 1 above, 2 straddling.
-        let events = [
-            ev(0, 0.0, Kind::Start, 0),
-            ev(0, 0.2, Kind::Start, 2),
-            ev(0, 0.3, Kind::End, 0),
-            ev(0, 0.6, Kind::Start, 1),
-            ev(0, 0.8, Kind::End, 2),
-            ev(0, 0.9, Kind::End, 1),
-            ev(1, 0.0, Kind::Planar, 0),
-            ev(1, 0.0, Kind::Planar, 1),
-            ev(1, 0.0, Kind::Planar, 2),
+        let x = [
+            ev(0.0, 0, Kind::Start),
+            ev(0.2, 2, Kind::Start),
+            ev(0.3, 0, Kind::End),
+            ev(0.6, 1, Kind::Start),
+            ev(0.8, 2, Kind::End),
+            ev(0.9, 1, Kind::End),
         ];
+        let y = [
+            ev(0.0, 0, Kind::Planar),
+            ev(0.0, 1, Kind::Planar),
+            ev(0.0, 2, Kind::Planar),
+        ];
+        let events = Events::from_parts([&x[..], &y[..]].concat(), [6, 3, 0]);
         let sides = [BELOW, ABOVE, BOTH];
         let new_below = [
-            ev(0, 0.2, Kind::Start, 2),
-            ev(0, 0.5, Kind::End, 2),
-            ev(1, 0.0, Kind::Planar, 2),
+            ev(0.2, 2, Kind::Start),
+            ev(0.5, 2, Kind::End),
+            ev(0.0, 2, Kind::Planar),
         ];
         let new_above = [
-            ev(0, 0.5, Kind::Start, 2),
-            ev(0, 0.8, Kind::End, 2),
-            ev(1, 0.0, Kind::Planar, 2),
+            ev(0.5, 2, Kind::Start),
+            ev(0.8, 2, Kind::End),
+            ev(0.0, 2, Kind::Planar),
         ];
-        let (below, above) = distribute(&events, &sides, &new_below, &new_above, 1, 1);
-        let sorted = |v: &[Event]| {
-            v.windows(2)
-                .all(|w| events::key(&w[0]) <= events::key(&w[1]))
-        };
-        assert!(sorted(&below) && sorted(&above));
+        let (below, above) = distribute(
+            &events,
+            &sides,
+            (&new_below, [2, 1, 0]),
+            (&new_above, [2, 1, 0]),
+            1,
+            1,
+        );
+        for list in [&below, &above] {
+            for k in 0..3 {
+                let a = list.axis(k);
+                assert!(a.windows(2).all(|w| w[0].pos() <= w[1].pos()), "axis {k}");
+            }
+        }
         assert_eq!(
-            below,
+            below.axis(0),
             [
-                ev(0, 0.0, Kind::Start, 0),
-                ev(0, 0.2, Kind::Start, 2),
-                ev(0, 0.3, Kind::End, 0),
-                ev(0, 0.5, Kind::End, 2),
-                ev(1, 0.0, Kind::Planar, 0),
-                ev(1, 0.0, Kind::Planar, 2),
+                ev(0.0, 0, Kind::Start),
+                ev(0.2, 2, Kind::Start),
+                ev(0.3, 0, Kind::End),
+                ev(0.5, 2, Kind::End),
             ]
         );
         assert_eq!(
-            above,
+            below.axis(1),
+            [ev(0.0, 0, Kind::Planar), ev(0.0, 2, Kind::Planar)]
+        );
+        assert_eq!(
+            above.axis(0),
             [
-                ev(0, 0.5, Kind::Start, 2),
-                ev(0, 0.6, Kind::Start, 1),
-                ev(0, 0.8, Kind::End, 2),
-                ev(0, 0.9, Kind::End, 1),
-                ev(1, 0.0, Kind::Planar, 1),
-                ev(1, 0.0, Kind::Planar, 2),
+                ev(0.5, 2, Kind::Start),
+                ev(0.6, 1, Kind::Start),
+                ev(0.8, 2, Kind::End),
+                ev(0.9, 1, Kind::End),
             ]
         );
+        assert_eq!(
+            above.axis(1),
+            [ev(0.0, 1, Kind::Planar), ev(0.0, 2, Kind::Planar)]
+        );
+        assert!(below.axis(2).is_empty() && above.axis(2).is_empty());
     }
 
     fn same(a: &BuildNode, b: &BuildNode) -> bool {

@@ -4,8 +4,7 @@
 //! sort spends log₂ of that (≈ 13 on the bunny's subtrees) compare-and-move steps per event;
 //! four byte-wide counting passes over the position's 32 bits (fewer where every event has the
 //! same byte) do the same work in a fixed handful. Stable, so events at one position keep the
-//! order they came in: when that is triangle order, the result is the order of
-//! [`axis_key`](super::events::axis_key), with its ties broken by triangle.
+//! order they came in (triangle order, from the root and from the binned top).
 
 use super::events::Event;
 
@@ -15,7 +14,7 @@ const PASSES: usize = 4;
 
 #[inline]
 fn ordered(e: &Event) -> u32 {
-    super::events::ordered(e.pos)
+    super::events::ordered(e.pos())
 }
 
 /// Sorts `v` by position, keeping the order of events at equal positions; `tmp` is scratch
@@ -68,16 +67,16 @@ fn scatter(src: &[Event], dst: &mut [Event], d: usize, c: &[u32; RADIX]) {
 
 #[cfg(test)]
 mod tests {
-    use super::super::events::{Kind, axis_key};
+    use super::super::events::Kind;
     use super::*;
 
     fn ev(pos: f32, prim: u32) -> Event {
-        Event {
-            pos,
-            prim,
-            kind: Kind::Start,
-            axis: 1,
-        }
+        Event::new(pos, prim, Kind::Start)
+    }
+
+    /// The comparison sort's order: position, then triangle.
+    fn axis_key(e: &Event) -> (u32, u32) {
+        (super::super::events::ordered(e.pos()), e.prim())
     }
 
     /// Equal to the comparison sort by (position, triangle) when the input is in triangle
@@ -116,7 +115,7 @@ mod tests {
         let mut v = vec![ev(2.0, 9), ev(1.0, 5), ev(2.0, 3), ev(-1.0, 4), ev(1.0, 0)];
         let mut tmp = Vec::new();
         sort_by_pos(&mut v, &mut tmp);
-        let prims: Vec<u32> = v.iter().map(|e| e.prim).collect();
+        let prims: Vec<u32> = v.iter().map(|e| e.prim()).collect();
         assert_eq!(prims, [4, 5, 0, 9, 3]);
     }
 

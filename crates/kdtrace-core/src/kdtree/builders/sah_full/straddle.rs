@@ -58,6 +58,29 @@ impl Gather {
     }
 }
 
+/// A straddler's boxes in the children below and above `coord[axis] = pos` of `cell`: by
+/// the plane alone in `f32` ([`clip::split_pair`]) for a triangle lying whole in the cell,
+/// else by [`clipped_pair`].
+///
+/// A triangle whole in the cell has no other face to clip against, so the plane alone
+/// gives its part's box up to the pad; `split_pair` costs a few arithmetic steps against
+/// the polygon clip's `f64` passes.
+pub(super) fn child_boxes(
+    tri: &Triangle,
+    cell: &Aabb,
+    axis: usize,
+    pos: f32,
+    m: &Margins,
+) -> (Option<Aabb>, Option<Aabb>) {
+    let own = tri.bounds();
+    let inside = (0..3).all(|a| own.min[a] >= cell.min[a] && own.max[a] <= cell.max[a]);
+    if inside {
+        clip::split_pair(tri, &own, axis, pos, m)
+    } else {
+        clipped_pair(tri, cell, axis, pos, m)
+    }
+}
+
 /// [`clip::clipped_pair`]: the boxes of the parts of `tri` in the halves of `cell` below and
 /// above `coord[axis] = pos`, each `None` where the triangle is clearly outside.
 pub(super) fn clipped_pair(

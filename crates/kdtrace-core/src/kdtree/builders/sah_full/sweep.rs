@@ -24,7 +24,7 @@
 //! `p` itself is tried only when neither offset plane is (it has their counts or worse) and
 //! no other event is within `δ` of `p`.
 
-use super::events::Event;
+use super::events::{Event, Events};
 use crate::Aabb;
 use crate::kdtree::options::SahCosts;
 
@@ -75,46 +75,44 @@ impl Candidates {
 
     /// Replaces the candidates with those of the `n` triangles whose sorted events are
     /// `events` (see the [module documentation](self) for the rule and the planes tried).
-    pub fn sweep(&mut self, events: &[Event], n: usize, clearance: f64) {
+    ///
+    /// Pricing them in the same pass (as Wald & Havran and Mitsuba's `gkdtree.h` do) was
+    /// measured slower: bunny, the `stats` run on one thread, 1,204 M instructions against
+    /// 1,137 M for this pass and [`cheapest`] after it, the same tree. The sweep's loop then
+    /// carries the pricing's registers too, and a child after an empty cut, which reuses the
+    /// candidates, needs the pricing alone.
+    pub fn sweep(&mut self, events: &Events, n: usize, clearance: f64) {
         self.items.clear();
-        let mut rest = events;
-        for axis in 0..3 {
-            let len = rest.partition_point(|e| e.axis as usize == axis);
-            let (this, next_axes) = rest.split_at(len);
-            rest = next_axes;
-            sweep_axis(this, n as u32, clearance, &mut self.items);
+        for (axis, list) in events.axes().into_iter().enumerate() {
+            let Candidates { items, .. } = self;
+            sweep_axis(list, n as u32, clearance, |c| items.push(c));
             self.ends[axis] = self.items.len();
         }
     }
-}
 
-impl Candidates {
     /// Replaces the candidates with those of [`Candidates::sweep`] that leave a side
     /// without triangles: on each axis the plane just before the first event and the one
     /// just after the last, where the full sweep tries them. All a node of at most one
     /// block can use (see [`only_empty_cuts_can_win`]), in O(1) per axis.
-    pub fn sweep_empty_cuts(&mut self, events: &[Event], n: usize, clearance: f64) {
+    pub fn sweep_empty_cuts(&mut self, events: &Events, n: usize, clearance: f64) {
         self.items.clear();
         let c = clearance as f32;
         let n = n as u32;
-        let mut rest = events;
-        for axis in 0..3 {
-            let len = rest.partition_point(|e| e.axis as usize == axis);
-            let (this, next_axes) = rest.split_at(len);
-            rest = next_axes;
+        for (axis, this) in events.axes().into_iter().enumerate() {
             if let (Some(first), Some(last)) = (this.first(), this.last()) {
                 // The sweep's tests with nothing before the first group and nothing after
                 // the last: the first holds starts or planars, the last ends or planars.
-                let lower = first.pos - 2.0 * c;
-                if lower < first.pos && lower > f32::NEG_INFINITY {
+                let (first, last) = (first.pos(), last.pos());
+                let lower = first - 2.0 * c;
+                if lower < first && lower > f32::NEG_INFINITY {
                     self.items.push(Candidate {
                         pos: lower,
                         below: 0,
                         above: n,
                     });
                 }
-                let upper = last.pos + 2.0 * c;
-                if last.pos < upper && upper < f32::INFINITY {
+                let upper = last + 2.0 * c;
+                if last < upper && upper < f32::INFINITY {
                     self.items.push(Candidate {
                         pos: upper,
                         below: n,
@@ -137,10 +135,18 @@ pub(super) fn only_empty_cuts_can_win(n: usize, costs: &SahCosts) -> bool {
     n <= costs.block.max(1) as usize && costs.traversal > 0.0 && costs.intersection >= 0.0
 }
 
-/// [`Candidates::sweep`] on the events of one axis.
-fn sweep_axis(events: &[Event], n: u32, clearance: f64, out: &mut Vec<Candidate>) {
+/// The packed counters of [`sweep_axis`] hold counts below this. Every node swept has
+/// fewer triangles: its subtree has at most `FULL_SWEEP_BELOW` (a constant assertion in
+/// `sah_full` says so), and a child never has more than its parent.
+pub(super) const COUNT_LIMIT: usize = 1 << 21;
+
+/// [`Candidates::sweep`] on the events of one axis: `emit` gets each candidate, in
+/// ascending position.
+#[inline]
+fn sweep_axis(events: &[Event], n: u32, clearance: f64, mut emit: impl FnMut(Candidate)) {
     // In f32: the clearance is far above an ulp of any coordinate in the scene, so rounding
     // cannot bring a plane onto or past an event.
+    debug_assert!((n as usize) < COUNT_LIMIT);
     let c = clearance as f32;
     // Triangles with `min <= p` and with `max <= p` among the groups swept so far.
     let mut reached = 0u32;
@@ -148,15 +154,19 @@ fn sweep_axis(events: &[Event], n: u32, clearance: f64, out: &mut Vec<Candidate>
     let mut prev = f32::NEG_INFINITY;
     let mut i = 0;
     while i < events.len() {
-        let pos = events[i].pos;
-        // Counts of this position's events by kind (end, planar, start).
-        let mut count = [0u32; 3];
-        while i < events.len() && events[i].pos == pos {
-            count[events[i].kind as usize] += 1;
+        let pos = events[i].pos();
+        // Counts of this position's events by kind (end, planar, start), in one register:
+        // 21 bits each, more than a node's triangles (a node has at most one event per
+        // triangle and kind at one position; see `COUNT_LIMIT`).
+        const ONE: [u64; 4] = [1, 1 << 21, 1 << 42, 0];
+        let mut count = 0u64;
+        while i < events.len() && events[i].pos() == pos {
+            count += ONE[events[i].kind()];
             i += 1;
         }
-        let [ends, planars, starts] = count;
-        let next = events.get(i).map_or(f32::INFINITY, |e| e.pos);
+        let field = |k: u32| ((count >> (21 * k)) & ((1 << 21) - 1)) as u32;
+        let (ends, planars, starts) = (field(0), field(1), field(2));
+        let next = events.get(i).map_or(f32::INFINITY, |e| e.pos());
 
         // The strict comparisons keep the counts right even where the clearance rounds away
         // (coordinates far outside the root box): a plane strictly between two groups.
@@ -166,7 +176,7 @@ fn sweep_axis(events: &[Event], n: u32, clearance: f64, out: &mut Vec<Candidate>
         let upper_ok = ends + planars > 0 && pos < upper && upper < next && next >= upper + c;
         if lower_ok {
             // Nothing lies between the previous group and `lower`: the counts so far.
-            out.push(Candidate {
+            emit(Candidate {
                 pos: lower,
                 below: reached,
                 above: n - passed,
@@ -176,7 +186,7 @@ fn sweep_axis(events: &[Event], n: u32, clearance: f64, out: &mut Vec<Candidate>
         // The plane at `pos` has the counts of `lower` or `upper`, or worse, at all but the
         // same areas: only worth trying when neither is.
         if !lower_ok && !upper_ok && prev <= pos - c && next >= pos + c {
-            out.push(Candidate {
+            emit(Candidate {
                 pos,
                 below: touching,
                 above: n - passed,
@@ -185,7 +195,7 @@ fn sweep_axis(events: &[Event], n: u32, clearance: f64, out: &mut Vec<Candidate>
         reached = touching;
         passed += ends + planars;
         if upper_ok {
-            out.push(Candidate {
+            emit(Candidate {
                 pos: upper,
                 below: reached,
                 above: n - passed,
@@ -195,67 +205,150 @@ fn sweep_axis(events: &[Event], n: u32, clearance: f64, out: &mut Vec<Candidate>
     }
 }
 
-/// The cheapest of `candidates` strictly inside `bounds` (a plane on the box boundary leaves
-/// a child without space), or `None` when there is none.
+/// The SAH of the planes of one node: what does not change from plane to plane, worked out
+/// once.
 ///
 /// A split costs `traversal + intersection · (SA_below · N_below + SA_above · N_above) / SA`,
-/// times `1 - empty_bonus` when a side has no triangle. Ties go to the first candidate in
-/// (axis, position) order, so the choice depends on nothing but the events and the box.
-pub(super) fn cheapest(candidates: &Candidates, bounds: &Aabb, costs: &SahCosts) -> Option<Plane> {
-    let lo = bounds.min.to_array().map(f64::from);
-    let hi = bounds.max.to_array().map(f64::from);
-    let ext = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
-    let area = 2.0 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[2] * ext[0]);
-    if !(area > 0.0 && area.is_finite()) {
-        return None;
-    }
-    let ct = f64::from(costs.traversal);
-    // Every cost is scaled by the intersection cost over the parent's area, and by 2 for
-    // the areas: once per node, not per plane.
-    let scale = 2.0 * f64::from(costs.intersection) / area;
-    let bonus = 1.0 - f64::from(costs.empty_bonus);
+/// times `1 - empty_bonus` when a side has no triangle.
+struct Pricer {
+    lo: [f64; 3],
+    hi: [f64; 3],
+    ext: [f64; 3],
+    costs: SahCosts,
+    /// The intersection cost over the parent's area, times 2 for the areas.
+    scale: f64,
+    bonus: f64,
+}
 
-    let mut best: Option<(usize, Candidate, f64)> = None;
-    let mut best_cost = f64::INFINITY;
-    for axis in 0..3 {
-        let (a, b) = (ext[(axis + 1) % 3], ext[(axis + 2) % 3]);
-        // A child's area is 2 · (cross + length · perim).
-        let (cross, perim) = (a * b, a + b);
-        let (min, max) = (bounds.min[axis], bounds.max[axis]);
-        for c in candidates.axis(axis) {
-            if !(c.pos > min && c.pos < max) {
-                continue;
-            }
-            let p = f64::from(c.pos);
-            let (below, above) = (costs.tests(c.below as usize), costs.tests(c.above as usize));
-            let area_below = cross + (p - lo[axis]) * perim;
-            let area_above = cross + (hi[axis] - p) * perim;
-            let factor = if c.below == 0 || c.above == 0 {
-                bonus
-            } else {
-                1.0
-            };
-            let cost = factor * (ct + scale * (area_below * below + area_above * above));
-            if cost < best_cost {
-                best_cost = cost;
-                best = Some((axis, *c, cost));
-            }
+impl Pricer {
+    /// `None` for a box without area, where no plane has a price.
+    fn new(bounds: &Aabb, costs: &SahCosts) -> Option<Pricer> {
+        let lo = bounds.min.to_array().map(f64::from);
+        let hi = bounds.max.to_array().map(f64::from);
+        let ext = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+        let area = 2.0 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[2] * ext[0]);
+        if !(area > 0.0 && area.is_finite()) {
+            return None;
+        }
+        Some(Pricer {
+            lo,
+            hi,
+            ext,
+            costs: *costs,
+            scale: 2.0 * f64::from(costs.intersection) / area,
+            bonus: 1.0 - f64::from(costs.empty_bonus),
+        })
+    }
+
+    /// The pricer of planes on `axis`, with `bounds`'s extent on it in `f32`.
+    #[inline]
+    fn axis(&self, axis: usize) -> AxisPricer<'_> {
+        let (a, b) = (self.ext[(axis + 1) % 3], self.ext[(axis + 2) % 3]);
+        AxisPricer {
+            p: self,
+            // A child's area is 2 · (cross + length · perim).
+            cross: a * b,
+            perim: a + b,
+            lo: self.lo[axis],
+            hi: self.hi[axis],
+            min: self.lo[axis] as f32,
+            max: self.hi[axis] as f32,
         }
     }
-    best.map(|(axis, c, cost)| Plane {
-        axis,
-        pos: c.pos,
-        cost,
-        below: c.below as usize,
-        above: c.above as usize,
-    })
+}
+
+/// [`Pricer`] on one axis.
+struct AxisPricer<'a> {
+    p: &'a Pricer,
+    cross: f64,
+    perim: f64,
+    lo: f64,
+    hi: f64,
+    min: f32,
+    max: f32,
+}
+
+impl AxisPricer<'_> {
+    /// The cost of `c`, or `None` when it is not strictly inside the box (a plane on the
+    /// boundary leaves a child without space).
+    #[inline]
+    fn price(&self, c: &Candidate) -> Option<f64> {
+        if !(c.pos > self.min && c.pos < self.max) {
+            return None;
+        }
+        let costs = &self.p.costs;
+        let p = f64::from(c.pos);
+        let (below, above) = (costs.tests(c.below as usize), costs.tests(c.above as usize));
+        let area_below = self.cross + (p - self.lo) * self.perim;
+        let area_above = self.cross + (self.hi - p) * self.perim;
+        let factor = if c.below == 0 || c.above == 0 {
+            self.p.bonus
+        } else {
+            1.0
+        };
+        let ct = f64::from(costs.traversal);
+        Some(factor * (ct + self.p.scale * (area_below * below + area_above * above)))
+    }
+}
+
+/// The cheapest candidate offered so far: ties go to the first offered.
+struct Best {
+    found: Option<(usize, Candidate)>,
+    cost: f64,
+}
+
+impl Default for Best {
+    fn default() -> Best {
+        Best {
+            found: None,
+            cost: f64::INFINITY,
+        }
+    }
+}
+
+impl Best {
+    #[inline]
+    fn offer(&mut self, axis: usize, c: Candidate, cost: Option<f64>) {
+        if let Some(cost) = cost
+            && cost < self.cost
+        {
+            self.cost = cost;
+            self.found = Some((axis, c));
+        }
+    }
+
+    fn plane(&self) -> Option<Plane> {
+        self.found.map(|(axis, c)| Plane {
+            axis,
+            pos: c.pos,
+            cost: self.cost,
+            below: c.below as usize,
+            above: c.above as usize,
+        })
+    }
+}
+
+/// The cheapest of `candidates` strictly inside `bounds`, or `None` when there is none.
+///
+/// Ties go to the first candidate in (axis, position) order, so the choice depends on
+/// nothing but the events and the box.
+pub(super) fn cheapest(candidates: &Candidates, bounds: &Aabb, costs: &SahCosts) -> Option<Plane> {
+    let pricer = Pricer::new(bounds, costs)?;
+    let mut best = Best::default();
+    for axis in 0..3 {
+        let on = pricer.axis(axis);
+        for c in candidates.axis(axis) {
+            best.offer(axis, *c, on.price(c));
+        }
+    }
+    best.plane()
 }
 
 /// The cheapest plane over the `n` triangles whose sorted events are `events`, inside
 /// `bounds`: [`Candidates::sweep`] then [`cheapest`].
 #[cfg(test)]
 pub(super) fn best_plane(
-    events: &[Event],
+    events: &Events,
     n: usize,
     bounds: &Aabb,
     costs: &SahCosts,
@@ -268,19 +361,25 @@ pub(super) fn best_plane(
 
 #[cfg(test)]
 mod tests {
-    use super::super::events::{push_box, total_key};
+    use super::super::events::{ordered, push_axis};
     use super::*;
     use crate::Vec3;
 
     const CLEARANCE: f64 = 1e-3;
 
-    fn sorted_events(boxes: &[Aabb]) -> Vec<Event> {
-        let mut v = Vec::new();
-        for (i, b) in boxes.iter().enumerate() {
-            push_box(i as u32, b, &mut v);
+    fn sorted_events(boxes: &[Aabb]) -> Events {
+        let mut all = Vec::new();
+        let mut lens = [0; 3];
+        for (axis, len) in lens.iter_mut().enumerate() {
+            let mut v = Vec::new();
+            for (i, b) in boxes.iter().enumerate() {
+                push_axis(i as u32, b, axis, &mut v);
+            }
+            v.sort_by_key(|e| (ordered(e.pos()), e.prim()));
+            *len = v.len();
+            all.extend(v);
         }
-        v.sort_by_key(total_key);
-        v
+        Events::from_parts(all, lens)
     }
 
     fn cube(min: [f32; 3], max: [f32; 3]) -> Aabb {
