@@ -24,8 +24,9 @@ pub(super) const PRIM_LIMIT: usize = 1 << 30;
 
 /// One candidate plane contributed by one triangle on the axis of the list holding it:
 /// 8 bytes, so that the sweep and the split stream half the bytes of an event that also
-/// names its axis.
+/// names its axis, aligned so that one move copies it.
 #[derive(Clone, Copy, PartialEq)]
+#[repr(C, align(8))]
 pub(super) struct Event {
     /// The position; never `-0.0`, so that equal planes compare equal bitwise.
     pos: f32,

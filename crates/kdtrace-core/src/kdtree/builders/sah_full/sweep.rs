@@ -59,8 +59,9 @@ pub(super) struct Candidate {
 /// They depend on the events only, not on the node's box, so after a cut that leaves every
 /// triangle on one side (the events unchanged) the child reuses them instead of sweeping
 /// again; only the costs, which depend on the box, are evaluated anew.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default)]
 pub(super) struct Candidates {
+    /// The candidates, and unused room after them (see [`Candidates::room`]).
     items: Vec<Candidate>,
     /// `items[ends[k - 1]..ends[k]]` are axis `k`'s.
     ends: [usize; 3],
@@ -81,13 +82,36 @@ impl Candidates {
     /// 1,137 M for this pass and [`cheapest`] after it, the same tree. The sweep's loop then
     /// carries the pricing's registers too, and a child after an empty cut, which reuses the
     /// candidates, needs the pricing alone.
+    #[inline(never)]
     pub fn sweep(&mut self, events: &Events, n: usize, clearance: f64) {
-        self.items.clear();
+        // At most two candidates a group of events.
+        let (out, ends) = self.room(2 * events.len());
+        let mut w = 0;
         for (axis, list) in events.axes().into_iter().enumerate() {
-            let Candidates { items, .. } = self;
-            sweep_axis(list, n as u32, clearance, |c| items.push(c));
-            self.ends[axis] = self.items.len();
+            sweep_axis(list, n as u32, clearance, |c| {
+                out[w] = c;
+                w += 1;
+            });
+            ends[axis] = w;
         }
+    }
+
+    /// The candidate slots, at least `need` of them, to be written from the first, and the
+    /// axes' ends to set.
+    ///
+    /// The list keeps its high-water length and [`Candidates::ends`] says how much of it
+    /// holds candidates, so that a sweep writes into room made once rather than pushing:
+    /// the push's growth path, a call, kept the sweep's counters out of registers.
+    fn room(&mut self, need: usize) -> (&mut [Candidate], &mut [usize; 3]) {
+        if self.items.len() < need {
+            let none = Candidate {
+                pos: 0.0,
+                below: 0,
+                above: 0,
+            };
+            self.items.resize(need, none);
+        }
+        (&mut self.items, &mut self.ends)
     }
 
     /// Replaces the candidates with those of [`Candidates::sweep`] that leave a side
@@ -95,9 +119,10 @@ impl Candidates {
     /// just after the last, where the full sweep tries them. All a node of at most one
     /// block can use (see [`only_empty_cuts_can_win`]), in O(1) per axis.
     pub fn sweep_empty_cuts(&mut self, events: &Events, n: usize, clearance: f64) {
-        self.items.clear();
         let c = clearance as f32;
         let n = n as u32;
+        let (out, ends) = self.room(6);
+        let mut w = 0;
         for (axis, this) in events.axes().into_iter().enumerate() {
             if let (Some(first), Some(last)) = (this.first(), this.last()) {
                 // The sweep's tests with nothing before the first group and nothing after
@@ -105,22 +130,24 @@ impl Candidates {
                 let (first, last) = (first.pos(), last.pos());
                 let lower = first - 2.0 * c;
                 if lower < first && lower > f32::NEG_INFINITY {
-                    self.items.push(Candidate {
+                    out[w] = Candidate {
                         pos: lower,
                         below: 0,
                         above: n,
-                    });
+                    };
+                    w += 1;
                 }
                 let upper = last + 2.0 * c;
                 if last < upper && upper < f32::INFINITY {
-                    self.items.push(Candidate {
+                    out[w] = Candidate {
                         pos: upper,
                         below: n,
                         above: 0,
-                    });
+                    };
+                    w += 1;
                 }
             }
-            self.ends[axis] = self.items.len();
+            ends[axis] = w;
         }
     }
 }
@@ -332,6 +359,7 @@ impl Best {
 ///
 /// Ties go to the first candidate in (axis, position) order, so the choice depends on
 /// nothing but the events and the box.
+#[inline(never)]
 pub(super) fn cheapest(candidates: &Candidates, bounds: &Aabb, costs: &SahCosts) -> Option<Plane> {
     let pricer = Pricer::new(bounds, costs)?;
     let mut best = Best::default();
