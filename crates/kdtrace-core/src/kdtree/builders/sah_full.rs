@@ -7,9 +7,10 @@
 //! on all threads); each subtree below that sorts its own events and is built as follows.
 //!
 //! Every triangle contributes, per axis, a start and an end event (or one planar event when
-//! its box is flat there) at the bounds of its box within the node ([`events`]). The events of
-//! all three axes are sorted once, at the subtree's root. At each node one sweep over the sorted list
-//! counts the triangles on either side of every candidate plane on every axis ([`sweep`]);
+//! its box is flat there) at the bounds of its box within the node ([`events`]), in one list
+//! per axis. The events are sorted once, at the subtree's root. At each node one sweep over
+//! the sorted lists counts the triangles on either side of every candidate plane on every
+//! axis ([`sweep`]);
 //! the cheapest plane by the SAH, with the empty-space bonus, is taken unless a leaf is
 //! cheaper. The split then walks the list once: events of triangles wholly on one side go to
 //! that child, keeping their order, and the few triangles straddling the plane are clipped
@@ -24,6 +25,13 @@
 //! space, the only ones that can beat its leaf. None of these changes a tree. Bunny, the
 //! whole `stats` run on one thread (callgrind): 1,741 M instructions before them, 1,519 M
 //! after (radix −112 M, one block −41 M, one-pass clip −35 M, packed sort −33 M).
+//!
+//! Then (1,201 M at the default traversal cost of 90): events of 8 bytes, the axis implied
+//! by the list, so that every pass streams two thirds of the bytes; a straddler whose
+//! triangle lies whole in the node cut by the plane alone in `f32` ([`straddle`]), which
+//! moves the SAH cost by −0.3 % (bunny) to +0.2 % (Sibenik); the candidates written into room
+//! made once, and left in place for the child of an empty cut: 1,111 M. The 10^6 terrain of
+//! `kdtrace gen`: 14,796 M → 13,434 M.
 //!
 //! A triangle goes below the plane when its box (in the node) has `min <= pos` and above
 //! when it has `max >= pos`: one touching the plane goes to both sides. That includes the
@@ -69,6 +77,13 @@ const PARALLEL_MIN: usize = 4096;
 /// it whole): bunny, instructions of the `stats` run and SAH cost, 4096 1,630 M and
 /// 1251.2; 2048 −1.7 % and 1252.8; 1024 −3.6 % and 1249.4; 512 −5.7 % and 1252.3; 256
 /// −7.7 % and 1255.3. Too little for a changed tree, so 4096 stays.
+///
+/// Again after the 8-byte events and the `f32` cuts (bunny, callgrind of the `stats` run on
+/// one thread; SAH cost of bunny / teapot / spot / Sibenik): 8192 1,132 M and 1400.3 /
+/// 1070.8 / 1103.6 / 1662.2; 4096 1,110 M and 1399.3 / 1056.8 / 1138.7 / 1668.3; 2048
+/// 1,088 M and 1398.1 / 1065.7 / 1118.3 / 1681.3. Below `sah_binned`'s serial size (2048)
+/// its serial builder takes nodes whole, binned to the leaves: 1024 gives 655 M but teapot
+/// +2.4 % and Sibenik +3.3 %. 4096 stays.
 pub(crate) const FULL_SWEEP_BELOW: usize = 4096;
 
 // The sweep's packed counters hold any node's counts.

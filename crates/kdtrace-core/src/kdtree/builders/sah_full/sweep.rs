@@ -585,6 +585,38 @@ mod tests {
         assert!(cheapest(&empty, &big, &costs).is_some_and(|p| p.cost < leaf));
     }
 
+    /// A sweep after a larger one gives what a fresh list gives: the room kept from the
+    /// first holds nothing the second reads.
+    #[test]
+    fn a_sweep_reuses_the_room_of_a_larger_one() {
+        let many: Vec<Aabb> = (0..20)
+            .map(|i| {
+                let x = i as f32 * 0.05;
+                cube([x, 0.1 * x, 0.0], [x + 0.02, 0.5, 0.3 + x])
+            })
+            .collect();
+        let few = [
+            cube([0.0, 0.0, 0.5], [1.0, 1.0, 0.5]),
+            cube([0.2, 0.1, 0.0], [0.4, 0.9, 0.7]),
+        ];
+        let mut reused = Candidates::default();
+        reused.sweep(&sorted_events(&many), many.len(), CLEARANCE);
+        assert!(reused.axis(0).len() > 20);
+        let mut fresh = Candidates::default();
+        for c in [&mut reused, &mut fresh] {
+            c.sweep(&sorted_events(&few), few.len(), CLEARANCE);
+        }
+        for k in 0..3 {
+            assert_eq!(reused.axis(k), fresh.axis(k), "axis {k}");
+        }
+        reused.sweep_empty_cuts(&sorted_events(&few), few.len(), CLEARANCE);
+        fresh.sweep_empty_cuts(&sorted_events(&few), few.len(), CLEARANCE);
+        for k in 0..3 {
+            assert_eq!(reused.axis(k), fresh.axis(k), "empty cuts, axis {k}");
+            assert!(!fresh.axis(k).is_empty());
+        }
+    }
+
     #[test]
     fn no_candidate_inside_the_box_means_none() {
         let boxes = [cube([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])];
