@@ -15,7 +15,10 @@
 //! down ([`serial`]), each subtree of at most [`PARALLEL_MIN`] references in one buffer, with
 //! fewer bins as nodes shrink.
 
+mod bins;
 mod serial;
+
+use self::bins::Bins;
 
 use super::budget::Budget;
 use super::sah_full::clip::{Margins, clipped_pair};
@@ -283,63 +286,6 @@ fn bins_for(n: usize) -> usize {
     }
 }
 
-/// Per axis and bin, how many reference boxes start and end in it: `starts[a][j]` is
-/// `counts[a * BINS + j]`, `ends` follow at `3 * BINS`. Only the first `nbins` of each row
-/// are used (and cleared).
-#[derive(Clone, Copy)]
-struct Bins {
-    counts: [u32; 6 * BINS],
-}
-
-impl Bins {
-    const EMPTY: Bins = Bins {
-        counts: [0; 6 * BINS],
-    };
-
-    #[inline]
-    fn start(&self, axis: usize, j: usize) -> u32 {
-        self.counts[axis * BINS + j]
-    }
-
-    #[inline]
-    fn end(&self, axis: usize, j: usize) -> u32 {
-        self.counts[(3 + axis) * BINS + j]
-    }
-
-    /// Counts `refs` into the first `nbins` bins of box `b`, `scale` bins per unit on each
-    /// axis: one pass for all three axes.
-    fn count(refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) -> Bins {
-        let mut bins = Bins::EMPTY;
-        bins.count_into(refs, lo, scale, nbins);
-        bins
-    }
-
-    /// [`Bins::count`] into `self`, whose first `nbins` bins of each row are cleared first.
-    fn count_into(&mut self, refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) {
-        for row in self.counts.chunks_exact_mut(BINS) {
-            row[..nbins].fill(0);
-        }
-        // Clamped in `f32` and converted to `i32`, cheaper than a saturating conversion to
-        // `usize`; a bound rounding below the box goes to bin 0, a NaN (from an infinite
-        // scale at 0) to bin 0 too.
-        let top = (nbins - 1) as f32;
-        let bin = |x: f32, a: usize| ((x - lo[a]) * scale[a]).clamp(0.0, top) as i32 as usize;
-        for r in refs {
-            for a in 0..3 {
-                self.counts[a * BINS + bin(r.b.min[a], a)] += 1;
-                self.counts[(3 + a) * BINS + bin(r.b.max[a], a)] += 1;
-            }
-        }
-    }
-
-    fn add(mut self, o: &Bins) -> Bins {
-        for (x, y) in self.counts.iter_mut().zip(&o.counts) {
-            *x += y;
-        }
-        self
-    }
-}
-
 /// The cheapest plane among the boundaries of `nbins` (at most [`BINS`]) equal bins per axis
 /// of the node that `pricer` prices, holding `refs`.
 fn best_binned(refs: &[Ref], pricer: &Pricer, nbins: usize) -> Option<Plane> {
@@ -376,58 +322,4 @@ fn best_binned(refs: &[Ref], pricer: &Pricer, nbins: usize) -> Option<Plane> {
         }
     }
     best
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::Vec3;
-
-    fn r(min: [f32; 3], max: [f32; 3]) -> Ref {
-        Ref {
-            prim: 0,
-            b: Aabb::new(Vec3::from(min), Vec3::from(max)),
-        }
-    }
-
-    /// Bounds on, inside, below and above the binned box land in the first `nbins` bins,
-    /// as does the NaN that an infinite scale gives at the box's lower face; every row counts
-    /// every reference once.
-    #[test]
-    fn every_bound_lands_in_a_used_bin() {
-        let refs = [
-            r([0.0; 3], [1.0; 3]),
-            r([0.5, 0.25, 0.0], [0.5, 0.75, 1.0]),
-            r([-1.0; 3], [2.0; 3]),
-            r([0.999, 0.0, 0.0], [1.0, 0.001, 0.0]),
-        ];
-        let nbins = 8;
-        // x: 8 bins over [0, 1]; y: the same; z: an infinite scale (a box too thin for f32).
-        let bins = Bins::count(&refs, [0.0; 3], [8.0, 8.0, f32::INFINITY], nbins);
-        for a in 0..3 {
-            let starts: Vec<u32> = (0..BINS).map(|j| bins.start(a, j)).collect();
-            let ends: Vec<u32> = (0..BINS).map(|j| bins.end(a, j)).collect();
-            for row in [&starts, &ends] {
-                assert_eq!(
-                    row.iter().sum::<u32>(),
-                    refs.len() as u32,
-                    "axis {a}: {row:?}"
-                );
-                assert!(row[nbins..].iter().all(|&c| c == 0), "axis {a}: {row:?}");
-            }
-        }
-        // x: starts at 0, 0.5, -1 (clamped to 0) and 0.999; ends at 1, 0.5, 2 (clamped) and 1.
-        assert_eq!(
-            (0..nbins).map(|j| bins.start(0, j)).collect::<Vec<_>>(),
-            [2, 0, 0, 0, 1, 0, 0, 1]
-        );
-        assert_eq!(
-            (0..nbins).map(|j| bins.end(0, j)).collect::<Vec<_>>(),
-            [0, 0, 0, 0, 1, 0, 0, 3]
-        );
-        // z: 0 · ∞ is NaN and -1 · ∞ is -∞, both in bin 0; the positive bounds in the last.
-        assert_eq!(bins.start(2, 0), 4);
-        assert_eq!(bins.end(2, 0), 1);
-        assert_eq!(bins.end(2, nbins - 1), 3);
-    }
 }

@@ -1,0 +1,225 @@
+//! The bins of a node: per axis and bin, how many reference boxes start and end in it.
+//!
+//! Counting is a third of a `sah-binned` build (callgrind, bunny, one thread), six bin
+//! indices per reference. On x86-64 the six are found together in two SSE2 vectors (one
+//! subtract, multiply, clamp and conversion each, instead of six of each), then the bins
+//! are incremented one by one as before; elsewhere a scalar loop gives the same counts.
+
+use super::{BINS, Ref};
+
+/// Per axis and bin, how many reference boxes start and end in it: `starts[a][j]` is
+/// `counts[a * BINS + j]`, `ends` follow at `3 * BINS`. Only the first `nbins` of each row
+/// are used (and cleared).
+#[derive(Clone, Copy)]
+pub(super) struct Bins {
+    counts: [u32; 6 * BINS],
+}
+
+impl Bins {
+    pub const EMPTY: Bins = Bins {
+        counts: [0; 6 * BINS],
+    };
+
+    #[inline]
+    pub fn start(&self, axis: usize, j: usize) -> u32 {
+        self.counts[axis * BINS + j]
+    }
+
+    #[inline]
+    pub fn end(&self, axis: usize, j: usize) -> u32 {
+        self.counts[(3 + axis) * BINS + j]
+    }
+
+    /// The start row and the end row of `axis`, each `BINS` long.
+    #[inline]
+    pub fn rows(&self, axis: usize) -> (&[u32], &[u32]) {
+        let s = axis * BINS;
+        let e = (3 + axis) * BINS;
+        (&self.counts[s..s + BINS], &self.counts[e..e + BINS])
+    }
+
+    /// Counts `refs` into the first `nbins` bins of box `b`, `scale` bins per unit on each
+    /// axis: one pass for all three axes.
+    pub fn count(refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) -> Bins {
+        let mut bins = Bins::EMPTY;
+        bins.count_into(refs, lo, scale, nbins);
+        bins
+    }
+
+    /// [`Bins::count`] into `self`, whose first `nbins` bins of each row are cleared first.
+    ///
+    /// A bound's bin is `(x - lo) · scale` clamped to `[0, nbins - 1]` and truncated; a
+    /// bound rounding below the box goes to bin 0, and so does a NaN (from an infinite scale
+    /// at 0).
+    pub fn count_into(&mut self, refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) {
+        for row in self.counts.chunks_exact_mut(BINS) {
+            row[..nbins].fill(0);
+        }
+        // SAFETY: the function only needs SSE2, which every x86-64 CPU has (it is part of
+        // the architecture's baseline); `count_equals_the_scalar_count` exercises it.
+        #[cfg(target_arch = "x86_64")]
+        unsafe {
+            self.count_sse2(refs, lo, scale, nbins)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        self.count_scalar(refs, lo, scale, nbins);
+    }
+
+    /// The portable count, and the oracle the SSE2 count is tested against.
+    #[cfg(any(test, not(target_arch = "x86_64")))]
+    fn count_scalar(&mut self, refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) {
+        // Clamped in `f32` and converted to `i32`, cheaper than a saturating conversion to
+        // `usize`.
+        let top = (nbins - 1) as f32;
+        let bin = |x: f32, a: usize| ((x - lo[a]) * scale[a]).clamp(0.0, top) as i32 as usize;
+        for r in refs {
+            for a in 0..3 {
+                self.counts[a * BINS + bin(r.b.min[a], a)] += 1;
+                self.counts[(3 + a) * BINS + bin(r.b.max[a], a)] += 1;
+            }
+        }
+    }
+
+    /// The count with the six bin indices of a reference found in two SSE2 vectors: the
+    /// minimum's x, y, z and the maximum's x in one, the maximum's y and z in the other,
+    /// each lane offset by its row. `max(t, 0)` gives 0 for a NaN `t` (the instruction
+    /// returns its second operand when one is NaN), as the scalar clamp and conversion do.
+    ///
+    /// Marked for SSE2, so that the intrinsics are safe to call inside it.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "sse2")]
+    fn count_sse2(&mut self, refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) {
+        use std::arch::x86_64::*;
+        let row = |r: usize| (r * BINS) as i32;
+        let top = _mm_set1_ps((nbins - 1) as f32);
+        let zero = _mm_setzero_ps();
+        let lo_a = _mm_setr_ps(lo[0], lo[1], lo[2], lo[0]);
+        let scale_a = _mm_setr_ps(scale[0], scale[1], scale[2], scale[0]);
+        let rows_a = _mm_setr_epi32(row(0), row(1), row(2), row(3));
+        let lo_b = _mm_setr_ps(lo[1], lo[2], 0.0, 0.0);
+        let scale_b = _mm_setr_ps(scale[1], scale[2], 0.0, 0.0);
+        let rows_b = _mm_setr_epi32(row(4), row(5), 0, 0);
+        let index = |v: __m128, lo: __m128, scale: __m128, rows: __m128i| {
+            let t = _mm_mul_ps(_mm_sub_ps(v, lo), scale);
+            let t = _mm_min_ps(_mm_max_ps(t, zero), top);
+            _mm_add_epi32(_mm_cvttps_epi32(t), rows)
+        };
+        let lane = |v: __m128i, k: i32| -> usize {
+            let x = match k {
+                0 => _mm_cvtsi128_si32(v),
+                1 => _mm_cvtsi128_si32(_mm_shuffle_epi32::<1>(v)),
+                2 => _mm_cvtsi128_si32(_mm_shuffle_epi32::<2>(v)),
+                _ => _mm_cvtsi128_si32(_mm_shuffle_epi32::<3>(v)),
+            };
+            x as usize
+        };
+        for r in refs {
+            let (mn, mx) = (r.b.min, r.b.max);
+            let a = index(_mm_setr_ps(mn.x, mn.y, mn.z, mx.x), lo_a, scale_a, rows_a);
+            let b = index(_mm_setr_ps(mx.y, mx.z, 0.0, 0.0), lo_b, scale_b, rows_b);
+            for i in [
+                lane(a, 0),
+                lane(a, 1),
+                lane(a, 2),
+                lane(a, 3),
+                lane(b, 0),
+                lane(b, 1),
+            ] {
+                self.counts[i] += 1;
+            }
+        }
+    }
+
+    pub fn add(mut self, o: &Bins) -> Bins {
+        for (x, y) in self.counts.iter_mut().zip(&o.counts) {
+            *x += y;
+        }
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Aabb, Vec3};
+
+    fn r(min: [f32; 3], max: [f32; 3]) -> Ref {
+        Ref {
+            prim: 0,
+            b: Aabb::new(Vec3::from(min), Vec3::from(max)),
+        }
+    }
+
+    /// Bounds on, inside, below and above the binned box land in the first `nbins` bins,
+    /// as does the NaN that an infinite scale gives at the box's lower face; every row counts
+    /// every reference once.
+    #[test]
+    fn every_bound_lands_in_a_used_bin() {
+        let refs = [
+            r([0.0; 3], [1.0; 3]),
+            r([0.5, 0.25, 0.0], [0.5, 0.75, 1.0]),
+            r([-1.0; 3], [2.0; 3]),
+            r([0.999, 0.0, 0.0], [1.0, 0.001, 0.0]),
+        ];
+        let nbins = 8;
+        // x: 8 bins over [0, 1]; y: the same; z: an infinite scale (a box too thin for f32).
+        let bins = Bins::count(&refs, [0.0; 3], [8.0, 8.0, f32::INFINITY], nbins);
+        for a in 0..3 {
+            let starts: Vec<u32> = (0..BINS).map(|j| bins.start(a, j)).collect();
+            let ends: Vec<u32> = (0..BINS).map(|j| bins.end(a, j)).collect();
+            for row in [&starts, &ends] {
+                assert_eq!(
+                    row.iter().sum::<u32>(),
+                    refs.len() as u32,
+                    "axis {a}: {row:?}"
+                );
+                assert!(row[nbins..].iter().all(|&c| c == 0), "axis {a}: {row:?}");
+            }
+        }
+        // x: starts at 0, 0.5, -1 (clamped to 0) and 0.999; ends at 1, 0.5, 2 (clamped) and 1.
+        assert_eq!(
+            (0..nbins).map(|j| bins.start(0, j)).collect::<Vec<_>>(),
+            [2, 0, 0, 0, 1, 0, 0, 1]
+        );
+        assert_eq!(
+            (0..nbins).map(|j| bins.end(0, j)).collect::<Vec<_>>(),
+            [0, 0, 0, 0, 1, 0, 0, 3]
+        );
+        // z: 0 · ∞ is NaN and -1 · ∞ is -∞, both in bin 0; the positive bounds in the last.
+        assert_eq!(bins.start(2, 0), 4);
+        assert_eq!(bins.end(2, 0), 1);
+        assert_eq!(bins.end(2, nbins - 1), 3);
+        let (starts, ends) = bins.rows(2);
+        assert_eq!((starts[0], ends[nbins - 1]), (4, 3));
+    }
+
+    /// The count in use (SSE2 on x86-64) equals the scalar one bin for bin, on random boxes
+    /// partly outside the binned box, at every bin count, with a zero and an infinite scale.
+    #[test]
+    fn count_equals_the_scalar_count() {
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32) * 3.0 - 1.0
+        };
+        let refs: Vec<Ref> = (0..500)
+            .map(|_| {
+                let (a, b) = ([next(), next(), next()], [next(), next(), next()]);
+                let min = std::array::from_fn(|k| a[k].min(b[k]));
+                let max = std::array::from_fn(|k| a[k].max(b[k]));
+                r(min, max)
+            })
+            .collect();
+        for nbins in [4, 8, 16, 32, 64] {
+            for scale in [[nbins as f32; 3], [0.0, nbins as f32 * 0.5, f32::INFINITY]] {
+                let lo = [0.0, -0.25, 0.5];
+                let got = Bins::count(&refs, lo, scale, nbins);
+                let mut want = Bins::EMPTY;
+                want.count_scalar(&refs, lo, scale, nbins);
+                assert_eq!(got.counts, want.counts, "{nbins} bins, scale {scale:?}");
+            }
+        }
+    }
+}
