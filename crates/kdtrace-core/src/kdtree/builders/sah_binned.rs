@@ -97,7 +97,7 @@ pub(super) fn build(
 
 /// A chosen plane and its cost.
 #[derive(Clone, Copy)]
-struct Plane {
+pub(super) struct Plane {
     cost: f64,
     axis: usize,
     pos: f32,
@@ -262,6 +262,60 @@ impl Pricer {
         }
     }
 
+    /// Offers `best` the planes at the inner boundaries of `nbins` equal bins over `[lo, hi]`
+    /// on `axis`, whose start and end counts of the node's `n` references are `rows`, in
+    /// order; a plane replaces `best` when it costs less. Each cost is [`Pricer::cost`]'s, bit
+    /// for bit, with the block rounding set up once and every count converted from a signed
+    /// integer (one instruction; an unsigned 64-bit one takes a branch and several).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub fn scan(
+        &self,
+        axis: usize,
+        lo: f32,
+        hi: f32,
+        rows: (&[u32], &[u32]),
+        nbins: usize,
+        n: usize,
+        best: &mut Option<Plane>,
+    ) {
+        let (starts, ends) = rows;
+        let (starts, ends) = (&starts[..nbins], &ends[..nbins]);
+        let ext = hi - lo;
+        // A plane must lie inside the bins' span and strictly inside the node.
+        let (inside_lo, inside_hi) = (lo.max(self.lo32[axis]), hi.min(self.hi32[axis]));
+        let (cross, perim) = (self.cross[axis], self.perim[axis]);
+        let (node_lo, node_hi) = (self.lo[axis], self.hi[axis]);
+        let b = self.costs.block.max(1) as i64;
+        let tests = |k: i64| -> f64 {
+            if b & (b - 1) == 0 {
+                ((k + b - 1) & !(b - 1)) as f64
+            } else {
+                ((k + b - 1) / b * b) as f64
+            }
+        };
+        let (n, count) = (n as i64, nbins as i32 as f32);
+        let (mut nb, mut ended) = (0i64, 0i64);
+        for j in 1..nbins {
+            nb += i64::from(starts[j - 1]);
+            ended += i64::from(ends[j - 1]);
+            let pos = lo + ext * (j as i32 as f32 / count);
+            if !(pos > inside_lo && pos < inside_hi) {
+                continue;
+            }
+            let na = n - ended;
+            let p = f64::from(pos);
+            let area_b = cross + (p - node_lo) * perim;
+            let area_a = cross + (node_hi - p) * perim;
+            let t = area_b * tests(nb) + area_a * tests(na);
+            let s = self.traversal + self.scale * t;
+            let cost = if nb == 0 || na == 0 { s * self.bonus } else { s };
+            if best.is_none_or(|b| cost < b.cost) {
+                *best = Some(Plane { cost, axis, pos });
+            }
+        }
+    }
+
     /// A leaf's cost, `intersection · tests(n)`.
     pub fn leaf(&self, n: usize) -> f64 {
         f64::from(self.costs.intersection) * self.costs.tests(n)
@@ -308,18 +362,8 @@ fn best_binned(refs: &[Ref], pricer: &Pricer, nbins: usize) -> Option<Plane> {
         if scale[axis] == 0.0 {
             continue;
         }
-        let (mut nb, mut ended) = (0usize, 0usize);
-        for j in 1..nbins {
-            nb += bins.start(axis, j - 1) as usize;
-            ended += bins.end(axis, j - 1) as usize;
-            let pos = lo[axis] + ext[axis] * (j as f32 / nbins as f32);
-            if pos > lo[axis] && pos < hi[axis] {
-                let cost = pricer.cost(axis, pos, nb, n - ended);
-                if best.is_none_or(|b| cost < b.cost) {
-                    best = Some(Plane { cost, axis, pos });
-                }
-            }
-        }
+        let rows = bins.rows(axis);
+        pricer.scan(axis, lo[axis], hi[axis], rows, nbins, n, &mut best);
     }
     best
 }

@@ -20,12 +20,12 @@ impl Bins {
         counts: [0; 6 * BINS],
     };
 
-    #[inline]
+    #[cfg(test)]
     pub fn start(&self, axis: usize, j: usize) -> u32 {
         self.counts[axis * BINS + j]
     }
 
-    #[inline]
+    #[cfg(test)]
     pub fn end(&self, axis: usize, j: usize) -> u32 {
         self.counts[(3 + axis) * BINS + j]
     }

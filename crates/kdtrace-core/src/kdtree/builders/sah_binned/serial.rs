@@ -122,11 +122,11 @@ fn best_of_bins(
     clearance: f32,
 ) -> Option<Plane> {
     let mut best: Option<Plane> = None;
-    let mut consider = |axis: usize, pos: f32, nb: usize, na: usize| {
+    let consider = |best: &mut Option<Plane>, axis: usize, pos: f32, nb: usize, na: usize| {
         if pos > pricer.lo32[axis] && pos < pricer.hi32[axis] {
             let cost = pricer.cost(axis, pos, nb, na);
             if best.is_none_or(|b| cost < b.cost) {
-                best = Some(Plane { cost, axis, pos });
+                *best = Some(Plane { cost, axis, pos });
             }
         }
     };
@@ -135,24 +135,15 @@ fn best_of_bins(
         // Clear of every reference by twice the clearance, so that none touches the plane.
         let (below, above) = (lo - 2.0 * clearance, hi + 2.0 * clearance);
         if below < lo {
-            consider(axis, below, 0, n);
+            consider(&mut best, axis, below, 0, n);
         }
         if above > hi {
-            consider(axis, above, n, 0);
+            consider(&mut best, axis, above, n, 0);
         }
         if hi <= lo {
             continue;
         }
-        let ext = hi - lo;
-        let (mut nb, mut ended) = (0usize, 0usize);
-        for j in 1..nbins {
-            nb += bins.start(axis, j - 1) as usize;
-            ended += bins.end(axis, j - 1) as usize;
-            let pos = lo + ext * (j as f32 / nbins as f32);
-            if pos > lo && pos < hi {
-                consider(axis, pos, nb, n - ended);
-            }
-        }
+        pricer.scan(axis, lo, hi, bins.rows(axis), nbins, n, &mut best);
     }
     best
 }
