@@ -21,7 +21,7 @@ mod serial;
 use self::bins::Bins;
 
 use super::budget::Budget;
-use super::sah_full::clip::{Margins, clipped_pair};
+use super::sah_full::clip::{Margins, clipped_pair_one_pass as clipped_pair};
 use super::{BuildNode, CapCounter};
 use crate::kdtree::options::{BuildOptions, SahCosts};
 use crate::{Aabb, Axis, Triangle};
@@ -309,7 +309,11 @@ impl Pricer {
             let area_a = cross + (node_hi - p) * perim;
             let t = area_b * tests(nb) + area_a * tests(na);
             let s = self.traversal + self.scale * t;
-            let cost = if nb == 0 || na == 0 { s * self.bonus } else { s };
+            let cost = if nb == 0 || na == 0 {
+                s * self.bonus
+            } else {
+                s
+            };
             if best.is_none_or(|b| cost < b.cost) {
                 *best = Some(Plane { cost, axis, pos });
             }

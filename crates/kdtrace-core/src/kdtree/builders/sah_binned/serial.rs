@@ -18,7 +18,7 @@ use std::ops::Range;
 use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for};
 use crate::kdtree::builders::BuildNode;
 use crate::kdtree::builders::budget::Budget;
-use crate::kdtree::builders::sah_full::clip::{clipped_pair, split_pair};
+use crate::kdtree::builders::sah_full::clip::{clipped_pair_one_pass as clipped_pair, split_pair};
 use crate::{Aabb, Axis};
 
 /// The working memory of one subtree.

@@ -183,7 +183,9 @@ pub(super) fn clipped_bounds(tri: &Triangle, cell: &Aabb, m: &Margins) -> Option
 /// triangle's own box; `None` for a half the triangle is clearly outside.
 ///
 /// The triangle is clipped to the cell once, and that polygon to each half, which costs
-/// about half of clipping twice.
+/// about half of clipping twice. The builders take the same boxes from
+/// [`clipped_pair_one_pass`], which writes no half polygon; this is its oracle in the tests.
+#[cfg(test)]
 pub(in crate::kdtree::builders) fn clipped_pair(
     tri: &Triangle,
     cell: &Aabb,
@@ -211,15 +213,30 @@ pub(in crate::kdtree::builders) fn clipped_pair(
     )
 }
 
+/// `clipped_pair`'s boxes, bit for bit (tested in `straddle`), gathered in one pass over
+/// the cell's polygon with no half polygon written: what the binned builders clip
+/// straddlers with (bunny, `sah-binned`: 88 M → 60 M instructions of clipping in the
+/// `stats` run).
+#[inline]
+pub(in crate::kdtree::builders) fn clipped_pair_one_pass(
+    tri: &Triangle,
+    cell: &Aabb,
+    axis: usize,
+    pos: f32,
+    m: &Margins,
+) -> (Option<Aabb>, Option<Aabb>) {
+    super::straddle::clipped_pair(tri, cell, axis, pos, m)
+}
+
 /// The boxes of the parts of `tri` below and above `coord[axis] = pos` within `b`, a box
 /// holding the part of `tri` in the node, below first; `None` for a half the triangle is
-/// clearly outside. For a triangle that lies whole in `b` these are [`clipped_pair`]'s boxes
+/// clearly outside. For a triangle that lies whole in `b` these are `clipped_pair`'s boxes
 /// (up to the pad's rounding), in less than half the instructions.
 ///
 /// The triangle is cut by the plane alone, and each part's box (grown by the pad) is kept
 /// within `b`'s half. Where the triangle also leaves `b` across other faces, the box is cut
 /// at those faces instead of where the triangle crosses them, so it can be looser than
-/// [`clipped_pair`]'s (never smaller than the part). The vertices' sides are decided exactly
+/// `clipped_pair`'s (never smaller than the part). The vertices' sides are decided exactly
 /// (`f32` comparisons); the crossing points are computed in `f32`, a few ulps of the
 /// coordinates off, which the pad (2^-16 of the scene's scale) covers many times over.
 pub(in crate::kdtree::builders) fn split_pair(
@@ -272,6 +289,7 @@ fn finish_part(part: &Aabb, limit: &Aabb, m: &Margins) -> Option<Aabb> {
 }
 
 /// `cell` grown by the keep margin, in `f64`.
+#[cfg(test)]
 fn grown(cell: &Aabb, m: &Margins) -> ([f64; 3], [f64; 3]) {
     (
         cell.min.to_array().map(|x| f64::from(x) - m.keep),
@@ -281,6 +299,7 @@ fn grown(cell: &Aabb, m: &Margins) -> ([f64; 3], [f64; 3]) {
 
 /// The conservative `f32` box in `cell` of `polygon`, the part of `tri` in `cell` grown;
 /// `None` for a polygon that outgrew its room, which stands for the whole triangle.
+#[cfg(test)]
 fn finish(polygon: Option<&Polygon>, tri: &Triangle, cell: &Aabb, m: &Margins) -> Option<Aabb> {
     let own = tri.bounds();
     let limit = cell.intersection(&own);
