@@ -215,7 +215,7 @@ pub(in crate::kdtree::builders) fn clipped_pair(
 
 /// `clipped_pair`'s boxes, bit for bit (tested in `straddle`), gathered in one pass over
 /// the cell's polygon with no half polygon written: what the binned builders clip
-/// straddlers with (bunny, `sah-binned`: 88 M → 60 M instructions of clipping in the
+/// straddlers with (bunny, `sah-binned`: 88 M → 68 M instructions of clipping in the
 /// `stats` run).
 #[inline]
 pub(in crate::kdtree::builders) fn clipped_pair_one_pass(
