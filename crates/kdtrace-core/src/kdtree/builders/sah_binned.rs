@@ -111,42 +111,67 @@ pub(super) fn node(
     depth: u32,
     budget: Budget,
 ) -> BuildNode {
-    let n = refs.len();
+    subtree(ctx, vec![refs], bounds, depth, budget)
+}
+
+/// A node's references in the parallel top: the concatenation of these lists, in order.
+/// A large node partitions each list on its own, and its children keep the lists that
+/// come out instead of joining them: joining copied every reference once per level into
+/// fresh memory (10^6 terrain: 28 MB a level).
+type Chunks = Vec<Vec<Ref>>;
+
+/// The references of `chunks` in one list, in order.
+fn joined(chunks: Chunks) -> Vec<Ref> {
+    if chunks.len() == 1 {
+        return chunks.into_iter().next().expect("one chunk");
+    }
+    let mut all = Vec::with_capacity(chunks.iter().map(Vec::len).sum());
+    for c in &chunks {
+        all.extend_from_slice(c);
+    }
+    all
+}
+
+/// [`node`] on references in chunks.
+fn subtree(ctx: &Ctx, chunks: Chunks, bounds: Aabb, depth: u32, budget: Budget) -> BuildNode {
+    let n: usize = chunks.iter().map(Vec::len).sum();
     if let Some((at_most, sweep)) = ctx.handoff
         && n <= at_most
     {
-        return sweep(refs, bounds, depth, budget);
+        return sweep(joined(chunks), bounds, depth, budget);
     }
     if n <= PARALLEL_MIN {
-        return serial::build(ctx, refs, bounds, depth, budget);
+        return serial::build(ctx, joined(chunks), bounds, depth, budget);
     }
-    let leaf = |refs: Vec<Ref>| BuildNode::Leaf(refs.iter().map(|r| r.prim).collect());
+    let leaf = |chunks: &Chunks| BuildNode::Leaf(chunks.iter().flatten().map(|r| r.prim).collect());
     if depth >= ctx.depth_limit {
-        return leaf(refs);
+        return leaf(&chunks);
     }
-    let best = Pricer::new(&ctx.costs, &bounds).and_then(|p| best_binned(&refs, &p, BINS));
+    let best = Pricer::new(&ctx.costs, &bounds).and_then(|p| best_binned(&chunks, n, &p, BINS));
     let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(n);
     let Some(plane) = best.filter(|p| p.cost < leaf_cost) else {
-        return leaf(refs);
+        return leaf(&chunks);
     };
     let (lo, hi) = bounds.split(Axis::from_index(plane.axis), plane.pos);
     let (below, above) = if n > PARALLEL_PASS_MIN {
-        partition_parallel(ctx, &refs, plane)
+        partition_parallel(ctx, &chunks, plane)
     } else {
-        partition(ctx, &refs, plane)
+        partition_chunks(ctx, &chunks, n, plane)
     };
-    if below.len() == n && above.len() == n {
-        return leaf(below);
+    let count = |c: &Chunks| c.iter().map(Vec::len).sum::<usize>();
+    let (nb, na) = (count(&below), count(&above));
+    if nb == n && na == n {
+        return leaf(&below);
     }
-    if !budget.allows(below.len(), above.len()) {
+    if !budget.allows(nb, na) {
         ctx.capped.hit();
-        return leaf(refs);
+        return leaf(&chunks);
     }
-    drop(refs);
-    let (budget_lo, budget_hi) = budget.split(below.len(), above.len());
+    drop(chunks);
+    let (budget_lo, budget_hi) = budget.split(nb, na);
     let (l, r) = rayon::join(
-        || node(ctx, below, lo, depth + 1, budget_lo),
-        || node(ctx, above, hi, depth + 1, budget_hi),
+        || subtree(ctx, below, lo, depth + 1, budget_lo),
+        || subtree(ctx, above, hi, depth + 1, budget_hi),
     );
     BuildNode::Inner {
         axis: plane.axis,
@@ -155,21 +180,39 @@ pub(super) fn node(
     }
 }
 
-/// [`partition`] on chunks in parallel, the chunks' lists joined in order: the same lists.
-fn partition_parallel(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
+/// The pieces of at most [`PARALLEL_PASS_MIN`] references of `chunks`, in order.
+fn pieces(chunks: &Chunks) -> impl Iterator<Item = &[Ref]> {
+    chunks.iter().flat_map(|c| c.chunks(PARALLEL_PASS_MIN))
+}
+
+/// [`partition`] on pieces in parallel; each side's lists in order.
+fn partition_parallel(ctx: &Ctx, chunks: &Chunks, p: Plane) -> (Chunks, Chunks) {
     use rayon::prelude::*;
-    let parts: Vec<(Vec<Ref>, Vec<Ref>)> = refs
-        .par_chunks(PARALLEL_PASS_MIN)
-        .map(|c| partition(ctx, c, p))
+    let parts: Vec<(Vec<Ref>, Vec<Ref>)> = pieces(chunks)
+        .collect::<Vec<_>>()
+        .into_par_iter()
+        .map(|c| {
+            // The lists live on down the tree: the room no reference filled goes back (in
+            // place, no copy), or other allocations would fill it and hold it.
+            let (mut b, mut a) = partition(ctx, c, p);
+            b.shrink_to_fit();
+            a.shrink_to_fit();
+            (b, a)
+        })
         .collect();
-    let (mut below, mut above) = (Vec::new(), Vec::new());
-    below.reserve_exact(parts.iter().map(|x| x.0.len()).sum());
-    above.reserve_exact(parts.iter().map(|x| x.1.len()).sum());
-    for (b, a) in &parts {
-        below.extend_from_slice(b);
-        above.extend_from_slice(a);
+    let (below, above): (Chunks, Chunks) = parts.into_iter().unzip();
+    let keep = |c: Chunks| c.into_iter().filter(|v| !v.is_empty()).collect();
+    (keep(below), keep(above))
+}
+
+/// [`partition_into`] on every chunk of a node of `n` references, into one list a side.
+fn partition_chunks(ctx: &Ctx, chunks: &Chunks, n: usize, p: Plane) -> (Chunks, Chunks) {
+    let mut below = Vec::with_capacity(n);
+    let mut above = Vec::with_capacity(n);
+    for c in chunks {
+        partition_into(ctx, c, p, &mut below, &mut above);
     }
-    (below, above)
+    (vec![below], vec![above])
 }
 
 /// [`partition_into`] new lists.
@@ -347,9 +390,8 @@ fn bins_for(n: usize) -> usize {
 }
 
 /// The cheapest plane among the boundaries of `nbins` (at most [`BINS`]) equal bins per axis
-/// of the node that `pricer` prices, holding `refs`.
-fn best_binned(refs: &[Ref], pricer: &Pricer, nbins: usize) -> Option<Plane> {
-    let n = refs.len();
+/// of the node that `pricer` prices, holding the `n` references of `chunks`.
+fn best_binned(chunks: &Chunks, n: usize, pricer: &Pricer, nbins: usize) -> Option<Plane> {
     let (lo, hi) = (pricer.lo32, pricer.hi32);
     let ext: [f32; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
     // Also zero for a NaN extent; such an axis is skipped below.
@@ -357,11 +399,17 @@ fn best_binned(refs: &[Ref], pricer: &Pricer, nbins: usize) -> Option<Plane> {
     let bins = if n > PARALLEL_PASS_MIN {
         use rayon::prelude::*;
         // Integer counts: the merge order cannot change the sums.
-        refs.par_chunks(PARALLEL_PASS_MIN)
+        pieces(chunks)
+            .collect::<Vec<_>>()
+            .into_par_iter()
             .map(|c| Bins::count(c, lo, scale, nbins))
             .reduce(|| Bins::EMPTY, |x, y| x.add(&y))
     } else {
-        Bins::count(refs, lo, scale, nbins)
+        chunks
+            .iter()
+            .map(|c| Bins::count(c, lo, scale, nbins))
+            .reduce(|x, y| x.add(&y))
+            .unwrap_or(Bins::EMPTY)
     };
     let mut best: Option<Plane> = None;
     for axis in 0..3 {
