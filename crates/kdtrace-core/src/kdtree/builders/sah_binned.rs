@@ -9,7 +9,7 @@
 //! carries the box of the part of its triangle inside the node: triangles that straddle a
 //! chosen plane are clipped to each child (Sutherland–Hodgman, made conservative:
 //! `sah_full`'s `clip`). Large nodes bin and partition their references on all threads
-//! (integer counts merged, chunk lists joined in order, so the result is the one thread's),
+//! (integer counts merged, chunk lists kept in order, so the result is the one thread's),
 //! and subtrees are rayon tasks. `sah-full` hands subtrees small enough to Wald & Havran's
 //! exact sweep (`sah_full`): Mitsuba 0.6's `gkdtree.h` scheme. `sah-binned` bins all the way
 //! down ([`serial`]), each subtree of at most [`PARALLEL_MIN`] references in one buffer, with
