@@ -9,16 +9,19 @@
 //! carries the box of the part of its triangle inside the node: triangles that straddle a
 //! chosen plane are clipped to each child (Sutherland–Hodgman, made conservative:
 //! `sah_full`'s `clip`). Large nodes bin and partition their references on all threads
-//! (integer counts merged, chunk lists joined in order, so the result is the one thread's),
+//! (integer counts merged, chunk lists kept in order, so the result is the one thread's),
 //! and subtrees are rayon tasks. `sah-full` hands subtrees small enough to Wald & Havran's
 //! exact sweep (`sah_full`): Mitsuba 0.6's `gkdtree.h` scheme. `sah-binned` bins all the way
 //! down ([`serial`]), each subtree of at most [`PARALLEL_MIN`] references in one buffer, with
 //! fewer bins as nodes shrink.
 
+mod bins;
 mod serial;
 
+use self::bins::Bins;
+
 use super::budget::Budget;
-use super::sah_full::clip::{Margins, clipped_pair};
+use super::sah_full::clip::{Margins, clipped_pair_one_pass as clipped_pair};
 use super::{BuildNode, CapCounter};
 use crate::kdtree::options::{BuildOptions, SahCosts};
 use crate::{Aabb, Axis, Triangle};
@@ -94,7 +97,7 @@ pub(super) fn build(
 
 /// A chosen plane and its cost.
 #[derive(Clone, Copy)]
-struct Plane {
+pub(super) struct Plane {
     cost: f64,
     axis: usize,
     pos: f32,
@@ -108,42 +111,67 @@ pub(super) fn node(
     depth: u32,
     budget: Budget,
 ) -> BuildNode {
-    let n = refs.len();
+    subtree(ctx, vec![refs], bounds, depth, budget)
+}
+
+/// A node's references in the parallel top: the concatenation of these lists, in order.
+/// A large node partitions each list on its own, and its children keep the lists that
+/// come out instead of joining them: joining copied every reference once per level into
+/// fresh memory (10^6 terrain: 28 MB a level).
+type Chunks = Vec<Vec<Ref>>;
+
+/// The references of `chunks` in one list, in order.
+fn joined(chunks: Chunks) -> Vec<Ref> {
+    if chunks.len() == 1 {
+        return chunks.into_iter().next().expect("one chunk");
+    }
+    let mut all = Vec::with_capacity(chunks.iter().map(Vec::len).sum());
+    for c in &chunks {
+        all.extend_from_slice(c);
+    }
+    all
+}
+
+/// [`node`] on references in chunks.
+fn subtree(ctx: &Ctx, chunks: Chunks, bounds: Aabb, depth: u32, budget: Budget) -> BuildNode {
+    let n: usize = chunks.iter().map(Vec::len).sum();
     if let Some((at_most, sweep)) = ctx.handoff
         && n <= at_most
     {
-        return sweep(refs, bounds, depth, budget);
+        return sweep(joined(chunks), bounds, depth, budget);
     }
     if n <= PARALLEL_MIN {
-        return serial::build(ctx, refs, bounds, depth, budget);
+        return serial::build(ctx, joined(chunks), bounds, depth, budget);
     }
-    let leaf = |refs: Vec<Ref>| BuildNode::Leaf(refs.iter().map(|r| r.prim).collect());
+    let leaf = |chunks: &Chunks| BuildNode::Leaf(chunks.iter().flatten().map(|r| r.prim).collect());
     if depth >= ctx.depth_limit {
-        return leaf(refs);
+        return leaf(&chunks);
     }
-    let best = Pricer::new(&ctx.costs, &bounds).and_then(|p| best_binned(&refs, &p, BINS));
+    let best = Pricer::new(&ctx.costs, &bounds).and_then(|p| best_binned(&chunks, n, &p, BINS));
     let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(n);
     let Some(plane) = best.filter(|p| p.cost < leaf_cost) else {
-        return leaf(refs);
+        return leaf(&chunks);
     };
     let (lo, hi) = bounds.split(Axis::from_index(plane.axis), plane.pos);
     let (below, above) = if n > PARALLEL_PASS_MIN {
-        partition_parallel(ctx, &refs, plane)
+        partition_parallel(ctx, &chunks, plane)
     } else {
-        partition(ctx, &refs, plane)
+        partition_chunks(ctx, &chunks, n, plane)
     };
-    if below.len() == n && above.len() == n {
-        return leaf(below);
+    let count = |c: &Chunks| c.iter().map(Vec::len).sum::<usize>();
+    let (nb, na) = (count(&below), count(&above));
+    if nb == n && na == n {
+        return leaf(&below);
     }
-    if !budget.allows(below.len(), above.len()) {
+    if !budget.allows(nb, na) {
         ctx.capped.hit();
-        return leaf(refs);
+        return leaf(&chunks);
     }
-    drop(refs);
-    let (budget_lo, budget_hi) = budget.split(below.len(), above.len());
+    drop(chunks);
+    let (budget_lo, budget_hi) = budget.split(nb, na);
     let (l, r) = rayon::join(
-        || node(ctx, below, lo, depth + 1, budget_lo),
-        || node(ctx, above, hi, depth + 1, budget_hi),
+        || subtree(ctx, below, lo, depth + 1, budget_lo),
+        || subtree(ctx, above, hi, depth + 1, budget_hi),
     );
     BuildNode::Inner {
         axis: plane.axis,
@@ -152,29 +180,49 @@ pub(super) fn node(
     }
 }
 
-/// [`partition`] on chunks in parallel, the chunks' lists joined in order: the same lists.
-fn partition_parallel(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
+/// The pieces of at most [`PARALLEL_PASS_MIN`] references of `chunks`, in order.
+fn pieces(chunks: &Chunks) -> impl Iterator<Item = &[Ref]> {
+    chunks.iter().flat_map(|c| c.chunks(PARALLEL_PASS_MIN))
+}
+
+/// [`partition`] on pieces in parallel; each side's lists in order.
+fn partition_parallel(ctx: &Ctx, chunks: &Chunks, p: Plane) -> (Chunks, Chunks) {
     use rayon::prelude::*;
-    let parts: Vec<(Vec<Ref>, Vec<Ref>)> = refs
-        .par_chunks(PARALLEL_PASS_MIN)
-        .map(|c| partition(ctx, c, p))
+    let parts: Vec<(Vec<Ref>, Vec<Ref>)> = pieces(chunks)
+        .collect::<Vec<_>>()
+        .into_par_iter()
+        .map(|c| {
+            // The lists live on down the tree: the room no reference filled goes back (in
+            // place, no copy), or other allocations would fill it and hold it.
+            let (mut b, mut a) = partition(ctx, c, p);
+            b.shrink_to_fit();
+            a.shrink_to_fit();
+            (b, a)
+        })
         .collect();
-    let (mut below, mut above) = (Vec::new(), Vec::new());
-    below.reserve_exact(parts.iter().map(|x| x.0.len()).sum());
-    above.reserve_exact(parts.iter().map(|x| x.1.len()).sum());
-    for (b, a) in &parts {
-        below.extend_from_slice(b);
-        above.extend_from_slice(a);
+    let (below, above): (Chunks, Chunks) = parts.into_iter().unzip();
+    let keep = |c: Chunks| c.into_iter().filter(|v| !v.is_empty()).collect();
+    (keep(below), keep(above))
+}
+
+/// [`partition_into`] on every chunk of a node of `n` references, into one list a side.
+fn partition_chunks(ctx: &Ctx, chunks: &Chunks, n: usize, p: Plane) -> (Chunks, Chunks) {
+    let mut below = Vec::with_capacity(n);
+    let mut above = Vec::with_capacity(n);
+    for c in chunks {
+        partition_into(ctx, c, p, &mut below, &mut above);
     }
-    (below, above)
+    (vec![below], vec![above])
 }
 
 /// [`partition_into`] new lists.
 fn partition(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
-    // Most references go to one side; a side that outgrows its guess grows as usual.
-    let guess = refs.len() / 2 + refs.len() / 8;
-    let mut below = Vec::with_capacity(guess);
-    let mut above = Vec::with_capacity(guess);
+    // Room for every reference on each side: a side that outgrew a smaller guess was copied
+    // to a larger buffer (10^6 terrain: 1,462 reallocations, 2 % of the build's
+    // instructions), and the room that no reference fills is never touched, so it costs no
+    // memory.
+    let mut below = Vec::with_capacity(refs.len());
+    let mut above = Vec::with_capacity(refs.len());
     partition_into(ctx, refs, p, &mut below, &mut above);
     (below, above)
 }
@@ -259,6 +307,64 @@ impl Pricer {
         }
     }
 
+    /// Offers `best` the planes at the inner boundaries of `nbins` equal bins over `[lo, hi]`
+    /// on `axis`, whose start and end counts of the node's `n` references are `rows`, in
+    /// order; a plane replaces `best` when it costs less. Each cost is [`Pricer::cost`]'s, bit
+    /// for bit, with the block rounding set up once and every count converted from a signed
+    /// integer (one instruction; an unsigned 64-bit one takes a branch and several).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub fn scan(
+        &self,
+        axis: usize,
+        lo: f32,
+        hi: f32,
+        rows: (&[u32], &[u32]),
+        nbins: usize,
+        n: usize,
+        best: &mut Option<Plane>,
+    ) {
+        let (starts, ends) = rows;
+        let (starts, ends) = (&starts[..nbins], &ends[..nbins]);
+        let ext = hi - lo;
+        // A plane must lie inside the bins' span and strictly inside the node.
+        let (inside_lo, inside_hi) = (lo.max(self.lo32[axis]), hi.min(self.hi32[axis]));
+        let (cross, perim) = (self.cross[axis], self.perim[axis]);
+        let (node_lo, node_hi) = (self.lo[axis], self.hi[axis]);
+        let b = self.costs.block.max(1) as i64;
+        let tests = |k: i64| -> f64 {
+            if b & (b - 1) == 0 {
+                ((k + b - 1) & !(b - 1)) as f64
+            } else {
+                ((k + b - 1) / b * b) as f64
+            }
+        };
+        let (n, count) = (n as i64, nbins as i32 as f32);
+        let (mut nb, mut ended) = (0i64, 0i64);
+        for j in 1..nbins {
+            nb += i64::from(starts[j - 1]);
+            ended += i64::from(ends[j - 1]);
+            let pos = lo + ext * (j as i32 as f32 / count);
+            if !(pos > inside_lo && pos < inside_hi) {
+                continue;
+            }
+            let na = n - ended;
+            let p = f64::from(pos);
+            let area_b = cross + (p - node_lo) * perim;
+            let area_a = cross + (node_hi - p) * perim;
+            let t = area_b * tests(nb) + area_a * tests(na);
+            let s = self.traversal + self.scale * t;
+            let cost = if nb == 0 || na == 0 {
+                s * self.bonus
+            } else {
+                s
+            };
+            if best.is_none_or(|b| cost < b.cost) {
+                *best = Some(Plane { cost, axis, pos });
+            }
+        }
+    }
+
     /// A leaf's cost, `intersection · tests(n)`.
     pub fn leaf(&self, n: usize) -> f64 {
         f64::from(self.costs.intersection) * self.costs.tests(n)
@@ -283,67 +389,9 @@ fn bins_for(n: usize) -> usize {
     }
 }
 
-/// Per axis and bin, how many reference boxes start and end in it: `starts[a][j]` is
-/// `counts[a * BINS + j]`, `ends` follow at `3 * BINS`. Only the first `nbins` of each row
-/// are used (and cleared).
-#[derive(Clone, Copy)]
-struct Bins {
-    counts: [u32; 6 * BINS],
-}
-
-impl Bins {
-    const EMPTY: Bins = Bins {
-        counts: [0; 6 * BINS],
-    };
-
-    #[inline]
-    fn start(&self, axis: usize, j: usize) -> u32 {
-        self.counts[axis * BINS + j]
-    }
-
-    #[inline]
-    fn end(&self, axis: usize, j: usize) -> u32 {
-        self.counts[(3 + axis) * BINS + j]
-    }
-
-    /// Counts `refs` into the first `nbins` bins of box `b`, `scale` bins per unit on each
-    /// axis: one pass for all three axes.
-    fn count(refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) -> Bins {
-        let mut bins = Bins::EMPTY;
-        bins.count_into(refs, lo, scale, nbins);
-        bins
-    }
-
-    /// [`Bins::count`] into `self`, whose first `nbins` bins of each row are cleared first.
-    fn count_into(&mut self, refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) {
-        for row in self.counts.chunks_exact_mut(BINS) {
-            row[..nbins].fill(0);
-        }
-        // Clamped in `f32` and converted to `i32`, cheaper than a saturating conversion to
-        // `usize`; a bound rounding below the box goes to bin 0, a NaN (from an infinite
-        // scale at 0) to bin 0 too.
-        let top = (nbins - 1) as f32;
-        let bin = |x: f32, a: usize| ((x - lo[a]) * scale[a]).clamp(0.0, top) as i32 as usize;
-        for r in refs {
-            for a in 0..3 {
-                self.counts[a * BINS + bin(r.b.min[a], a)] += 1;
-                self.counts[(3 + a) * BINS + bin(r.b.max[a], a)] += 1;
-            }
-        }
-    }
-
-    fn add(mut self, o: &Bins) -> Bins {
-        for (x, y) in self.counts.iter_mut().zip(&o.counts) {
-            *x += y;
-        }
-        self
-    }
-}
-
 /// The cheapest plane among the boundaries of `nbins` (at most [`BINS`]) equal bins per axis
-/// of the node that `pricer` prices, holding `refs`.
-fn best_binned(refs: &[Ref], pricer: &Pricer, nbins: usize) -> Option<Plane> {
-    let n = refs.len();
+/// of the node that `pricer` prices, holding the `n` references of `chunks`.
+fn best_binned(chunks: &Chunks, n: usize, pricer: &Pricer, nbins: usize) -> Option<Plane> {
     let (lo, hi) = (pricer.lo32, pricer.hi32);
     let ext: [f32; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
     // Also zero for a NaN extent; such an axis is skipped below.
@@ -351,83 +399,25 @@ fn best_binned(refs: &[Ref], pricer: &Pricer, nbins: usize) -> Option<Plane> {
     let bins = if n > PARALLEL_PASS_MIN {
         use rayon::prelude::*;
         // Integer counts: the merge order cannot change the sums.
-        refs.par_chunks(PARALLEL_PASS_MIN)
+        pieces(chunks)
+            .collect::<Vec<_>>()
+            .into_par_iter()
             .map(|c| Bins::count(c, lo, scale, nbins))
             .reduce(|| Bins::EMPTY, |x, y| x.add(&y))
     } else {
-        Bins::count(refs, lo, scale, nbins)
+        chunks
+            .iter()
+            .map(|c| Bins::count(c, lo, scale, nbins))
+            .reduce(|x, y| x.add(&y))
+            .unwrap_or(Bins::EMPTY)
     };
     let mut best: Option<Plane> = None;
     for axis in 0..3 {
         if scale[axis] == 0.0 {
             continue;
         }
-        let (mut nb, mut ended) = (0usize, 0usize);
-        for j in 1..nbins {
-            nb += bins.start(axis, j - 1) as usize;
-            ended += bins.end(axis, j - 1) as usize;
-            let pos = lo[axis] + ext[axis] * (j as f32 / nbins as f32);
-            if pos > lo[axis] && pos < hi[axis] {
-                let cost = pricer.cost(axis, pos, nb, n - ended);
-                if best.is_none_or(|b| cost < b.cost) {
-                    best = Some(Plane { cost, axis, pos });
-                }
-            }
-        }
+        let rows = bins.rows(axis);
+        pricer.scan(axis, lo[axis], hi[axis], rows, nbins, n, &mut best);
     }
     best
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::Vec3;
-
-    fn r(min: [f32; 3], max: [f32; 3]) -> Ref {
-        Ref {
-            prim: 0,
-            b: Aabb::new(Vec3::from(min), Vec3::from(max)),
-        }
-    }
-
-    /// Bounds on, inside, below and above the binned box land in the first `nbins` bins,
-    /// as does the NaN that an infinite scale gives at the box's lower face; every row counts
-    /// every reference once.
-    #[test]
-    fn every_bound_lands_in_a_used_bin() {
-        let refs = [
-            r([0.0; 3], [1.0; 3]),
-            r([0.5, 0.25, 0.0], [0.5, 0.75, 1.0]),
-            r([-1.0; 3], [2.0; 3]),
-            r([0.999, 0.0, 0.0], [1.0, 0.001, 0.0]),
-        ];
-        let nbins = 8;
-        // x: 8 bins over [0, 1]; y: the same; z: an infinite scale (a box too thin for f32).
-        let bins = Bins::count(&refs, [0.0; 3], [8.0, 8.0, f32::INFINITY], nbins);
-        for a in 0..3 {
-            let starts: Vec<u32> = (0..BINS).map(|j| bins.start(a, j)).collect();
-            let ends: Vec<u32> = (0..BINS).map(|j| bins.end(a, j)).collect();
-            for row in [&starts, &ends] {
-                assert_eq!(
-                    row.iter().sum::<u32>(),
-                    refs.len() as u32,
-                    "axis {a}: {row:?}"
-                );
-                assert!(row[nbins..].iter().all(|&c| c == 0), "axis {a}: {row:?}");
-            }
-        }
-        // x: starts at 0, 0.5, -1 (clamped to 0) and 0.999; ends at 1, 0.5, 2 (clamped) and 1.
-        assert_eq!(
-            (0..nbins).map(|j| bins.start(0, j)).collect::<Vec<_>>(),
-            [2, 0, 0, 0, 1, 0, 0, 1]
-        );
-        assert_eq!(
-            (0..nbins).map(|j| bins.end(0, j)).collect::<Vec<_>>(),
-            [0, 0, 0, 0, 1, 0, 0, 3]
-        );
-        // z: 0 · ∞ is NaN and -1 · ∞ is -∞, both in bin 0; the positive bounds in the last.
-        assert_eq!(bins.start(2, 0), 4);
-        assert_eq!(bins.end(2, 0), 1);
-        assert_eq!(bins.end(2, nbins - 1), 3);
-    }
 }
