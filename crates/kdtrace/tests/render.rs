@@ -520,3 +520,88 @@ fn render_command_rejects_bad_arguments_before_writing() {
     std::fs::remove_file(&points).unwrap();
     assert_eq!(entries(dir.path()), Vec::<String>::new());
 }
+
+/// The image a pixel at a time, as the shading functions define it: single rays, every
+/// sample's [`render::shading::surface`] and shadow ray, the sRGB curve by its formula; and
+/// how many shadow rays were blocked.
+fn reference_image(
+    scene: &Scene,
+    tree: &KdTree,
+    camera: &Camera,
+    lighting: &Lighting,
+    spp: u32,
+) -> (Image, usize) {
+    use render::sampling::{Pcg32, pixel_samples};
+    use render::shading::{encode_srgb_exact, surface};
+    let (w, h) = camera.size();
+    let mut image = Image::new(w, h);
+    let mut offsets = Vec::new();
+    let mut blocked = 0;
+    for y in 0..h {
+        for x in 0..w {
+            pixel_samples(&mut Pcg32::for_pixel(x, y), spp, &mut offsets);
+            let mut sum = Vec3::ZERO;
+            for &(dx, dy) in &offsets {
+                let ray = camera.ray(x as f32 + dx, y as f32 + dy);
+                let s = surface(scene, lighting, &ray, tree.intersect(&ray));
+                let lit = s.shadow.is_some_and(|r| !tree.occluded(&r));
+                blocked += usize::from(s.shadow.is_some() && !lit);
+                sum = sum + s.colour(lit);
+            }
+            let c = sum / spp as f32;
+            let i = (y as usize * w as usize + x as usize) * 3;
+            image.data[i..i + 3].copy_from_slice(&[c.x, c.y, c.z].map(encode_srgb_exact));
+        }
+    }
+    (image, blocked)
+}
+
+/// The preview renderer's blocks, packets, skipped highlights and tables give the image of
+/// the plain per-pixel loop: a glossy sphere over a matte ground (shadows, highlights, sky), in
+/// clear air and in haze with sky reflections, at 1 and 3 samples, in an image whose size is
+/// no multiple of the tile or the block.
+#[test]
+fn preview_equals_the_pixel_by_pixel_reference() {
+    let mut scene = Scene::from_mesh(&sphere_mesh());
+    let matte = scene.materials.len() as u32;
+    scene.materials.push(kdtrace::mesh::Material {
+        ks: [0.0; 3],
+        ..Default::default()
+    });
+    let ground = quad(
+        Vec3::new(-3.0, -1.0, -3.0),
+        Vec3::new(-3.0, -1.0, 3.0),
+        Vec3::new(3.0, -1.0, 3.0),
+        Vec3::new(3.0, -1.0, -3.0),
+    );
+    for t in ground {
+        scene.normals.push([t.normal().normalized(); 3]);
+        scene.triangles.push(t);
+        scene.material.push(matte);
+    }
+    let tree = KdTree::build(&scene.triangles, &BuildOptions::default());
+    let bounds = scene.bounds();
+    let camera = Camera::frame(&bounds, None, None, UP, 50.0, 45, 37).unwrap();
+    let clear = Lighting::auto(&bounds);
+    let hazy = Lighting {
+        haze: Some(4.0),
+        sky_reflections: true,
+        ..clear
+    };
+    for (lighting, spp) in [(clear, 1), (clear, 3), (hazy, 1), (hazy, 3)] {
+        let settings = Settings {
+            spp,
+            progress: false,
+        };
+        let fast = render::render(&scene, &tree, &camera, &lighting, &settings).image;
+        let (reference, blocked) = reference_image(&scene, &tree, &camera, &lighting, spp);
+        let differ = fast
+            .data
+            .iter()
+            .zip(&reference.data)
+            .filter(|(a, b)| a != b)
+            .count();
+        assert_eq!(differ, 0, "haze {:?}, {spp} spp", lighting.haze);
+        assert!(blocked > 0, "the sphere casts a shadow on the ground");
+    }
+}

@@ -25,7 +25,7 @@ pub use scene::Scene;
 pub use shading::Lighting;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use kdtrace_core::{KdTree, Ray, Vec3};
+use kdtrace_core::{KdTree, Vec3};
 use rayon::prelude::*;
 
 /// The side of a tile in pixels: big enough that scheduling costs nothing, small enough that
@@ -40,14 +40,6 @@ const BLOCK_W: u32 = 4;
 const BLOCK_H: u32 = 2;
 /// Rays per packet.
 const BLOCK: usize = (BLOCK_W * BLOCK_H) as usize;
-
-/// A ray that takes no part in a packet: its segment is empty.
-const NO_RAY: Ray = Ray {
-    origin: Vec3::ZERO,
-    dir: Vec3::new(0.0, 0.0, 1.0),
-    t_min: 1.0,
-    t_max: 0.0,
-};
 
 /// How to render.
 #[derive(Clone, Debug, PartialEq)]
@@ -89,116 +81,211 @@ pub fn render(
 ) -> Rendered {
     assert!(settings.spp > 0, "spp must be at least 1");
     let (width, height) = camera.size();
-    let tiles: Vec<(u32, u32)> = (0..height.div_ceil(TILE_SIZE))
-        .flat_map(|ty| {
-            (0..width.div_ceil(TILE_SIZE)).map(move |tx| (tx * TILE_SIZE, ty * TILE_SIZE))
-        })
-        .collect();
-    let bar = progress_bar(settings.progress, tiles.len() as u64);
-
-    let spp = settings.spp as usize;
-    let encoder = shading::SrgbEncoder::new();
-    let done: Vec<(u64, Vec<u8>)> = tiles
-        .par_iter()
+    let mut image = Image::new(width, height);
+    // A band of tiles is a run of whole rows of the image, so each band encodes its pixels
+    // straight into the image: no tile buffers to gather and copy.
+    let band_bytes = width as usize * TILE_SIZE as usize * 3;
+    let bar = progress_bar(settings.progress, u64::from(height.div_ceil(TILE_SIZE)));
+    let pixel = PixelShader {
+        scene,
+        tree,
+        camera,
+        lighting,
+        encoder: shading::SrgbEncoder::new(),
+        spp: settings.spp,
+    };
+    let rays = image
+        .data
+        .par_chunks_mut(band_bytes)
+        .enumerate()
         .map_init(
-            || sampling::Sampler::new(settings.spp),
-            |sampler, &(x0, y0)| {
-                let x1 = (x0 + TILE_SIZE).min(width);
+            || Scratch::new(settings.spp),
+            |scratch, (band, out)| {
+                let y0 = band as u32 * TILE_SIZE;
                 let y1 = (y0 + TILE_SIZE).min(height);
-                let mut rays = 0u64;
-                let w = (x1 - x0) as usize;
-                let mut acc = vec![Vec3::ZERO; w * (y1 - y0) as usize];
-                // Lane l's samples are block_samples[l * spp..][..spp].
-                let mut block_samples = vec![(0.0f32, 0.0f32); BLOCK * spp];
-                // 4×2 pixel blocks: the eight camera rays of one sample index, then their shadow
-                // rays, go through the tree as packets (coherent rays share traversal steps).
-                for by in (y0..y1).step_by(BLOCK_H as usize) {
-                    for bx in (x0..x1).step_by(BLOCK_W as usize) {
-                        let px: [(u32, u32); BLOCK] = std::array::from_fn(|lane| {
-                            (bx + lane as u32 % BLOCK_W, by + lane as u32 / BLOCK_W)
-                        });
-                        let inside = px.map(|(x, y)| x < x1 && y < y1);
-                        for ((&(x, y), &inside), samples) in px
-                            .iter()
-                            .zip(&inside)
-                            .zip(block_samples.chunks_exact_mut(spp))
-                        {
-                            if inside {
-                                let mut rng = sampling::Pcg32::for_pixel(x, y);
-                                sampler.fill(&mut rng, samples);
-                            }
+                let mut rays = 0;
+                for x0 in (0..width).step_by(TILE_SIZE as usize) {
+                    let x1 = (x0 + TILE_SIZE).min(width);
+                    rays += pixel.tile(scratch, (x0, y0, x1, y1), out);
+                }
+                bar.inc(1);
+                rays
+            },
+        )
+        .sum();
+    bar.finish_and_clear();
+    Rendered { image, rays }
+}
+
+/// What every tile of a preview render shares.
+struct PixelShader<'a> {
+    scene: &'a Scene,
+    tree: &'a KdTree,
+    camera: &'a Camera,
+    lighting: &'a Lighting,
+    encoder: shading::SrgbEncoder,
+    spp: u32,
+}
+
+/// A thread's working space, kept from tile to tile.
+struct Scratch {
+    sampler: sampling::Sampler,
+    /// Lane `l`'s sample offsets are `samples[l * spp..][..spp]`.
+    samples: Vec<(f32, f32)>,
+    /// A tile's summed colours, row by row (unused at 1 spp, where a sample is the pixel).
+    acc: Vec<Vec3>,
+}
+
+impl Scratch {
+    fn new(spp: u32) -> Self {
+        Scratch {
+            sampler: sampling::Sampler::new(spp),
+            samples: vec![(0.0, 0.0); BLOCK * spp as usize],
+            acc: vec![Vec3::ZERO; (TILE_SIZE * TILE_SIZE) as usize],
+        }
+    }
+}
+
+impl PixelShader<'_> {
+    /// Renders tile `[x0, x1) × [y0, y1)` into `band`, the image rows from `y0` on; returns
+    /// the rays traced.
+    fn tile(
+        &self,
+        scratch: &mut Scratch,
+        (x0, y0, x1, y1): (u32, u32, u32, u32),
+        band: &mut [u8],
+    ) -> u64 {
+        let spp = self.spp as usize;
+        let w = (x1 - x0) as usize;
+        let row_bytes = self.camera.size().0 as usize * 3;
+        let single = spp == 1;
+        if !single {
+            scratch.acc[..w * (y1 - y0) as usize].fill(Vec3::ZERO);
+        }
+        let mut rays = 0u64;
+        // 4×2 pixel blocks: the eight camera rays of one sample index, then their shadow rays,
+        // go through the tree as packets (coherent rays share traversal steps).
+        for by in (y0..y1).step_by(BLOCK_H as usize) {
+            for bx in (x0..x1).step_by(BLOCK_W as usize) {
+                let px: [(u32, u32); BLOCK] = std::array::from_fn(|lane| {
+                    (bx + lane as u32 % BLOCK_W, by + lane as u32 / BLOCK_W)
+                });
+                let inside = px.map(|(x, y)| x < x1 && y < y1);
+                for lane in 0..BLOCK {
+                    if inside[lane] {
+                        let (x, y) = px[lane];
+                        let mut rng = sampling::Pcg32::for_pixel(x, y);
+                        let samples = &mut scratch.samples[lane * spp..][..spp];
+                        scratch.sampler.fill(&mut rng, samples);
+                    }
+                }
+                for s in 0..spp {
+                    let (colours, traced) = self.sample(&px, &inside, &scratch.samples, s);
+                    rays += traced;
+                    for lane in 0..BLOCK {
+                        if !inside[lane] {
+                            continue;
                         }
-                        for s in 0..spp {
-                            let mut cam = [NO_RAY; BLOCK];
-                            for lane in 0..BLOCK {
-                                if inside[lane] {
-                                    let (x, y) = px[lane];
-                                    let (dx, dy) = block_samples[lane * spp + s];
-                                    cam[lane] = camera.ray(x as f32 + dx, y as f32 + dy);
-                                }
-                            }
-                            let hits = tree.intersect8(&cam);
-                            let mut surf = [shading::Surface::NONE; BLOCK];
-                            let mut shadows = [NO_RAY; BLOCK];
-                            let mut any_shadow = false;
-                            for lane in 0..BLOCK {
-                                if inside[lane] {
-                                    shading::surface_into(
-                                        &mut surf[lane],
-                                        scene,
-                                        lighting,
-                                        &cam[lane],
-                                        hits[lane],
-                                    );
-                                    if let Some(shadow) = surf[lane].shadow {
-                                        shadows[lane] = shadow;
-                                        any_shadow = true;
-                                    }
-                                }
-                            }
-                            // Empty segments hit nothing: a packet of them need not be traced.
-                            let occluded = if any_shadow {
-                                tree.occluded8(&shadows)
-                            } else {
-                                [false; BLOCK]
-                            };
-                            for lane in 0..BLOCK {
-                                if !inside[lane] {
-                                    continue;
-                                }
-                                let has_shadow = surf[lane].shadow.is_some();
-                                rays += 1 + has_shadow as u64;
-                                let lit = has_shadow && !occluded[lane];
-                                let (x, y) = px[lane];
-                                let i = (y - y0) as usize * w + (x - x0) as usize;
-                                acc[i] = acc[i] + surf[lane].colour(lit);
-                            }
+                        let (x, y) = px[lane];
+                        let (dx, dy) = ((x - x0) as usize, (y - y0) as usize);
+                        if single {
+                            let at = dy * row_bytes + (x as usize) * 3;
+                            self.encode(colours[lane], &mut band[at..at + 3]);
+                        } else {
+                            let acc = &mut scratch.acc[dy * w + dx];
+                            *acc = *acc + colours[lane];
                         }
                     }
                 }
-                let mut pixels = Vec::with_capacity(acc.len() * 3);
-                for c in &acc {
-                    let c = *c / settings.spp as f32;
-                    pixels.extend([c.x, c.y, c.z].map(|v| encoder.encode(v)));
-                }
-                bar.inc(1);
-                (rays, pixels)
-            },
-        )
-        .collect();
-    bar.finish_and_clear();
-
-    let mut image = Image::new(width, height);
-    let mut rays = 0;
-    for (&(x0, y0), (tile_rays, pixels)) in tiles.iter().zip(&done) {
-        rays += tile_rays;
-        let row_bytes = ((x0 + TILE_SIZE).min(width) - x0) as usize * 3;
-        for (dy, row) in pixels.chunks_exact(row_bytes).enumerate() {
-            let start = ((y0 as usize + dy) * width as usize + x0 as usize) * 3;
-            image.data[start..start + row_bytes].copy_from_slice(row);
+            }
         }
+        if !single {
+            for (dy, row) in scratch.acc[..w * (y1 - y0) as usize]
+                .chunks_exact(w)
+                .enumerate()
+            {
+                let at = dy * row_bytes + x0 as usize * 3;
+                for (c, out) in row.iter().zip(band[at..at + w * 3].chunks_exact_mut(3)) {
+                    self.encode(*c / self.spp as f32, out);
+                }
+            }
+        }
+        rays
     }
-    Rendered { image, rays }
+
+    /// The colours of sample `s` of a block's pixels (black outside the image) and the rays
+    /// traced for them.
+    fn sample(
+        &self,
+        px: &[(u32, u32); BLOCK],
+        inside: &[bool; BLOCK],
+        samples: &[(f32, f32)],
+        s: usize,
+    ) -> ([Vec3; BLOCK], u64) {
+        let spp = self.spp as usize;
+        let mut cam = [shading::EMPTY_RAY; BLOCK];
+        for lane in 0..BLOCK {
+            if inside[lane] {
+                let (x, y) = px[lane];
+                let (dx, dy) = samples[lane * spp + s];
+                cam[lane] = self.camera.ray(x as f32 + dx, y as f32 + dy);
+            }
+        }
+        let hits = self.tree.intersect8(&cam);
+        let mut colours = [Vec3::ZERO; BLOCK];
+        let mut direct = [Vec3::ZERO; BLOCK];
+        let mut shadows = [shading::EMPTY_RAY; BLOCK];
+        let mut has_shadow = [false; BLOCK];
+        let hazy = self.lighting.haze.is_some();
+        let mut rays = 0;
+        for lane in 0..BLOCK {
+            if !inside[lane] {
+                continue;
+            }
+            rays += 1;
+            let ray = &cam[lane];
+            match &hits[lane] {
+                // A miss shows the sky, as `Surface::colour` gives it.
+                None => colours[lane] = shading::background(ray.dir),
+                Some(hit) => {
+                    let shaded = shading::shade_hit(self.scene, self.lighting, ray, hit);
+                    colours[lane] = shaded.unlit;
+                    direct[lane] = shaded.direct;
+                    shadows[lane] = shaded.shadow;
+                    has_shadow[lane] = shaded.has_shadow;
+                }
+            }
+        }
+        // Empty segments hit nothing: a packet of them need not be traced.
+        if has_shadow.contains(&true) {
+            let occluded = self.tree.occluded8(&shadows);
+            for lane in 0..BLOCK {
+                if has_shadow[lane] {
+                    rays += 1;
+                    if !occluded[lane] {
+                        colours[lane] = colours[lane] + direct[lane];
+                    }
+                }
+            }
+        }
+        if hazy {
+            // Haze is rare in a preview: the hits' sky and fog are found here, apart.
+            for lane in 0..BLOCK {
+                if let (true, Some(hit)) = (inside[lane], &hits[lane]) {
+                    let sky = shading::background(cam[lane].dir);
+                    colours[lane] =
+                        shading::lerp(sky, colours[lane], shading::haze(self.lighting, hit.t));
+                }
+            }
+        }
+        (colours, rays)
+    }
+
+    fn encode(&self, c: Vec3, out: &mut [u8]) {
+        out[0] = self.encoder.encode(c.x);
+        out[1] = self.encoder.encode(c.y);
+        out[2] = self.encoder.encode(c.z);
+    }
 }
 
 pub(crate) fn progress_bar(show: bool, tiles: u64) -> ProgressBar {

@@ -97,6 +97,12 @@ impl Sampler {
     pub fn fill(&mut self, rng: &mut Pcg32, out: &mut [(f32, f32)]) {
         assert_eq!(out.len(), self.spp as usize);
         let k = self.grid;
+        if let [only] = out {
+            // The 1×1 grid's one cell, `(0 + r) · 1`, is `r` itself: the same sample, without
+            // the loop.
+            *only = (rng.next_f32(), rng.next_f32());
+            return;
+        }
         if k > 0 {
             let inv = 1.0 / k as f32;
             let mut cells = out.iter_mut();

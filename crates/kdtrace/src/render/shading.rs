@@ -147,6 +147,50 @@ pub fn surface_into(
         };
         return;
     };
+    let lit = shade_hit(scene, lighting, ray, &hit);
+    *out = Surface {
+        unlit: lit.unlit,
+        direct: lit.direct,
+        shadow: lit.has_shadow.then_some(lit.shadow),
+        haze: haze(lighting, hit.t),
+        sky,
+    };
+}
+
+/// A hit shaded in clear air, before its shadow ray is answered: what [`Surface`] holds but
+/// the sky and the haze, which the mesh preview's lighting seldom has and a block of pixels
+/// should not pay for.
+#[derive(Clone, Copy, Debug)]
+pub struct Shaded {
+    /// The colour without the light's direct contribution.
+    pub unlit: Vec3,
+    /// What the light adds when the shadow ray reaches it.
+    pub direct: Vec3,
+    /// The shadow ray, meaningful only when `has_shadow`.
+    pub shadow: Ray,
+    /// Whether the light can reach the point at all (else `shadow` is an empty segment).
+    pub has_shadow: bool,
+}
+
+/// The ray that takes no part in a packet: its segment is empty, so it hits nothing.
+pub const EMPTY_RAY: Ray = Ray {
+    origin: Vec3::ZERO,
+    dir: Vec3::new(0.0, 0.0, 1.0),
+    t_min: 1.0,
+    t_max: 0.0,
+};
+
+/// The haze factor of a hit at distance `t`: 1 in clear air.
+pub fn haze(lighting: &Lighting, t: f32) -> f32 {
+    match lighting.haze {
+        Some(d) if d > 0.0 => (-t / d).exp(),
+        _ => 1.0,
+    }
+}
+
+/// Shades the hit `hit` of camera ray `ray`, leaving its shadow ray to the caller; the sky and
+/// the haze, which [`Surface`] adds, are the caller's too.
+pub fn shade_hit(scene: &Scene, lighting: &Lighting, ray: &Ray, hit: &Hit) -> Shaded {
     let prim = hit.prim as usize;
     let tri = &scene.triangles[prim];
     let view = -ray.dir;
@@ -175,9 +219,12 @@ pub fn surface_into(
     let p = tri.point_at(hit.u, hit.v);
 
     let ambient = lerp(AMBIENT_GROUND, AMBIENT_SKY, 0.5 + 0.5 * n.y);
-    let mut unlit = kd.mul_elem(ambient) + Vec3::from(m.ke);
-    let mut direct = Vec3::ZERO;
-    let mut shadow = None;
+    let mut out = Shaded {
+        unlit: kd.mul_elem(ambient) + Vec3::from(m.ke),
+        direct: Vec3::ZERO,
+        shadow: EMPTY_RAY,
+        has_shadow: false,
+    };
 
     let to_light = lighting.light - p;
     let dist = to_light.length();
@@ -191,15 +238,18 @@ pub fn surface_into(
         let origin = p + ng * (lighting.shadow_offset + 1e-6 * magnitude);
         let to_light = lighting.light - origin;
         let reach = to_light.length();
-        shadow = Some(Ray::segment(
-            origin,
-            to_light / reach,
-            0.0,
-            SHADOW_REACH * reach,
-        ));
-        let h = (l + view).normalized();
-        let spec = n.dot(h).max(0.0).powf(m.ns.max(1.0));
-        direct = (kd + ks * spec).mul_elem(lighting.light_colour) * n_l;
+        out.shadow = Ray::segment(origin, to_light / reach, 0.0, SHADOW_REACH * reach);
+        out.has_shadow = true;
+        // Without a specular colour the highlight adds exactly nothing (the power is finite):
+        // its `powf` is skipped, not approximated.
+        let glossy = if ks == Vec3::ZERO {
+            kd
+        } else {
+            let h = (l + view).normalized();
+            let spec = n.dot(h).max(0.0).powf(m.ns.max(1.0));
+            kd + ks * spec
+        };
+        out.direct = glossy.mul_elem(lighting.light_colour) * n_l;
     }
 
     if lighting.sky_reflections && ks != Vec3::ZERO {
@@ -207,24 +257,13 @@ pub fn surface_into(
         // Schlick's approximation, from a dielectric's 4% head-on up to a mirror at grazing.
         let fresnel = 0.04 + 0.96 * (1.0 - cos).powi(5);
         let mirrored = ray.dir - n * (2.0 * ray.dir.dot(n));
-        unlit =
-            unlit + ks.mul_elem(background(mirrored)) * fresnel.max(0.1 * ks.x.max(ks.y).max(ks.z));
+        out.unlit = out.unlit
+            + ks.mul_elem(background(mirrored)) * fresnel.max(0.1 * ks.x.max(ks.y).max(ks.z));
     }
-
-    let haze = match lighting.haze {
-        Some(d) if d > 0.0 => (-hit.t / d).exp(),
-        _ => 1.0,
-    };
-    *out = Surface {
-        unlit,
-        direct,
-        shadow,
-        haze,
-        sky,
-    };
+    out
 }
 
-fn lerp(a: Vec3, b: Vec3, t: f32) -> Vec3 {
+pub(crate) fn lerp(a: Vec3, b: Vec3, t: f32) -> Vec3 {
     a * (1.0 - t) + b * t
 }
 
