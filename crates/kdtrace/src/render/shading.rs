@@ -190,6 +190,9 @@ pub fn haze(lighting: &Lighting, t: f32) -> f32 {
 
 /// Shades the hit `hit` of camera ray `ray`, leaving its shadow ray to the caller; the sky and
 /// the haze, which [`Surface`] adds, are the caller's too.
+// Inlined into the block loop: a returned `Shaded` would be stored narrowly and loaded wide,
+// the stall that `surface_into` was written to avoid.
+#[inline]
 pub fn shade_hit(scene: &Scene, lighting: &Lighting, ray: &Ray, hit: &Hit) -> Shaded {
     let prim = hit.prim as usize;
     let tri = &scene.triangles[prim];
