@@ -164,9 +164,10 @@ impl Lights {
 
     /// Picks a light by power with `pick` and samples it from shading point `p` with `u`.
     /// `None` when the point sampled cannot light `p` (behind a one-sided light).
-    // Inlined into the path loop: a returned sample went through memory, and the caller's
-    // wide loads of its narrowly stored fields stalled (perf: a tenth of the loop's time).
-    #[inline]
+    // Inlined into the path loop (always: the release build did not take a plain hint): a
+    // returned sample went through memory, and the caller's wide loads of its narrowly stored
+    // fields stalled (perf: a tenth of the loop's time).
+    #[inline(always)]
     pub fn sample(&self, p: Vec3, pick: f32, u: (f32, f32)) -> Option<LightSample> {
         if self.lights.is_empty() {
             return None;
@@ -208,7 +209,7 @@ impl Lights {
     }
 }
 
-#[inline]
+#[inline(always)]
 fn sample_light(light: &Light, p: Vec3, u: (f32, f32)) -> Option<LightSample> {
     match *light {
         Light::Point {

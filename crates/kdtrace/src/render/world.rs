@@ -230,7 +230,7 @@ impl World {
     /// The shading record of `hit`, found by `ray`.
     // Inlined into the integrators, so that the record stays in registers rather than being
     // stored field by field and loaded back in wide pieces.
-    #[inline]
+    #[inline(always)]
     pub fn surface(&self, ray: &Ray, hit: &InstanceHit) -> SurfaceHit {
         let inst = &self.instances.instances()[hit.instance as usize];
         let g = &self.geometry[inst.object as usize];
