@@ -94,15 +94,24 @@ impl Sampler {
     }
 
     /// Fills `out` (of length `spp`) with [`pixel_samples`]' samples from `rng`.
+    // Inlined, so that a preview at one sample per pixel pays two draws and no call (the call
+    // was 4 % of the frame's render time in perf).
+    #[inline]
     pub fn fill(&mut self, rng: &mut Pcg32, out: &mut [(f32, f32)]) {
         assert_eq!(out.len(), self.spp as usize);
-        let k = self.grid;
         if let [only] = out {
             // The 1×1 grid's one cell, `(0 + r) · 1`, is `r` itself: the same sample, without
             // the loop.
             *only = (rng.next_f32(), rng.next_f32());
             return;
         }
+        self.fill_many(rng, out);
+    }
+
+    /// [`Sampler::fill`] for more than one sample.
+    #[inline(never)]
+    fn fill_many(&mut self, rng: &mut Pcg32, out: &mut [(f32, f32)]) {
+        let k = self.grid;
         if k > 0 {
             let inv = 1.0 / k as f32;
             let mut cells = out.iter_mut();
