@@ -33,6 +33,8 @@
 //! gives exactly the answers of one [`KdTree::intersect`] or [`KdTree::occluded`] per ray,
 //! whatever the order it traces them in.
 
+mod stream;
+
 use super::KdTree;
 use super::packet::WIDE_LANES;
 use crate::triangle::{TriangleTest, Watertight};
@@ -68,17 +70,20 @@ pub enum BatchOrder {
     Morton,
     /// As `Morton`, every run of eight as a packet.
     MortonPackets,
+    /// The whole chunk as one ray stream ([`stream`]).
+    Stream,
 }
 
 impl BatchOrder {
     /// Every order.
-    pub const ALL: [BatchOrder; 6] = [
+    pub const ALL: [BatchOrder; 7] = [
         BatchOrder::Singles,
         BatchOrder::Given,
         BatchOrder::Sorted,
         BatchOrder::SortedPackets,
         BatchOrder::Morton,
         BatchOrder::MortonPackets,
+        BatchOrder::Stream,
     ];
 
     /// Its name on the command line.
@@ -90,6 +95,7 @@ impl BatchOrder {
             BatchOrder::SortedPackets => "sorted-packets",
             BatchOrder::Morton => "morton",
             BatchOrder::MortonPackets => "morton-packets",
+            BatchOrder::Stream => "stream",
         }
     }
 }
@@ -155,6 +161,8 @@ trait Query {
     type Out: Copy + Send;
     fn one(tree: &KdTree, ray: &Ray) -> Self::Out;
     fn eight(tree: &KdTree, rays: &[Ray; WIDE_LANES]) -> [Self::Out; WIDE_LANES];
+    /// The rays as one stream, `hits` the scratch of their hits.
+    fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], out: &mut [Self::Out]);
 }
 
 /// Closest hits with test `T`.
@@ -170,6 +178,10 @@ impl<T: TriangleTest> Query for Closest<T> {
     fn eight(tree: &KdTree, rays: &[Ray; WIDE_LANES]) -> [Option<Hit>; WIDE_LANES] {
         tree.intersect8_with::<T>(rays)
     }
+    #[inline]
+    fn stream(tree: &KdTree, rays: &[Ray], _: &mut [Option<Hit>], out: &mut [Option<Hit>]) {
+        stream::trace::<T, false>(tree, rays, out)
+    }
 }
 
 /// Any hit with test `T`.
@@ -184,6 +196,13 @@ impl<T: TriangleTest> Query for AnyHit<T> {
     #[inline]
     fn eight(tree: &KdTree, rays: &[Ray; WIDE_LANES]) -> [bool; WIDE_LANES] {
         tree.occluded8_with::<T>(rays)
+    }
+    #[inline]
+    fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], out: &mut [bool]) {
+        stream::trace::<T, true>(tree, rays, hits);
+        for (o, h) in out.iter_mut().zip(hits) {
+            *o = h.is_some();
+        }
     }
 }
 
@@ -238,6 +257,11 @@ fn chunk<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q:
                 all.len(),
                 all_packets,
             );
+            return;
+        }
+        BatchOrder::Stream => {
+            let mut hits = vec![None; rays.len()];
+            Q::stream(tree, rays, &mut hits, out);
             return;
         }
         BatchOrder::Sorted | BatchOrder::SortedPackets => {}

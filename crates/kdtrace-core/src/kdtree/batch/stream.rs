@@ -1,0 +1,548 @@
+//! Ray streams: a whole chunk of rays through the tree together (Wald, Gribble, Boulos &
+//! Kensler 2007, "SIMD ray stream tracing"; Barringer & Akenine-Möller 2014, "Dynamic ray
+//! stream traversal"), for rays too incoherent to share a packet.
+//!
+//! A stream is a list of entries, each a ray of the chunk and its segment `(t_en, t_ex)` in the
+//! node the list belongs to. At an inner node the whole list is split in one pass, without a
+//! branch per ray: each entry is written to the lists of the children it visits (always
+//! written, its list's length advanced by 0 or 1), so the node's eight bytes are read once for
+//! all its rays and the single ray's hard-to-predict "below, above or both" branch becomes
+//! data. A leaf runs each entry's own single-ray leaf test (four or eight triangles at once).
+//!
+//! Each ray makes exactly the single-ray traversal's decisions (`traverse.rs`), in the single
+//! ray's arithmetic: the same entry and exit coordinates against the same split and tolerance,
+//! the same clamped crossing, the same skipped empty children; and it meets its leaves in the
+//! single ray's order, so its answer is the single ray's bit for bit. The order differs per ray
+//! only at a node the ray crosses, by the sign of its direction on the split axis. So a node
+//! makes three lists, visited in this order:
+//! - *below*: rays only below, rays going up that cross (their near part), and rays going down
+//!   whose above child is empty (they go on below at once);
+//! - *above*: rays only above, rays going down that cross (their near part), and rays going
+//!   up that cross (their far part, after their near part below has finished);
+//! - *below again*: rays going down that cross (their far part, after the above list).
+//!
+//! A far part is what the single ray pushes on its stack. The single ray pops it only if it
+//! has not finished meanwhile (a hit in a leaf no farther than the leaf's exit, or any hit for
+//! occlusion) and its hit so far does not lie before the far part's entry; an entry for a far
+//! part carries a flag, and the next node drops the flagged entries that fail the same test.
+//! Unflagged entries never need it: their ray has done nothing since it reached the parent.
+//!
+//! The lists live on one arena per chunk, used as a stack: a node's lists are written just
+//! above its own, and a list's space is given back when it is taken off the stack.
+
+use crate::kdtree::{KdTree, Kernel};
+use crate::triangle::TriangleTest;
+use crate::{Hit, Ray};
+
+/// Set in an entry's ray index for the far part of a crossing, which the single ray would pop
+/// from its stack: dropped where the single ray would not pop it.
+const FAR: u32 = 1 << 31;
+
+/// Entries handled at once by the AVX2 split; lists are padded to a multiple of it.
+const GROUP: usize = 8;
+
+/// A list waiting on the stack: a node and its entries at `start..start + len` in the arena.
+#[derive(Clone, Copy)]
+struct Pending {
+    node: u32,
+    start: u32,
+    len: u32,
+}
+
+/// One ray's constants on one axis, as the single-ray traversal's `RayConsts` has them:
+/// origin, direction, its reciprocal, and the tolerance of `o + t·d`.
+#[derive(Clone, Copy, Default)]
+#[repr(C)]
+struct Axis {
+    o: f32,
+    d: f32,
+    inv_d: f32,
+    tol: f32,
+}
+
+/// The lists, as three parallel arrays: the entry's ray (with [`FAR`]), and its segment.
+struct Arena {
+    ray: Vec<u32>,
+    t_en: Vec<f32>,
+    t_ex: Vec<f32>,
+}
+
+impl Arena {
+    fn with_len(n: usize) -> Arena {
+        Arena {
+            ray: vec![0; n],
+            t_en: vec![0.0; n],
+            t_ex: vec![0.0; n],
+        }
+    }
+
+    /// Makes room for `n` entries.
+    fn reserve(&mut self, n: usize) {
+        if self.ray.len() < n {
+            let n = 2 * n;
+            self.ray.resize(n, 0);
+            self.t_en.resize(n, 0.0);
+            self.t_ex.resize(n, 0.0);
+        }
+    }
+}
+
+/// What an inner node's split reads of the rays.
+struct Split<'a> {
+    /// The rays' constants on the node's axis.
+    axis: &'a [Axis],
+    /// A ray's hit distance so far, or −∞ once it has finished: a far part of it is dropped
+    /// where its entry lies beyond this.
+    cut: &'a [f32],
+    split: f32,
+    /// Which children are empty (below, above).
+    empty: [bool; 2],
+}
+
+/// The list lengths a split wrote: below again, above, below.
+type Counts = (usize, usize, usize);
+
+/// Traces `rays` as one stream: the closest hit (or with `ANY_HIT` the first hit found) of
+/// each, into `out`, as [`KdTree::intersect_with`] / [`KdTree::occluded_with`] would give it.
+pub(super) fn trace<T: TriangleTest, const ANY_HIT: bool>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if Kernel::best() == Kernel::Avx2 {
+        // SAFETY: `Kernel::best` is AVX2 only where the CPU has every feature `trace_avx2` is
+        // compiled with.
+        unsafe { trace_avx2::<T, ANY_HIT>(tree, rays, out) };
+        return;
+    }
+    walk::<T, ANY_HIT, false>(tree, rays, out)
+}
+
+/// The stream compiled with AVX2 and its companions: leaves by `test_leaf_avx2`, as the
+/// single-ray kernel of that name, and lists split eight entries at a time.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+fn trace_avx2<T: TriangleTest, const ANY_HIT: bool>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+) {
+    walk::<T, ANY_HIT, true>(tree, rays, out)
+}
+
+/// The stream traversal; `AVX2` only where the caller is compiled with AVX2 on a CPU that has
+/// it.
+#[inline(always)]
+fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+) {
+    let n = rays.len();
+    assert!(n == out.len() && n < FAR as usize);
+    out.fill(None);
+    let mut axes: [Vec<Axis>; 3] = std::array::from_fn(|_| vec![Axis::default(); n]);
+    let mut t_best = vec![0.0f32; n];
+    let mut cut = vec![0.0f32; n];
+    let mut pre = Vec::with_capacity(n);
+    // The lists of all pending nodes fit in a few times the chunk; the arena grows if not.
+    let mut arena = Arena::with_len(4 * n + 4 * GROUP);
+    let mut len = 0usize;
+    for (i, ray) in rays.iter().enumerate() {
+        let d = ray.dir;
+        let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
+        pre.push(T::prepare(ray));
+        t_best[i] = ray.t_max.min(f32::MAX);
+        cut[i] = t_best[i];
+        let Some((t_en, t_ex)) = tree.bounds.clip_ray_inv(ray, inv_d) else {
+            continue;
+        };
+        let t_far = t_en.abs().max(t_ex.abs());
+        let (o, d) = (
+            [ray.origin.x, ray.origin.y, ray.origin.z],
+            [d.x, d.y, d.z],
+        );
+        for a in 0..3 {
+            // `traverse.rs`'s tolerance, bit for bit: zero where the coordinate is exact.
+            let tol = if d[a] == 0.0 {
+                0.0
+            } else {
+                16.0 * f32::EPSILON * (o[a].abs() + d[a].abs() * t_far)
+            };
+            axes[a][i] = Axis {
+                o: o[a],
+                d: d[a],
+                inv_d: inv_d[a],
+                tol,
+            };
+        }
+        arena.ray[len] = i as u32;
+        arena.t_en[len] = t_en;
+        arena.t_ex[len] = t_ex;
+        len += 1;
+    }
+    if len == 0 {
+        return;
+    }
+
+    let nodes = tree.nodes.as_slice();
+    let mut stack: Vec<Pending> = Vec::with_capacity(64);
+    let mut cur = Pending {
+        node: 0,
+        start: 0,
+        len: len as u32,
+    };
+    loop {
+        let node = nodes[cur.node as usize];
+        let (start, len) = (cur.start as usize, cur.len as usize);
+        if node.is_leaf() {
+            let (first, count) = (node.offset() as usize, node.count() as usize);
+            for k in start..start + len {
+                let (e, t_ex) = (arena.ray[k], arena.t_ex[k]);
+                let i = (e & !FAR) as usize;
+                if e & FAR != 0 && arena.t_en[k] > cut[i] {
+                    continue;
+                }
+                let ray = &rays[i];
+                let finished = if AVX2 {
+                    // SAFETY: `AVX2` is set only by `trace_avx2`, which runs only on CPUs
+                    // with AVX2.
+                    unsafe {
+                        T::test_leaf_avx2::<ANY_HIT>(
+                            &pre[i],
+                            ray,
+                            tree,
+                            first,
+                            count,
+                            &mut out[i],
+                            &mut t_best[i],
+                        )
+                    }
+                } else {
+                    T::test_leaf::<ANY_HIT>(
+                        &pre[i],
+                        ray,
+                        tree,
+                        first,
+                        count,
+                        &mut out[i],
+                        &mut t_best[i],
+                    )
+                };
+                // The single ray's stopping rule: a hit up to this leaf's exit point is the
+                // closest, since every later leaf starts there.
+                let done = finished || (out[i].is_some() && t_best[i] <= t_ex);
+                cut[i] = if done { f32::NEG_INFINITY } else { t_best[i] };
+            }
+        } else {
+            // The three lists go just above this one: below again, above, below, each with
+            // room for the whole list and a group's overhang.
+            let room = len.next_multiple_of(GROUP);
+            let top = start + room;
+            arena.reserve(top + 3 * room + GROUP);
+            let at = [top, top + room, top + 2 * room];
+            let sp = Split {
+                axis: &axes[(node.axis() & 3).min(2)],
+                cut: &cut,
+                split: node.split(),
+                empty: [node.child_is_empty(0), node.child_is_empty(1)],
+            };
+            #[cfg(target_arch = "x86_64")]
+            let (n_again, n_above, n_below) = if AVX2 {
+                // SAFETY: `AVX2` is set only by `trace_avx2`, which runs only on CPUs with
+                // AVX2; the arena holds `start + room` entries to read and, from `at[0]`,
+                // `3·room + GROUP` to write.
+                unsafe { split_avx2(&sp, &mut arena, start, len, at) }
+            } else {
+                split_scalar(&sp, &mut arena, start, len, at)
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let (n_again, n_above, n_below) = split_scalar(&sp, &mut arena, start, len, at);
+            let below = node.below();
+            if n_again > 0 {
+                stack.push(Pending {
+                    node: below,
+                    start: at[0] as u32,
+                    len: n_again as u32,
+                });
+            }
+            if n_above > 0 {
+                stack.push(Pending {
+                    node: below + 1,
+                    start: at[1] as u32,
+                    len: n_above as u32,
+                });
+            }
+            if n_below > 0 {
+                cur = Pending {
+                    node: below,
+                    start: at[2] as u32,
+                    len: n_below as u32,
+                };
+                continue;
+            }
+        }
+        match stack.pop() {
+            Some(p) => cur = p,
+            None => break,
+        }
+    }
+}
+
+/// Splits the list at `start..start + len` at an inner node into the lists at `at` (below
+/// again, above, below), entry by entry: each entry is written to all three and kept in those
+/// its ray visits, so no branch depends on the ray.
+#[inline(always)]
+fn split_scalar(
+    sp: &Split<'_>,
+    arena: &mut Arena,
+    start: usize,
+    len: usize,
+    at: [usize; 3],
+) -> Counts {
+    let (split, [empty_below, empty_above]) = (sp.split, sp.empty);
+    let (mut n_again, mut n_above, mut n_below) = (0usize, 0usize, 0usize);
+    for k in start..start + len {
+        let (e, t_en, t_ex) = (arena.ray[k], arena.t_en[k], arena.t_ex[k]);
+        let i = (e & !FAR) as usize;
+        let live = e & FAR == 0 || t_en <= sp.cut[i];
+        let c = sp.axis[i];
+        let a = c.o + c.d * t_en;
+        let b = c.o + c.d * t_ex;
+        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+        let below_only = hi <= split - c.tol;
+        let above_only = !below_only & (lo > split + c.tol);
+        let both = live & !below_only & !above_only;
+        let (below_only, above_only) = (live & below_only, live & above_only);
+        let t = (split - c.o) * c.inv_d;
+        let t = if t < t_en {
+            t_en
+        } else if t > t_ex {
+            t_ex
+        } else {
+            t
+        };
+        // Where the ray goes down the axis, its near child is the one above.
+        let down = c.d <= 0.0;
+        let i = i as u32;
+        // Below, now: the near part of rays going up, or all of a crossing whose above child
+        // is empty for a ray going down.
+        let to_below = !empty_below & (below_only | (both & (!down | empty_above)));
+        let w = at[2] + n_below;
+        arena.ray[w] = i;
+        arena.t_en[w] = if both & down { t } else { t_en };
+        arena.t_ex[w] = if both & !down { t } else { t_ex };
+        n_below += to_below as usize;
+        // Above, after the list below.
+        let to_above = !empty_above & (above_only | both);
+        let far = both & !down & !empty_below;
+        let w = at[1] + n_above;
+        arena.ray[w] = i | if far { FAR } else { 0 };
+        arena.t_en[w] = if both & !down { t } else { t_en };
+        arena.t_ex[w] = if both & down { t } else { t_ex };
+        n_above += to_above as usize;
+        // Below again, after the list above: the far part of rays going down.
+        let to_again = both & down & !empty_below & !empty_above;
+        let w = at[0] + n_again;
+        arena.ray[w] = i | FAR;
+        arena.t_en[w] = t;
+        arena.t_ex[w] = t_ex;
+        n_again += to_again as usize;
+    }
+    (n_again, n_above, n_below)
+}
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+/// For each mask of eight lanes, the kept lanes' numbers in order, one a byte: the
+/// permutation that packs them to the front (AVX2 has no compress instruction).
+#[cfg(target_arch = "x86_64")]
+static PACK: [u64; 256] = {
+    let mut t = [0u64; 256];
+    let mut m = 0;
+    while m < 256 {
+        let (mut lane, mut k, mut v) = (0, 0, 0u64);
+        while lane < 8 {
+            if m >> lane & 1 != 0 {
+                v |= (lane as u64) << (8 * k);
+                k += 1;
+            }
+            lane += 1;
+        }
+        t[m] = v;
+        m += 1;
+    }
+    t
+};
+
+/// Writes the lanes of `keep` (a lane mask's bits) of the three vectors packed at `w` in the
+/// arena, and returns how many.
+///
+/// # Safety
+///
+/// The CPU must have AVX2, and the arena must hold eight entries from `w`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn pack(
+    arena: &mut Arena,
+    w: usize,
+    keep: u32,
+    ray: __m256i,
+    t_en: __m256,
+    t_ex: __m256,
+) -> usize {
+    let perm = _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(PACK[keep as usize & 0xff] as i64));
+    debug_assert!(w + GROUP <= arena.ray.len());
+    // SAFETY: the caller promises eight entries from `w` in each array; the stores have no
+    // alignment requirement.
+    unsafe {
+        _mm256_storeu_si256(
+            arena.ray.as_mut_ptr().add(w).cast(),
+            _mm256_permutevar8x32_epi32(ray, perm),
+        );
+        _mm256_storeu_ps(
+            arena.t_en.as_mut_ptr().add(w),
+            _mm256_permutevar8x32_ps(t_en, perm),
+        );
+        _mm256_storeu_ps(
+            arena.t_ex.as_mut_ptr().add(w),
+            _mm256_permutevar8x32_ps(t_ex, perm),
+        );
+    }
+    keep.count_ones() as usize
+}
+
+/// [`split_scalar`] eight entries at a time: the same comparisons in the same `f32`
+/// arithmetic, lane by lane (plain IEEE operations, ordered comparisons, no fused
+/// multiply-add), and each list written by packing the lanes that go to it.
+///
+/// # Safety
+///
+/// The CPU must have AVX2. The arena must hold `start + len` rounded up to a multiple of
+/// [`GROUP`] entries to read, and `at[0] + 3·room + GROUP` (room: `len` rounded up) to write,
+/// with `at` as [`walk`] lays it out; the rays of the entries must be indices into
+/// `sp.axis` and `sp.cut`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn split_avx2(
+    sp: &Split<'_>,
+    arena: &mut Arena,
+    start: usize,
+    len: usize,
+    at: [usize; 3],
+) -> Counts {
+    let split = _mm256_set1_ps(sp.split);
+    let zero = _mm256_setzero_ps();
+    let all = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+    // No closures where lane operations run: a closure is compiled without AVX2, so its
+    // intrinsics would become calls.
+    let empty_below = if sp.empty[0] { all } else { zero };
+    let empty_above = if sp.empty[1] { all } else { zero };
+    let index_bits = _mm256_set1_epi32(!FAR as i32);
+    let far_bit = _mm256_set1_epi32(FAR as i32);
+    let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let axis = sp.axis.as_ptr().cast::<f32>();
+    let (mut n_again, mut n_above, mut n_below) = (0usize, 0usize, 0usize);
+    let mut k = 0;
+    while k < len {
+        // SAFETY: the caller promises `start + len` rounded up to a group readable.
+        let (e, t_en, t_ex) = unsafe {
+            (
+                _mm256_loadu_si256(arena.ray.as_ptr().add(start + k).cast()),
+                _mm256_loadu_ps(arena.t_en.as_ptr().add(start + k)),
+                _mm256_loadu_ps(arena.t_ex.as_ptr().add(start + k)),
+            )
+        };
+        // Lanes past the list's end read stale entries: they take ray 0 and are dropped.
+        let valid = _mm256_cmpgt_epi32(_mm256_set1_epi32((len - k) as i32), lane);
+        let i = _mm256_and_si256(_mm256_and_si256(e, index_bits), valid);
+        let is_far = _mm256_castsi256_ps(_mm256_cmpeq_epi32(_mm256_and_si256(e, far_bit), far_bit));
+        // SAFETY: every lane's index is a ray of the chunk (0 for the stale lanes), which
+        // `sp.axis` (four floats a ray) and `sp.cut` hold.
+        let (o, d, inv_d, tol, cut) = unsafe {
+            let i4 = _mm256_slli_epi32::<2>(i);
+            (
+                _mm256_i32gather_ps::<4>(axis, i4),
+                _mm256_i32gather_ps::<4>(axis.add(1), i4),
+                _mm256_i32gather_ps::<4>(axis.add(2), i4),
+                _mm256_i32gather_ps::<4>(axis.add(3), i4),
+                _mm256_i32gather_ps::<4>(sp.cut.as_ptr(), i),
+            )
+        };
+        let live = _mm256_and_ps(
+            _mm256_castsi256_ps(valid),
+            _mm256_andnot_ps(
+                _mm256_and_ps(is_far, _mm256_cmp_ps::<_CMP_GT_OQ>(t_en, cut)),
+                all,
+            ),
+        );
+        let a = _mm256_add_ps(o, _mm256_mul_ps(d, t_en));
+        let b = _mm256_add_ps(o, _mm256_mul_ps(d, t_ex));
+        let lo = _mm256_min_ps(a, b);
+        let hi = _mm256_max_ps(b, a);
+        let below_only = _mm256_cmp_ps::<_CMP_LE_OQ>(hi, _mm256_sub_ps(split, tol));
+        let above_only = _mm256_andnot_ps(
+            below_only,
+            _mm256_cmp_ps::<_CMP_GT_OQ>(lo, _mm256_add_ps(split, tol)),
+        );
+        let both = _mm256_andnot_ps(_mm256_or_ps(below_only, above_only), live);
+        let below_only = _mm256_and_ps(below_only, live);
+        let above_only = _mm256_and_ps(above_only, live);
+        let t = _mm256_mul_ps(_mm256_sub_ps(split, o), inv_d);
+        let t = _mm256_blendv_ps(
+            _mm256_blendv_ps(t, t_ex, _mm256_cmp_ps::<_CMP_GT_OQ>(t, t_ex)),
+            t_en,
+            _mm256_cmp_ps::<_CMP_LT_OQ>(t, t_en),
+        );
+        let down = _mm256_cmp_ps::<_CMP_LE_OQ>(d, zero);
+        let both_down = _mm256_and_ps(both, down);
+        let both_up = _mm256_andnot_ps(down, both);
+        let ray = i;
+
+        let to_below = _mm256_andnot_ps(
+            empty_below,
+            _mm256_or_ps(below_only, _mm256_or_ps(both_up, _mm256_and_ps(both_down, empty_above))),
+        );
+        // SAFETY (the three packs): each list's space holds `room + GROUP` entries and
+        // gets at most the entries read so far, fewer than `room`, before this group.
+        n_below += unsafe {
+            pack(
+                arena,
+                at[2] + n_below,
+                _mm256_movemask_ps(to_below) as u32,
+                ray,
+                _mm256_blendv_ps(t_en, t, both_down),
+                _mm256_blendv_ps(t_ex, t, both_up),
+            )
+        };
+        let to_above = _mm256_andnot_ps(empty_above, _mm256_or_ps(above_only, both));
+        let far = _mm256_andnot_ps(empty_below, both_up);
+        let ray_above = _mm256_or_si256(ray, _mm256_and_si256(_mm256_castps_si256(far), far_bit));
+        n_above += unsafe {
+            pack(
+                arena,
+                at[1] + n_above,
+                _mm256_movemask_ps(to_above) as u32,
+                ray_above,
+                _mm256_blendv_ps(t_en, t, both_up),
+                _mm256_blendv_ps(t_ex, t, both_down),
+            )
+        };
+        let to_again = _mm256_andnot_ps(_mm256_or_ps(empty_below, empty_above), both_down);
+        n_again += unsafe {
+            pack(
+                arena,
+                at[0] + n_again,
+                _mm256_movemask_ps(to_again) as u32,
+                _mm256_or_si256(ray, far_bit),
+                t,
+                t_ex,
+            )
+        };
+        k += GROUP;
+    }
+    (n_again, n_above, n_below)
+}
