@@ -3,12 +3,26 @@
 //!
 //! A batch is cut into chunks of [`BATCH_CHUNK`] rays, which the pool's workers take in turn
 //! (`par_chunks`: whatever pool the call runs in, `rayon::current_num_threads` workers). In a
-//! chunk, each run of eight consecutive rays goes through the tree as one eight-ray packet
-//! ([`KdTree::intersect8`]) when their direction signs agree and no component is zero, and
-//! as eight single rays otherwise (the packet would fall back to them after its setup).
-//! Callers that produce coherent rays side by side (camera rays of neighbouring pixels,
-//! shadow rays from them towards one light) get packets; incoherent rays cost about what
-//! single rays do.
+//! chunk, each run of eight consecutive rays whose direction signs agree (and no component is
+//! zero) goes through the tree as one eight-ray packet ([`KdTree::intersect8`]). What becomes
+//! of the other rays depends on how many there are ([`BatchOrder::Auto`]): in a chunk where at
+//! least half the runs are packets, and in trees of fewer than 2¹⁴ nodes, they go as single
+//! rays; in a chunk of mostly incoherent rays they go through the tree together as one ray
+//! stream (`batch/stream.rs`: each inner node splits
+//! the list of rays that reach it in one SIMD pass, so its hard-to-predict branch becomes data,
+//! and rays finish alone once fewer than eight share a node). Callers that produce coherent
+//! rays side by side (camera rays of neighbouring pixels, shadow rays from them towards one
+//! light) get packets; diffuse rays get the stream.
+//!
+//! The rule was measured on the bunny's close-up files (`kdtrace bench --batch-order
+//! given,stream,hybrid`, one thread, quick build, loaded machine; ratios to single rays in the
+//! same process): the stream gained on diffuse rays (1.23–1.25 against 0.91–0.98 for packets
+//! and single rays) and lost to packets on camera rays (0.82–0.98 against 1.28–1.58) and on
+//! shadow rays (1.10–1.21 against 1.34–1.36); packets for the runs that allow them and a
+//! stream for the rest (`Hybrid`) matched the stream on diffuse rays but came out a little
+//! below packets with single rays on camera rays, hence the choice per chunk. On Sibenik's
+//! diffuse file the stream gave 1.17 (packets 0.98); on the small trees of the teapot and spot
+//! (about 4,600 nodes) it lost, 0.65–0.70, hence the bound on the tree's size.
 //!
 //! Reordering the incoherent rays first, so that rays from nearby origins in one direction
 //! octant meet in a packet, was measured and does not pay (so the batch keeps the caller's
@@ -29,9 +43,9 @@
 //! less the packet's setup (batch / single rays 0.95–0.97 on the four diffuse files, two
 //! runs).
 //!
-//! Packets answer as single rays do, bit for bit (see [`packet`](super::packet)), so a batch
-//! gives exactly the answers of one [`KdTree::intersect`] or [`KdTree::occluded`] per ray,
-//! whatever the order it traces them in.
+//! Packets and streams answer as single rays do, bit for bit (see [`packet`](super::packet)
+//! and `batch/stream.rs`), so a batch gives exactly the answers of one [`KdTree::intersect`] or
+//! [`KdTree::occluded`] per ray, whatever the order it traces them in.
 
 mod stream;
 
@@ -46,12 +60,18 @@ use std::marker::PhantomData;
 /// enough to amortize rayon's bookkeeping, few enough that the workers finish together.
 pub const BATCH_CHUNK: usize = 4096;
 
+/// Trees with fewer nodes than this never stream: their rays take too few steps for a stream's
+/// per-node work to pay. Measured (stream / single rays on the close-up diffuse files, quick
+/// build, loaded machine): 1.17–1.25 on the bunny (56,523 nodes) and Sibenik, 0.65–0.70 on the
+/// teapot and spot (about 4,600 nodes, depth 24), so the bound sits between the two.
+const STREAM_MIN_NODES: usize = 1 << 14;
+
 /// For the sorting orders: the mean resultant length of eight unit directions above which
 /// they travel as a packet. 0.95 keeps the eight within about 25° of their mean; camera and
 /// shadow rays of neighbouring pixels are at 0.999 and more, diffuse rays rarely reach it.
 const COHERENT: f32 = 0.95;
 
-/// How a batch orders its rays; [`BatchOrder::Given`] is what the public calls use. The others
+/// How a batch orders its rays; [`BatchOrder::Auto`] is what the public calls use. The others
 /// are there to be measured against it (`kdtrace bench --rays FILE --batch-order NAME,...`).
 #[doc(hidden)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -70,13 +90,18 @@ pub enum BatchOrder {
     Morton,
     /// As `Morton`, every run of eight as a packet.
     MortonPackets,
-    /// The whole chunk as one ray stream ([`stream`]).
+    /// The whole chunk as one ray stream (`batch/stream.rs`).
     Stream,
+    /// Runs of eight whose signs agree as packets, the other rays of the chunk as a stream.
+    Hybrid,
+    /// What the public calls do: `Given` for a chunk where at least half the runs of eight
+    /// can travel as packets, and on small trees; else `Hybrid`.
+    Auto,
 }
 
 impl BatchOrder {
     /// Every order.
-    pub const ALL: [BatchOrder; 7] = [
+    pub const ALL: [BatchOrder; 9] = [
         BatchOrder::Singles,
         BatchOrder::Given,
         BatchOrder::Sorted,
@@ -84,6 +109,8 @@ impl BatchOrder {
         BatchOrder::Morton,
         BatchOrder::MortonPackets,
         BatchOrder::Stream,
+        BatchOrder::Hybrid,
+        BatchOrder::Auto,
     ];
 
     /// Its name on the command line.
@@ -96,6 +123,8 @@ impl BatchOrder {
             BatchOrder::Morton => "morton",
             BatchOrder::MortonPackets => "morton-packets",
             BatchOrder::Stream => "stream",
+            BatchOrder::Hybrid => "hybrid",
+            BatchOrder::Auto => "auto",
         }
     }
 }
@@ -125,12 +154,12 @@ impl KdTree {
 
     /// [`KdTree::intersect_batch`] with triangle test `T`.
     pub fn intersect_batch_with<T: TriangleTest>(&self, rays: &[Ray], out: &mut [Option<Hit>]) {
-        run::<Closest<T>>(self, BatchOrder::Given, rays, out)
+        run::<Closest<T>>(self, BatchOrder::Auto, rays, out)
     }
 
     /// [`KdTree::occluded_batch`] with triangle test `T`.
     pub fn occluded_batch_with<T: TriangleTest>(&self, rays: &[Ray], out: &mut [bool]) {
-        run::<AnyHit<T>>(self, BatchOrder::Given, rays, out)
+        run::<AnyHit<T>>(self, BatchOrder::Auto, rays, out)
     }
 
     /// [`KdTree::intersect_batch_with`] in a given order, to measure the orders.
@@ -156,13 +185,17 @@ impl KdTree {
     }
 }
 
-/// A kind of query: what one ray and one packet of eight answer.
+/// A kind of query: what one ray and one packet of eight answer, and what a stream's hit
+/// becomes.
 trait Query {
     type Out: Copy + Send;
+    /// The triangle test.
+    type Test: TriangleTest;
     fn one(tree: &KdTree, ray: &Ray) -> Self::Out;
     fn eight(tree: &KdTree, rays: &[Ray; WIDE_LANES]) -> [Self::Out; WIDE_LANES];
-    /// The rays as one stream, `hits` the scratch of their hits.
-    fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], out: &mut [Self::Out]);
+    fn answer(hit: Option<Hit>) -> Self::Out;
+    /// The rays as one stream, their hits into `hits`.
+    fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], s: &mut Scratch<Self>);
 }
 
 /// Closest hits with test `T`.
@@ -170,6 +203,7 @@ struct Closest<T>(PhantomData<fn() -> T>);
 
 impl<T: TriangleTest> Query for Closest<T> {
     type Out = Option<Hit>;
+    type Test = T;
     #[inline]
     fn one(tree: &KdTree, ray: &Ray) -> Option<Hit> {
         tree.intersect_with::<T>(ray)
@@ -179,8 +213,11 @@ impl<T: TriangleTest> Query for Closest<T> {
         tree.intersect8_with::<T>(rays)
     }
     #[inline]
-    fn stream(tree: &KdTree, rays: &[Ray], _: &mut [Option<Hit>], out: &mut [Option<Hit>]) {
-        stream::trace::<T, false>(tree, rays, out)
+    fn answer(hit: Option<Hit>) -> Option<Hit> {
+        hit
+    }
+    fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], s: &mut Scratch<Self>) {
+        stream::trace::<T, false>(tree, rays, hits, s)
     }
 }
 
@@ -189,6 +226,7 @@ struct AnyHit<T>(PhantomData<fn() -> T>);
 
 impl<T: TriangleTest> Query for AnyHit<T> {
     type Out = bool;
+    type Test = T;
     #[inline]
     fn one(tree: &KdTree, ray: &Ray) -> bool {
         tree.occluded_with::<T>(ray)
@@ -198,12 +236,54 @@ impl<T: TriangleTest> Query for AnyHit<T> {
         tree.occluded8_with::<T>(rays)
     }
     #[inline]
-    fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], out: &mut [bool]) {
-        stream::trace::<T, true>(tree, rays, hits);
-        for (o, h) in out.iter_mut().zip(hits) {
-            *o = h.is_some();
+    fn answer(hit: Option<Hit>) -> bool {
+        hit.is_some()
+    }
+    fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], s: &mut Scratch<Self>) {
+        stream::trace::<T, true>(tree, rays, hits, s)
+    }
+}
+
+/// A worker's buffers for the streams of its chunks, kept from chunk to chunk: allocating
+/// them for each chunk made the allocator hand its pages back and fault them in again (perf:
+/// page faults and page clearing took more time than the spot model's diffuse stream itself).
+type Scratch<Q> = stream::Scratch<<<Q as Query>::Test as TriangleTest>::RayData>;
+
+/// The rays `rays[i]` for `i` in `rest` (or all of `rays`) as one stream, answers into `out`.
+fn stream_rays<Q: Query>(
+    tree: &KdTree,
+    rays: &[Ray],
+    rest: Option<&[u32]>,
+    out: &mut [Q::Out],
+    s: &mut Scratch<Q>,
+) {
+    let mut picked = std::mem::take(&mut s.rays);
+    let mut hits = std::mem::take(&mut s.hits);
+    let some = match rest {
+        Some(rest) => {
+            picked.clear();
+            picked.extend(rest.iter().map(|&i| rays[i as usize]));
+            &picked[..]
+        }
+        None => rays,
+    };
+    hits.clear();
+    hits.resize(some.len(), None);
+    Q::stream(tree, some, &mut hits, s);
+    match rest {
+        Some(rest) => {
+            for (&i, &h) in rest.iter().zip(&hits) {
+                out[i as usize] = Q::answer(h);
+            }
+        }
+        None => {
+            for (o, &h) in out.iter_mut().zip(&hits) {
+                *o = Q::answer(h);
+            }
         }
     }
+    s.rays = picked;
+    s.hits = hits;
 }
 
 /// The whole batch, chunk by chunk on the current pool.
@@ -215,11 +295,34 @@ fn run<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q::O
     );
     rays.par_chunks(BATCH_CHUNK)
         .zip(out.par_chunks_mut(BATCH_CHUNK))
-        .for_each(|(r, o)| chunk::<Q>(tree, order, r, o));
+        .for_each_init(Scratch::<Q>::default, |s, (r, o)| {
+            chunk::<Q>(tree, order, r, o, s)
+        });
 }
 
 /// One chunk, on one worker.
-fn chunk<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q::Out]) {
+fn chunk<Q: Query>(
+    tree: &KdTree,
+    order: BatchOrder,
+    rays: &[Ray],
+    out: &mut [Q::Out],
+    s: &mut Scratch<Q>,
+) {
+    let order = match order {
+        BatchOrder::Auto => {
+            let runs = rays.chunks_exact(WIDE_LANES);
+            let n = runs.len();
+            let packets = runs
+                .filter(|&r| same_signs(r.try_into().expect("eight rays")))
+                .count();
+            if 2 * packets >= n || tree.nodes.len() < STREAM_MIN_NODES {
+                BatchOrder::Given
+            } else {
+                BatchOrder::Hybrid
+            }
+        }
+        order => order,
+    };
     match order {
         BatchOrder::Singles => {
             for (o, r) in out.iter_mut().zip(rays) {
@@ -260,11 +363,30 @@ fn chunk<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q:
             return;
         }
         BatchOrder::Stream => {
-            let mut hits = vec![None; rays.len()];
-            Q::stream(tree, rays, &mut hits, out);
+            stream_rays::<Q>(tree, rays, None, out, s);
+            return;
+        }
+        BatchOrder::Hybrid => {
+            let mut rest = std::mem::take(&mut s.rest);
+            rest.clear();
+            for (k, (o, r)) in out
+                .chunks_mut(WIDE_LANES)
+                .zip(rays.chunks(WIDE_LANES))
+                .enumerate()
+            {
+                match <&[Ray; WIDE_LANES]>::try_from(r) {
+                    Ok(eight) if same_signs(eight) => o.copy_from_slice(&Q::eight(tree, eight)),
+                    _ => rest.extend((k * WIDE_LANES..k * WIDE_LANES + r.len()).map(|i| i as u32)),
+                }
+            }
+            if !rest.is_empty() {
+                stream_rays::<Q>(tree, rays, Some(&rest), out, s);
+            }
+            s.rest = rest;
             return;
         }
         BatchOrder::Sorted | BatchOrder::SortedPackets => {}
+        BatchOrder::Auto => unreachable!("decided above"),
     }
     // The coherent runs as given; the others' places gathered for sorting.
     let mut rest: Vec<u64> = Vec::new();

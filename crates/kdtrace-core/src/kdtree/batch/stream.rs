@@ -4,10 +4,14 @@
 //!
 //! A stream is a list of entries, each a ray of the chunk and its segment `(t_en, t_ex)` in the
 //! node the list belongs to. At an inner node the whole list is split in one pass, without a
-//! branch per ray: each entry is written to the lists of the children it visits (always
-//! written, its list's length advanced by 0 or 1), so the node's eight bytes are read once for
-//! all its rays and the single ray's hard-to-predict "below, above or both" branch becomes
-//! data. A leaf runs each entry's own single-ray leaf test (four or eight triangles at once).
+//! branch per ray: with AVX2 eight entries at a time, each list of a child written by packing
+//! the lanes that go there (a permutation from a table of the 256 lane masks); without, entry
+//! by entry, each written to every list and the list's length advanced by 0 or 1. So the node's
+//! eight bytes are read once for all its rays, and the single ray's hard-to-predict "below,
+//! above or both" branch becomes data. A leaf runs each entry's own single-ray leaf test (four
+//! or eight triangles at once). Deep in the tree incoherent rays part: a list of fewer than
+//! [`SINGLE_BELOW`] rays is not split, each of its rays walks the node's subtree alone as the
+//! single ray would ([`subtree`]), with the rest of its segments still waiting in the stream.
 //!
 //! Each ray makes exactly the single-ray traversal's decisions (`traverse.rs`), in the single
 //! ray's arithmetic: the same entry and exit coordinates against the same split and tolerance,
@@ -30,7 +34,7 @@
 //! The lists live on one arena per chunk, used as a stack: a node's lists are written just
 //! above its own, and a list's space is given back when it is taken off the stack.
 
-use crate::kdtree::{KdTree, Kernel};
+use crate::kdtree::{KdTree, Kernel, MAX_DEPTH};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
 
@@ -40,6 +44,12 @@ const FAR: u32 = 1 << 31;
 
 /// Entries handled at once by the AVX2 split; lists are padded to a multiple of it.
 const GROUP: usize = 8;
+
+/// Lists shorter than this are not split: each of their rays finishes the node's subtree alone
+/// ([`subtree`]). Measured on the bunny's close-up diffuse file (stream / single rays, quick
+/// build, loaded machine, two rounds): always splitting 1.07–1.15, below 4 and below 16 both
+/// 1.23–1.25, below 64 1.08; on camera rays no threshold mattered beyond noise.
+const SINGLE_BELOW: usize = 8;
 
 /// A list waiting on the stack: a node and its entries at `start..start + len` in the arena.
 #[derive(Clone, Copy)]
@@ -87,6 +97,39 @@ impl Arena {
     }
 }
 
+/// A worker's buffers, kept from one chunk to the next (`R`: the test's per-ray data).
+pub(super) struct Scratch<R> {
+    axes: [Vec<Axis>; 3],
+    t_best: Vec<f32>,
+    cut: Vec<f32>,
+    pre: Vec<R>,
+    arena: Arena,
+    stack: Vec<Pending>,
+    single_stack: Vec<(u32, f32, f32)>,
+    /// For the caller: the rays it streams and their hits.
+    pub(super) rays: Vec<Ray>,
+    pub(super) hits: Vec<Option<Hit>>,
+    /// For the caller: the places of the rays it streams.
+    pub(super) rest: Vec<u32>,
+}
+
+impl<R> Default for Scratch<R> {
+    fn default() -> Self {
+        Scratch {
+            axes: Default::default(),
+            t_best: Vec::new(),
+            cut: Vec::new(),
+            pre: Vec::new(),
+            arena: Arena::with_len(0),
+            stack: Vec::new(),
+            single_stack: vec![(0, 0.0, 0.0); MAX_DEPTH as usize + 1],
+            rays: Vec::new(),
+            hits: Vec::new(),
+            rest: Vec::new(),
+        }
+    }
+}
+
 /// What an inner node's split reads of the rays.
 struct Split<'a> {
     /// The rays' constants on the node's axis.
@@ -108,15 +151,16 @@ pub(super) fn trace<T: TriangleTest, const ANY_HIT: bool>(
     tree: &KdTree,
     rays: &[Ray],
     out: &mut [Option<Hit>],
+    scratch: &mut Scratch<T::RayData>,
 ) {
     #[cfg(target_arch = "x86_64")]
     if Kernel::best() == Kernel::Avx2 {
         // SAFETY: `Kernel::best` is AVX2 only where the CPU has every feature `trace_avx2` is
         // compiled with.
-        unsafe { trace_avx2::<T, ANY_HIT>(tree, rays, out) };
+        unsafe { trace_avx2::<T, ANY_HIT>(tree, rays, out, scratch) };
         return;
     }
-    walk::<T, ANY_HIT, false>(tree, rays, out)
+    walk::<T, ANY_HIT, false>(tree, rays, out, scratch)
 }
 
 /// The stream compiled with AVX2 and its companions: leaves by `test_leaf_avx2`, as the
@@ -127,8 +171,9 @@ fn trace_avx2<T: TriangleTest, const ANY_HIT: bool>(
     tree: &KdTree,
     rays: &[Ray],
     out: &mut [Option<Hit>],
+    scratch: &mut Scratch<T::RayData>,
 ) {
-    walk::<T, ANY_HIT, true>(tree, rays, out)
+    walk::<T, ANY_HIT, true>(tree, rays, out, scratch)
 }
 
 /// The stream traversal; `AVX2` only where the caller is compiled with AVX2 on a CPU that has
@@ -138,16 +183,33 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
     tree: &KdTree,
     rays: &[Ray],
     out: &mut [Option<Hit>],
+    scratch: &mut Scratch<T::RayData>,
 ) {
     let n = rays.len();
     assert!(n == out.len() && n < FAR as usize);
     out.fill(None);
-    let mut axes: [Vec<Axis>; 3] = std::array::from_fn(|_| vec![Axis::default(); n]);
-    let mut t_best = vec![0.0f32; n];
-    let mut cut = vec![0.0f32; n];
-    let mut pre = Vec::with_capacity(n);
+    let Scratch {
+        axes,
+        t_best,
+        cut,
+        pre,
+        arena,
+        stack,
+        single_stack,
+        ..
+    } = scratch;
+    for a in axes.iter_mut() {
+        a.clear();
+        a.resize(n, Axis::default());
+    }
+    t_best.clear();
+    t_best.resize(n, 0.0);
+    cut.clear();
+    cut.resize(n, 0.0);
+    pre.clear();
+    stack.clear();
     // The lists of all pending nodes fit in a few times the chunk; the arena grows if not.
-    let mut arena = Arena::with_len(4 * n + 4 * GROUP);
+    arena.reserve(4 * n + 4 * GROUP);
     let mut len = 0usize;
     for (i, ray) in rays.iter().enumerate() {
         let d = ray.dir;
@@ -159,10 +221,7 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
             continue;
         };
         let t_far = t_en.abs().max(t_ex.abs());
-        let (o, d) = (
-            [ray.origin.x, ray.origin.y, ray.origin.z],
-            [d.x, d.y, d.z],
-        );
+        let (o, d) = ([ray.origin.x, ray.origin.y, ray.origin.z], [d.x, d.y, d.z]);
         for a in 0..3 {
             // `traverse.rs`'s tolerance, bit for bit: zero where the coordinate is exact.
             let tol = if d[a] == 0.0 {
@@ -187,7 +246,6 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
     }
 
     let nodes = tree.nodes.as_slice();
-    let mut stack: Vec<Pending> = Vec::with_capacity(64);
     let mut cur = Pending {
         node: 0,
         start: 0,
@@ -196,12 +254,34 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
     loop {
         let node = nodes[cur.node as usize];
         let (start, len) = (cur.start as usize, cur.len as usize);
-        if node.is_leaf() {
+        if len < SINGLE_BELOW {
+            // Too few rays left to share the node: each finishes the subtree alone, as the
+            // single ray would from here.
+            for k in start..start + len {
+                let (e, t_en, t_ex) = (arena.ray[k], arena.t_en[k], arena.t_ex[k]);
+                let i = (e & !FAR) as usize;
+                if e & FAR != 0 && !pops(t_en, cut[i]) {
+                    continue;
+                }
+                let c = [axes[0][i], axes[1][i], axes[2][i], axes[0][i]];
+                let done = subtree::<T, ANY_HIT, AVX2>(
+                    tree,
+                    &rays[i],
+                    &pre[i],
+                    &c,
+                    (cur.node as usize, t_en, t_ex),
+                    single_stack.as_mut_slice(),
+                    &mut out[i],
+                    &mut t_best[i],
+                );
+                cut[i] = if done { f32::NEG_INFINITY } else { t_best[i] };
+            }
+        } else if node.is_leaf() {
             let (first, count) = (node.offset() as usize, node.count() as usize);
             for k in start..start + len {
                 let (e, t_ex) = (arena.ray[k], arena.t_ex[k]);
                 let i = (e & !FAR) as usize;
-                if e & FAR != 0 && arena.t_en[k] > cut[i] {
+                if e & FAR != 0 && !pops(arena.t_en[k], cut[i]) {
                     continue;
                 }
                 let ray = &rays[i];
@@ -244,7 +324,7 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
             let at = [top, top + room, top + 2 * room];
             let sp = Split {
                 axis: &axes[(node.axis() & 3).min(2)],
-                cut: &cut,
+                cut: cut.as_slice(),
                 split: node.split(),
                 empty: [node.child_is_empty(0), node.child_is_empty(1)],
             };
@@ -253,12 +333,12 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
                 // SAFETY: `AVX2` is set only by `trace_avx2`, which runs only on CPUs with
                 // AVX2; the arena holds `start + room` entries to read and, from `at[0]`,
                 // `3·room + GROUP` to write.
-                unsafe { split_avx2(&sp, &mut arena, start, len, at) }
+                unsafe { split_avx2(&sp, arena, start, len, at) }
             } else {
-                split_scalar(&sp, &mut arena, start, len, at)
+                split_scalar(&sp, arena, start, len, at)
             };
             #[cfg(not(target_arch = "x86_64"))]
-            let (n_again, n_above, n_below) = split_scalar(&sp, &mut arena, start, len, at);
+            let (n_again, n_above, n_below) = split_scalar(&sp, arena, start, len, at);
             let below = node.below();
             if n_again > 0 {
                 stack.push(Pending {
@@ -290,6 +370,106 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
     }
 }
 
+/// Whether the single ray would pop a far part entering at `t_en`, its hit so far at `cut`
+/// (−∞ once it has finished).
+#[inline(always)]
+fn pops(t_en: f32, cut: f32) -> bool {
+    t_en <= cut
+}
+
+/// One ray through the subtree at `from.0`, entering it over the segment `(from.1, from.2)`
+/// with its hit so far: `traverse.rs`'s loop, step for step, started at that node rather than
+/// the root. True when the ray has finished (its answer is final), false when it leaves the
+/// subtree still looking, to go on with its parts waiting in the stream.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn subtree<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
+    tree: &KdTree,
+    ray: &Ray,
+    pre: &T::RayData,
+    c: &[Axis; 4],
+    from: (usize, f32, f32),
+    stack: &mut [(u32, f32, f32)],
+    best: &mut Option<Hit>,
+    t_best: &mut f32,
+) -> bool {
+    let nodes = tree.nodes.as_slice();
+    let (mut cur, mut t_en, mut t_ex) = from;
+    let mut sp = 0usize;
+    loop {
+        'leaf: {
+            let mut node = nodes[cur];
+            while !node.is_leaf() {
+                let c = &c[node.axis() & 3];
+                let split = node.split();
+                let a = c.o + c.d * t_en;
+                let b = c.o + c.d * t_ex;
+                let below = node.below() as usize;
+                let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                if hi <= split - c.tol {
+                    if node.child_is_empty(0) {
+                        break 'leaf;
+                    }
+                    cur = below;
+                } else if lo > split + c.tol {
+                    if node.child_is_empty(1) {
+                        break 'leaf;
+                    }
+                    cur = below + 1;
+                } else {
+                    let near_side = (c.d <= 0.0) as usize;
+                    let t = (split - c.o) * c.inv_d;
+                    let t = if t < t_en {
+                        t_en
+                    } else if t > t_ex {
+                        t_ex
+                    } else {
+                        t
+                    };
+                    if node.child_is_empty(near_side ^ 1) {
+                        if node.child_is_empty(near_side) {
+                            break 'leaf;
+                        }
+                        t_ex = t;
+                        cur = below + near_side;
+                    } else if node.child_is_empty(near_side) {
+                        t_en = t;
+                        cur = below + (near_side ^ 1);
+                    } else {
+                        stack[sp] = ((below + (near_side ^ 1)) as u32, t, t_ex);
+                        sp += 1;
+                        t_ex = t;
+                        cur = below + near_side;
+                    }
+                }
+                node = nodes[cur];
+            }
+            let (first, count) = (node.offset() as usize, node.count() as usize);
+            let finished = if AVX2 {
+                // SAFETY: `AVX2` is set only by `trace_avx2`, which runs only on CPUs with
+                // AVX2.
+                unsafe { T::test_leaf_avx2::<ANY_HIT>(pre, ray, tree, first, count, best, t_best) }
+            } else {
+                T::test_leaf::<ANY_HIT>(pre, ray, tree, first, count, best, t_best)
+            };
+            if finished || (best.is_some() && *t_best <= t_ex) {
+                return true;
+            }
+        }
+        loop {
+            if sp == 0 {
+                return false;
+            }
+            sp -= 1;
+            let (node, en, ex) = stack[sp];
+            if en <= *t_best {
+                (cur, t_en, t_ex) = (node as usize, en, ex);
+                break;
+            }
+        }
+    }
+}
+
 /// Splits the list at `start..start + len` at an inner node into the lists at `at` (below
 /// again, above, below), entry by entry: each entry is written to all three and kept in those
 /// its ray visits, so no branch depends on the ray.
@@ -306,7 +486,7 @@ fn split_scalar(
     for k in start..start + len {
         let (e, t_en, t_ex) = (arena.ray[k], arena.t_en[k], arena.t_ex[k]);
         let i = (e & !FAR) as usize;
-        let live = e & FAR == 0 || t_en <= sp.cut[i];
+        let live = e & FAR == 0 || pops(t_en, sp.cut[i]);
         let c = sp.axis[i];
         let a = c.o + c.d * t_en;
         let b = c.o + c.d * t_ex;
@@ -460,22 +640,39 @@ unsafe fn split_avx2(
         let valid = _mm256_cmpgt_epi32(_mm256_set1_epi32((len - k) as i32), lane);
         let i = _mm256_and_si256(_mm256_and_si256(e, index_bits), valid);
         let is_far = _mm256_castsi256_ps(_mm256_cmpeq_epi32(_mm256_and_si256(e, far_bit), far_bit));
+        let any_far = _mm256_movemask_ps(_mm256_and_ps(is_far, _mm256_castsi256_ps(valid))) != 0;
         // SAFETY: every lane's index is a ray of the chunk (0 for the stale lanes), which
         // `sp.axis` (four floats a ray) and `sp.cut` hold.
-        let (o, d, inv_d, tol, cut) = unsafe {
-            let i4 = _mm256_slli_epi32::<2>(i);
-            (
-                _mm256_i32gather_ps::<4>(axis, i4),
-                _mm256_i32gather_ps::<4>(axis.add(1), i4),
-                _mm256_i32gather_ps::<4>(axis.add(2), i4),
-                _mm256_i32gather_ps::<4>(axis.add(3), i4),
-                _mm256_i32gather_ps::<4>(sp.cut.as_ptr(), i),
-            )
+        // Eight 16-byte loads and a transpose, not four gathers: camera rays' streams were
+        // 0.87× single rays with gathers, 0.98× so (diffuse alike), one run each.
+        let mut idx = [0u32; GROUP];
+        // SAFETY: `idx` is eight writable u32; the store has no alignment requirement.
+        unsafe { _mm256_storeu_si256(idx.as_mut_ptr().cast(), i) };
+        // SAFETY: each index is a ray of the chunk (0 for stale lanes), whose four floats
+        // `axis` holds; the load has no alignment requirement.
+        let row = |j: usize| unsafe { _mm_loadu_ps(axis.add(4 * idx[j] as usize)) };
+        let (o, d, inv_d, tol) = transpose([
+            row(0),
+            row(1),
+            row(2),
+            row(3),
+            row(4),
+            row(5),
+            row(6),
+            row(7),
+        ]);
+        // The far parts' test needs each ray's hit so far; most groups have none.
+        let cut = if any_far {
+            // SAFETY: every lane's index is a ray of the chunk, which `sp.cut` holds.
+            unsafe { _mm256_i32gather_ps::<4>(sp.cut.as_ptr(), i) }
+        } else {
+            zero
         };
+        // `pops` in lanes: a NaN entry is dropped, as the single ray's `<=` drops it.
         let live = _mm256_and_ps(
             _mm256_castsi256_ps(valid),
             _mm256_andnot_ps(
-                _mm256_and_ps(is_far, _mm256_cmp_ps::<_CMP_GT_OQ>(t_en, cut)),
+                _mm256_and_ps(is_far, _mm256_cmp_ps::<_CMP_NLE_UQ>(t_en, cut)),
                 all,
             ),
         );
@@ -504,7 +701,10 @@ unsafe fn split_avx2(
 
         let to_below = _mm256_andnot_ps(
             empty_below,
-            _mm256_or_ps(below_only, _mm256_or_ps(both_up, _mm256_and_ps(both_down, empty_above))),
+            _mm256_or_ps(
+                below_only,
+                _mm256_or_ps(both_up, _mm256_and_ps(both_down, empty_above)),
+            ),
         );
         // SAFETY (the three packs): each list's space holds `room + GROUP` entries and
         // gets at most the entries read so far, fewer than `room`, before this group.
@@ -545,4 +745,27 @@ unsafe fn split_avx2(
         k += GROUP;
     }
     (n_again, n_above, n_below)
+}
+
+/// Rows of four floats (lanes `j` and `j + 4` of the result from rows `j` and `j + 4`) as
+/// four vectors of eight: `o`, `d`, `inv_d`, `tol` of eight rays.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn transpose(r: [__m128; GROUP]) -> (__m256, __m256, __m256, __m256) {
+    let [r0, r1, r2, r3, r4, r5, r6, r7] = r;
+    let a0 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(r0), r4);
+    let a1 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(r1), r5);
+    let a2 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(r2), r6);
+    let a3 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(r3), r7);
+    // a0 = [o0 d0 i0 t0 | o4 d4 i4 t4], ...
+    let t0 = _mm256_unpacklo_ps(a0, a1); // o0 o1 d0 d1 | o4 o5 d4 d5
+    let t1 = _mm256_unpackhi_ps(a0, a1); // i0 i1 t0 t1 | ...
+    let t2 = _mm256_unpacklo_ps(a2, a3); // o2 o3 d2 d3
+    let t3 = _mm256_unpackhi_ps(a2, a3); // i2 i3 t2 t3
+    let o = _mm256_shuffle_ps::<0x44>(t0, t2); // o0 o1 o2 o3
+    let d = _mm256_shuffle_ps::<0xee>(t0, t2); // d0 d1 d2 d3
+    let inv_d = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let tol = _mm256_shuffle_ps::<0xee>(t1, t3);
+    (o, d, inv_d, tol)
 }

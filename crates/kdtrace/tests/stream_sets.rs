@@ -1,0 +1,65 @@
+//! The batch API's ray streams on the shared close-up ray files: every ray of every file, as a
+//! stream (`BatchOrder::Stream`) and in the public calls' order, gives exactly the single-ray
+//! answer (same triangle, bit-identical `t`, `u`, `v`; the same occlusion).
+
+mod common;
+
+use kdtrace::rayfile;
+use kdtrace_core::kdtree::batch::BatchOrder;
+use kdtrace_core::triangle::Watertight;
+use kdtrace_core::{BuildOptions, Hit, KdTree, SplitMethod};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+
+fn same(a: &Option<Hit>, b: &Option<Hit>) -> bool {
+    match (a, b) {
+        (None, None) => true,
+        (Some(a), Some(b)) => {
+            a.prim == b.prim
+                && [a.t, a.u, a.v].map(f32::to_bits) == [b.t, b.u, b.v].map(f32::to_bits)
+        }
+        _ => false,
+    }
+}
+
+#[test]
+fn streams_answer_as_single_rays_on_the_close_up_files() {
+    let Some(shared) = common::shared_dir() else {
+        return;
+    };
+    let mut by_model: BTreeMap<_, Vec<_>> = BTreeMap::new();
+    for set in common::ray_sets(&shared) {
+        if set.rays.parent().is_some_and(|d| d.ends_with("closeup")) {
+            by_model.entry(set.model.clone()).or_default().push(set);
+        }
+    }
+    assert!(
+        by_model.len() >= 4,
+        "only {} close-up models",
+        by_model.len()
+    );
+    for (model, sets) in &by_model {
+        let tris = kdtrace::mesh::load(model).unwrap().triangles();
+        let tree = KdTree::build(&tris, &BuildOptions::new(SplitMethod::SahFull));
+        for set in sets {
+            let rays = rayfile::read_rays(&set.rays).unwrap();
+            let name = set.rays.display();
+            for order in [BatchOrder::Stream, BatchOrder::Auto] {
+                if set.occlusion {
+                    let want: Vec<bool> = rays.par_iter().map(|r| tree.occluded(r)).collect();
+                    let mut got = vec![false; rays.len()];
+                    tree.occluded_batch_ordered::<Watertight>(order, &rays, &mut got);
+                    let bad = want.iter().zip(&got).filter(|(a, b)| a != b).count();
+                    assert_eq!(bad, 0, "{name} {order:?}: {bad} rays differ");
+                } else {
+                    let want: Vec<Option<Hit>> =
+                        rays.par_iter().map(|r| tree.intersect(r)).collect();
+                    let mut got = vec![None; rays.len()];
+                    tree.intersect_batch_ordered::<Watertight>(order, &rays, &mut got);
+                    let bad = want.iter().zip(&got).filter(|(a, b)| !same(a, b)).count();
+                    assert_eq!(bad, 0, "{name} {order:?}: {bad} rays differ");
+                }
+            }
+        }
+    }
+}
