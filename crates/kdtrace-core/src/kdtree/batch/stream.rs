@@ -769,3 +769,60 @@ fn transpose(r: [__m128; GROUP]) -> (__m256, __m256, __m256, __m256) {
     let tol = _mm256_shuffle_ps::<0xee>(t1, t3);
     (o, d, inv_d, tol)
 }
+
+#[cfg(test)]
+mod tests {
+    //! The portable split (`split_scalar`), which the AVX2 build never takes: a stream on it
+    //! answers as single rays do, for closest and any hit.
+
+    use super::*;
+    use crate::splitmix::SplitMix64;
+    use crate::triangle::Watertight;
+    use crate::{BuildOptions, Triangle, Vec3};
+
+    #[test]
+    fn the_portable_stream_answers_as_single_rays() {
+        let mut rng = SplitMix64::new(11);
+        let mut f = move || rng.next_f64() as f32 * 2.0 - 1.0;
+        let mut v = || Vec3::new(f(), f(), f());
+        let tris: Vec<Triangle> = (0..400)
+            .map(|_| {
+                let c = v();
+                Triangle::new(c, c + v() * 0.2, c + v() * 0.2)
+            })
+            .collect();
+        let tree = KdTree::build(&tris, &BuildOptions::default());
+        let rays: Vec<Ray> = (0..3000)
+            .map(|k| {
+                let o = v() * if k % 2 == 0 { 1.0 } else { 3.0 };
+                let mut r = Ray::new(o, v());
+                if k % 5 == 0 {
+                    r.t_max = 0.5;
+                }
+                r
+            })
+            .collect();
+        let mut scratch = Scratch::default();
+        for any_hit in [false, true] {
+            let mut got = vec![None; rays.len()];
+            if any_hit {
+                walk::<Watertight, true, false>(&tree, &rays, &mut got, &mut scratch);
+            } else {
+                walk::<Watertight, false, false>(&tree, &rays, &mut got, &mut scratch);
+            }
+            let mut hits = 0;
+            for (r, g) in rays.iter().zip(&got) {
+                if any_hit {
+                    assert_eq!(g.is_some(), tree.occluded(r), "{r:?}");
+                } else {
+                    let want = tree.intersect(r);
+                    let bits =
+                        |h: Option<Hit>| h.map(|h| (h.prim, [h.t, h.u, h.v].map(f32::to_bits)));
+                    assert_eq!(bits(*g), bits(want), "{r:?}");
+                }
+                hits += g.is_some() as usize;
+            }
+            assert!(hits > rays.len() / 10, "only {hits} hits");
+        }
+    }
+}
