@@ -341,7 +341,8 @@ pub struct BenchArgs {
     #[arg(long, requires = "rays")]
     pub occlusion: bool,
     /// With --rays: the orders to trace the batch rows in, to measure them against each other
-    /// (singles, given, sorted, sorted-packets, morton, morton-packets) [default: given, the library's].
+    /// (singles, given, sorted, sorted-packets, morton, morton-packets, stream, hybrid, auto)
+    /// [default: auto, the library's].
     #[arg(long, requires = "rays", value_delimiter = ',', hide = true)]
     pub batch_order: Vec<String>,
     /// Also trace through the ropes (`kdtrace_core::kdtree::RopeTree`): with --rays as one more

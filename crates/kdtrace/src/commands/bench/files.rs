@@ -91,7 +91,7 @@ struct FileReport {
 /// The batch orders of the hidden `--batch-order` option, by name.
 fn batch_orders(names: &[String]) -> anyhow::Result<Vec<BatchOrder>> {
     if names.is_empty() {
-        return Ok(vec![BatchOrder::Given]);
+        return Ok(vec![BatchOrder::Auto]);
     }
     names
         .iter()
@@ -109,7 +109,7 @@ fn batch_orders(names: &[String]) -> anyhow::Result<Vec<BatchOrder>> {
 
 /// The name of a batch tracer in the output: `batch` for the public calls' order.
 fn batch_name(order: BatchOrder, several: bool) -> String {
-    if !several && order == BatchOrder::Given {
+    if !several && order == BatchOrder::Auto {
         "batch".to_string()
     } else {
         format!("batch:{}", order.name())

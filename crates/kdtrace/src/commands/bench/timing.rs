@@ -207,7 +207,7 @@ fn batch_pass<T: TriangleTest>(
 pub struct Batch<'a, T> {
     /// The tree and test.
     pub kd: &'a Kd<'a, T>,
-    /// The order the batch traces in (the public calls': [`BatchOrder::Given`]).
+    /// The order the batch traces in (the public calls': [`BatchOrder::Auto`]).
     pub order: BatchOrder,
     /// A pool of one worker, for the one-thread runs.
     pub one: &'a rayon::ThreadPool,
