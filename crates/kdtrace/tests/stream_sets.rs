@@ -44,16 +44,18 @@ fn streams_answer_as_single_rays_on_the_close_up_files() {
         for set in sets {
             let rays = rayfile::read_rays(&set.rays).unwrap();
             let name = set.rays.display();
-            for order in [BatchOrder::Stream, BatchOrder::Auto] {
-                if set.occlusion {
-                    let want: Vec<bool> = rays.par_iter().map(|r| tree.occluded(r)).collect();
+            // Single rays once a file; each order must give their answers.
+            if set.occlusion {
+                let want: Vec<bool> = rays.par_iter().map(|r| tree.occluded(r)).collect();
+                for order in [BatchOrder::Stream, BatchOrder::Auto] {
                     let mut got = vec![false; rays.len()];
                     tree.occluded_batch_ordered::<Watertight>(order, &rays, &mut got);
                     let bad = want.iter().zip(&got).filter(|(a, b)| a != b).count();
                     assert_eq!(bad, 0, "{name} {order:?}: {bad} rays differ");
-                } else {
-                    let want: Vec<Option<Hit>> =
-                        rays.par_iter().map(|r| tree.intersect(r)).collect();
+                }
+            } else {
+                let want: Vec<Option<Hit>> = rays.par_iter().map(|r| tree.intersect(r)).collect();
+                for order in [BatchOrder::Stream, BatchOrder::Auto] {
                     let mut got = vec![None; rays.len()];
                     tree.intersect_batch_ordered::<Watertight>(order, &rays, &mut got);
                     let bad = want.iter().zip(&got).filter(|(a, b)| !same(a, b)).count();

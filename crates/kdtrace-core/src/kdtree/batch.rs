@@ -193,6 +193,7 @@ trait Query {
     type Test: TriangleTest;
     fn one(tree: &KdTree, ray: &Ray) -> Self::Out;
     fn eight(tree: &KdTree, rays: &[Ray; WIDE_LANES]) -> [Self::Out; WIDE_LANES];
+    /// The query's answer from a stream's hit (the hit itself, or whether there is one).
     fn answer(hit: Option<Hit>) -> Self::Out;
     /// The rays as one stream, their hits into `hits`.
     fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], s: &mut Scratch<Self>);
@@ -244,7 +245,8 @@ impl<T: TriangleTest> Query for AnyHit<T> {
     }
 }
 
-/// A worker's buffers for the streams of its chunks, kept from chunk to chunk: allocating
+/// The buffers for the streams of a run of chunks (one per rayon job of `for_each_init`, so
+/// kept from chunk to chunk within a job, not for the worker's lifetime): allocating
 /// them for each chunk made the allocator hand its pages back and fault them in again (perf:
 /// page faults and page clearing took more time than the spot model's diffuse stream itself).
 type Scratch<Q> = stream::Scratch<<<Q as Query>::Test as TriangleTest>::RayData>;
@@ -300,6 +302,26 @@ fn run<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q::O
         });
 }
 
+/// The order [`BatchOrder::Auto`] picks for one chunk: packets and single rays where at least
+/// half its runs of eight can travel as packets or the tree is too small for a stream to pay
+/// (fewer than [`STREAM_MIN_NODES`] nodes), packets plus one stream for the rest otherwise.
+fn auto_order(nodes: usize, rays: &[Ray]) -> BatchOrder {
+    // The node count first: on small trees the runs need not be counted at all.
+    if nodes < STREAM_MIN_NODES {
+        return BatchOrder::Given;
+    }
+    let runs = rays.chunks_exact(WIDE_LANES);
+    let n = runs.len();
+    let packets = runs
+        .filter(|&r| same_signs(r.try_into().expect("eight rays")))
+        .count();
+    if 2 * packets >= n {
+        BatchOrder::Given
+    } else {
+        BatchOrder::Hybrid
+    }
+}
+
 /// One chunk, on one worker.
 fn chunk<Q: Query>(
     tree: &KdTree,
@@ -309,18 +331,7 @@ fn chunk<Q: Query>(
     s: &mut Scratch<Q>,
 ) {
     let order = match order {
-        BatchOrder::Auto => {
-            let runs = rays.chunks_exact(WIDE_LANES);
-            let n = runs.len();
-            let packets = runs
-                .filter(|&r| same_signs(r.try_into().expect("eight rays")))
-                .count();
-            if 2 * packets >= n || tree.nodes.len() < STREAM_MIN_NODES {
-                BatchOrder::Given
-            } else {
-                BatchOrder::Hybrid
-            }
-        }
+        BatchOrder::Auto => auto_order(tree.nodes.len(), rays),
         order => order,
     };
     match order {
@@ -590,6 +601,25 @@ mod tests {
         assert!(!same_signs(&eight));
         eight[6] = d(0.0);
         assert!(!same_signs(&eight));
+    }
+
+    #[test]
+    fn auto_rule() {
+        let ray = |x: f32| Ray::new(Vec3::ZERO, Vec3::new(x, 0.5, 0.3));
+        let coherent: Vec<Ray> = (0..64).map(|i| ray(1.0 + i as f32)).collect();
+        // Every run of eight mixes the signs on x.
+        let mixed: Vec<Ray> = (0..64)
+            .map(|i| ray(if i % 2 == 0 { 1.0 } else { -1.0 }))
+            .collect();
+        let big = STREAM_MIN_NODES;
+        assert_eq!(auto_order(big, &coherent), BatchOrder::Given);
+        assert_eq!(auto_order(big, &mixed), BatchOrder::Hybrid);
+        assert_eq!(auto_order(big - 1, &mixed), BatchOrder::Given);
+        // Exactly half the runs as packets still counts as coherent.
+        let half: Vec<Ray> = coherent[..32].iter().chain(&mixed[32..]).copied().collect();
+        assert_eq!(auto_order(big, &half), BatchOrder::Given);
+        let less: Vec<Ray> = coherent[..24].iter().chain(&mixed[24..]).copied().collect();
+        assert_eq!(auto_order(big, &less), BatchOrder::Hybrid);
     }
 
     #[test]

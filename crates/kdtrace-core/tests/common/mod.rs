@@ -147,7 +147,9 @@ pub fn rays_in_split_planes(rng: &mut Rng, tree: &KdTree, n: usize) -> Vec<Ray> 
             let mut o = rng.vec(-1.5, 1.5);
             o[axis] = pos;
             let mut d = rng.dir();
-            d[axis] = 0.0;
+            // Both zeros: -0.0 takes other branches than +0.0 in the set-ups (reciprocals of
+            // -inf, the side a ray in the plane goes to).
+            d[axis] = if rng.below(2) == 0 { 0.0 } else { -0.0 };
             if d == Vec3::ZERO {
                 d[(axis + 1) % 3] = 1.0;
             }

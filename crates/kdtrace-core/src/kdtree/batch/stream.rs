@@ -21,8 +21,9 @@
 //! makes three lists, visited in this order:
 //! - *below*: rays only below, rays going up that cross (their near part), and rays going down
 //!   whose above child is empty (they go on below at once);
-//! - *above*: rays only above, rays going down that cross (their near part), and rays going
-//!   up that cross (their far part, after their near part below has finished);
+//! - *above*: rays only above, rays going down that cross (their near part), rays going up
+//!   that cross (their far part, after their near part below has finished), and rays going up
+//!   whose below child is empty (they go on above at once, with no far-part flag);
 //! - *below again*: rays going down that cross (their far part, after the above list).
 //!
 //! A far part is what the single ray pushes on its stack. The single ray pops it only if it
@@ -42,7 +43,9 @@ use crate::{Hit, Ray};
 /// from its stack: dropped where the single ray would not pop it.
 const FAR: u32 = 1 << 31;
 
-/// Entries handled at once by the AVX2 split; lists are padded to a multiple of it.
+/// Entries handled at once by the AVX2 split; each list's room is rounded up to a multiple of
+/// it, so a group's store never leaves its list's room (entries past the list's length are
+/// stale and never read as entries).
 const GROUP: usize = 8;
 
 /// Lists shorter than this are not split: each of their rays finishes the node's subtree alone
@@ -97,7 +100,8 @@ impl Arena {
     }
 }
 
-/// A worker's buffers, kept from one chunk to the next (`R`: the test's per-ray data).
+/// The buffers of one rayon job (`for_each_init`), kept from one chunk to the next (`R`: the
+/// test's per-ray data).
 pub(super) struct Scratch<R> {
     axes: [Vec<Axis>; 3],
     t_best: Vec<f32>,
@@ -106,8 +110,9 @@ pub(super) struct Scratch<R> {
     arena: Arena,
     stack: Vec<Pending>,
     single_stack: Vec<(u32, f32, f32)>,
-    /// For the caller: the rays it streams and their hits.
+    /// For the caller: the rays it streams.
     pub(super) rays: Vec<Ray>,
+    /// For the caller: the streamed rays' hits, in the order of `rays`.
     pub(super) hits: Vec<Option<Hit>>,
     /// For the caller: the places of the rays it streams.
     pub(super) rest: Vec<u32>,
@@ -617,8 +622,8 @@ unsafe fn split_avx2(
     let split = _mm256_set1_ps(sp.split);
     let zero = _mm256_setzero_ps();
     let all = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
-    // No closures where lane operations run: a closure is compiled without AVX2, so its
-    // intrinsics would become calls.
+    // No closures where AVX2 lane operations run: the last sitting measured a closure's
+    // `_mm256_*` becoming calls (traverse.rs's docs), so the code stays inline here.
     let empty_below = if sp.empty[0] { all } else { zero };
     let empty_above = if sp.empty[1] { all } else { zero };
     let index_bits = _mm256_set1_epi32(!FAR as i32);

@@ -16,6 +16,7 @@ pub(super) struct Bins {
 }
 
 impl Bins {
+    /// No reference counted yet.
     pub const EMPTY: Bins = Bins {
         counts: [0; 6 * BINS],
     };
@@ -130,6 +131,7 @@ impl Bins {
         }
     }
 
+    /// The counts of both sets of bins (the parallel top merges its threads' bins with it).
     pub fn add(mut self, o: &Bins) -> Bins {
         for (x, y) in self.counts.iter_mut().zip(&o.counts) {
             *x += y;
