@@ -282,39 +282,21 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
                 cut[i] = if done { f32::NEG_INFINITY } else { t_best[i] };
             }
         } else if node.is_leaf() {
-            let (first, count) = (node.offset() as usize, node.count() as usize);
+            let leaf = (node.offset() as usize, node.count() as usize);
             for k in start..start + len {
                 let (e, t_ex) = (arena.ray[k], arena.t_ex[k]);
                 let i = (e & !FAR) as usize;
                 if e & FAR != 0 && !pops(arena.t_en[k], cut[i]) {
                     continue;
                 }
-                let ray = &rays[i];
-                let finished = if AVX2 {
-                    // SAFETY: `AVX2` is set only by `trace_avx2`, which runs only on CPUs
-                    // with AVX2.
-                    unsafe {
-                        T::test_leaf_avx2::<ANY_HIT>(
-                            &pre[i],
-                            ray,
-                            tree,
-                            first,
-                            count,
-                            &mut out[i],
-                            &mut t_best[i],
-                        )
-                    }
-                } else {
-                    T::test_leaf::<ANY_HIT>(
-                        &pre[i],
-                        ray,
-                        tree,
-                        first,
-                        count,
-                        &mut out[i],
-                        &mut t_best[i],
-                    )
-                };
+                let finished = test_leaf::<T, ANY_HIT, AVX2>(
+                    tree,
+                    &rays[i],
+                    &pre[i],
+                    leaf,
+                    &mut out[i],
+                    &mut t_best[i],
+                );
                 // The single ray's stopping rule: a hit up to this leaf's exit point is the
                 // closest, since every later leaf starts there.
                 let done = finished || (out[i].is_some() && t_best[i] <= t_ex);
@@ -380,6 +362,25 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
 #[inline(always)]
 fn pops(t_en: f32, cut: f32) -> bool {
     t_en <= cut
+}
+
+/// One ray's test of the leaf `(first, count)` on the kernel the stream runs on (`AVX2`: the
+/// eight-lane test, forced inline into `trace_avx2`); true when the ray's answer is final.
+#[inline(always)]
+fn test_leaf<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
+    tree: &KdTree,
+    ray: &Ray,
+    pre: &T::RayData,
+    (first, count): (usize, usize),
+    best: &mut Option<Hit>,
+    t_best: &mut f32,
+) -> bool {
+    if AVX2 {
+        // SAFETY: `AVX2` is set only by `trace_avx2`, which runs only on CPUs with AVX2.
+        unsafe { T::test_leaf_avx2::<ANY_HIT>(pre, ray, tree, first, count, best, t_best) }
+    } else {
+        T::test_leaf::<ANY_HIT>(pre, ray, tree, first, count, best, t_best)
+    }
 }
 
 /// One ray through the subtree at `from.0`, entering it over the segment `(from.1, from.2)`
@@ -449,14 +450,8 @@ fn subtree<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
                 }
                 node = nodes[cur];
             }
-            let (first, count) = (node.offset() as usize, node.count() as usize);
-            let finished = if AVX2 {
-                // SAFETY: `AVX2` is set only by `trace_avx2`, which runs only on CPUs with
-                // AVX2.
-                unsafe { T::test_leaf_avx2::<ANY_HIT>(pre, ray, tree, first, count, best, t_best) }
-            } else {
-                T::test_leaf::<ANY_HIT>(pre, ray, tree, first, count, best, t_best)
-            };
+            let leaf = (node.offset() as usize, node.count() as usize);
+            let finished = test_leaf::<T, ANY_HIT, AVX2>(tree, ray, pre, leaf, best, t_best);
             if finished || (best.is_some() && *t_best <= t_ex) {
                 return true;
             }
