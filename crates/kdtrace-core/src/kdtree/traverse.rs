@@ -24,158 +24,15 @@
 //! narrows its segment. Leaves are tested by [`TriangleTest::test_leaf`], four triangles at a
 //! time for the default watertight test.
 //!
-//! Tried and measured worse: choosing the child without branches (the node loads then wait
-//! for every comparison, where a predicted branch lets the next load start early: half the
-//! speed), a breadth-first treelet layout of the nodes (no fewer simulated cache misses), and
-//! prefetching a pushed node's children or triangles (no gain).
-//!
 //! The loop is compiled twice ([`Kernel`]): for the target's baseline (SSE2 on x86-64, so the
 //! default build runs on any x86-64 CPU), and with AVX2, FMA, BMI and LZCNT, where leaves take
 //! eight triangles a test ([`TriangleTest::test_leaf_avx2`]); the AVX2 copy is chosen at run
 //! time where the CPU has it. Both give the same answers, bit for bit.
 //!
-//! Also tried and measured no better on the close-up ray files (one thread, against Embree in
-//! the same process): computing the segment's end coordinates on all axes once per segment
-//! instead of at each node (median ratio 0.427 against 0.428).
-//!
-//! Measured on the bunny's close-up primary, shadow and diffuse files (one thread, thread CPU
-//! time, best of 5 passes, the two builds alternated three times on a machine at load 11–17;
-//! callgrind for instruction and branch counts), all kept out:
-//! - The side of a one-sided step as data, not a branch (`side = all_above as usize`, one
-//!   branch left for "one side or both"): 25–30 % slower on all three files. The
-//!   mispredictions it removes (callgrind's model: 20 of the 30 a bunny diffuse ray takes)
-//!   cost less than making every node load wait for the comparison.
-//! - The same with the segment's ends precomputed per axis whenever the segment changes (one
-//!   load and one comparison a step): no faster than the branches, primary rays slower.
-//! - Coordinates negated on the axes the ray goes down, so that the entry end is always the
-//!   lower one and a step needs no min/max (fewer instructions, the same answers and steps):
-//!   0–15 % slower; testing near/far instead of below/above predicts worse.
-//! - Testing "all above" before "all below" (the more frequent side, 16.5 against 10.5 steps a
-//!   bunny diffuse ray): no difference beyond noise.
-//! - The box clip with plain comparisons instead of `f32::max`/`min`, and the tolerance
-//!   without a branch per axis (about 20 of the 200 setup instructions): no difference beyond
-//!   noise (±10 % between passes).
-//! - Kept: the kernel check and the leaf-array getters inlined (they were calls, two to five a
-//!   ray, in builds without LTO): 2.6 % fewer instructions on the bunny's three files
-//!   (callgrind, 205.8 M → 200.5 M), speed within noise (median over the 12 close-up files
-//!   1.04× main, range 0.90–1.16×, 2 alternated rounds).
-//!
-//! Measured in a third sitting (thread CPU time of this kernel and Embree HIGH in one
-//! process, passes alternated, best of 7, 3 rounds over the 12 close-up files, the variants
-//! switched at run time in one binary so that code layout cannot differ; load 10–16, and
-//! within one variant a file's ratio moved by up to ±10 % between rounds), all kept out:
-//! - The eight-lane leaf test returning as soon as every live lane is outside and none is on
-//!   an edge (before the determinant, the division and the stores): 11 % fewer instructions
-//!   in the leaf tests, 2.4 % fewer in all on the bunny's diffuse file (callgrind, 62.3 M →
-//!   60.8 M), time 0.98× (0.75–1.02). The branch it adds is as hard to predict as the work it
-//!   skips is cheap: most leaf tests of a secondary ray have a lane the ray's line passes
-//!   through, the origin's own triangle at `t < t_min` if no other.
-//! - Leaves of at most four triangles by the four-lane test on the AVX2 path: 0.5 % fewer
-//!   instructions; with the early return, 0.99× (0.95–1.04).
-//! - The nodes laid out again in groups of a child pair and their two child pairs, a group
-//!   never crossing a 64-byte line (two levels a line instead of the builders' depth-first
-//!   order): 0.98× (0.93–1.06). The node loads are not what waits: callgrind's model (32 KiB
-//!   L1, 512 KiB last level) has 3.75 L1 misses a bunny diffuse ray in the walk (36 steps)
-//!   and 6.0 in its 2.6 leaf tests (the regrouped nodes: 3.79 in the walk); 30.6
-//!   mispredicted branches a ray.
-//!
-//! Measured in a fourth sitting (kdtrace's single-ray rate on the thread's CPU clock, the
-//! variants switched at run time in one quick build and alternated model by model, 2 rounds
-//! over the 12 close-up files at `--cost-traversal 45`, 1 at 90; load 2–21; between rounds a
-//! file's rate moved by up to 4 %, teapot's up to 10 %):
-//! - The distance form of a step: `t = (split − o)·(1/d)` against the segment's ends, with
-//!   the rounding bound carried to distances (`32ε·(|o|/|d| + t_far)` a side, zero where
-//!   `d = 0`, whose `±∞·0 = NaN` keeps the whole segment below), near/far branches. Answers
-//!   equal to this form's on the brute-force, hard-geometry and kernel tests; 9 % fewer
-//!   instructions in the walk (callgrind, bunny diffuse: 40.8 M → 37.0 M) but 9 % more
-//!   mispredicted branches in callgrind's model (750 k → 817 k), and slower on all 12 files:
-//!   median 0.853× (0.80–0.92). As with the negated coordinates above, the near/far choice
-//!   predicts worse than below/above, and the instructions saved do not pay for it: the
-//!   step is bound by its branches. Unchecked node loads on top of it: no change (measured
-//!   in the build slowed by the trap below, so only a coarse answer).
-//! - The eight-lane test's broadcasts of the ray's origin and shear made once a leaf and
-//!   passed in, not once every eight triangles: 1.024× median (0.997–1.10) at cost 45 and
-//!   1.033× (0.887–1.05) at 90, but against the same test behind one call more than main's;
-//!   against main's own quick build it has 0.4 % more instructions (callgrind, bunny
-//!   diffuse: 61.50 M → 61.74 M: the broadcasts saved are spent passing them through
-//!   memory), so it was not kept.
-//! - A trap met on the way: the test's body as a plain `#[inline(always)]` function (to force
-//!   it into the leaf loop) left its closures without AVX, so every `_mm256_*` in them became
-//!   a call (perf: 30 % of the time in `_mm256_sub_ps` / `_mm256_mul_ps`), 2.2× slower.
-//!   Helpers holding intrinsics must themselves be `#[target_feature]` functions.
-//!
-//! Measured in a fifth sitting, by callgrind's instruction counts alone (instructions a ray in
-//! `walk_avx2` and what it calls, bunny close-up diffuse / shadow files, `kdtrace bench
-//! ../shared/models/stanford-bunny.obj --split sah-full --threads 1 --min-time 0.001 --rays
-//! FILE` under `valgrind --tool=callgrind --toggle-collect='*walk_avx2*'`, `--profile quick`
-//! builds, variants switched at run time in one binary). Time could not be measured: at load
-//! 12 on two cores a file's ratio to Embree moved between 0.12 and 0.48 from run to run.
-//! Main: 2 394 / 2 243.
-//! - Kept: the set-up in SSE lanes ([`setup`]): the three reciprocals in one division, the
-//!   three slabs of the box clip side by side and reduced by two shuffles, the tolerances
-//!   and near sides by one comparison each; bit for bit [`setup_scalar`]'s answer, tested
-//!   with NaN slabs, signed zeros and NaN segment ends. 61 / 61 fewer a ray than the same
-//!   code with the scalar set-up.
-//! - Kept: the watertight test's per-ray axes read from arrays instead of `Vec3`'s `match`
-//!   (which compiled to a chain of branches and moves for each component read) and the
-//!   eight-lane leaf test inlined into the kernel (`lanes8`'s docs): with the two above,
-//!   2 132 / 2 029 a ray in the build with the switches, of which the leaf test inlined 56
-//!   / 81; in the build without them **2 157 / 1 925 (−9.9 % / −14.2 % against main)**: per
-//!   ray about 120 instructions of set-up and return, 53 a leaf, 167 an eight-lane test.
-//!   With callgrind's branch and cache simulation (`--branch-sim=yes --cache-sim=yes`), main
-//!   against this build, a ray: conditional branches 235 → 212 / 229 → 202, mispredicted
-//!   28.0 → 26.4 / 23.0 → 24.1, L1 data misses 11.1 → 11.1 / 7.5 → 7.5.
-//! - Time, main's quick build and this one alternated, 3 rounds of the 12 close-up files at
-//!   load 11–12: median of the files' ratios 1.02× main's (0.82–1.67). The load made the
-//!   runs bimodal (spot shadow 0.15 or 0.25 against Embree, teapot diffuse 0.15 against
-//!   0.44 idle), so this says nothing either way; the counts are the evidence.
-//! - Not found cheaper: rejecting the origin's own triangle (the hit at `t < t_min` of a
-//!   shadow or diffuse ray) before the leaf test. It is one lane of the eight-lane test,
-//!   whose cost does not depend on which lanes fail; skipping it would need its index in
-//!   the leaf, which a ray does not carry.
-//!
-//! Where a bunny diffuse ray's work goes (callgrind, 27 359 rays): 36.2 steps (10.5 below,
-//! 16.5 above, 7.0 straddling with 3.4 pushes), 1.7 leaves, 2.4 eight-lane tests, about
-//! 2 200 instructions: 200 of setup, 1 240 in the stepping loop (34 a step), 650 in the leaf
-//! tests. With a 512 KiB cache simulated as the last level the ray misses it 3.3 times, so
-//! the loop is bound by its dependent steps and mispredicted branches (about 30 a ray in
-//! callgrind's model), not by memory.
-//!
-//! Measured in a fifth sitting and removed (branch `wide`; the code is in its history, `git
-//! show c15a2b4:crates/kdtrace-core/src/kdtree/wide/simd.rs` and the files beside it):
-//! multi-level SIMD nodes. The tree was compiled in one pass into nodes of two levels (3
-//! planes, 4 cells) or three (7 planes, 8 cells; a leaf one level down padded by repeating its
-//! parent's plane, the leaf on its own side of every copy), 64 or 128 bytes, and walked with
-//! AVX2: every plane's crossing in one vector (the ray's origin, reciprocal and rounding bound
-//! gathered by the planes' axes with `permutevar`), each cell's segment the max / min of the
-//! crossings on its path, each widened by the distance form's bound above, the entered cells
-//! as a mask, stored on the stack far to near without a branch (the order a table indexed by
-//! the planes' direction signs), the nearest going straight on; a popped cell starting beyond
-//! the best hit is skipped and nothing else ends the walk, so a widened cell cannot hide a
-//! nearer hit. The answers equalled this walk's: the bunny's and teapot's close-up `.hits`
-//! byte for byte, `kdtree_vs_brute`, `hard_geometry` and `kernels` green with `KdTree::intersect`
-//! routed through it, and a test of its own against this walk and brute force on both kernels
-//! (differences only at ties between triangles meeting at one t, where it keeps brute force's).
-//! Callgrind, bunny diffuse (27 359 rays, the walk with its leaf tests): this walk 65.6 M
-//! instructions and 768 k mispredicted branches (28 a ray); 4 cells 79.8 M and 206 k (7.5);
-//! 8 cells 75.0–76.5 M and 159–206 k (5.8–7.5); teapot diffuse 26.1 M / 272 k against 8
-//! cells' 30.0 M / 82 k; the leaf tests identical. Three to five times fewer mispredictions
-//! for 15–25 % more instructions, and slower: kdtrace/Embree on the 12 close-up files (one
-//! thread, `--split sah-full`, quick build, the walks switched by an environment variable in
-//! one binary and alternated, load 9–13) median 0.36 / 0.37 / 0.40 with 8 cells (three rounds)
-//! and 0.36 with 4 against 0.46 / 0.47 for this walk (two rounds); camera files 0.38–0.53
-//! against 0.46–0.88, bunny and Sibenik diffuse level (0.35–0.44 against 0.33–0.48), no file
-//! clearly faster. The mispredictions were not what bound the step: a wide node is a chain of
-//! dependent latencies (the popped or chosen cell, the node's load, the gathers, the crossing,
-//! a max / min per level, the compare, the mask, the next cell's index) of some 50 cycles,
-//! which no speculation can run ahead of, where this walk's predicted branches let the next
-//! node's load start early. The cells' max / min as a tree instead of a chain (8 cells) made
-//! no difference beyond noise (the bunny's three files 0.44 / 0.39 / 0.43 and 0.45 / 0.36 /
-//! 0.32 against the chain's 0.47 / 0.39 / 0.35 and 0.43 / 0.34 / 0.39, this walk 0.55 / 0.50 /
-//! 0.40 and 0.59 / 0.50 / 0.37, alternated, load 11–14). What would have to change for such
-//! nodes to pay: a shorter chain (the crossing as one FMA with `o·(1/d)` precomputed, which
-//! needs another answer for `d = 0` than `0·∞`; planes stored by axis so that no gather
-//! waits), as Embree's BVH8 step is one FMA, a min / max and a compare from load to mask.
+//! The walk from the root (`walk`) and the walk from any node (`walk_from`, which the ray
+//! streams' small lists run too) are one loop. Every variant of it tried so far, measured, kept
+//! or dropped, is listed with its figures and commands in `docs/traversal-experiments.md`:
+//! read it before trying another.
 
 use super::counters::Counter;
 use super::{KdTree, MAX_DEPTH};
@@ -271,7 +128,7 @@ const STACK: usize = MAX_DEPTH as usize + 1;
 /// Per-ray constants, padded to four lanes so that the node's two axis bits index them with no
 /// bounds check.
 #[derive(Debug, PartialEq)]
-struct RayConsts {
+pub(super) struct RayConsts {
     o: [f32; 4],
     d: [f32; 4],
     inv_d: [f32; 4],
@@ -291,13 +148,7 @@ impl RayConsts {
         // `o + d·t` rounds at the scale of |o| + |d·t|; near the origin of a large scene that
         // is far wider than the thinnest cells. Exact (zero) where d = 0: the coordinate is
         // then `o` itself.
-        let tol = std::array::from_fn(|a| {
-            if d[a] == 0.0 {
-                0.0
-            } else {
-                16.0 * f32::EPSILON * (o[a].abs() + d[a].abs() * t_far)
-            }
-        });
+        let tol = std::array::from_fn(|a| tolerance(o[a], d[a], t_far));
         RayConsts {
             o,
             d,
@@ -305,6 +156,30 @@ impl RayConsts {
             tol,
             near_above: std::array::from_fn(|a| (d[a] <= 0.0) as u32),
         }
+    }
+
+    /// The constants from each axis's origin, direction, reciprocal and tolerance (as
+    /// [`tolerance`] gives it), as a ray stream keeps them ray by ray.
+    #[inline(always)]
+    pub(super) fn from_axes(axes: [[f32; 4]; 4]) -> Self {
+        RayConsts {
+            o: axes.map(|a| a[0]),
+            d: axes.map(|a| a[1]),
+            inv_d: axes.map(|a| a[2]),
+            tol: axes.map(|a| a[3]),
+            near_above: axes.map(|a| (a[1] <= 0.0) as u32),
+        }
+    }
+}
+
+/// The rounding bound of `o + d·t` on one axis, for `|t| <= t_far`: zero where `d = 0`, whose
+/// coordinate is `o` itself, exactly.
+#[inline(always)]
+pub(super) fn tolerance(o: f32, d: f32, t_far: f32) -> f32 {
+    if d == 0.0 {
+        0.0
+    } else {
+        16.0 * f32::EPSILON * (o.abs() + d.abs() * t_far)
     }
 }
 
@@ -434,25 +309,50 @@ fn walk_avx2<T: TriangleTest, C: Counter, const ANY_HIT: bool>(
     walk::<T, C, ANY_HIT, true>(tree, ray, counter)
 }
 
-/// The traversal loop; `AVX2` only where the caller is compiled with AVX2 on a CPU that has it.
+/// The traversal from the root; `AVX2` only where the caller is compiled with AVX2 on a CPU
+/// that has it.
 #[inline(always)]
 fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
     tree: &KdTree,
     ray: &Ray,
     counter: &mut C,
 ) -> Option<Hit> {
-    let (mut t_en, mut t_ex, rc) = setup(ray, &tree.bounds)?;
+    let (t_en, t_ex, rc) = setup(ray, &tree.bounds)?;
     let pre = T::prepare(ray);
-    let nodes = tree.nodes.as_slice();
+    let mut best: Option<Hit> = None;
+    // f32::MAX, not ∞: a test must never report an infinite t as a hit.
+    let mut t_best = ray.t_max.min(f32::MAX);
+    let from = (0, t_en, t_ex);
+    walk_from::<T, C, ANY_HIT, AVX2>(tree, ray, &pre, &rc, from, &mut best, &mut t_best, counter);
+    best
+}
 
+/// The traversal loop: `ray` (prepared as `pre`, its constants `rc`) through the subtree at
+/// node `from.0`, entering it over the segment `(from.1, from.2)` with its hit so far in
+/// `best` and `t_best`. True when the answer is final (a leaf test said so, or a hit lies
+/// within the leaf it was found in), false when the ray has left the subtree still looking.
+///
+/// The single ray runs it from the root; a ray stream's small lists (`batch/stream.rs`) run
+/// it from the node where a ray leaves the stream, so both walks take the same steps.
+/// `AVX2` only where the caller is compiled with AVX2 on a CPU that has it.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) fn walk_from<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
+    tree: &KdTree,
+    ray: &Ray,
+    pre: &T::RayData,
+    rc: &RayConsts,
+    from: (usize, f32, f32),
+    best: &mut Option<Hit>,
+    t_best: &mut f32,
+    counter: &mut C,
+) -> bool {
+    let nodes = tree.nodes.as_slice();
+    let (mut cur, mut t_en, mut t_ex) = from;
     // Not initialised: a ray reads back only the few entries it pushed, and zeroing all 65
     // (780 bytes) for every ray is measurable on short rays.
     let mut stack = [const { MaybeUninit::<Pending>::uninit() }; STACK];
     let mut sp = 0usize;
-    let mut best: Option<Hit> = None;
-    // f32::MAX, not ∞: a test must never report an infinite t as a hit.
-    let mut t_best = ray.t_max.min(f32::MAX);
-    let mut cur = 0usize;
     loop {
         'leaf: {
             let mut node = nodes[cur];
@@ -518,39 +418,27 @@ fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
             let (start, count) = (node.offset() as usize, node.count() as usize);
             counter.leaf(count);
             let done = if AVX2 {
-                // SAFETY: `AVX2` is set only by `walk_avx2`, which runs only on CPUs with AVX2.
-                unsafe {
-                    T::test_leaf_avx2::<ANY_HIT>(
-                        &pre,
-                        ray,
-                        tree,
-                        start,
-                        count,
-                        &mut best,
-                        &mut t_best,
-                    )
-                }
+                // SAFETY: `AVX2` is set only by callers compiled with AVX2 (`walk_avx2`, the
+                // streams' AVX2 kernel), which run only on CPUs that have it.
+                unsafe { T::test_leaf_avx2::<ANY_HIT>(pre, ray, tree, start, count, best, t_best) }
             } else {
-                T::test_leaf::<ANY_HIT>(&pre, ray, tree, start, count, &mut best, &mut t_best)
+                T::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
             };
-            if done {
-                return best;
-            }
             // A hit up to this leaf's exit point is the closest: every later leaf starts there.
-            if best.is_some() && t_best <= t_ex {
-                return best;
+            if done || (best.is_some() && *t_best <= t_ex) {
+                return true;
             }
         }
         loop {
             if sp == 0 {
-                return best;
+                return false;
             }
             sp -= 1;
             // SAFETY: entries below `sp` were written by pushes: `sp` only grows by a push
             // that just wrote `stack[sp]`.
             let p = unsafe { stack[sp].assume_init() };
             // Skip subtrees that start beyond the hit found so far.
-            if p.t_en <= t_best {
+            if p.t_en <= *t_best {
                 cur = p.node as usize;
                 t_en = p.t_en;
                 t_ex = p.t_ex;

@@ -384,9 +384,10 @@ fn test_leaf<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
 }
 
 /// One ray through the subtree at `from.0`, entering it over the segment `(from.1, from.2)`
-/// with its hit so far: `traverse.rs`'s loop, step for step, started at that node rather than
-/// the root. True when the ray has finished (its answer is final), false when it leaves the
-/// subtree still looking, to go on with its parts waiting in the stream.
+/// with its hit so far: `traverse.rs`'s loop (its `walk_from`), started at that node rather
+/// than the root. True when the ray has finished (its answer is final), false when it leaves
+/// the subtree still looking, to go on with its parts waiting in the stream. (The walk keeps
+/// its own stack: `_stack` is not used.)
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn subtree<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
@@ -395,79 +396,22 @@ fn subtree<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
     pre: &T::RayData,
     c: &[Axis; 4],
     from: (usize, f32, f32),
-    stack: &mut [(u32, f32, f32)],
+    _stack: &mut [(u32, f32, f32)],
     best: &mut Option<Hit>,
     t_best: &mut f32,
 ) -> bool {
-    let nodes = tree.nodes.as_slice();
-    let (mut cur, mut t_en, mut t_ex) = from;
-    let mut sp = 0usize;
-    loop {
-        'leaf: {
-            let mut node = nodes[cur];
-            while !node.is_leaf() {
-                let c = &c[node.axis() & 3];
-                let split = node.split();
-                let a = c.o + c.d * t_en;
-                let b = c.o + c.d * t_ex;
-                let below = node.below() as usize;
-                let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-                if hi <= split - c.tol {
-                    if node.child_is_empty(0) {
-                        break 'leaf;
-                    }
-                    cur = below;
-                } else if lo > split + c.tol {
-                    if node.child_is_empty(1) {
-                        break 'leaf;
-                    }
-                    cur = below + 1;
-                } else {
-                    let near_side = (c.d <= 0.0) as usize;
-                    let t = (split - c.o) * c.inv_d;
-                    let t = if t < t_en {
-                        t_en
-                    } else if t > t_ex {
-                        t_ex
-                    } else {
-                        t
-                    };
-                    if node.child_is_empty(near_side ^ 1) {
-                        if node.child_is_empty(near_side) {
-                            break 'leaf;
-                        }
-                        t_ex = t;
-                        cur = below + near_side;
-                    } else if node.child_is_empty(near_side) {
-                        t_en = t;
-                        cur = below + (near_side ^ 1);
-                    } else {
-                        stack[sp] = ((below + (near_side ^ 1)) as u32, t, t_ex);
-                        sp += 1;
-                        t_ex = t;
-                        cur = below + near_side;
-                    }
-                }
-                node = nodes[cur];
-            }
-            let leaf = (node.offset() as usize, node.count() as usize);
-            let finished = test_leaf::<T, ANY_HIT, AVX2>(tree, ray, pre, leaf, best, t_best);
-            if finished || (best.is_some() && *t_best <= t_ex) {
-                return true;
-            }
-        }
-        loop {
-            if sp == 0 {
-                return false;
-            }
-            sp -= 1;
-            let (node, en, ex) = stack[sp];
-            if en <= *t_best {
-                (cur, t_en, t_ex) = (node as usize, en, ex);
-                break;
-            }
-        }
-    }
+    use crate::kdtree::{NoCount, traverse};
+    let rc = traverse::RayConsts::from_axes(c.map(|a| [a.o, a.d, a.inv_d, a.tol]));
+    traverse::walk_from::<T, NoCount, ANY_HIT, AVX2>(
+        tree,
+        ray,
+        pre,
+        &rc,
+        from,
+        best,
+        t_best,
+        &mut NoCount,
+    )
 }
 
 /// Splits the list at `start..start + len` at an inner node into the lists at `at` (below
