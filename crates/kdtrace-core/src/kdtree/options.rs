@@ -71,18 +71,20 @@ impl SplitMethod {
 /// times `1 - empty_bonus` when one side holds no triangle; a leaf costs `intersection · N`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SahCosts {
-    /// Cost of one traversal step. Default 90, against 20 for a triangle test.
+    /// Cost of one traversal step. Default 135, against 20 for a triangle test.
     ///
     /// Wald & Havran (2006) use 15; here a leaf tests four (AVX2: eight) triangles in one
-    /// SIMD step and is priced in blocks ([`SahCosts::block`]), and a step's dependent node
-    /// load costs more than their model assumes, so a step is worth several tests. Against
-    /// 45, 90 traces each of the 12 shared close-up ray files with `sah-full` as fast or
-    /// faster (bunny camera / shadow / diffuse 0.46 / 0.43 / 0.35 → 0.56 / 0.50 / 0.38 of
-    /// Embree's speed, Sibenik shadow 0.52 → 0.62), builds 40–45 % faster and takes
-    /// 10^6-triangle meshes from 129–142 to 106–114 bytes per triangle. 135 traced no faster
-    /// than 90 (both SAH builders, close-up frames of four models: median ratio 1.00, teapot
-    /// and Sibenik down to 0.73); `kdtrace calibrate` fits 43–100 on camera rays and 159–252
-    /// on incoherent ones. The README has the figures and commands.
+    /// SIMD step and is priced in blocks ([`SahCosts::block`]), and a step is a dependent node
+    /// load behind a hard-to-predict branch, so a step is worth several tests. Measured with
+    /// the trees of both values in one process, their passes alternated (thread CPU time,
+    /// medians of 10 passes each), 135 traces 11 of the 12 shared close-up ray files faster
+    /// than 90 with `sah-full` (median 1.02–1.03× in three runs, bunny diffuse 1.03–1.04×,
+    /// Sibenik camera 0.99×), 11 of 12 with `sah-binned` (median 1.02×), and camera, shadow
+    /// and diffuse rays on generated terrain and blobs meshes (200,000 triangles) 1.03–1.19×
+    /// faster, with 34–43 % fewer nodes and 13–19 % fewer bytes; 60 was slower on 11 files,
+    /// 150 and 180 no better than 135 and slower on Sibenik's camera rays. `kdtrace
+    /// calibrate` fits 43–100 on camera rays and 159–252 on incoherent ones.
+    /// `docs/traversal-experiments.md` has the figures.
     pub traversal: f32,
     /// Cost of one ray/triangle test. Default 20, as in Wald & Havran (2006).
     pub intersection: f32,
@@ -142,7 +144,7 @@ impl SahCosts {
 impl Default for SahCosts {
     fn default() -> Self {
         SahCosts {
-            traversal: 90.0,
+            traversal: 135.0,
             intersection: 20.0,
             empty_bonus: 0.2,
             block: 8,
