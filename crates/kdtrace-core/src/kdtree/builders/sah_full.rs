@@ -45,6 +45,7 @@
 //! nodes have their children built in parallel with `rayon::join`: every step is a function
 //! of the node's events alone, so the tree does not depend on the thread count.
 
+mod arena;
 pub(super) mod clip;
 mod events;
 mod radix;
@@ -53,6 +54,7 @@ mod sweep;
 
 use std::sync::Mutex;
 
+use self::arena::{Arena, Span};
 use self::clip::Margins;
 use self::events::{Event, Events, Kind};
 use self::sweep::{Candidates, Plane};
@@ -60,9 +62,6 @@ use super::budget::Budget;
 use super::{BuildNode, CapCounter, sah_binned};
 use crate::kdtree::options::{BuildOptions, SahCosts};
 use crate::{Aabb, Axis, Triangle};
-
-/// Nodes with more triangles than this have their children built in parallel.
-const PARALLEL_MIN: usize = 4096;
 
 /// `sah-full`: nodes with more references than this are split by binning (Mitsuba 0.6's
 /// `gkdtree.h` scheme): its planes, chosen in O(N) and on all threads, are nearly as good
@@ -120,6 +119,8 @@ struct Scratch {
     new_above: Vec<Event>,
     /// The straddlers' new events of one axis and side, as words for sorting.
     words: Vec<u64>,
+    /// The event lists of the subtree being built.
+    arena: Arena,
 }
 
 impl Ctx<'_> {
@@ -133,6 +134,7 @@ impl Ctx<'_> {
             new_below: Vec::new(),
             new_above: Vec::new(),
             words: Vec::new(),
+            arena: Arena::default(),
         })
     }
 
@@ -146,26 +148,16 @@ impl Ctx<'_> {
 /// A node to build.
 struct Node {
     bounds: Aabb,
-    /// The sorted events of the node's triangles.
-    events: Events,
+    /// Where the sorted events of the node's triangles lie in the worker's arena.
+    events: Span,
     /// How many triangles.
     n: usize,
     depth: u32,
-    /// The candidate planes, when the parent already knew them (see [`Candidates`]).
-    candidates: Known,
+    /// Whether the scratch space holds the node's candidate planes, left there by its
+    /// parent (see [`Candidates`]): the next node the worker splits after the parent.
+    known: bool,
     /// The references the subtree may hold.
     budget: Budget,
-}
-
-/// A node's candidate planes, when its parent's sweep found them.
-enum Known {
-    /// Not known: the node sweeps its events.
-    No,
-    /// Left in the scratch space by the parent, on the same thread: the next node it
-    /// splits.
-    InScratch,
-    /// Handed over, to a node that may be split on another thread.
-    Owned(Candidates),
 }
 
 /// Builds the `sah-full` tree, the Wald–Havran SAH tree below a binned top, over triangles `prims` of `tris` inside `root`.
@@ -196,24 +188,30 @@ pub(crate) fn build(
         capped,
         scratch: Mutex::new(Vec::new()),
     };
-    let sweep = |events, n, bounds, depth, budget| {
+    // A subtree is built on one thread, with one scratch space and its arena.
+    let sweep = |n, item: &dyn Fn(usize) -> (u32, Aabb), bounds, depth, budget| {
+        let mut scratch = ctx.take_scratch();
+        let mark = scratch.arena.top();
         let node = Node {
             bounds,
-            events,
+            events: scratch.arena.push_sorted(n, item),
             n,
             depth,
-            candidates: Known::No,
+            known: false,
             budget,
         };
-        subdivide(&ctx, node)
+        let tree = subdivide(&ctx, node, &mut scratch);
+        scratch.arena.reset(mark);
+        ctx.give_scratch(scratch);
+        tree
     };
     if prims.len() <= sweep_below {
-        let events = events::root_events(tris, &prims);
-        return sweep(events, prims.len(), root, 0, budget);
+        let item = |i: usize| (prims[i], tris[prims[i] as usize].bounds());
+        return sweep(prims.len(), &item, root, 0, budget);
     }
     let handoff = |refs: Vec<sah_binned::Ref>, bounds, depth, budget| {
-        let events = events::sorted_events(refs.len(), |i| (refs[i].prim, refs[i].b));
-        sweep(events, refs.len(), bounds, depth, budget)
+        let item = |i: usize| (refs[i].prim, refs[i].b);
+        sweep(refs.len(), &item, bounds, depth, budget)
     };
     let top = sah_binned::Ctx {
         tris,
@@ -226,35 +224,26 @@ pub(crate) fn build(
     sah_binned::node(&top, sah_binned::root_refs(tris, prims), root, 0, budget)
 }
 
-/// Builds the subtree of `node`; the children of large nodes in parallel.
-fn subdivide(ctx: &Ctx, node: Node) -> BuildNode {
-    let mut scratch = ctx.take_scratch();
-    if node.n <= PARALLEL_MIN {
-        let tree = subdivide_serial(ctx, node, &mut scratch);
-        ctx.give_scratch(scratch);
-        return tree;
-    }
-    let step = step(ctx, node, &mut scratch);
-    ctx.give_scratch(scratch);
-    match step {
+/// Builds the subtree of `node`, depth first (below, then above), on this thread; its
+/// children's lists go on the arena and are taken off again before it returns.
+fn subdivide(ctx: &Ctx, node: Node, scratch: &mut Scratch) -> BuildNode {
+    let mark = scratch.arena.top();
+    let tree = match step(ctx, node, scratch) {
         Step::Leaf(leaf) => leaf,
         Step::Split(axis, pos, below, above) => {
-            let (l, r) = rayon::join(|| subdivide(ctx, below), || subdivide(ctx, above));
+            let below_start = below.events.start();
+            let l = subdivide(ctx, below, scratch);
+            // `split` wrote below's lists after above's (an empty cut none): done with,
+            // they make room.
+            if below_start >= mark {
+                scratch.arena.reset(below_start);
+            }
+            let r = subdivide(ctx, above, scratch);
             inner(axis, pos, l, r)
         }
-    }
-}
-
-/// [`subdivide`] on one thread, with one scratch space for the whole subtree.
-fn subdivide_serial(ctx: &Ctx, node: Node, scratch: &mut Scratch) -> BuildNode {
-    match step(ctx, node, scratch) {
-        Step::Leaf(leaf) => leaf,
-        Step::Split(axis, pos, below, above) => {
-            let l = subdivide_serial(ctx, below, scratch);
-            let r = subdivide_serial(ctx, above, scratch);
-            inner(axis, pos, l, r)
-        }
-    }
+    };
+    scratch.arena.reset(mark);
+    tree
 }
 
 fn inner(axis: usize, pos: f32, below: BuildNode, above: BuildNode) -> BuildNode {
@@ -276,35 +265,28 @@ enum Step {
 }
 
 /// Decides whether `node` is a leaf and, if not, splits it.
-fn step(ctx: &Ctx, mut node: Node, scratch: &mut Scratch) -> Step {
+fn step(ctx: &Ctx, node: Node, scratch: &mut Scratch) -> Step {
     if node.n == 0 {
         return Step::Leaf(BuildNode::Leaf(Vec::new()));
     }
+    let events = scratch.arena.events(node.events);
     if node.depth >= ctx.depth_limit {
-        return Step::Leaf(leaf(&node.events, node.n));
+        return Step::Leaf(leaf(&events, node.n));
     }
     let (bounds, costs, clearance) = (&node.bounds, &ctx.costs, ctx.margins.clearance);
-    let plane = match std::mem::replace(&mut node.candidates, Known::No) {
-        Known::InScratch => sweep::cheapest(&scratch.candidates, bounds, costs),
-        Known::Owned(known) => {
-            scratch.candidates = known;
-            sweep::cheapest(&scratch.candidates, bounds, costs)
+    let c = &mut scratch.candidates;
+    if !node.known {
+        if sweep::only_empty_cuts_can_win(node.n, costs) {
+            c.sweep_empty_cuts(&events, node.n, clearance);
+        } else {
+            c.sweep(&events, node.n, clearance);
         }
-        Known::No if sweep::only_empty_cuts_can_win(node.n, costs) => {
-            let c = &mut scratch.candidates;
-            c.sweep_empty_cuts(&node.events, node.n, clearance);
-            sweep::cheapest(c, bounds, costs)
-        }
-        Known::No => {
-            let c = &mut scratch.candidates;
-            c.sweep(&node.events, node.n, clearance);
-            sweep::cheapest(c, bounds, costs)
-        }
-    };
+    }
+    let plane = sweep::cheapest(c, bounds, costs);
     let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(node.n);
     match plane {
         Some(plane) if plane.cost < leaf_cost => split(ctx, node, &plane, scratch),
-        _ => Step::Leaf(leaf(&node.events, node.n)),
+        _ => Step::Leaf(leaf(&events, node.n)),
     }
 }
 
@@ -327,36 +309,31 @@ fn leaf(events: &Events, n: usize) -> BuildNode {
 fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let (k, p) = (plane.axis, plane.pos);
     let (lo, hi) = node.bounds.split(Axis::from_index(k), p);
-    let child = |bounds, events, n, candidates, budget| Node {
+    let child = |bounds, events, n, known, budget| Node {
         bounds,
         events,
         n,
         depth: node.depth + 1,
-        candidates,
+        known,
         budget,
     };
     // Cutting off empty space moves every triangle, whole, to one side: the events and the
     // candidate planes are the child's as they stand. With the empty bonus, most splits of
     // a SAH tree are such cuts.
     if plane.below == 0 || plane.above == 0 {
-        // A node split on one thread goes on with its children on the same (see
-        // `subdivide`), the empty one first, which is a leaf at once: the next node to use
-        // the scratch space is the other child.
-        let known = if node.n <= PARALLEL_MIN {
-            Known::InScratch
-        } else {
-            Known::Owned(std::mem::take(&mut scratch.candidates))
-        };
-        let none = Events::default();
+        // A node goes on with its children on the same thread (see `subdivide`), the
+        // empty one first, which is a leaf at once: the next node to use the scratch space
+        // is the other child.
+        let none = Span::empty_at(scratch.arena.top());
         let (below, above) = if plane.below == 0 {
             (
-                child(lo, none, 0, Known::No, Budget::root(0)),
-                child(hi, node.events, node.n, known, node.budget),
+                child(lo, none, 0, false, Budget::root(0)),
+                child(hi, node.events, node.n, true, node.budget),
             )
         } else {
             (
-                child(lo, node.events, node.n, known, node.budget),
-                child(hi, none, 0, Known::No, Budget::root(0)),
+                child(lo, node.events, node.n, true, node.budget),
+                child(hi, none, 0, false, Budget::root(0)),
             )
         };
         return Step::Split(k, p, below, above);
@@ -368,8 +345,10 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
         new_below,
         new_above,
         words,
+        arena,
         ..
     } = scratch;
+    let events = arena.events(node.events);
 
     // Classify every triangle from its events on the split axis (below when `max < p`,
     // above when `min > p`, else both, as the sweep counted). A start always comes before
@@ -385,7 +364,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
         [KEEP; 3],
     ];
     straddling.clear();
-    for e in node.events.axis(k) {
+    for e in events.axis(k) {
         let at = usize::from(e.pos() >= p) + usize::from(e.pos() > p);
         let new = SIDE[e.kind()][at];
         let side = &mut sides[e.prim() as usize];
@@ -410,7 +389,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let n_above = plane.above - straddling.len() + kept_above;
     if !node.budget.allows(n_below, n_above) {
         ctx.capped.hit();
-        return Step::Leaf(leaf(&node.events, node.n));
+        return Step::Leaf(leaf(&events, node.n));
     }
     let (budget_below, budget_above) = node.budget.split(n_below, n_above);
     new_below.clear();
@@ -431,45 +410,60 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
             events::sort_words(words, new);
         }
     }
-    let (below, above) = distribute(
-        &node.events,
-        sides,
-        (new_below, lens_below),
-        (new_above, lens_above),
+    let (only_below, only_above) = (
         plane.below - straddling.len(),
         plane.above - straddling.len(),
     );
+    // Above's lists first, then below's, which its subtree, built first, can then give back.
+    let (room_b, room_a) = (
+        room(events.len(), only_below, new_below.len()),
+        room(events.len(), only_above, new_above.len()),
+    );
+    let start = arena.top();
+    let (live, free) = arena.split_room(room_a + room_b);
+    let (free_a, free_b) = free.split_at_mut(room_a);
+    let (lens_b, lens_a) = distribute(
+        &node.events.within(live),
+        sides,
+        (new_below, lens_below, free_b),
+        (new_above, lens_above, free_a),
+    );
+    let (below, above) = (
+        arena::span(start + room_a, lens_b),
+        arena::span(start, lens_a),
+    );
+    arena.commit(below);
     Step::Split(
         k,
         p,
-        child(lo, below, n_below, Known::No, budget_below),
-        child(hi, above, n_above, Known::No, budget_above),
+        child(lo, below, n_below, false, budget_below),
+        child(hi, above, n_above, false, budget_above),
     )
+}
+
+/// The slots a child's lists may need, from a parent of `parent` events: its triangles
+/// wholly on its side (`only`), at most two events an axis each, and `new` events of
+/// straddlers; one more, as [`distribute`]'s last unconditional write may land one past the
+/// list's end.
+fn room(parent: usize, only: usize, new: usize) -> usize {
+    parent.min(6 * only) + new + 1
 }
 
 /// The children's event lists: the events of the triangles on one side only, which keep
 /// their order, with the sorted new events of the straddling ones merged in, in one pass.
 ///
-/// The new events come as one list and the lengths of its axes' parts. `only_below` and
-/// `only_above` count the triangles wholly on each side; each has at most two events per
-/// axis, which bounds the lists, so they are written in place at once, with no copy out.
-/// Every event is written to both lists and each list's length advanced by whether it
-/// belongs there, which spares a mispredicted branch per event. A new event goes before the
-/// first parent event that follows it, whichever side that one goes to, and after those at
-/// its position.
+/// The new events of each side come as one list, the lengths of its axes' parts, and the
+/// room to write that side's lists into ([`room`] slots). Returns the lengths of the lists
+/// written, below's and above's. Every event is written to both lists and each list's
+/// length advanced by whether it belongs there, which spares a mispredicted branch per
+/// event. A new event goes before the first parent event that follows it, whichever side
+/// that one goes to, and after those at its position.
 fn distribute(
     events: &Events,
     sides: &[u8],
-    (new_below, lens_below): (&[Event], [usize; 3]),
-    (new_above, lens_above): (&[Event], [usize; 3]),
-    only_below: usize,
-    only_above: usize,
-) -> (Events, Events) {
-    // The last unconditional write may land one past a list's end.
-    let room = |only: usize, new: usize| events.len().min(6 * only) + new + 1;
-    let mut below: Vec<Event> = Vec::with_capacity(room(only_below, new_below.len()));
-    let mut above: Vec<Event> = Vec::with_capacity(room(only_above, new_above.len()));
-    let (b_slots, a_slots) = (below.spare_capacity_mut(), above.spare_capacity_mut());
+    (new_below, lens_below, b_slots): (&[Event], [usize; 3], &mut [Event]),
+    (new_above, lens_above, a_slots): (&[Event], [usize; 3], &mut [Event]),
+) -> ([usize; 3], [usize; 3]) {
     let (mut n_b, mut n_a) = (0, 0);
     let (mut rest_b, mut rest_a) = (new_below, new_above);
     let (mut out_b, mut out_a) = ([0; 3], [0; 3]);
@@ -483,43 +477,29 @@ fn distribute(
         let (mut next_b, mut next_a) = (head(new_b, 0), head(new_a, 0));
         for &e in seg {
             while next_b < e.pos() {
-                b_slots[n_b].write(new_b[i_b]);
+                b_slots[n_b] = new_b[i_b];
                 (n_b, i_b) = (n_b + 1, i_b + 1);
                 next_b = head(new_b, i_b);
             }
             while next_a < e.pos() {
-                a_slots[n_a].write(new_a[i_a]);
+                a_slots[n_a] = new_a[i_a];
                 (n_a, i_a) = (n_a + 1, i_a + 1);
                 next_a = head(new_a, i_a);
             }
             let side = sides[e.prim() as usize];
-            b_slots[n_b].write(e);
-            a_slots[n_a].write(e);
+            b_slots[n_b] = e;
+            a_slots[n_a] = e;
             n_b += usize::from(side == BELOW);
             n_a += usize::from(side == ABOVE);
         }
         // The rest of this axis's new events come after all of its parent events.
-        for &e in &new_b[i_b..] {
-            b_slots[n_b].write(e);
-            n_b += 1;
-        }
-        for &e in &new_a[i_a..] {
-            a_slots[n_a].write(e);
-            n_a += 1;
-        }
+        let (tail_b, tail_a) = (&new_b[i_b..], &new_a[i_a..]);
+        b_slots[n_b..n_b + tail_b.len()].copy_from_slice(tail_b);
+        a_slots[n_a..n_a + tail_a.len()].copy_from_slice(tail_a);
+        (n_b, n_a) = (n_b + tail_b.len(), n_a + tail_a.len());
         (out_b[axis], out_a[axis]) = (n_b - start_b, n_a - start_a);
     }
-    // SAFETY: every slot below `n_b` (`n_a`) was written: each write goes to the slot at the
-    // current length, and the length only ever grows by one right after such a write.
-    // `distribute_partitions_and_merges` and every sah-full build in the tests run this.
-    unsafe {
-        below.set_len(n_b);
-        above.set_len(n_a);
-    }
-    (
-        Events::from_parts(below, out_b),
-        Events::from_parts(above, out_a),
-    )
+    (out_b, out_a)
 }
 
 #[cfg(test)]
@@ -676,7 +656,8 @@ mod tests {
             ev(0.0, 1, Kind::Planar),
             ev(0.0, 2, Kind::Planar),
         ];
-        let events = Events::from_parts([&x[..], &y[..]].concat(), [6, 3, 0]);
+        let all = [&x[..], &y[..]].concat();
+        let events = Events::from_parts(&all, [6, 3, 0]);
         let sides = [BELOW, ABOVE, BOTH];
         let new_below = [
             ev(0.2, 2, Kind::Start),
@@ -688,14 +669,18 @@ mod tests {
             ev(0.8, 2, Kind::End),
             ev(0.0, 2, Kind::Planar),
         ];
-        let (below, above) = distribute(
+        let (room_b, room_a) = (room(9, 1, 3), room(9, 1, 3));
+        let none = Event::new(0.0, 0, Kind::End);
+        let (mut slots_b, mut slots_a) = (vec![none; room_b], vec![none; room_a]);
+        let (lens_b, lens_a) = distribute(
             &events,
             &sides,
-            (&new_below, [2, 1, 0]),
-            (&new_above, [2, 1, 0]),
-            1,
-            1,
+            (&new_below, [2, 1, 0], &mut slots_b),
+            (&new_above, [2, 1, 0], &mut slots_a),
         );
+        let (nb, na) = (lens_b.iter().sum(), lens_a.iter().sum());
+        let below = Events::from_parts(&slots_b[..nb], lens_b);
+        let above = Events::from_parts(&slots_a[..na], lens_a);
         for list in [&below, &above] {
             for k in 0..3 {
                 let a = list.axis(k);

@@ -1,7 +1,7 @@
 //! Wald & Havran's events: where a triangle's box starts, ends, or lies flat along one axis,
 //! kept per axis in lists sorted by position.
 
-use crate::{Aabb, Triangle};
+use crate::Aabb;
 
 /// What happens to a triangle's box at an event's position.
 ///
@@ -109,17 +109,18 @@ fn from_ordered(o: u32) -> f32 {
 /// needs a triangle's start before its end, at a larger position) rely on. Ties are left in
 /// whatever order the passes that made the list left them: no step reads the order within a
 /// position, so it cannot change a tree, and every pass is deterministic, so the lists are
-/// the same whatever the thread count.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub(super) struct Events {
-    all: Vec<Event>,
+/// the same whatever the thread count. The lists lie in a worker's [`Arena`](super::arena::Arena);
+/// this is a view of them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Events<'a> {
+    all: &'a [Event],
     /// `all[ends[k - 1]..ends[k]]` are axis `k`'s.
     ends: [usize; 3],
 }
 
-impl Events {
+impl<'a> Events<'a> {
     /// The lists of the three axes, one after the other in `all`, of the lengths `lens`.
-    pub fn from_parts(all: Vec<Event>, lens: [usize; 3]) -> Events {
+    pub fn from_parts(all: &'a [Event], lens: [usize; 3]) -> Events<'a> {
         let ends = [lens[0], lens[0] + lens[1], lens[0] + lens[1] + lens[2]];
         debug_assert_eq!(ends[2], all.len());
         Events { all, ends }
@@ -127,14 +128,14 @@ impl Events {
 
     /// Axis `k`'s events.
     #[inline]
-    pub fn axis(&self, k: usize) -> &[Event] {
+    pub fn axis(&self, k: usize) -> &'a [Event] {
         let start = if k == 0 { 0 } else { self.ends[k - 1] };
         &self.all[start..self.ends[k]]
     }
 
     /// The three axes' lists.
     #[inline]
-    pub fn axes(&self) -> [&[Event]; 3] {
+    pub fn axes(&self) -> [&'a [Event]; 3] {
         [self.axis(0), self.axis(1), self.axis(2)]
     }
 
@@ -176,40 +177,6 @@ pub(super) fn push_axis_words(prim: u32, b: &Aabb, axis: usize, out: &mut Vec<u6
 pub(super) fn sort_words(words: &mut [u64], out: &mut Vec<Event>) {
     words.sort_unstable();
     out.extend(words.iter().map(|&w| Event::from_word(w)));
-}
-
-/// The root's sorted event lists, from the triangles' own boxes (they lie inside the root).
-pub(super) fn root_events(tris: &[Triangle], prims: &[u32]) -> Events {
-    sorted_events(prims.len(), |i| {
-        let p = prims[i];
-        (p, tris[p as usize].bounds())
-    })
-}
-
-/// The sorted event lists of the `n` triangles `item(0..n)` (each a triangle and its box in
-/// the node): the one O(N log N) sort of a subtree, a radix sort; the three axes are sorted
-/// in parallel.
-pub(super) fn sorted_events(n: usize, item: impl Fn(usize) -> (u32, Aabb) + Sync) -> Events {
-    let axis_events = |axis: usize| {
-        let mut v = Vec::with_capacity(2 * n);
-        for i in 0..n {
-            let (p, b) = item(i);
-            push_axis(p, &b, axis, &mut v);
-        }
-        let mut tmp = Vec::with_capacity(v.len());
-        super::radix::sort_by_pos(&mut v, &mut tmp);
-        v
-    };
-    let (x, (y, z)) = rayon::join(
-        || axis_events(0),
-        || rayon::join(|| axis_events(1), || axis_events(2)),
-    );
-    let lens = [x.len(), y.len(), z.len()];
-    let mut all = x;
-    all.reserve_exact(y.len() + z.len());
-    all.extend_from_slice(&y);
-    all.extend_from_slice(&z);
-    Events::from_parts(all, lens)
 }
 
 #[cfg(test)]
@@ -275,31 +242,5 @@ mod tests {
                 (1e30, 6),
             ]
         );
-    }
-
-    #[test]
-    fn root_events_are_sorted_per_axis() {
-        let t = |a: [f32; 3], b: [f32; 3], c: [f32; 3]| Triangle::new(a.into(), b.into(), c.into());
-        let tris = [
-            t([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]),
-            t([0.5, 0.0, 0.0], [1.0, 0.0, 1.0], [0.0, 1.0, 0.0]),
-            t([1.0, 1.0, 1.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0]),
-        ];
-        let v = root_events(&tris, &[0, 1, 2]);
-        // x: starts 0, 0, planar 1 (triangle 2) and ends 1, 1; y: starts and ends; z:
-        // planar 0 and starts and ends.
-        assert_eq!(v.axis(0).len(), 5);
-        assert_eq!(v.axis(1).len(), 6);
-        assert_eq!(v.axis(2).len(), 5);
-        for k in 0..3 {
-            let a = v.axis(k);
-            assert!(a.windows(2).all(|w| w[0].pos() <= w[1].pos()), "axis {k}");
-            // Ties keep the triangles' order (the radix sort is stable).
-            assert!(
-                a.windows(2)
-                    .all(|w| w[0].pos() < w[1].pos() || w[0].prim() <= w[1].prim())
-            );
-        }
-        assert_eq!(v.len(), 16);
     }
 }

@@ -395,7 +395,17 @@ mod tests {
 
     const CLEARANCE: f64 = 1e-3;
 
-    fn sorted_events(boxes: &[Aabb]) -> Events {
+    /// Event lists owned by a test.
+    struct Lists(Vec<Event>, [usize; 3]);
+
+    impl Lists {
+        fn view(&self) -> Events<'_> {
+            Events::from_parts(&self.0, self.1)
+        }
+    }
+
+    /// The sorted lists of `boxes`.
+    fn sorted_events(boxes: &[Aabb]) -> Lists {
         let mut all = Vec::new();
         let mut lens = [0; 3];
         for (axis, len) in lens.iter_mut().enumerate() {
@@ -407,7 +417,7 @@ mod tests {
             *len = v.len();
             all.extend(v);
         }
-        Events::from_parts(all, lens)
+        Lists(all, lens)
     }
 
     fn cube(min: [f32; 3], max: [f32; 3]) -> Aabb {
@@ -425,7 +435,7 @@ mod tests {
     /// The candidates strictly inside `node`, as (axis, position, below, above).
     fn candidates(boxes: &[Aabb], node: &Aabb) -> Vec<(usize, f32, u32, u32)> {
         let mut c = Candidates::default();
-        c.sweep(&sorted_events(boxes), boxes.len(), CLEARANCE);
+        c.sweep(&sorted_events(boxes).view(), boxes.len(), CLEARANCE);
         (0..3)
             .flat_map(|k| c.axis(k).iter().map(move |c| (k, c.pos, c.below, c.above)))
             .filter(|&(k, p, _, _)| p > node.min[k] && p < node.max[k])
@@ -446,7 +456,7 @@ mod tests {
             traversal: 45.0,
             ..SahCosts::default()
         };
-        let p = best_plane(&sorted_events(&boxes), 6, &node, &costs, CLEARANCE).unwrap();
+        let p = best_plane(&sorted_events(&boxes).view(), 6, &node, &costs, CLEARANCE).unwrap();
         assert_eq!((p.axis, p.below, p.above), (0, 4, 2));
         assert_eq!(p.pos, upper(1.0));
         assert!(p.cost < f64::from(costs.intersection) * 6.0);
@@ -458,7 +468,7 @@ mod tests {
         let boxes = vec![cube([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]); 3];
         let node = cube([0.0, 0.0, 0.0], [10.0, 1.0, 1.0]);
         let costs = SahCosts::WALD_HAVRAN;
-        let p = best_plane(&sorted_events(&boxes), 3, &node, &costs, CLEARANCE).unwrap();
+        let p = best_plane(&sorted_events(&boxes).view(), 3, &node, &costs, CLEARANCE).unwrap();
         assert_eq!((p.axis, p.below, p.above), (0, 3, 0));
         // (15 + 20·3·SA_below/SA)·(1 - 0.2), with SA = 42 and 0.2 rounded to f32.
         let x = f64::from(p.pos);
@@ -551,7 +561,8 @@ mod tests {
             cube([0.5, 0.0, 0.5], [0.9, 0.3, 0.7]),
             cube([0.2, 0.6, 0.1], [0.3, 0.7, 0.2]),
         ];
-        let events = sorted_events(&boxes);
+        let lists = sorted_events(&boxes);
+        let events = lists.view();
         let (mut all, mut empty) = (Candidates::default(), Candidates::default());
         all.sweep(&events, boxes.len(), CLEARANCE);
         empty.sweep_empty_cuts(&events, boxes.len(), CLEARANCE);
@@ -600,17 +611,17 @@ mod tests {
             cube([0.2, 0.1, 0.0], [0.4, 0.9, 0.7]),
         ];
         let mut reused = Candidates::default();
-        reused.sweep(&sorted_events(&many), many.len(), CLEARANCE);
+        reused.sweep(&sorted_events(&many).view(), many.len(), CLEARANCE);
         assert!(reused.axis(0).len() > 20);
         let mut fresh = Candidates::default();
         for c in [&mut reused, &mut fresh] {
-            c.sweep(&sorted_events(&few), few.len(), CLEARANCE);
+            c.sweep(&sorted_events(&few).view(), few.len(), CLEARANCE);
         }
         for k in 0..3 {
             assert_eq!(reused.axis(k), fresh.axis(k), "axis {k}");
         }
-        reused.sweep_empty_cuts(&sorted_events(&few), few.len(), CLEARANCE);
-        fresh.sweep_empty_cuts(&sorted_events(&few), few.len(), CLEARANCE);
+        reused.sweep_empty_cuts(&sorted_events(&few).view(), few.len(), CLEARANCE);
+        fresh.sweep_empty_cuts(&sorted_events(&few).view(), few.len(), CLEARANCE);
         for k in 0..3 {
             assert_eq!(reused.axis(k), fresh.axis(k), "empty cuts, axis {k}");
             assert!(!fresh.axis(k).is_empty());
@@ -622,6 +633,6 @@ mod tests {
         let boxes = [cube([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])];
         let node = cube([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]);
         let costs = SahCosts::default();
-        assert!(best_plane(&sorted_events(&boxes), 1, &node, &costs, CLEARANCE).is_none());
+        assert!(best_plane(&sorted_events(&boxes).view(), 1, &node, &costs, CLEARANCE).is_none());
     }
 }
