@@ -48,6 +48,7 @@
 mod arena;
 pub(super) mod clip;
 mod events;
+mod price;
 mod radix;
 mod straddle;
 mod sweep;
@@ -57,7 +58,8 @@ use std::sync::Mutex;
 use self::arena::{Arena, Span};
 use self::clip::Margins;
 use self::events::{Event, Events, Kind};
-use self::sweep::{Candidates, Plane};
+use self::price::Plane;
+use self::sweep::Candidates;
 use super::budget::Budget;
 use super::{BuildNode, CapCounter, sah_binned};
 use crate::kdtree::options::{BuildOptions, SahCosts};
@@ -282,7 +284,7 @@ fn step(ctx: &Ctx, node: Node, scratch: &mut Scratch) -> Step {
             c.sweep(&events, node.n, clearance);
         }
     }
-    let plane = sweep::cheapest(c, bounds, costs);
+    let plane = price::cheapest(c, bounds, costs);
     let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(node.n);
     match plane {
         Some(plane) if plane.cost < leaf_cost => split(ctx, node, &plane, scratch),

@@ -1,5 +1,5 @@
 //! The SAH sweep (Wald & Havran 2006): one pass over a node's sorted events counts the
-//! triangles on either side of every candidate plane on all three axes, and [`cheapest`]
+//! triangles on either side of every candidate plane on all three axes, and [`cheapest`](super::price::cheapest)
 //! prices them.
 //!
 //! # Which triangles a plane gets, and which planes are tried
@@ -25,23 +25,11 @@
 //! no other event is within `δ` of `p`.
 
 use super::events::{Event, Events};
+#[cfg(test)]
+use super::price::{Plane, cheapest};
+#[cfg(test)]
 use crate::Aabb;
 use crate::kdtree::options::SahCosts;
-
-/// The cheapest plane of a node and what it costs.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(super) struct Plane {
-    /// 0, 1 or 2.
-    pub axis: usize,
-    /// Strictly inside the node's box along `axis`.
-    pub pos: f32,
-    /// The expected cost of splitting here, to compare with a leaf's `intersection · N`.
-    pub cost: f64,
-    /// Triangles below the plane (`min <= pos`).
-    pub below: usize,
-    /// Triangles above the plane (`max >= pos`).
-    pub above: usize,
-}
 
 /// One candidate plane on a known axis, with its triangle counts.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -59,19 +47,89 @@ pub(super) struct Candidate {
 /// They depend on the events only, not on the node's box, so after a cut that leaves every
 /// triangle on one side (the events unchanged) the child reuses them instead of sweeping
 /// again; only the costs, which depend on the box, are evaluated anew.
+///
+/// Kept as three arrays (positions, counts below, counts above), so that the pricing loads
+/// four candidates' fields with one move each ([`price`](super::price)).
 #[derive(Clone, Debug, Default)]
 pub(super) struct Candidates {
-    /// The candidates, and unused room after them (see [`Candidates::room`]).
-    items: Vec<Candidate>,
-    /// `items[ends[k - 1]..ends[k]]` are axis `k`'s.
+    /// The candidates' fields, and unused room after them (see [`Candidates::room`]).
+    pos: Vec<f32>,
+    below: Vec<u32>,
+    above: Vec<u32>,
+    /// `pos[ends[k - 1]..ends[k]]` (and the counts' entries) are axis `k`'s.
     ends: [usize; 3],
+}
+
+/// The candidates of one axis, as [`Candidates`] keeps them.
+#[derive(Clone, Copy)]
+pub(super) struct AxisCandidates<'a> {
+    pub pos: &'a [f32],
+    pub below: &'a [u32],
+    pub above: &'a [u32],
+}
+
+impl AxisCandidates<'_> {
+    /// Candidate `i`.
+    #[inline]
+    pub fn get(&self, i: usize) -> Candidate {
+        Candidate {
+            pos: self.pos[i],
+            below: self.below[i],
+            above: self.above[i],
+        }
+    }
+}
+
+/// Room for candidates, written from the first (see [`Candidates::room`]).
+struct Slots<'a> {
+    pos: &'a mut [f32],
+    below: &'a mut [u32],
+    above: &'a mut [u32],
+}
+
+impl Slots<'_> {
+    #[inline]
+    fn write(&mut self, i: usize, c: Candidate) {
+        self.pos[i] = c.pos;
+        self.below[i] = c.below;
+        self.above[i] = c.above;
+    }
 }
 
 impl Candidates {
     /// The candidates on `axis`.
-    pub fn axis(&self, axis: usize) -> &[Candidate] {
+    pub fn axis(&self, axis: usize) -> AxisCandidates<'_> {
         let start = if axis == 0 { 0 } else { self.ends[axis - 1] };
-        &self.items[start..self.ends[axis]]
+        let r = start..self.ends[axis];
+        AxisCandidates {
+            pos: &self.pos[r.clone()],
+            below: &self.below[r.clone()],
+            above: &self.above[r],
+        }
+    }
+
+    /// Candidates of these lists, by axis (for the tests).
+    #[cfg(test)]
+    pub fn from_lists(lists: [Vec<Candidate>; 3]) -> Candidates {
+        let mut c = Candidates::default();
+        let mut w = 0;
+        for (axis, list) in lists.iter().enumerate() {
+            for &x in list {
+                c.pos.push(x.pos);
+                c.below.push(x.below);
+                c.above.push(x.above);
+                w += 1;
+            }
+            c.ends[axis] = w;
+        }
+        c
+    }
+
+    /// The candidates on `axis`, one by one (for the tests).
+    #[cfg(test)]
+    pub fn axis_list(&self, axis: usize) -> Vec<Candidate> {
+        let a = self.axis(axis);
+        (0..a.pos.len()).map(|i| a.get(i)).collect()
     }
 
     /// Replaces the candidates with those of the `n` triangles whose sorted events are
@@ -79,17 +137,17 @@ impl Candidates {
     ///
     /// Pricing them in the same pass (as Wald & Havran and Mitsuba's `gkdtree.h` do) was
     /// measured slower: bunny, the `stats` run on one thread, 1,204 M instructions against
-    /// 1,137 M for this pass and [`cheapest`] after it, the same tree. The sweep's loop then
+    /// 1,137 M for this pass and [`cheapest`](super::price::cheapest) after it, the same tree. The sweep's loop then
     /// carries the pricing's registers too, and a child after an empty cut, which reuses the
     /// candidates, needs the pricing alone.
     #[inline(never)]
     pub fn sweep(&mut self, events: &Events, n: usize, clearance: f64) {
         // At most two candidates a group of events.
-        let (out, ends) = self.room(2 * events.len());
+        let (mut out, ends) = self.room(2 * events.len());
         let mut w = 0;
         for (axis, list) in events.axes().into_iter().enumerate() {
             sweep_axis(list, n as u32, clearance, |c| {
-                out[w] = c;
+                out.write(w, c);
                 w += 1;
             });
             ends[axis] = w;
@@ -102,16 +160,18 @@ impl Candidates {
     /// The list keeps its high-water length and [`Candidates::ends`] says how much of it
     /// holds candidates, so that a sweep writes into room made once rather than pushing:
     /// the push's growth path, a call, kept the sweep's counters out of registers.
-    fn room(&mut self, need: usize) -> (&mut [Candidate], &mut [usize; 3]) {
-        if self.items.len() < need {
-            let none = Candidate {
-                pos: 0.0,
-                below: 0,
-                above: 0,
-            };
-            self.items.resize(need, none);
+    fn room(&mut self, need: usize) -> (Slots<'_>, &mut [usize; 3]) {
+        if self.pos.len() < need {
+            self.pos.resize(need, 0.0);
+            self.below.resize(need, 0);
+            self.above.resize(need, 0);
         }
-        (&mut self.items, &mut self.ends)
+        let slots = Slots {
+            pos: &mut self.pos,
+            below: &mut self.below,
+            above: &mut self.above,
+        };
+        (slots, &mut self.ends)
     }
 
     /// Replaces the candidates with those of [`Candidates::sweep`] that leave a side
@@ -121,7 +181,7 @@ impl Candidates {
     pub fn sweep_empty_cuts(&mut self, events: &Events, n: usize, clearance: f64) {
         let c = clearance as f32;
         let n = n as u32;
-        let (out, ends) = self.room(6);
+        let (mut out, ends) = self.room(6);
         let mut w = 0;
         for (axis, this) in events.axes().into_iter().enumerate() {
             if let (Some(first), Some(last)) = (this.first(), this.last()) {
@@ -130,20 +190,26 @@ impl Candidates {
                 let (first, last) = (first.pos(), last.pos());
                 let lower = first - 2.0 * c;
                 if lower < first && lower > f32::NEG_INFINITY {
-                    out[w] = Candidate {
-                        pos: lower,
-                        below: 0,
-                        above: n,
-                    };
+                    out.write(
+                        w,
+                        Candidate {
+                            pos: lower,
+                            below: 0,
+                            above: n,
+                        },
+                    );
                     w += 1;
                 }
                 let upper = last + 2.0 * c;
                 if last < upper && upper < f32::INFINITY {
-                    out[w] = Candidate {
-                        pos: upper,
-                        below: n,
-                        above: 0,
-                    };
+                    out.write(
+                        w,
+                        Candidate {
+                            pos: upper,
+                            below: n,
+                            above: 0,
+                        },
+                    );
                     w += 1;
                 }
             }
@@ -232,146 +298,6 @@ fn sweep_axis(events: &[Event], n: u32, clearance: f64, mut emit: impl FnMut(Can
     }
 }
 
-/// The SAH of the planes of one node: what does not change from plane to plane, worked out
-/// once.
-///
-/// A split costs `traversal + intersection · (SA_below · N_below + SA_above · N_above) / SA`,
-/// times `1 - empty_bonus` when a side has no triangle.
-struct Pricer {
-    lo: [f64; 3],
-    hi: [f64; 3],
-    ext: [f64; 3],
-    costs: SahCosts,
-    /// The intersection cost over the parent's area, times 2 for the areas.
-    scale: f64,
-    bonus: f64,
-}
-
-impl Pricer {
-    /// `None` for a box without area, where no plane has a price.
-    fn new(bounds: &Aabb, costs: &SahCosts) -> Option<Pricer> {
-        let lo = bounds.min.to_array().map(f64::from);
-        let hi = bounds.max.to_array().map(f64::from);
-        let ext = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
-        let area = 2.0 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[2] * ext[0]);
-        if !(area > 0.0 && area.is_finite()) {
-            return None;
-        }
-        Some(Pricer {
-            lo,
-            hi,
-            ext,
-            costs: *costs,
-            scale: 2.0 * f64::from(costs.intersection) / area,
-            bonus: 1.0 - f64::from(costs.empty_bonus),
-        })
-    }
-
-    /// The pricer of planes on `axis`, with `bounds`'s extent on it in `f32`.
-    #[inline]
-    fn axis(&self, axis: usize) -> AxisPricer<'_> {
-        let (a, b) = (self.ext[(axis + 1) % 3], self.ext[(axis + 2) % 3]);
-        AxisPricer {
-            p: self,
-            // A child's area is 2 · (cross + length · perim).
-            cross: a * b,
-            perim: a + b,
-            lo: self.lo[axis],
-            hi: self.hi[axis],
-            min: self.lo[axis] as f32,
-            max: self.hi[axis] as f32,
-        }
-    }
-}
-
-/// [`Pricer`] on one axis.
-struct AxisPricer<'a> {
-    p: &'a Pricer,
-    cross: f64,
-    perim: f64,
-    lo: f64,
-    hi: f64,
-    min: f32,
-    max: f32,
-}
-
-impl AxisPricer<'_> {
-    /// The cost of `c`, or `None` when it is not strictly inside the box (a plane on the
-    /// boundary leaves a child without space).
-    #[inline]
-    fn price(&self, c: &Candidate) -> Option<f64> {
-        if !(c.pos > self.min && c.pos < self.max) {
-            return None;
-        }
-        let costs = &self.p.costs;
-        let p = f64::from(c.pos);
-        let (below, above) = (costs.tests(c.below as usize), costs.tests(c.above as usize));
-        let area_below = self.cross + (p - self.lo) * self.perim;
-        let area_above = self.cross + (self.hi - p) * self.perim;
-        let factor = if c.below == 0 || c.above == 0 {
-            self.p.bonus
-        } else {
-            1.0
-        };
-        let ct = f64::from(costs.traversal);
-        Some(factor * (ct + self.p.scale * (area_below * below + area_above * above)))
-    }
-}
-
-/// The cheapest candidate offered so far: ties go to the first offered.
-struct Best {
-    found: Option<(usize, Candidate)>,
-    cost: f64,
-}
-
-impl Default for Best {
-    fn default() -> Best {
-        Best {
-            found: None,
-            cost: f64::INFINITY,
-        }
-    }
-}
-
-impl Best {
-    #[inline]
-    fn offer(&mut self, axis: usize, c: Candidate, cost: Option<f64>) {
-        if let Some(cost) = cost
-            && cost < self.cost
-        {
-            self.cost = cost;
-            self.found = Some((axis, c));
-        }
-    }
-
-    fn plane(&self) -> Option<Plane> {
-        self.found.map(|(axis, c)| Plane {
-            axis,
-            pos: c.pos,
-            cost: self.cost,
-            below: c.below as usize,
-            above: c.above as usize,
-        })
-    }
-}
-
-/// The cheapest of `candidates` strictly inside `bounds`, or `None` when there is none.
-///
-/// Ties go to the first candidate in (axis, position) order, so the choice depends on
-/// nothing but the events and the box.
-#[inline(never)]
-pub(super) fn cheapest(candidates: &Candidates, bounds: &Aabb, costs: &SahCosts) -> Option<Plane> {
-    let pricer = Pricer::new(bounds, costs)?;
-    let mut best = Best::default();
-    for axis in 0..3 {
-        let on = pricer.axis(axis);
-        for c in candidates.axis(axis) {
-            best.offer(axis, *c, on.price(c));
-        }
-    }
-    best.plane()
-}
-
 /// The cheapest plane over the `n` triangles whose sorted events are `events`, inside
 /// `bounds`: [`Candidates::sweep`] then [`cheapest`].
 #[cfg(test)]
@@ -437,7 +363,10 @@ mod tests {
         let mut c = Candidates::default();
         c.sweep(&sorted_events(boxes).view(), boxes.len(), CLEARANCE);
         (0..3)
-            .flat_map(|k| c.axis(k).iter().map(move |c| (k, c.pos, c.below, c.above)))
+            .flat_map(|k| {
+                let list = c.axis_list(k);
+                list.into_iter().map(move |c| (k, c.pos, c.below, c.above))
+            })
             .filter(|&(k, p, _, _)| p > node.min[k] && p < node.max[k])
             .collect()
     }
@@ -568,12 +497,12 @@ mod tests {
         empty.sweep_empty_cuts(&events, boxes.len(), CLEARANCE);
         for k in 0..3 {
             let want: Vec<Candidate> = all
-                .axis(k)
+                .axis_list(k)
                 .iter()
                 .filter(|c| c.below == 0 || c.above == 0)
                 .copied()
                 .collect();
-            assert_eq!(empty.axis(k), want.as_slice(), "axis {k}");
+            assert_eq!(empty.axis_list(k), want, "axis {k}");
         }
         // A step of 45, as the other shape tests: at the default 90 no cut of these boxes
         // pays, and the comparison below would hold vacuously.
@@ -612,19 +541,23 @@ mod tests {
         ];
         let mut reused = Candidates::default();
         reused.sweep(&sorted_events(&many).view(), many.len(), CLEARANCE);
-        assert!(reused.axis(0).len() > 20);
+        assert!(reused.axis_list(0).len() > 20);
         let mut fresh = Candidates::default();
         for c in [&mut reused, &mut fresh] {
             c.sweep(&sorted_events(&few).view(), few.len(), CLEARANCE);
         }
         for k in 0..3 {
-            assert_eq!(reused.axis(k), fresh.axis(k), "axis {k}");
+            assert_eq!(reused.axis_list(k), fresh.axis_list(k), "axis {k}");
         }
         reused.sweep_empty_cuts(&sorted_events(&few).view(), few.len(), CLEARANCE);
         fresh.sweep_empty_cuts(&sorted_events(&few).view(), few.len(), CLEARANCE);
         for k in 0..3 {
-            assert_eq!(reused.axis(k), fresh.axis(k), "empty cuts, axis {k}");
-            assert!(!fresh.axis(k).is_empty());
+            assert_eq!(
+                reused.axis_list(k),
+                fresh.axis_list(k),
+                "empty cuts, axis {k}"
+            );
+            assert!(!fresh.axis_list(k).is_empty());
         }
     }
 
