@@ -365,6 +365,8 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
         [BOTH, BOTH, ABOVE],
         [KEEP; 3],
     ];
+    // The side without a branch on the kind, which follows no pattern: only a side other
+    // than "keep" is written.
     straddling.clear();
     for e in events.axis(k) {
         let at = usize::from(e.pos() >= p) + usize::from(e.pos() > p);
@@ -373,7 +375,8 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
         if new == BOTH {
             straddling.push(e.prim());
         }
-        *side = if new == KEEP { *side } else { new };
+        let keep = 0u8.wrapping_sub(u8::from(new == KEEP));
+        *side = (*side & keep) | (new & !keep);
     }
     straddling.retain(|&t| sides[t as usize] == BOTH);
 
@@ -477,16 +480,22 @@ fn distribute(
         let (mut i_b, mut i_a) = (0, 0);
         let head = |list: &[Event], i: usize| list.get(i).map_or(f32::INFINITY, |e| e.pos());
         let (mut next_b, mut next_a) = (head(new_b, 0), head(new_a, 0));
+        // The nearer of the two: few events are preceded by a new one, so one test for both.
+        let nearer = |b: f32, a: f32| if b < a { b } else { a };
+        let mut next = nearer(next_b, next_a);
         for &e in seg {
-            while next_b < e.pos() {
-                b_slots[n_b] = new_b[i_b];
-                (n_b, i_b) = (n_b + 1, i_b + 1);
-                next_b = head(new_b, i_b);
-            }
-            while next_a < e.pos() {
-                a_slots[n_a] = new_a[i_a];
-                (n_a, i_a) = (n_a + 1, i_a + 1);
-                next_a = head(new_a, i_a);
+            if next < e.pos() {
+                while next_b < e.pos() {
+                    b_slots[n_b] = new_b[i_b];
+                    (n_b, i_b) = (n_b + 1, i_b + 1);
+                    next_b = head(new_b, i_b);
+                }
+                while next_a < e.pos() {
+                    a_slots[n_a] = new_a[i_a];
+                    (n_a, i_a) = (n_a + 1, i_a + 1);
+                    next_a = head(new_a, i_a);
+                }
+                next = nearer(next_b, next_a);
             }
             let side = sides[e.prim() as usize];
             b_slots[n_b] = e;
