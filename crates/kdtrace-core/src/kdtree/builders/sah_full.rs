@@ -415,14 +415,10 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
             events::sort_words(words, new);
         }
     }
-    let (only_below, only_above) = (
-        plane.below - straddling.len(),
-        plane.above - straddling.len(),
-    );
     // Above's lists first, then below's, which its subtree, built first, can then give back.
     let (room_b, room_a) = (
-        room(events.len(), only_below, new_below.len()),
-        room(events.len(), only_above, new_above.len()),
+        room(events.len(), new_below.len()),
+        room(events.len(), new_above.len()),
     );
     let start = arena.top();
     let (live, free) = arena.split_room(room_a + room_b);
@@ -446,12 +442,12 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     )
 }
 
-/// The slots a child's lists may need, from a parent of `parent` events: its triangles
-/// wholly on its side (`only`), at most two events an axis each, and `new` events of
-/// straddlers; one more, as [`distribute`]'s last unconditional write may land one past the
-/// list's end.
-fn room(parent: usize, only: usize, new: usize) -> usize {
-    parent.min(6 * only) + new + 1
+/// The slots [`distribute`] needs for a child's lists, from a parent of `parent` events and
+/// `new` events of straddlers: each written at most once, and one more, as its last
+/// unconditional write may land one past the list's end. Room a list does not fill costs
+/// the arena's high-water mark only (bunny: peak RSS 28.8 → 31.3 MiB), not a pass.
+fn room(parent: usize, new: usize) -> usize {
+    parent + new + 1
 }
 
 /// The children's event lists: the events of the triangles on one side only, which keep
@@ -469,6 +465,10 @@ fn distribute(
     (new_below, lens_below, b_slots): (&[Event], [usize; 3], &mut [Event]),
     (new_above, lens_above, a_slots): (&[Event], [usize; 3], &mut [Event]),
 ) -> ([usize; 3], [usize; 3]) {
+    // What makes the unchecked writes below sound: a list's length grows by at most one per
+    // parent event read and per new event written, so it stays under its room.
+    assert!(b_slots.len() >= room(events.len(), new_below.len()));
+    assert!(a_slots.len() >= room(events.len(), new_above.len()));
     let (mut n_b, mut n_a) = (0, 0);
     let (mut rest_b, mut rest_a) = (new_below, new_above);
     let (mut out_b, mut out_a) = ([0; 3], [0; 3]);
@@ -486,20 +486,26 @@ fn distribute(
         for &e in seg {
             if next < e.pos() {
                 while next_b < e.pos() {
-                    b_slots[n_b] = new_b[i_b];
+                    // SAFETY: `n_b` is under its room (the assertion above).
+                    unsafe { *b_slots.get_unchecked_mut(n_b) = new_b[i_b] };
                     (n_b, i_b) = (n_b + 1, i_b + 1);
                     next_b = head(new_b, i_b);
                 }
                 while next_a < e.pos() {
-                    a_slots[n_a] = new_a[i_a];
+                    // SAFETY: `n_a` is under its room (the assertion above).
+                    unsafe { *a_slots.get_unchecked_mut(n_a) = new_a[i_a] };
                     (n_a, i_a) = (n_a + 1, i_a + 1);
                     next_a = head(new_a, i_a);
                 }
                 next = nearer(next_b, next_a);
             }
             let side = sides[e.prim() as usize];
-            b_slots[n_b] = e;
-            a_slots[n_a] = e;
+            // SAFETY: `n_b` and `n_a` are under their rooms (the assertions above);
+            // `distribute_partitions_and_merges` and every sah-full build run this.
+            unsafe {
+                *b_slots.get_unchecked_mut(n_b) = e;
+                *a_slots.get_unchecked_mut(n_a) = e;
+            }
             n_b += usize::from(side == BELOW);
             n_a += usize::from(side == ABOVE);
         }
@@ -680,7 +686,7 @@ mod tests {
             ev(0.8, 2, Kind::End),
             ev(0.0, 2, Kind::Planar),
         ];
-        let (room_b, room_a) = (room(9, 1, 3), room(9, 1, 3));
+        let (room_b, room_a) = (room(9, 3), room(9, 3));
         let none = Event::new(0.0, 0, Kind::End);
         let (mut slots_b, mut slots_a) = (vec![none; room_b], vec![none; room_a]);
         let (lens_b, lens_a) = distribute(
