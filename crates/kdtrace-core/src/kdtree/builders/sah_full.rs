@@ -257,10 +257,6 @@ fn inner(axis: usize, pos: f32, below: BuildNode, above: BuildNode) -> BuildNode
 }
 
 /// A node's fate: a leaf, or a plane (axis, position) and the children below and above it.
-#[expect(
-    clippy::large_enum_variant,
-    reason = "returned once per node and unpacked at once; boxing would allocate per split"
-)]
 enum Step {
     Leaf(BuildNode),
     Split(usize, f32, Node, Node),
