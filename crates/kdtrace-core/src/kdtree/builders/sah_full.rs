@@ -33,6 +33,17 @@
 //! made once, and left in place for the child of an empty cut: 1,111 M. The 10^6 terrain of
 //! `kdtrace gen`: 14,796 M → 13,434 M.
 //!
+//! Then (1,083.5 M; terrain 12,547 M): each worker keeps its subtree's event lists on one
+//! stack ([`arena`]) instead of two fresh `Vec`s a split, and sorts a subtree's three axes
+//! itself (they were three rayon tasks, their lists freed on other threads): 1,050.4 M; the
+//! candidates priced four at a time in AVX2 ([`price`], the same costs bit for bit): 962.6 M;
+//! the split's sides written without a branch on the kind, and one test a parent event for
+//! both children's new events: 958.3 M; room for every event, so that the children's lists
+//! are written unchecked: 935.8 M (terrain 11,429 M). Every tree as before. At 10^6 the
+//! binned top's own code is 8 % of the run's instructions and the sweep's subtrees 76 %, so
+//! [`FULL_SWEEP_BELOW`] is not grown with the scene: that would move work from the binning
+//! into the dearer sweep.
+//!
 //! A triangle goes below the plane when its box (in the node) has `min <= pos` and above
 //! when it has `max >= pos`: one touching the plane goes to both sides. That includes the
 //! other builders' rule (above only when `max > pos`), so a triangle lying in the plane is
@@ -41,9 +52,10 @@
 //!
 //! Two shortcuts leave the tree as it would be without them. A cut that only trims empty
 //! space moves the whole event list to the child unchanged, and the candidates' counts with
-//! it, so that child skips the sweep and only re-prices them for its smaller box. And large
-//! nodes have their children built in parallel with `rayon::join`: every step is a function
-//! of the node's events alone, so the tree does not depend on the thread count.
+//! it, so that child skips the sweep and only re-prices them for its smaller box. And the
+//! binned top's subtrees are built in parallel, each subtree below it on one thread: every
+//! step is a function of the node's events alone, so the tree does not depend on the thread
+//! count.
 
 mod arena;
 pub(super) mod clip;
@@ -362,7 +374,9 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
         [KEEP; 3],
     ];
     // The side without a branch on the kind, which follows no pattern: only a side other
-    // than "keep" is written.
+    // than "keep" is written. (Listing the possible straddlers without a branch too, every
+    // event written to the list and the length advanced for a "both", was dropped: bunny,
+    // 12 M more instructions for 0.33 M fewer mispredictions in callgrind's model.)
     straddling.clear();
     for e in events.axis(k) {
         let at = usize::from(e.pos() >= p) + usize::from(e.pos() > p);
@@ -441,7 +455,8 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
 /// The slots [`distribute`] needs for a child's lists, from a parent of `parent` events and
 /// `new` events of straddlers: each written at most once, and one more, as its last
 /// unconditional write may land one past the list's end. Room a list does not fill costs
-/// the arena's high-water mark only (bunny: peak RSS 28.8 → 31.3 MiB), not a pass.
+/// the arena's high-water mark only, not a pass (with the arena, bunny peak RSS 27.2–27.9 →
+/// 30.1–30.5 MiB, release builds).
 fn room(parent: usize, new: usize) -> usize {
     parent + new + 1
 }

@@ -4,8 +4,11 @@
 //! candidates are priced at once ([`lanes`]), each cost bit for bit the scalar loop's (the
 //! same `f64` operations in the same order, no fused multiply-add) and the same plane chosen
 //! (ties to the first in axis and position order), so the tree is the same either way.
-//! Bunny, the whole `stats` run on one thread (callgrind): the pricing took ≈ 46
-//! instructions a candidate over 3.9 M candidates; see [`cheapest`] for after.
+//! Bunny, the whole `stats` run on one thread (callgrind): the pricing took 180.8 M
+//! instructions (≈ 46 a candidate over 3.9 M candidates), now 75.6 M (52.9 M in the lanes,
+//! the rest the few candidates after an axis's last whole vector and the set-up). Padding
+//! each axis to whole vectors, so that no candidate is priced alone, was dropped: 2.2 M
+//! more instructions in all (the padding is written by every sweep and priced too).
 
 use super::sweep::{AxisCandidates, Candidate, Candidates};
 use crate::Aabb;

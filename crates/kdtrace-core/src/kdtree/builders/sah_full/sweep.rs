@@ -137,9 +137,9 @@ impl Candidates {
     ///
     /// Pricing them in the same pass (as Wald & Havran and Mitsuba's `gkdtree.h` do) was
     /// measured slower: bunny, the `stats` run on one thread, 1,204 M instructions against
-    /// 1,137 M for this pass and [`cheapest`](super::price::cheapest) after it, the same tree. The sweep's loop then
-    /// carries the pricing's registers too, and a child after an empty cut, which reuses the
-    /// candidates, needs the pricing alone.
+    /// 1,137 M for this pass and [`cheapest`](super::price::cheapest) after it, the same
+    /// tree. The sweep's loop then carries the pricing's registers too, and a child after an
+    /// empty cut, which reuses the candidates, needs the pricing alone.
     #[inline(never)]
     pub fn sweep(&mut self, events: &Events, n: usize, clearance: f64) {
         // At most two candidates a group of events.
@@ -235,6 +235,13 @@ pub(super) const COUNT_LIMIT: usize = 1 << 21;
 
 /// [`Candidates::sweep`] on the events of one axis: `emit` gets each candidate, in
 /// ascending position.
+///
+/// Its branches mispredict often (callgrind's branch model, bunny: 4.4 M in the sweep's
+/// 214 M instructions, most of all the build's), but each way tried of trading them for
+/// instructions lost more than it saved: every event writing the three planes its group
+/// could give, taken only at the group's last, without a branch (723 M instructions, 2.2 M
+/// mispredictions); a group's first four events counted without a branch on its end (310 M,
+/// 3.6 M); the plane tests joined by `&` rather than `&&` (271 M, 3.9 M).
 #[inline]
 fn sweep_axis(events: &[Event], n: u32, clearance: f64, mut emit: impl FnMut(Candidate)) {
     // In f32: the clearance is far above an ulp of any coordinate in the scene, so rounding
