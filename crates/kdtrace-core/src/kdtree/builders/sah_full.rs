@@ -97,6 +97,10 @@ use crate::{Aabb, Axis, Triangle};
 /// 1,088 M and 1398.1 / 1065.7 / 1118.3 / 1681.3. Below `sah_binned`'s serial size (2048)
 /// its serial builder takes nodes whole, binned to the leaves: 1024 gives 655 M but teapot
 /// +2.4 % and Sibenik +3.3 %. 4096 stays.
+///
+/// Each subtree below it is built on one thread (its events on that worker's arena): the
+/// parallelism is the binned top's, which hands out many such subtrees, so a much larger
+/// value would leave a small scene's build on few threads.
 pub(crate) const FULL_SWEEP_BELOW: usize = 4096;
 
 // The sweep's packed counters hold any node's counts.
