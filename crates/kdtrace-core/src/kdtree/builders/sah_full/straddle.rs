@@ -1,5 +1,6 @@
-//! A straddling triangle's boxes in the two children, as [`clip::clipped_pair`] computes
-//! them, bit for bit, in one pass over the clipped polygon instead of two clips.
+//! A straddling triangle's boxes in the two children, as `clip::clipped_pair` (now the
+//! tests' oracle) computes them, bit for bit, in one pass over the clipped polygon instead
+//! of two clips.
 //!
 //! `clipped_pair` clips the triangle to the (grown) cell, then clips that polygon to each
 //! half into a fresh polygon, and takes each polygon's box. Only the boxes are wanted: here
@@ -81,7 +82,7 @@ pub(super) fn child_boxes(
     }
 }
 
-/// [`clip::clipped_pair`]: the boxes of the parts of `tri` in the halves of `cell` below and
+/// `clip::clipped_pair`: the boxes of the parts of `tri` in the halves of `cell` below and
 /// above `coord[axis] = pos`, each `None` where the triangle is clearly outside.
 pub(super) fn clipped_pair(
     tri: &Triangle,
