@@ -98,6 +98,7 @@ impl Slots<'_> {
 
 impl Candidates {
     /// The candidates on `axis`.
+    #[inline]
     pub fn axis(&self, axis: usize) -> AxisCandidates<'_> {
         let start = if axis == 0 { 0 } else { self.ends[axis - 1] };
         let r = start..self.ends[axis];
