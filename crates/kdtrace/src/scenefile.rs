@@ -642,12 +642,12 @@ fn make_camera(
         None => world.bounds(),
         Some(name) => {
             let b = world
-                .instances
-                .instances()
+                .given
+                .bounds
                 .iter()
                 .zip(names)
                 .filter(|(_, n)| n.as_deref() == Some(name.get_ref().as_str()))
-                .fold(Aabb::EMPTY, |b, (inst, _)| b.union(&inst.bounds));
+                .fold(Aabb::EMPTY, |b, (inst, _)| b.union(inst));
             if b.is_empty() {
                 return Err(src.at(
                     Some(name.span()),

@@ -83,12 +83,13 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     let (tree_bytes, mesh_bytes, top_bytes) = world.bytes();
     let secs = render_time.as_secs_f64();
     println!(
-        "scene:     {}: {} instances of {} meshes ({} files), {triangles} distinct triangles, {} lights",
+        "scene:     {}: {} instances of {} meshes ({} files), {triangles} distinct triangles, {} lights, {} trees",
         path.display(),
-        world.instances.instances().len(),
-        world.geometry.len(),
+        world.given.bounds.len(),
+        world.given.meshes,
         scene.files_loaded,
-        world.lights.all().len()
+        world.lights.all().len(),
+        world.trees.len()
     );
     println!(
         "memory:    trees {:.2} MB + meshes {:.2} MB + instances {:.3} MB = {:.2} MB",
