@@ -642,12 +642,12 @@ fn make_camera(
         None => world.bounds(),
         Some(name) => {
             let b = world
-                .given
-                .bounds
+                .instances
+                .instances()
                 .iter()
                 .zip(names)
                 .filter(|(_, n)| n.as_deref() == Some(name.get_ref().as_str()))
-                .fold(Aabb::EMPTY, |b, (inst, _)| b.union(inst));
+                .fold(Aabb::EMPTY, |b, (inst, _)| b.union(&inst.bounds));
             if b.is_empty() {
                 return Err(src.at(
                     Some(name.span()),

@@ -83,13 +83,12 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     let (tree_bytes, mesh_bytes, top_bytes) = world.bytes();
     let secs = render_time.as_secs_f64();
     println!(
-        "scene:     {}: {} instances of {} meshes ({} files), {triangles} distinct triangles, {} lights, {} trees",
+        "scene:     {}: {} instances of {} meshes ({} files), {triangles} distinct triangles, {} lights",
         path.display(),
-        world.given.bounds.len(),
-        world.given.meshes,
+        world.instances.instances().len(),
+        world.geometry.len(),
         scene.files_loaded,
-        world.lights.all().len(),
-        world.trees.len()
+        world.lights.all().len()
     );
     println!(
         "memory:    trees {:.2} MB + meshes {:.2} MB + instances {:.3} MB = {:.2} MB",

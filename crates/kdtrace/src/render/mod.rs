@@ -6,7 +6,6 @@
 //! stratified samples drawn from its own deterministic generator, so the output does not
 //! depend on the thread count.
 
-pub mod bake;
 pub mod camera;
 pub mod frame;
 pub mod heatmap;

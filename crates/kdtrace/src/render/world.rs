@@ -2,7 +2,6 @@
 //! (a two-level structure, [`kdtrace_core::Instances`]), their materials, the lights and the
 //! background.
 
-use super::bake;
 use super::lights::Lights;
 use super::material::Material;
 use kdtrace_core::instances::InstanceError;
@@ -85,8 +84,6 @@ pub struct World {
     pub lights: Lights,
     /// What rays that hit nothing see.
     pub background: Background,
-    /// The scene as given, before single-use meshes were merged into one.
-    pub given: Given,
     /// Per instance, -1 where its transform mirrors (which turns the winding around), else 1:
     /// found once here rather than from a determinant at every hit.
     normal_sign: Vec<f32>,
@@ -96,25 +93,6 @@ pub struct World {
     /// [`World::surface`] would compute at every hit of an unmoved instance, a cross product
     /// and a square root, found once.
     unit_normals: Vec<Vec<Vec3>>,
-}
-
-/// The meshes and instances a scene gave, which [`World::geometry`] and
-/// [`World::instances`] no longer show once the meshes placed once are merged into one
-/// ([`bake::merge_single_use`]).
-#[derive(Clone, Debug, Default)]
-pub struct Given {
-    /// How many meshes.
-    pub meshes: usize,
-    /// Each instance's world box, in the order given to [`World::build`].
-    pub bounds: Vec<Aabb>,
-}
-
-/// The box of a mesh's finite corners, as its tree leaves out the others.
-fn vertex_bounds(g: &Geometry) -> Aabb {
-    g.triangles
-        .iter()
-        .filter(|t| t.v.iter().all(|p| p.is_finite()))
-        .fold(Aabb::EMPTY, |b, t| b.union(&t.bounds()))
 }
 
 /// A ray's hit, with what shading needs, in world space.
@@ -144,9 +122,8 @@ impl World {
     /// Places instances `(mesh, to_world, placement)` of `geometry`, building one tree per mesh
     /// with `opts` (in parallel), and collects the emissive triangles as area lights.
     ///
-    /// Meshes placed once are carried into world space first and merged into one mesh
-    /// ([`bake`]), so that their rays skip the transform and go through one tree;
-    /// [`World::given`] keeps the scene's own count of meshes and its instances' boxes.
+    /// A mesh placed once is carried into world space first, so that its
+    /// rays skip the transform; [`World::instances`] then holds it unmoved.
     pub fn build(
         geometry: Vec<Geometry>,
         placed: &[(u32, Affine, Placement)],
@@ -156,15 +133,7 @@ impl World {
         opts: &kdtrace_core::BuildOptions,
     ) -> Result<World, InstanceError> {
         use rayon::prelude::*;
-        let (geometry, placed) = bake::carry_single_use(geometry, placed)?;
-        let given = Given {
-            meshes: geometry.len(),
-            bounds: placed
-                .iter()
-                .map(|(o, a, _)| a.transform_box(&vertex_bounds(&geometry[*o as usize])))
-                .collect(),
-        };
-        let (geometry, placed) = bake::merge_single_use(geometry, &placed)?;
+        let (geometry, placed) = bake_single_use(geometry, placed)?;
         let placed = &placed[..];
         let trees: Vec<KdTree> = geometry
             .par_iter()
@@ -210,7 +179,6 @@ impl World {
             })
             .collect();
         Ok(World {
-            given,
             normal_sign,
             moved,
             unit_normals,
@@ -322,6 +290,49 @@ impl World {
     pub fn two_sided(&self, s: &SurfaceHit) -> bool {
         self.placements[s.instance as usize].two_sided
     }
+}
+
+/// Carries each mesh that is placed exactly once, and moved, into world space (its corners, and
+/// its shading normals as [`World::surface`] carries them) and places it unmoved: no ray then
+/// needs carrying into its space. Meshes placed several times keep their one tree, which is
+/// what instancing saves.
+#[allow(clippy::type_complexity)]
+fn bake_single_use(
+    mut geometry: Vec<Geometry>,
+    placed: &[(u32, Affine, Placement)],
+) -> Result<(Vec<Geometry>, Vec<(u32, Affine, Placement)>), InstanceError> {
+    let mut uses = vec![0usize; geometry.len()];
+    for (index, &(object, _, _)) in placed.iter().enumerate() {
+        *uses
+            .get_mut(object as usize)
+            .ok_or(InstanceError::NoSuchObject { index, object })? += 1;
+    }
+    let mut out = placed.to_vec();
+    for (index, (object, to_world, _)) in out.iter_mut().enumerate() {
+        if uses[*object as usize] != 1 || *to_world == Affine::IDENTITY {
+            continue;
+        }
+        let to_object = to_world
+            .inverse()
+            .ok_or(InstanceError::Singular { index })?;
+        // A mirroring map reverses the winding, which turns the face normal round; the shading
+        // normals turn with it, as `World::surface` turns them.
+        let flip = if to_world.determinant() < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        let g = &mut geometry[*object as usize];
+        for t in &mut g.triangles {
+            let v = t.v.map(|p| to_world.point(p));
+            *t = Triangle::new(v[0], v[1], v[2]);
+        }
+        for c in g.normals.iter_mut().flatten() {
+            *c = c.map(|n| to_object.transpose_vector(n) * flip);
+        }
+        *to_world = Affine::IDENTITY;
+    }
+    Ok((geometry, out))
 }
 
 /// How far to move a ray's origin off a surface at `p` so that it does not hit that surface
