@@ -351,6 +351,24 @@ impl Instances {
                 .map(|hit| InstanceHit { instance: i, hit });
         }
         let mut best = None;
+        if self.order.len() <= FEW_INSTANCES {
+            // In turn, without `walk`'s closure: the Cornell bunny's two instances spent
+            // a tenth of their time outside the trees in that call and its ray copies.
+            let mut world = *ray;
+            for &i in &self.order {
+                let tree = &trees[self.instances[i as usize].object as usize];
+                let found = if self.moved[i as usize] {
+                    tree.intersect(&self.local_ray(i, &world))
+                } else {
+                    tree.intersect(&world)
+                };
+                if let Some(hit) = found {
+                    world.t_max = hit.t;
+                    best = Some(InstanceHit { instance: i, hit });
+                }
+            }
+            return best;
+        }
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
             let local = self.local_ray(i, world);
@@ -422,6 +440,16 @@ impl Instances {
         if let Some(i) = self.lone {
             return trees[self.instances[i as usize].object as usize].occluded(ray);
         }
+        if self.order.len() <= FEW_INSTANCES {
+            return self.order.iter().any(|&i| {
+                let tree = &trees[self.instances[i as usize].object as usize];
+                if self.moved[i as usize] {
+                    tree.occluded(&self.local_ray(i, ray))
+                } else {
+                    tree.occluded(ray)
+                }
+            });
+        }
         let mut blocked = false;
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
@@ -432,16 +460,9 @@ impl Instances {
     }
 
     /// Visits the instances whose boxes `ray` meets, nearer children first, while `visit`
-    /// (which may shorten the ray) returns false.
+    /// (which may shorten the ray) returns false. Only for more than [`FEW_INSTANCES`]:
+    /// fewer are visited in turn by the callers.
     fn walk(&self, mut ray: Ray, mut visit: impl FnMut(u32, &mut Ray) -> bool) {
-        if self.order.len() <= FEW_INSTANCES {
-            for &i in &self.order {
-                if visit(i, &mut ray) {
-                    return;
-                }
-            }
-            return;
-        }
         let inv = [1.0 / ray.dir.x, 1.0 / ray.dir.y, 1.0 / ray.dir.z];
         let mut stack = [0u32; 64];
         let mut top = 1;
@@ -480,7 +501,8 @@ impl Instances {
 
 impl Instances {
     /// `world` carried into instance `i`'s object space (as it is, for an unmoved instance).
-    #[inline]
+    // Always: release builds kept it a call (1.5 % of the Cornell bunny's render in perf).
+    #[inline(always)]
     fn local_ray(&self, i: u32, world: &Ray) -> Ray {
         if !self.moved[i as usize] {
             return *world;

@@ -89,10 +89,21 @@ pub struct World {
     normal_sign: Vec<f32>,
     /// Per instance, whether its transform is not the identity.
     moved: Vec<bool>,
-    /// Per mesh, each triangle's unit winding normal (NaN for a degenerate one): what
-    /// [`World::surface`] would compute at every hit of an unmoved instance, a cross product
-    /// and a square root, found once.
-    unit_normals: Vec<Vec<Vec3>>,
+    /// Per mesh, each triangle's [`Facet`].
+    facets: Vec<Vec<Facet>>,
+}
+
+/// What [`World::surface`] reads of the triangle hit, side by side, so that a hit costs one
+/// cache miss rather than one in the normals and one in the materials (perf: the normal's
+/// load was the costliest line of the path loop outside the trees).
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(16))]
+struct Facet {
+    /// The unit winding normal (NaN for a degenerate triangle): what an unmoved instance's
+    /// hit would compute, a cross product and a square root, found once.
+    normal: Vec3,
+    /// The mesh's material of the triangle, [`Geometry::material`]'s entry.
+    material: u32,
 }
 
 /// A ray's hit, with what shading needs, in world space.
@@ -169,19 +180,23 @@ impl World {
             .iter()
             .map(|inst| inst.to_world != Affine::IDENTITY)
             .collect();
-        let unit_normals = geometry
+        let facets = geometry
             .iter()
             .map(|g| {
                 g.triangles
                     .iter()
-                    .map(|t| t.normal().normalized())
+                    .zip(&g.material)
+                    .map(|(t, &material)| Facet {
+                        normal: t.normal().normalized(),
+                        material,
+                    })
                     .collect()
             })
             .collect();
         Ok(World {
             normal_sign,
             moved,
-            unit_normals,
+            facets,
             geometry,
             trees,
             instances,
@@ -203,9 +218,9 @@ impl World {
             self.trees.iter().map(|t| t.stats().bytes).sum(),
             self.geometry.iter().map(Geometry::bytes).sum::<usize>()
                 + self
-                    .unit_normals
+                    .facets
                     .iter()
-                    .map(|n| n.len() * 12)
+                    .map(|f| f.len() * std::mem::size_of::<Facet>())
                     .sum::<usize>(),
             self.instances.bytes(),
         )
@@ -235,7 +250,6 @@ impl World {
         let inst = &self.instances.instances()[hit.instance as usize];
         let g = &self.geometry[inst.object as usize];
         let prim = hit.hit.prim as usize;
-        let tri = &g.triangles[prim];
         let (u, v) = (hit.hit.u, hit.hit.v);
         let w = 1.0 - u - v;
         // Normals go through the inverse transpose; a mirroring transform also reverses the
@@ -243,10 +257,11 @@ impl World {
         let flip = self.normal_sign[hit.instance as usize];
         let to_world_normal = |n: Vec3| (inst.to_object.transpose_vector(n) * flip).normalized();
         // An unmoved instance's normal is its mesh's: the identity carries it unchanged.
+        let facet = self.facets[inst.object as usize][prim];
         let ng = if self.moved[hit.instance as usize] {
-            to_world_normal(tri.normal())
+            to_world_normal(g.triangles[prim].normal())
         } else {
-            self.unit_normals[inst.object as usize][prim]
+            facet.normal
         };
         let ng = if ng.is_finite() {
             ng
@@ -279,7 +294,7 @@ impl World {
             ns,
             front: ray.dir.dot(ng) < 0.0,
             uv,
-            material: placement.material.unwrap_or(g.material[prim]),
+            material: placement.material.unwrap_or(facet.material),
             instance: hit.instance,
             prim: hit.hit.prim,
             t: hit.hit.t,
