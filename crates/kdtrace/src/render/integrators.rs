@@ -182,8 +182,10 @@ fn next_event(
     if ls.pdf == 0.0 {
         f.mul_elem(ls.radiance) * cos
     } else {
-        let w = power_heuristic(ls.pdf, m.pdf(n, wo, ls.wi));
-        f.mul_elem(ls.radiance) * (cos * w / ls.pdf)
+        // The power heuristic's weight over the light's density, a² / (a² + b²) / a, in one
+        // division rather than two.
+        let (a, b) = (ls.pdf, m.pdf(n, wo, ls.wi));
+        f.mul_elem(ls.radiance) * (cos * a / (a * a + b * b))
     }
 }
 

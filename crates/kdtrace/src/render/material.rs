@@ -6,6 +6,7 @@
 //! light goes (the viewer), `wi` towards where it comes from. `n` is the shading normal on
 //! `wo`'s side.
 
+use super::sampling::cos_sin_turn;
 use super::texture::Texture;
 use crate::mesh;
 use kdtrace_core::Vec3;
@@ -263,19 +264,19 @@ pub fn basis(n: Vec3) -> (Vec3, Vec3) {
 /// point on the disc, lifted).
 pub fn cosine_hemisphere(n: Vec3, u: (f32, f32)) -> Vec3 {
     let r = u.0.sqrt();
-    let phi = 2.0 * PI * u.1;
+    let (cos, sin) = cos_sin_turn(u.1);
     let (t, b) = basis(n);
     let z = (1.0 - u.0).max(0.0).sqrt();
-    t * (r * phi.cos()) + b * (r * phi.sin()) + n * z
+    t * (r * cos) + b * (r * sin) + n * z
 }
 
 /// A direction about `axis` with density `(ns+1)/(2π)·cos^ns α`.
 fn phong_lobe(axis: Vec3, ns: f32, u: (f32, f32)) -> Vec3 {
     let cos_a = u.0.powf(1.0 / (ns + 1.0));
     let sin_a = (1.0 - cos_a * cos_a).max(0.0).sqrt();
-    let phi = 2.0 * PI * u.1;
+    let (cos, sin) = cos_sin_turn(u.1);
     let (t, b) = basis(axis);
-    t * (sin_a * phi.cos()) + b * (sin_a * phi.sin()) + axis * cos_a
+    t * (sin_a * cos) + b * (sin_a * sin) + axis * cos_a
 }
 
 /// What a `.mtl` material becomes, and a warning when kdtrace does not understand it and falls

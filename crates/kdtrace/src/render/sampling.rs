@@ -61,6 +61,26 @@ impl Pcg32 {
     }
 }
 
+/// `(cos 2πu, sin 2πu)` for `u` in `[0, 1)`, within a few ulp of `f32::sin_cos`: the
+/// direction of a uniform angle, without libm's call and its general range reduction (`sincosf`
+/// was 1.7–2.5 % of a path-traced Cornell bunny in perf). `u` is cut into quarter turns
+/// exactly (`4u − k`, `k` the nearest integer), the remainder's sine and cosine come from
+/// Cephes' minimax polynomials on `[−π/4, π/4]`, and the quarter turns swap and negate them.
+#[inline]
+pub fn cos_sin_turn(u: f32) -> (f32, f32) {
+    let v = 4.0 * u;
+    let k = v.round_ties_even();
+    // Exact: `v` and `k` are within half of each other (or `k` is 0).
+    let y = (v - k) * std::f32::consts::FRAC_PI_2;
+    let y2 = y * y;
+    let sin = y + y * y2 * (-1.666_665_5e-1 + y2 * (8.332_161e-3 + y2 * -1.951_529_6e-4));
+    let cos =
+        1.0 - 0.5 * y2 + y2 * y2 * (4.166_664_6e-2 + y2 * (-1.388_731_6e-3 + y2 * 2.443_315_7e-5));
+    let k = k as i32;
+    let (cos, sin) = if k & 1 == 1 { (-sin, cos) } else { (cos, sin) };
+    if k & 2 == 2 { (-cos, -sin) } else { (cos, sin) }
+}
+
 /// The `spp` sample offsets within a pixel, each in `[0, 1)²`, stratified.
 ///
 /// A square count is a jittered `k × k` grid. Any other count uses N-rooks (Shirley 1991):
@@ -155,6 +175,37 @@ mod tests {
         let b = Pcg32::for_pixel(4, 3).next_u32();
         let c = Pcg32::for_pixel(3, 5).next_u32();
         assert!(a[0] != b && a[0] != c && b != c);
+    }
+
+    /// Against libm over the whole turn, the quarter-turn boundaries included: within
+    /// 3e-7, a few ulp of values of size 1, and exactly 1 or 0 at the quarter turns.
+    #[test]
+    fn turn_cosine_and_sine_agree_with_libm() {
+        let mut rng = Pcg32::for_pixel(7, 11);
+        let quarters = [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875];
+        let nudged = quarters.iter().flat_map(|&q: &f32| {
+            [
+                q,
+                f32::from_bits(q.to_bits() + 1),
+                f32::from_bits(q.to_bits().max(1) - 1),
+            ]
+        });
+        let near_one = [1.0 - f32::EPSILON / 2.0, 0.999_9];
+        let worst = (0..100_000)
+            .map(|_| rng.next_f32())
+            .chain(nudged)
+            .chain(near_one)
+            .map(|u| {
+                let (c, s) = cos_sin_turn(u);
+                let (ws, wc) = (f64::from(u) * std::f64::consts::TAU).sin_cos();
+                assert!((c * c + s * s - 1.0).abs() < 1e-6, "u = {u}");
+                (f64::from(c) - wc).abs().max((f64::from(s) - ws).abs())
+            })
+            .fold(0.0, f64::max);
+        assert!(worst < 3e-7, "worst error {worst}");
+        assert_eq!(cos_sin_turn(0.0), (1.0, 0.0));
+        assert_eq!(cos_sin_turn(0.25), (0.0, 1.0));
+        assert_eq!(cos_sin_turn(0.5), (-1.0, -0.0));
     }
 
     #[test]
