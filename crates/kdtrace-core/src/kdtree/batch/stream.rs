@@ -38,9 +38,9 @@
 use crate::kdtree::{KdTree, Kernel, MAX_DEPTH};
 use crate::triangle::TriangleTest;
 #[cfg(target_arch = "x86_64")]
-use crate::triangle::Watertight;
-#[cfg(target_arch = "x86_64")]
 use crate::triangle::watertight_rays8::{self as rays8, RAYS, Record, RunHits};
+#[cfg(target_arch = "x86_64")]
+use crate::triangle::{Watertight, WatertightRay};
 use crate::{Hit, Ray};
 #[cfg(target_arch = "x86_64")]
 use std::any::TypeId;
@@ -118,9 +118,6 @@ pub(super) struct Scratch<R> {
     t_best: Vec<f32>,
     cut: Vec<f32>,
     pre: Vec<R>,
-    /// The rays' records for the eight-ray leaf test (watertight test, AVX2 only).
-    #[cfg(target_arch = "x86_64")]
-    records: Vec<Record>,
     arena: Arena,
     stack: Vec<Pending>,
     single_stack: Vec<(u32, f32, f32)>,
@@ -139,8 +136,6 @@ impl<R> Default for Scratch<R> {
             t_best: Vec::new(),
             cut: Vec::new(),
             pre: Vec::new(),
-            #[cfg(target_arch = "x86_64")]
-            records: Vec::new(),
             arena: Arena::with_len(0),
             stack: Vec::new(),
             single_stack: vec![(0, 0.0, 0.0); MAX_DEPTH as usize + 1],
@@ -214,8 +209,6 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
         t_best,
         cut,
         pre,
-        #[cfg(target_arch = "x86_64")]
-        records,
         arena,
         stack,
         single_stack,
@@ -227,13 +220,6 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
     let rays8 = AVX2 && TypeId::of::<T>() == TypeId::of::<Watertight>();
     #[cfg(target_arch = "x86_64")]
     let mut run_hits = RunHits::default();
-    #[cfg(target_arch = "x86_64")]
-    {
-        records.clear();
-        if rays8 {
-            records.extend(rays.iter().map(Record::new));
-        }
-    }
     for a in axes.iter_mut() {
         a.clear();
         a.resize(n, Axis::default());
@@ -280,6 +266,15 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
     if len == 0 {
         return;
     }
+    // The eight-ray leaves read the rays as the watertight test prepared them.
+    #[cfg(target_arch = "x86_64")]
+    let prepared: &[WatertightRay] = if rays8 {
+        // SAFETY: `rays8` holds only where `T` is `Watertight`, whose `RayData` is
+        // `WatertightRay`: the cast is from a slice to a slice of the same type.
+        unsafe { &*(pre.as_slice() as *const [T::RayData] as *const [WatertightRay]) }
+    } else {
+        &[]
+    };
 
     let nodes = tree.nodes.as_slice();
     let mut cur = Pending {
@@ -325,7 +320,7 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
                         leaf,
                         (start, len),
                         arena,
-                        records,
+                        prepared,
                         cut,
                         out,
                         t_best,
@@ -428,7 +423,7 @@ unsafe fn leaf_rays8<const ANY_HIT: bool>(
     leaf: (usize, usize),
     (start, len): (usize, usize),
     arena: &Arena,
-    records: &[Record],
+    prepared: &[WatertightRay],
     cut: &mut [f32],
     out: &mut [Option<Hit>],
     t_best: &mut [f32],
@@ -437,6 +432,7 @@ unsafe fn leaf_rays8<const ANY_HIT: bool>(
     let mut g = Group {
         at: [0; RAYS],
         t_ex: [0.0; RAYS],
+        records: [Record::default(); RAYS],
         n: 0,
         hits,
     };
@@ -448,15 +444,16 @@ unsafe fn leaf_rays8<const ANY_HIT: bool>(
         }
         g.at[g.n] = i as u32;
         g.t_ex[g.n] = arena.t_ex[k];
+        g.records[g.n] = Record::new(&rays[i], &prepared[i]);
         g.n += 1;
         if g.n == RAYS {
             // SAFETY: the caller promises AVX2.
-            unsafe { group_leaf::<ANY_HIT>(tree, rays, records, leaf, &mut g, cut, out, t_best) };
+            unsafe { group_leaf::<ANY_HIT>(tree, rays, prepared, leaf, &mut g, cut, out, t_best) };
         }
     }
     if g.n > 0 {
         // SAFETY: the caller promises AVX2.
-        unsafe { group_leaf::<ANY_HIT>(tree, rays, records, leaf, &mut g, cut, out, t_best) };
+        unsafe { group_leaf::<ANY_HIT>(tree, rays, prepared, leaf, &mut g, cut, out, t_best) };
     }
 }
 
@@ -465,6 +462,7 @@ unsafe fn leaf_rays8<const ANY_HIT: bool>(
 struct Group<'a> {
     at: [u32; RAYS],
     t_ex: [f32; RAYS],
+    records: [Record; RAYS],
     n: usize,
     hits: &'a mut RunHits,
 }
@@ -482,7 +480,7 @@ struct Group<'a> {
 unsafe fn group_leaf<const ANY_HIT: bool>(
     tree: &KdTree,
     rays: &[Ray],
-    records: &[Record],
+    prepared: &[WatertightRay],
     leaf: (usize, usize),
     g: &mut Group<'_>,
     cut: &mut [f32],
@@ -494,11 +492,10 @@ unsafe fn group_leaf<const ANY_HIT: bool>(
     if n < RAYS_AT_ONCE {
         for j in 0..n {
             let i = g.at[j] as usize;
-            let pre = Watertight::prepare(&rays[i]);
             // SAFETY: the caller promises AVX2.
             let f = unsafe {
                 Watertight::test_leaf_avx2::<ANY_HIT>(
-                    &pre,
+                    &prepared[i],
                     &rays[i],
                     tree,
                     leaf.0,
@@ -513,11 +510,14 @@ unsafe fn group_leaf<const ANY_HIT: bool>(
         // The unused lanes repeat the first ray, masked off.
         for j in n..RAYS {
             g.at[j] = g.at[0];
+            g.records[j] = g.records[0];
         }
         let live = (1u32 << n) - 1;
         // SAFETY: the caller promises AVX2; every lane's `at` is a ray of the chunk.
         finished = unsafe {
-            rays8::leaf::<ANY_HIT>(tree, leaf, rays, &g.at, records, live, out, t_best, g.hits)
+            rays8::leaf::<ANY_HIT>(
+                tree, leaf, rays, &g.at, &g.records, live, out, t_best, g.hits,
+            )
         };
     }
     for j in 0..n {

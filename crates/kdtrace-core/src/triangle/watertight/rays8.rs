@@ -16,7 +16,7 @@
 //! ray's eight-lane test runs to the end on every block, since some lane usually could hit.
 
 use super::lanes4::BLOCK;
-use super::scalar::{self, ILL_CONDITIONED};
+use super::scalar::{self, ILL_CONDITIONED, WatertightRay};
 use crate::triangle::keep_closest;
 use crate::{Hit, KdTree, Ray, Triangle, Vec3};
 use std::arch::x86_64::*;
@@ -28,17 +28,17 @@ pub(crate) const RAYS: usize = 8;
 /// the ray's `t_max` from before the run.
 const RUN: usize = 2 * BLOCK;
 
-/// One ray's side of the test, made once a ray: the origin in the ray's permuted axes, the
-/// shear, `t_min`, and the permutation (`kx | ky << 2 | kz << 4`, as bits).
+/// One ray's side of the test, made where the ray meets such a leaf: the origin in the ray's
+/// permuted axes, the shear, `t_min`, and the permutation (`kx | ky << 2 | kz << 4`, as
+/// bits).
 #[derive(Clone, Copy, Debug, Default)]
 #[repr(C, align(32))]
 pub(crate) struct Record([f32; 8]);
 
 impl Record {
-    /// The record of `ray`, with the permutation and shear of [`scalar::prepare`].
-    #[inline]
-    pub(crate) fn new(ray: &Ray) -> Record {
-        let r = scalar::prepare(ray);
+    /// The record of `ray`, prepared (by [`scalar::prepare`]) as `r`.
+    #[inline(always)]
+    pub(crate) fn new(ray: &Ray, r: &WatertightRay) -> Record {
         let o = [ray.origin.x, ray.origin.y, ray.origin.z];
         let k = [r.kx.min(2), r.ky.min(2), r.kz.min(2)];
         let code = (k[0] | k[1] << 2 | k[2] << 4) as u32;
@@ -67,20 +67,20 @@ struct Lanes {
 }
 
 impl Lanes {
-    /// The rays `at` in lanes (lane `j` from `records[at[j]]`).
+    /// The rays of `records` in lanes.
     ///
     /// # Safety
     ///
     /// The CPU must have AVX2.
     #[inline(always)]
-    unsafe fn new(records: &[Record], at: &[u32; RAYS]) -> Lanes {
+    unsafe fn new(records: &[Record; RAYS]) -> Lanes {
         // SAFETY: the caller promises AVX2; each record is 32 aligned bytes.
         unsafe {
             // No closures where lane operations run (see `lanes8`): each would be a function
             // of its own, compiled without AVX2.
             let mut rows = [_mm256_setzero_ps(); RAYS];
-            for (row, &i) in rows.iter_mut().zip(at) {
-                *row = _mm256_load_ps(records[i as usize].0.as_ptr());
+            for (row, rec) in rows.iter_mut().zip(records) {
+                *row = _mm256_load_ps(rec.0.as_ptr());
             }
             let [o0, o1, o2, s0, s1, s2, t_min, code] = transpose8(rows);
             let code = _mm256_castps_si256(code);
@@ -319,18 +319,17 @@ impl Default for RunHits {
 }
 
 /// Tests the leaf `(start, count)` of `tree` (as `lanes8::leaf` takes it: `start` a multiple
-/// of four) against the rays `rays[at[j]]` (lane `j`, records `records[at[j]]`) for the lanes in
+/// of four) against the rays `rays[at[j]]` (lane `j`, record `records[j]`) for the lanes in
 /// `live`, each keeping its closest hit in `best[at[j]]`, at distance `t_best[at[j]]`, as
 /// [`TriangleTest::test_leaf_avx2`](crate::triangle::TriangleTest::test_leaf_avx2) would. With
 /// `ANY_HIT`, returns the lanes that have found a hit (their answer is final); else 0.
 ///
-/// Lanes outside `live` are not read beyond their record (a live lane's number does for
-/// them). `h` is room for a run's hits, for the caller to keep from leaf to leaf.
+/// Lanes outside `live` are not read beyond their record (a copy of a live lane's does).
+/// `h` is room for a run's hits, for the caller to keep from leaf to leaf.
 ///
 /// # Safety
 ///
-/// The CPU must have AVX2. Every `at[j]` must index `records`, and for a live lane also
-/// `rays`, `best` and `t_best`.
+/// The CPU must have AVX2.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) unsafe fn leaf<const ANY_HIT: bool>(
@@ -338,7 +337,7 @@ pub(crate) unsafe fn leaf<const ANY_HIT: bool>(
     (start, count): (usize, usize),
     rays: &[Ray],
     at: &[u32; RAYS],
-    records: &[Record],
+    records: &[Record; RAYS],
     mut live: u32,
     best: &mut [Option<Hit>],
     t_best: &mut [f32],
@@ -348,7 +347,7 @@ pub(crate) unsafe fn leaf<const ANY_HIT: bool>(
     let tris = &tree.leaf_triangles()[start..start + count];
     let prims = &tree.leaf_prims()[start..start + count];
     // SAFETY: the caller promises AVX2.
-    let l = unsafe { Lanes::new(records, at) };
+    let l = unsafe { Lanes::new(records) };
     let mut t_max = t_max_of(live, at, t_best);
     let mut found = 0u32;
     for (p, run) in tris.chunks(RUN).enumerate() {
@@ -475,10 +474,10 @@ mod tests {
     /// The test of one triangle against eight rays, compiled with AVX2 for the test.
     #[target_feature(enable = "avx2")]
     fn test8(tri: &Triangle, rays: &[Ray; RAYS], t_max: [f32; RAYS]) -> [Option<[u32; 3]>; 8] {
-        let records = rays.each_ref().map(Record::new);
+        let records = rays.each_ref().map(|r| Record::new(r, &scalar::prepare(r)));
         let at = std::array::from_fn(|j| j as u32);
         // SAFETY: this function is compiled with AVX2, so the CPU has it.
-        let l = unsafe { Lanes::new(&records, &at) };
+        let l = unsafe { Lanes::new(&records) };
         let mut h = RunHits::default();
         // SAFETY: as above; `t_max` is eight f32s.
         if let Some(a) = unsafe { test(tri, &l, _mm256_loadu_ps(t_max.as_ptr()), 0xff) } {
@@ -572,7 +571,7 @@ mod tests {
         live: u32,
         start: &[(Option<Hit>, f32); RAYS],
     ) -> [[(Option<Hit>, u32, bool); RAYS]; 2] {
-        let records: Vec<Record> = rays.iter().map(Record::new).collect();
+        let records = rays.each_ref().map(|r| Record::new(r, &scalar::prepare(r)));
         let at = std::array::from_fn(|j| j as u32);
         let mut best: Vec<Option<Hit>> = start.iter().map(|s| s.0).collect();
         let mut t_best: Vec<f32> = start.iter().map(|s| s.1).collect();
