@@ -15,10 +15,10 @@
 //! functions say so for every lane the test stops (no magnitude, no division). The single
 //! ray's eight-lane test runs to the end on every block, since some lane usually could hit.
 
-use super::lanes4::BLOCK;
+use super::lanes4::{BLOCK, Tri4};
 use super::scalar::{self, ILL_CONDITIONED, WatertightRay};
 use crate::triangle::keep_closest;
-use crate::{Hit, KdTree, Ray, Triangle, Vec3};
+use crate::{Hit, KdTree, Ray, Triangle};
 use std::arch::x86_64::*;
 
 /// Rays tested at once.
@@ -62,8 +62,6 @@ struct Lanes {
     t_min: __m256,
     /// Each lane's `kx`, `ky`, `kz`: where its coordinates lie in a vertex's vector.
     k: [__m256i; 3],
-    /// The same plus one, for the third vertex, read from one float before it.
-    k_next: [__m256i; 3],
 }
 
 impl Lanes {
@@ -90,17 +88,11 @@ impl Lanes {
                 _mm256_and_si256(_mm256_srli_epi32::<2>(code), three),
                 _mm256_and_si256(_mm256_srli_epi32::<4>(code), three),
             ];
-            let one = _mm256_set1_epi32(1);
             Lanes {
                 o: [o0, o1, o2],
                 s: [s0, s1, s2],
                 t_min,
                 k,
-                k_next: [
-                    _mm256_add_epi32(k[0], one),
-                    _mm256_add_epi32(k[1], one),
-                    _mm256_add_epi32(k[2], one),
-                ],
             }
         }
     }
@@ -154,38 +146,47 @@ struct Answer {
     v: __m256,
 }
 
-// A triangle is read as nine consecutive floats, vertex by vertex, x, y, z.
-const _: () = assert!(
-    std::mem::size_of::<Triangle>() == 36
-        && std::mem::offset_of!(Triangle, v) == 0
-        && std::mem::offset_of!(Vec3, x) == 0
-        && std::mem::offset_of!(Vec3, y) == 4
-        && std::mem::offset_of!(Vec3, z) == 8
-);
-
-/// Vertex `k` of `tri` relative to each ray's origin, sheared as the scalar test does:
-/// `(p[kx] - sx·p[kz], p[ky] - sy·p[kz], p[kz])` with `p = v - o`, in each ray's axes.
+/// The vertices of the triangles of `blk`: `v[j][k]` holds vertex `k` of lane `j` as
+/// `(x, y, z, z)` in the low half (the high half unused), for [`sheared`] to permute.
 ///
 /// # Safety
 ///
 /// The CPU must have AVX2.
 #[inline(always)]
-unsafe fn sheared(tri: &Triangle, k: usize, l: &Lanes) -> [__m256; 3] {
-    // Four floats from the vertex's x (from the float before it for the last vertex, so the
-    // load stays in the triangle), each lane's coordinates picked by a permutation.
-    let (at, kk) = if k == 2 {
-        (5, &l.k_next)
-    } else {
-        (3 * k, &l.k)
-    };
-    // SAFETY: the caller promises AVX2; the triangle is nine f32s (checked above) and the
-    // load reads four of them, from `at <= 5`; it has no alignment requirement.
+unsafe fn vertices(blk: &Tri4) -> [[__m256; 3]; BLOCK] {
+    // SAFETY: the caller promises AVX2.
+    let mut v = [[unsafe { _mm256_setzero_ps() }; 3]; BLOCK];
+    for k in 0..3 {
+        // SAFETY: the caller promises AVX2; each row is four f32s, 16-byte aligned in `Tri4`.
+        unsafe {
+            let x = _mm_load_ps(blk.v[k][0].as_ptr());
+            let y = _mm_load_ps(blk.v[k][1].as_ptr());
+            let z = _mm_load_ps(blk.v[k][2].as_ptr());
+            let (xy01, xy23) = (_mm_unpacklo_ps(x, y), _mm_unpackhi_ps(x, y));
+            let (zz01, zz23) = (_mm_unpacklo_ps(z, z), _mm_unpackhi_ps(z, z));
+            v[0][k] = _mm256_castps128_ps256(_mm_movelh_ps(xy01, zz01));
+            v[1][k] = _mm256_castps128_ps256(_mm_movehl_ps(zz01, xy01));
+            v[2][k] = _mm256_castps128_ps256(_mm_movelh_ps(xy23, zz23));
+            v[3][k] = _mm256_castps128_ps256(_mm_movehl_ps(zz23, xy23));
+        }
+    }
+    v
+}
+
+/// Vertex `p` (as [`vertices`] gives it) relative to each ray's origin, sheared as the scalar
+/// test does: `(p[kx] - sx·p[kz], p[ky] - sy·p[kz], p[kz])` with `p = v - o`, in each ray's
+/// axes, each lane's coordinates picked by a permutation.
+///
+/// # Safety
+///
+/// The CPU must have AVX2.
+#[inline(always)]
+unsafe fn sheared(p: __m256, l: &Lanes) -> [__m256; 3] {
+    // SAFETY: the caller promises AVX2.
     unsafe {
-        let p =
-            _mm256_castps128_ps256(_mm_loadu_ps((tri as *const Triangle).cast::<f32>().add(at)));
-        let pz = _mm256_permutevar8x32_ps(p, kk[2]);
-        let px = _mm256_permutevar8x32_ps(p, kk[0]);
-        let py = _mm256_permutevar8x32_ps(p, kk[1]);
+        let pz = _mm256_permutevar8x32_ps(p, l.k[2]);
+        let px = _mm256_permutevar8x32_ps(p, l.k[0]);
+        let py = _mm256_permutevar8x32_ps(p, l.k[1]);
         let pz = _mm256_sub_ps(pz, l.o[2]);
         let px = _mm256_sub_ps(px, l.o[0]);
         let py = _mm256_sub_ps(py, l.o[1]);
@@ -219,7 +220,8 @@ unsafe fn is_zero(x: __m256) -> __m256 {
     unsafe { _mm256_cmp_ps::<_CMP_EQ_OQ>(x, _mm256_setzero_ps()) }
 }
 
-/// The watertight test of `tri` against the rays of `l` in the lanes `live`,
+/// The watertight test of the triangle of vertices `tri` (as [`vertices`] gives them) against
+/// the rays of `l` in the lanes `live`,
 /// each accepting `t_min <= t <= t_max` (its lane of `t_max`): `lanes8`'s operations with the
 /// roles of lanes and triangle swapped, so each lane's answer is the scalar test's.
 ///
@@ -227,12 +229,12 @@ unsafe fn is_zero(x: __m256) -> __m256 {
 ///
 /// The CPU must have AVX2.
 #[inline(always)]
-unsafe fn test(tri: &Triangle, l: &Lanes, t_max: __m256, live: u32) -> Option<Answer> {
+unsafe fn test(tri: &[__m256; 3], l: &Lanes, t_max: __m256, live: u32) -> Option<Answer> {
     // SAFETY: the caller promises AVX2.
     unsafe {
-        let [ax, ay, az] = sheared(tri, 0, l);
-        let [bx, by, bz] = sheared(tri, 1, l);
-        let [cx, cy, cz] = sheared(tri, 2, l);
+        let [ax, ay, az] = sheared(tri[0], l);
+        let [bx, by, bz] = sheared(tri[1], l);
+        let [cx, cy, cz] = sheared(tri[2], l);
         let cxby = _mm256_mul_ps(cx, by);
         let cybx = _mm256_mul_ps(cy, bx);
         let axcy = _mm256_mul_ps(ax, cy);
@@ -344,20 +346,27 @@ pub(crate) unsafe fn leaf<const ANY_HIT: bool>(
     h: &mut RunHits,
 ) -> u32 {
     debug_assert!(start.is_multiple_of(BLOCK));
-    let tris = &tree.leaf_triangles()[start..start + count];
+    let blocks = &tree.leaf_blocks()[start / BLOCK..(start + count).div_ceil(BLOCK)];
     let prims = &tree.leaf_prims()[start..start + count];
     // SAFETY: the caller promises AVX2.
     let l = unsafe { Lanes::new(records) };
     let mut t_max = t_max_of(live, at, t_best);
     let mut found = 0u32;
-    for (p, run) in tris.chunks(RUN).enumerate() {
-        let n = run.len();
+    for (p, run) in blocks.chunks(2).enumerate() {
+        let n = (count - p * RUN).min(RUN);
         // SAFETY: `t_max` is eight f32s; the load has no alignment requirement.
         let t_max_v = unsafe { _mm256_loadu_ps(t_max.as_ptr()) };
         let mut any = 0u32;
-        for (j, tri) in run.iter().enumerate() {
+        // SAFETY: the caller promises AVX2.
+        let mut verts = [[unsafe { _mm256_setzero_ps() }; 3]; BLOCK];
+        for j in 0..n {
+            let blk = &run[j / BLOCK];
+            if j % BLOCK == 0 {
+                // SAFETY: the caller promises AVX2.
+                verts = unsafe { vertices(blk) };
+            }
             // SAFETY: the caller promises AVX2.
-            let Some(a) = (unsafe { test(tri, &l, t_max_v, live) }) else {
+            let Some(a) = (unsafe { test(&verts[j % BLOCK], &l, t_max_v, live) }) else {
                 h.mask[j] = 0;
                 continue;
             };
@@ -369,7 +378,7 @@ pub(crate) unsafe fn leaf<const ANY_HIT: bool>(
             }
             h.mask[j] = a.hit;
             if a.special != 0 {
-                special_lanes(tri, a.special, rays, at, &t_max, j, h);
+                special_lanes(&blk.lane(j % BLOCK), a.special, rays, at, &t_max, j, h);
             }
             any |= h.mask[j];
         }
@@ -462,6 +471,7 @@ impl Iterator for SetBits {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Vec3;
 
     fn splitmix(state: &mut u64) -> f32 {
         *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -474,13 +484,19 @@ mod tests {
     /// The test of one triangle against eight rays, compiled with AVX2 for the test.
     #[target_feature(enable = "avx2")]
     fn test8(tri: &Triangle, rays: &[Ray; RAYS], t_max: [f32; RAYS]) -> [Option<[u32; 3]>; 8] {
+        // The triangle in some lane of a block, the others empty.
+        let mut blk = Tri4::EMPTY;
+        let j = tri.v[0].x.to_bits() as usize % BLOCK;
+        blk.set_lane(j, tri);
+        // SAFETY: this function is compiled with AVX2, so the CPU has it.
+        let verts = unsafe { vertices(&blk) }[j];
         let records = rays.each_ref().map(|r| Record::new(r, &scalar::prepare(r)));
         let at = std::array::from_fn(|j| j as u32);
         // SAFETY: this function is compiled with AVX2, so the CPU has it.
         let l = unsafe { Lanes::new(&records) };
         let mut h = RunHits::default();
         // SAFETY: as above; `t_max` is eight f32s.
-        if let Some(a) = unsafe { test(tri, &l, _mm256_loadu_ps(t_max.as_ptr()), 0xff) } {
+        if let Some(a) = unsafe { test(&verts, &l, _mm256_loadu_ps(t_max.as_ptr()), 0xff) } {
             // SAFETY: as above; each row is eight f32s.
             unsafe {
                 _mm256_storeu_ps(h.t[0].as_mut_ptr(), a.t);
