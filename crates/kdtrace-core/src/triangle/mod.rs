@@ -43,9 +43,6 @@ pub use wald::{WaldProjection, WaldRay, WaldTri};
 /// The watertight test's threshold for its `f64` recompute, shared with the packet leaves,
 /// which hand lanes past it to the scalar test.
 pub(crate) use watertight::ILL_CONDITIONED as WATERTIGHT_ILL_CONDITIONED;
-/// One triangle against eight rays, for the ray streams' leaves.
-#[cfg(target_arch = "x86_64")]
-pub(crate) use watertight::rays8 as watertight_rays8;
 pub use watertight::{Watertight, WatertightRay};
 
 use crate::{Aabb, Hit, KdTree, Ray, Triangle, Vec3};

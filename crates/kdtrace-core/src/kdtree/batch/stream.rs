@@ -37,13 +37,7 @@
 
 use crate::kdtree::{KdTree, Kernel, MAX_DEPTH};
 use crate::triangle::TriangleTest;
-#[cfg(target_arch = "x86_64")]
-use crate::triangle::watertight_rays8::{self as rays8, RAYS, Record, RunHits};
-#[cfg(target_arch = "x86_64")]
-use crate::triangle::{Watertight, WatertightRay};
 use crate::{Hit, Ray};
-#[cfg(target_arch = "x86_64")]
-use std::any::TypeId;
 
 /// Set in an entry's ray index for the far part of a crossing, which the single ray would pop
 /// from its stack: dropped where the single ray would not pop it.
@@ -59,11 +53,6 @@ const GROUP: usize = 8;
 /// build, loaded machine, two rounds): always splitting 1.07–1.15, below 4 and below 16 both
 /// 1.23–1.25, below 64 1.08; on camera rays no threshold mattered beyond noise.
 const SINGLE_BELOW: usize = 8;
-
-/// A leaf's rays go through the eight-ray test in groups of eight, and a last group of at
-/// least this many; fewer run their own leaf tests.
-#[cfg(target_arch = "x86_64")]
-const RAYS_AT_ONCE: usize = 4;
 
 /// A list waiting on the stack: a node and its entries at `start..start + len` in the arena.
 #[derive(Clone, Copy)]
@@ -214,12 +203,6 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
         single_stack,
         ..
     } = scratch;
-    // Leaves many rays reach test one triangle against eight of them at once: the watertight
-    // test with AVX2, whose per-ray leaf test (`lanes8`) the eight-ray one reproduces.
-    #[cfg(target_arch = "x86_64")]
-    let rays8 = AVX2 && TypeId::of::<T>() == TypeId::of::<Watertight>();
-    #[cfg(target_arch = "x86_64")]
-    let mut run_hits = RunHits::default();
     for a in axes.iter_mut() {
         a.clear();
         a.resize(n, Axis::default());
@@ -266,15 +249,6 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
     if len == 0 {
         return;
     }
-    // The eight-ray leaves read the rays as the watertight test prepared them.
-    #[cfg(target_arch = "x86_64")]
-    let prepared: &[WatertightRay] = if rays8 {
-        // SAFETY: `rays8` holds only where `T` is `Watertight`, whose `RayData` is
-        // `WatertightRay`: the cast is from a slice to a slice of the same type.
-        unsafe { &*(pre.as_slice() as *const [T::RayData] as *const [WatertightRay]) }
-    } else {
-        &[]
-    };
 
     let nodes = tree.nodes.as_slice();
     let mut cur = Pending {
@@ -309,30 +283,6 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
             }
         } else if node.is_leaf() {
             let leaf = (node.offset() as usize, node.count() as usize);
-            #[cfg(target_arch = "x86_64")]
-            if rays8 {
-                // SAFETY: `rays8` is set only with `AVX2`, which `trace_avx2` alone sets, on
-                // CPUs with AVX2.
-                unsafe {
-                    leaf_rays8::<ANY_HIT>(
-                        tree,
-                        rays,
-                        leaf,
-                        (start, len),
-                        arena,
-                        prepared,
-                        cut,
-                        out,
-                        t_best,
-                        &mut run_hits,
-                    )
-                };
-                match stack.pop() {
-                    Some(p) => cur = p,
-                    None => break,
-                }
-                continue;
-            }
             for k in start..start + len {
                 let (e, t_ex) = (arena.ray[k], arena.t_ex[k]);
                 let i = (e & !FAR) as usize;
@@ -404,127 +354,6 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
             Some(p) => cur = p,
             None => break,
         }
-    }
-}
-
-/// The leaf `leaf` for the list at `start..start + len`: its live entries eight at a time
-/// against each triangle ([`rays8::leaf`]), a last few left over by their own leaf tests.
-///
-/// # Safety
-///
-/// The CPU must have AVX2.
-#[cfg(target_arch = "x86_64")]
-#[inline(never)]
-#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn leaf_rays8<const ANY_HIT: bool>(
-    tree: &KdTree,
-    rays: &[Ray],
-    leaf: (usize, usize),
-    (start, len): (usize, usize),
-    arena: &Arena,
-    prepared: &[WatertightRay],
-    cut: &mut [f32],
-    out: &mut [Option<Hit>],
-    t_best: &mut [f32],
-    hits: &mut RunHits,
-) {
-    let mut g = Group {
-        at: [0; RAYS],
-        t_ex: [0.0; RAYS],
-        records: [Record::default(); RAYS],
-        n: 0,
-        hits,
-    };
-    for k in start..start + len {
-        let e = arena.ray[k];
-        let i = (e & !FAR) as usize;
-        if e & FAR != 0 && !pops(arena.t_en[k], cut[i]) {
-            continue;
-        }
-        g.at[g.n] = i as u32;
-        g.t_ex[g.n] = arena.t_ex[k];
-        g.records[g.n] = Record::new(&rays[i], &prepared[i]);
-        g.n += 1;
-        if g.n == RAYS {
-            // SAFETY: the caller promises AVX2.
-            unsafe { group_leaf::<ANY_HIT>(tree, rays, prepared, leaf, &mut g, cut, out, t_best) };
-        }
-    }
-    if g.n > 0 {
-        // SAFETY: the caller promises AVX2.
-        unsafe { group_leaf::<ANY_HIT>(tree, rays, prepared, leaf, &mut g, cut, out, t_best) };
-    }
-}
-
-/// Up to eight of a leaf's rays, gathered for [`rays8::leaf`].
-#[cfg(target_arch = "x86_64")]
-struct Group<'a> {
-    at: [u32; RAYS],
-    t_ex: [f32; RAYS],
-    records: [Record; RAYS],
-    n: usize,
-    hits: &'a mut RunHits,
-}
-
-/// The leaf `leaf` for the rays of `g` (emptied): eight at a time with [`rays8::leaf`] if
-/// there are at least [`RAYS_AT_ONCE`], else each by its own leaf test; then the single ray's
-/// stopping rule for each.
-///
-/// # Safety
-///
-/// The CPU must have AVX2.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-unsafe fn group_leaf<const ANY_HIT: bool>(
-    tree: &KdTree,
-    rays: &[Ray],
-    prepared: &[WatertightRay],
-    leaf: (usize, usize),
-    g: &mut Group<'_>,
-    cut: &mut [f32],
-    out: &mut [Option<Hit>],
-    t_best: &mut [f32],
-) {
-    let n = std::mem::take(&mut g.n);
-    let mut finished = 0u32;
-    if n < RAYS_AT_ONCE {
-        for j in 0..n {
-            let i = g.at[j] as usize;
-            // SAFETY: the caller promises AVX2.
-            let f = unsafe {
-                Watertight::test_leaf_avx2::<ANY_HIT>(
-                    &prepared[i],
-                    &rays[i],
-                    tree,
-                    leaf.0,
-                    leaf.1,
-                    &mut out[i],
-                    &mut t_best[i],
-                )
-            };
-            finished |= u32::from(f) << j;
-        }
-    } else {
-        // The unused lanes repeat the first ray, masked off.
-        for j in n..RAYS {
-            g.at[j] = g.at[0];
-            g.records[j] = g.records[0];
-        }
-        let live = (1u32 << n) - 1;
-        // SAFETY: the caller promises AVX2; every lane's `at` is a ray of the chunk.
-        finished = unsafe {
-            rays8::leaf::<ANY_HIT>(
-                tree, leaf, rays, &g.at, &g.records, live, out, t_best, g.hits,
-            )
-        };
-    }
-    for j in 0..n {
-        let i = g.at[j] as usize;
-        // The single ray's stopping rule, as in `walk`.
-        let done = finished >> j & 1 != 0 || (out[i].is_some() && t_best[i] <= g.t_ex[j]);
-        cut[i] = if done { f32::NEG_INFINITY } else { t_best[i] };
     }
 }
 

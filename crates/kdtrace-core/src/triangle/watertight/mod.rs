@@ -6,8 +6,6 @@
 pub mod lanes4;
 #[cfg(target_arch = "x86_64")]
 mod lanes8;
-#[cfg(target_arch = "x86_64")]
-pub(crate) mod rays8;
 mod scalar;
 
 pub(crate) use scalar::ILL_CONDITIONED;
