@@ -34,6 +34,21 @@
 //!
 //! The lists live on one arena per chunk, used as a stack: a node's lists are written just
 //! above its own, and a list's space is given back when it is taken off the stack.
+//!
+//! Measured and not kept (the sixth sitting; the code is in the history at `f087ca4`): leaves
+//! that a list of eight or more rays reaches tested one triangle against eight of its rays at
+//! once (the rays in AVX2 lanes, each with its own permutation, the triangle's vertices
+//! permuted into each lane's axes; runs of eight triangles against the `t_max` of the run's
+//! start, as `lanes8`, so bit for bit). Such leaves hold most of a diffuse stream's
+//! ray-triangle pairs (bunny: 62 %, about 15 rays and 19 triangles a visit; Sibenik 55 %;
+//! camera rays 39 % on the bunny, 93 % on Sibenik). Callgrind counted fewer instructions
+//! (stream order: bunny shadow −4.6 %, diffuse −6 %, teapot and spot shadow and diffuse −10 to
+//! −12 %), but timed on the thread's CPU clock (three variants: the leaf-ordered triangle copy
+//! or the tree's blocks, with and without an early exit when no lane's edge test passes) it
+//! was slower on every shadow file (bunny stream / single rays 1.14–1.19 against 1.27–1.54)
+//! and level within the noise on the diffuse files. The single ray's eight-lane test is about
+//! as cheap a pair when its lanes are full, and a leaf's rays running their own tests keep
+//! the any-hit exit at each ray's first hit.
 
 use crate::kdtree::{KdTree, Kernel, MAX_DEPTH};
 use crate::triangle::TriangleTest;
