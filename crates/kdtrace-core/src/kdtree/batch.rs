@@ -6,7 +6,7 @@
 //! chunk, each run of eight consecutive rays whose direction signs agree (and no component is
 //! zero) goes through the tree as one eight-ray packet ([`KdTree::intersect8`]). What becomes
 //! of the other rays depends on how many there are ([`BatchOrder::Auto`]): in a chunk where at
-//! least half the runs are packets, and in trees of fewer than 2¹² nodes, they go as single
+//! least half the runs are packets, and in trees of fewer than 2¹⁴ nodes, they go as single
 //! rays; in a chunk of mostly incoherent rays they go through the tree together as one ray
 //! stream (`batch/stream.rs`: each inner node splits
 //! the list of rays that reach it in one SIMD pass, so its hard-to-predict branch becomes data,
@@ -21,17 +21,8 @@
 //! shadow rays (1.10–1.21 against 1.34–1.36); packets for the runs that allow them and a
 //! stream for the rest (`Hybrid`) matched the stream on diffuse rays but came out a little
 //! below packets with single rays on camera rays, hence the choice per chunk. On Sibenik's
-//! diffuse file the stream gave 1.17 (packets 0.98). On the small trees of the teapot and spot
-//! (5,809 and 4,573 nodes) that sitting measured the stream losing, 0.65–0.70 in wall time at
-//! load 8–15; timed on the thread's CPU clock (the sixth sitting, quick build, load 6–15,
-//! `kdtrace bench --batch-order given,stream,hybrid` with every tracer's passes timed by
-//! `CLOCK_THREAD_CPUTIME_ID`, eight runs of each file) it wins there as on the big trees:
-//! stream or `hybrid` / single rays on the diffuse files 1.15–1.32 (teapot) and 1.13–1.33
-//! (spot), against 0.96–0.97 for packets and single rays; on the bunny 1.22–1.48, Sibenik
-//! 1.25–1.53. So the bound on the tree's size now sits just below the smallest tree measured.
-//! On camera and shadow chunks packets stay ahead of the stream in the same runs (camera
-//! 1.35–1.50 in all runs but one against 0.87–1.09, shadow 1.28–1.77 against 0.85–1.54), so
-//! `Auto` keeps them.
+//! diffuse file the stream gave 1.17 (packets 0.98); on the small trees of the teapot and spot
+//! (about 4,600 nodes) it lost, 0.65–0.70, hence the bound on the tree's size.
 //!
 //! Reordering the incoherent rays first, so that rays from nearby origins in one direction
 //! octant meet in a packet, was measured and does not pay (so the batch keeps the caller's
@@ -69,12 +60,21 @@ use std::marker::PhantomData;
 /// enough to amortize rayon's bookkeeping, few enough that the workers finish together.
 pub const BATCH_CHUNK: usize = 4096;
 
-/// Trees with fewer nodes than this never stream: their rays take few steps, and a stream's
-/// per-node work pays only over many. Measured (stream / single rays on the close-up diffuse
-/// files, quick build, thread CPU time, see the module docs): 1.22–1.48 on the bunny (56,523
-/// nodes), 1.25–1.53 on Sibenik, 1.13–1.33 on the teapot and spot (5,809 and 4,573 nodes); no
-/// smaller tree was measured, so the bound sits just below those.
-const STREAM_MIN_NODES: usize = 1 << 12;
+/// Trees with fewer nodes than this never stream: their rays take too few steps for a stream's
+/// per-node work to pay. Measured (stream / single rays on the close-up diffuse files, quick
+/// build, loaded machine): 1.17–1.25 on the bunny (56,523 nodes) and Sibenik, 0.65–0.70 on the
+/// teapot and spot (about 4,600 nodes, depth 24), so the bound sits between the two.
+///
+/// Measured again in the sixth sitting, and left: timed on the thread's CPU clock with the
+/// teapot's and spot's diffuse files traced after their camera and shadow files in one
+/// process, the stream won there too (stream or `hybrid` / single rays 1.13–1.33 against
+/// 0.96–0.97 for packets, eight runs); the teapot's diffuse file alone in a process gave 0.67
+/// against 0.96 (CPU clock, quick build) and, in the release build, 0.69–0.72 against 0.98 on
+/// the wall clock (spot 0.79–0.83 against 0.98). The likely difference is the stream's
+/// buffers, made afresh by every batch call (one `Scratch` per rayon job): a process that has
+/// freed larger buffers before gets them back without page faults. Buffers kept from call to
+/// call (per thread) would decide it; until then the bound stays.
+const STREAM_MIN_NODES: usize = 1 << 14;
 
 /// For the sorting orders: the mean resultant length of eight unit directions above which
 /// they travel as a packet. 0.95 keeps the eight within about 25° of their mean; camera and
