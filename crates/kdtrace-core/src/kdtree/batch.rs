@@ -64,6 +64,16 @@ pub const BATCH_CHUNK: usize = 4096;
 /// per-node work to pay. Measured (stream / single rays on the close-up diffuse files, quick
 /// build, loaded machine): 1.17–1.25 on the bunny (56,523 nodes) and Sibenik, 0.65–0.70 on the
 /// teapot and spot (about 4,600 nodes, depth 24), so the bound sits between the two.
+///
+/// Measured again in the sixth sitting, and left: timed on the thread's CPU clock with the
+/// teapot's and spot's diffuse files traced after their camera and shadow files in one
+/// process, the stream won there too (stream or `hybrid` / single rays 1.13–1.33 against
+/// 0.96–0.97 for packets, eight runs); the teapot's diffuse file alone in a process gave 0.67
+/// against 0.96 (CPU clock, quick build) and, in the release build, 0.69–0.72 against 0.98 on
+/// the wall clock (spot 0.79–0.83 against 0.98). The likely difference is the stream's
+/// buffers, made afresh by every batch call (one `Scratch` per rayon job): a process that has
+/// freed larger buffers before gets them back without page faults. Buffers kept from call to
+/// call (per thread) would decide it; until then the bound stays.
 const STREAM_MIN_NODES: usize = 1 << 14;
 
 /// For the sorting orders: the mean resultant length of eight unit directions above which
