@@ -1,4 +1,4 @@
-//! Packing a [`BuildNode`] tree into the arrays the traversal reads, on all threads.
+//! Packing a built tree into the arrays the traversal reads, on all threads.
 //!
 //! The layout is depth first: a node's two children are adjacent, and a child's subtree
 //! follows the pair, the one below the plane first. Every non-empty leaf starts at a
@@ -6,7 +6,11 @@
 //! takes `2 · inner` node slots after its root's and the sum of its leaves' rounded sizes in
 //! `leaf_prims`: once those are known for the top levels ([`Sizes`]), each subtree is written
 //! into its own slices, in parallel, and the result is the one-thread layout exactly.
+//!
+//! Most builders hand over a tree of [`BuildNode`]s; `sah-binned` hands over its parallel
+//! top with the subtrees below it already in this layout ([`Packed`]), which are copied.
 
+use super::packed::Packed;
 use super::{BuildNode, PAD};
 use crate::kdtree::node::{MAX_CHILD, MAX_PACKED, Node};
 use crate::triangle::watertight4::BLOCK;
@@ -14,6 +18,26 @@ use crate::triangle::watertight4::BLOCK;
 /// Subtrees this many levels from the root, and above, are packed as separate tasks: 2^8
 /// tasks, plenty for the work stealing to even out unbalanced subtrees.
 const PARALLEL_DEPTH: u32 = 8;
+
+/// A built tree, as a builder hands it over.
+pub(crate) enum Tree {
+    /// Build nodes down to the leaves.
+    Nodes(BuildNode),
+    /// Inner nodes over packed subtrees.
+    Parts(Part),
+}
+
+/// A node of a tree whose subtrees come packed.
+pub(crate) enum Part {
+    /// An inner node; `children.0` is below the plane.
+    Inner {
+        axis: usize,
+        pos: f32,
+        children: Box<(Part, Part)>,
+    },
+    /// A subtree (or a leaf) in the packed layout.
+    Packed(Packed),
+}
 
 /// The packed tree: nodes (root first, siblings adjacent) and the leaf-ordered triangle
 /// indices.
@@ -30,11 +54,121 @@ struct Sizes {
     children: Option<Box<(Sizes, Sizes)>>,
 }
 
-/// Packs a [`BuildNode`] tree depth first.
+/// The nodes of a tree that [`flatten`] packs: inner nodes, and the rest ([`BuildNode`]'s
+/// leaves, [`Part`]'s packed subtrees), which it writes as they are.
+trait Packable: Sized + Send + Sync {
+    /// An inner node's children.
+    fn children(&self) -> Option<&(Self, Self)>;
+    /// An inner node's plane and children, or the node back.
+    fn into_inner(self) -> Result<(usize, f32, Box<(Self, Self)>), Self>;
+    /// The inner nodes and leaf slots of a node that is not inner.
+    fn own_size(&self) -> (usize, usize);
+    fn is_empty_leaf(&self) -> bool;
+    /// Writes a node that is not inner at the cursor and returns it.
+    fn write(self, at: &mut Cursor) -> Node;
+}
+
+impl Packable for BuildNode {
+    fn children(&self) -> Option<&(Self, Self)> {
+        match self {
+            BuildNode::Inner { children, .. } => Some(children),
+            BuildNode::Leaf(_) => None,
+        }
+    }
+
+    fn into_inner(self) -> Result<(usize, f32, Box<(Self, Self)>), Self> {
+        match self {
+            BuildNode::Inner {
+                axis,
+                pos,
+                children,
+            } => Ok((axis, pos, children)),
+            leaf => Err(leaf),
+        }
+    }
+
+    fn own_size(&self) -> (usize, usize) {
+        match self {
+            BuildNode::Leaf(prims) => (0, prims.len().next_multiple_of(BLOCK)),
+            BuildNode::Inner { .. } => unreachable!("an inner node has no size of its own"),
+        }
+    }
+
+    fn is_empty_leaf(&self) -> bool {
+        matches!(self, BuildNode::Leaf(p) if p.is_empty())
+    }
+
+    fn write(self, at: &mut Cursor) -> Node {
+        let BuildNode::Leaf(prims) = self else {
+            unreachable!("inner nodes are written by fill");
+        };
+        assert!(prims.len() as u64 <= MAX_PACKED as u64, "leaf too large");
+        let start = at.lane_next;
+        at.lanes[start..start + prims.len()].copy_from_slice(&prims);
+        at.lane_next += prims.len().next_multiple_of(BLOCK);
+        // An empty leaf's offset is never read; the cursor keeps it inside the array.
+        Node::leaf((at.lane_base + start) as u32, prims.len() as u32)
+    }
+}
+
+impl Packable for Part {
+    fn children(&self) -> Option<&(Self, Self)> {
+        match self {
+            Part::Inner { children, .. } => Some(children),
+            Part::Packed(_) => None,
+        }
+    }
+
+    fn into_inner(self) -> Result<(usize, f32, Box<(Self, Self)>), Self> {
+        match self {
+            Part::Inner {
+                axis,
+                pos,
+                children,
+            } => Ok((axis, pos, children)),
+            packed => Err(packed),
+        }
+    }
+
+    fn own_size(&self) -> (usize, usize) {
+        match self {
+            Part::Packed(p) => (p.inner(), p.lanes.len()),
+            Part::Inner { .. } => unreachable!("an inner node has no size of its own"),
+        }
+    }
+
+    fn is_empty_leaf(&self) -> bool {
+        matches!(self, Part::Packed(p) if p.is_empty_leaf())
+    }
+
+    fn write(self, at: &mut Cursor) -> Node {
+        let Part::Packed(p) = self else {
+            unreachable!("inner nodes are written by fill");
+        };
+        let (nodes, lanes) = ((at.base + at.next) as u32, (at.lane_base + at.lane_next) as u32);
+        let dst = &mut at.nodes[at.next..at.next + p.nodes.len()];
+        for (d, &s) in dst.iter_mut().zip(&p.nodes) {
+            *d = Packed::rebase(s, nodes, lanes);
+        }
+        at.lanes[at.lane_next..at.lane_next + p.lanes.len()].copy_from_slice(&p.lanes);
+        at.next += p.nodes.len();
+        at.lane_next += p.lanes.len();
+        Packed::rebase(p.root, nodes, lanes)
+    }
+}
+
+/// Packs a built tree depth first.
 ///
 /// An unused node follows the root, so that every pair of children starts at an even index:
 /// with the array 16-byte aligned, no pair straddles two cache lines.
-pub(crate) fn flatten(root: BuildNode) -> Flat {
+pub(crate) fn flatten(tree: Tree) -> Flat {
+    match tree {
+        Tree::Nodes(root) => pack(root),
+        Tree::Parts(root) => pack(root),
+    }
+}
+
+fn pack<T: Packable>(root: T) -> Flat {
     let sizes = measure(&root, 0);
     let total = 2 + 2 * sizes.inner;
     assert!((total as u64) <= MAX_CHILD as u64, "tree too large");
@@ -45,68 +179,54 @@ pub(crate) fn flatten(root: BuildNode) -> Flat {
     Flat { nodes, leaf_prims }
 }
 
-fn measure(node: &BuildNode, depth: u32) -> Sizes {
-    match node {
-        BuildNode::Leaf(prims) => Sizes {
-            inner: 0,
-            lanes: prims.len().next_multiple_of(BLOCK),
+fn measure<T: Packable>(node: &T, depth: u32) -> Sizes {
+    let Some((l, r)) = node.children() else {
+        let (inner, lanes) = node.own_size();
+        return Sizes {
+            inner,
+            lanes,
             children: None,
-        },
-        BuildNode::Inner { children, .. } => {
-            let (l, r) = if depth < PARALLEL_DEPTH {
-                rayon::join(
-                    || measure(&children.0, depth + 1),
-                    || measure(&children.1, depth + 1),
-                )
-            } else {
-                (
-                    measure(&children.0, depth + 1),
-                    measure(&children.1, depth + 1),
-                )
-            };
-            Sizes {
-                inner: 1 + l.inner + r.inner,
-                lanes: l.lanes + r.lanes,
-                children: (depth < PARALLEL_DEPTH).then(|| Box::new((l, r))),
-            }
-        }
+        };
+    };
+    let (l, r) = if depth < PARALLEL_DEPTH {
+        rayon::join(|| measure(l, depth + 1), || measure(r, depth + 1))
+    } else {
+        (measure(l, depth + 1), measure(r, depth + 1))
+    };
+    Sizes {
+        inner: 1 + l.inner + r.inner,
+        lanes: l.lanes + r.lanes,
+        children: (depth < PARALLEL_DEPTH).then(|| Box::new((l, r))),
     }
 }
 
 /// Writes the subtree of `node` into `nodes` (its descendants' slots, the first being node
 /// `base` of the tree) and `lanes` (its leaves' slots, from `lane_base`), and returns the
 /// subtree's root node.
-fn fill_parallel(
-    node: BuildNode,
+fn fill_parallel<T: Packable>(
+    node: T,
     sizes: &Sizes,
     nodes: &mut [Node],
     base: usize,
     lanes: &mut [u32],
     lane_base: usize,
 ) -> Node {
-    let (axis, pos, children, kids) = match (node, &sizes.children) {
-        (
-            BuildNode::Inner {
-                axis,
-                pos,
-                children,
-            },
-            Some(kids),
-        ) => (axis, pos, children, kids),
-        (node, _) => {
-            let mut at = Cursor {
-                nodes,
-                base,
-                next: 0,
-                lanes,
-                lane_base,
-                lane_next: 0,
-            };
-            return fill(node, &mut at);
-        }
+    let Some(kids) = &sizes.children else {
+        let mut at = Cursor {
+            nodes,
+            base,
+            next: 0,
+            lanes,
+            lane_base,
+            lane_next: 0,
+        };
+        return fill(node, &mut at);
+    };
+    let Ok((axis, pos, children)) = node.into_inner() else {
+        unreachable!("only inner nodes have their children's sizes");
     };
     let (l, r) = *children;
-    let empty = [&l, &r].map(is_empty_leaf);
+    let empty = [&l, &r].map(T::is_empty_leaf);
     let (ls, rs) = (&kids.0, &kids.1);
     let (pair, rest) = nodes.split_at_mut(2);
     let (l_nodes, r_nodes) = rest.split_at_mut(2 * ls.inner);
@@ -121,10 +241,6 @@ fn fill_parallel(
     Node::inner(axis, pos, base as u32, empty)
 }
 
-fn is_empty_leaf(node: &BuildNode) -> bool {
-    matches!(node, BuildNode::Leaf(p) if p.is_empty())
-}
-
 /// Where the next pair of children and the next leaf of a subtree go, in its slices.
 struct Cursor<'a> {
     nodes: &'a mut [Node],
@@ -136,25 +252,14 @@ struct Cursor<'a> {
 }
 
 /// [`fill_parallel`] on one thread: the subtree's pairs in the order they are met.
-fn fill(node: BuildNode, at: &mut Cursor) -> Node {
-    match node {
-        BuildNode::Leaf(prims) => {
-            assert!(prims.len() as u64 <= MAX_PACKED as u64, "leaf too large");
-            let start = at.lane_next;
-            at.lanes[start..start + prims.len()].copy_from_slice(&prims);
-            at.lane_next += prims.len().next_multiple_of(BLOCK);
-            // An empty leaf's offset is never read; the cursor keeps it inside the array.
-            Node::leaf((at.lane_base + start) as u32, prims.len() as u32)
-        }
-        BuildNode::Inner {
-            axis,
-            pos,
-            children,
-        } => {
+fn fill<T: Packable>(node: T, at: &mut Cursor) -> Node {
+    match node.into_inner() {
+        Err(node) => node.write(at),
+        Ok((axis, pos, children)) => {
             let first = at.next;
             at.next += 2;
             let (l, r) = *children;
-            let empty = [&l, &r].map(is_empty_leaf);
+            let empty = [&l, &r].map(T::is_empty_leaf);
             at.nodes[first] = fill(l, at);
             at.nodes[first + 1] = fill(r, at);
             Node::inner(axis, pos, (at.base + first) as u32, empty)
@@ -221,7 +326,7 @@ mod tests {
                 .num_threads(threads)
                 .build()
                 .unwrap()
-                .install(|| flatten(tree(depth, &mut 0)))
+                .install(|| flatten(Tree::Nodes(tree(depth, &mut 0))))
         };
         let (one, three) = (pool(1), pool(3));
         assert_eq!(one.nodes, three.nodes);
@@ -238,7 +343,7 @@ mod tests {
 
     #[test]
     fn a_single_leaf_is_the_root() {
-        let flat = flatten(BuildNode::Leaf(vec![4, 2]));
+        let flat = flatten(Tree::Nodes(BuildNode::Leaf(vec![4, 2])));
         assert_eq!(flat.nodes.len(), 2);
         assert_eq!((flat.nodes[0].offset(), flat.nodes[0].count()), (0, 2));
         assert_eq!(flat.leaf_prims, [4, 2, PAD, PAD]);

@@ -1,7 +1,8 @@
 //! Tree construction.
 //!
-//! A build produces a [`BuildNode`] tree, which [`flatten`] packs into 8-byte nodes with
-//! siblings adjacent and the triangles laid out in the order the leaves read them.
+//! A build produces a [`Tree`] (of [`BuildNode`]s, or for `sah-binned` of subtrees packed
+//! already), which [`flatten`] packs into 8-byte nodes with siblings adjacent and the
+//! triangles laid out in the order the leaves read them.
 //!
 //! The per-node rules (the median rules and the paper's SAH variants) only choose a plane:
 //! they implement [`SplitRule`], and [`top_down`] does the rest (classifying triangles,
@@ -11,12 +12,13 @@
 pub(crate) mod budget;
 mod flatten;
 mod object_median;
+mod packed;
 mod sah;
 mod sah_binned;
 mod sah_full;
 mod spatial_median;
 
-pub(crate) use self::flatten::flatten;
+pub(crate) use self::flatten::{Tree, flatten};
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -69,7 +71,7 @@ const PARALLEL_MIN: usize = 4096;
 
 /// A finished build: the tree, and what the statistics report of how it was made.
 pub(crate) struct Built {
-    pub root: BuildNode,
+    pub root: Tree,
     /// Leaves made because a split would have broken the reference cap ([`budget`]).
     pub capped_leaves: usize,
 }
@@ -115,7 +117,7 @@ pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built
     // The top-down rules read every triangle's box; sah-full and sah-binned keep their own,
     // clipped to each node.
     let prim_bounds = || -> Vec<Aabb> { tris.par_iter().map(Triangle::bounds).collect() };
-    let root = match opts.split {
+    let nodes = match opts.split {
         SplitMethod::SpatialMedian => {
             let rule = spatial_median::SpatialMedian {
                 leaf_size: opts.leaf_size as usize,
@@ -135,10 +137,16 @@ pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built
             top_down(&rule, &prim_bounds(), root, prims, 0, budget, &capped)
         }
         SplitMethod::SahFull => sah_full::build(tris, prims, root, opts, budget, &capped),
-        SplitMethod::SahBinned => sah_binned::build(tris, prims, root, opts, budget, &capped),
+        SplitMethod::SahBinned => {
+            let parts = sah_binned::build_packed(tris, prims, root, opts, budget, &capped);
+            return Built {
+                root: Tree::Parts(parts),
+                capped_leaves: capped.total(),
+            };
+        }
     };
     Built {
-        root,
+        root: Tree::Nodes(nodes),
         capped_leaves: capped.total(),
     }
 }

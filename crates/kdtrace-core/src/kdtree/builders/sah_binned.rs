@@ -13,7 +13,8 @@
 //! and subtrees are rayon tasks. `sah-full` hands subtrees small enough to Wald & Havran's
 //! exact sweep (`sah_full`): Mitsuba 0.6's `gkdtree.h` scheme. `sah-binned` bins all the way
 //! down ([`serial`]), each subtree of at most [`PARALLEL_MIN`] references in one buffer, with
-//! fewer bins as nodes shrink.
+//! fewer bins as nodes shrink, written straight into the tree's packed layout ([`Packed`]):
+//! no node or leaf of it is allocated on its own, and flattening copies it whole.
 
 mod bins;
 mod serial;
@@ -21,6 +22,8 @@ mod serial;
 use self::bins::Bins;
 
 use super::budget::Budget;
+use super::flatten::Part;
+use super::packed::Packed;
 use super::sah_full::clip::{Margins, clipped_pair_one_pass as clipped_pair};
 use super::{BuildNode, CapCounter};
 use crate::kdtree::options::{BuildOptions, SahCosts};
@@ -73,6 +76,29 @@ pub(super) fn root_refs(tris: &[Triangle], prims: Vec<u32>) -> Vec<Ref> {
 /// Builds the `sah-binned` tree over triangles `prims` of `tris` inside `root`: binned (and
 /// for the smallest nodes exact) planes all the way down. Ends by cost, within
 /// `opts.depth_limit`.
+pub(super) fn build_packed(
+    tris: &[Triangle],
+    prims: Vec<u32>,
+    root: Aabb,
+    opts: &BuildOptions,
+    budget: Budget,
+    capped: &CapCounter,
+) -> Part {
+    if prims.is_empty() || root.is_empty() {
+        return Part::Packed(Packed::leaf(prims.into_iter()));
+    }
+    let ctx = Ctx {
+        tris,
+        costs: opts.costs,
+        depth_limit: opts.depth_limit(prims.len()),
+        margins: Margins::for_scene(&root),
+        capped,
+        handoff: None,
+    };
+    subtree(&ctx, vec![root_refs(tris, prims)], root, 0, budget)
+}
+
+/// [`build_packed`]'s tree as [`BuildNode`]s, for `sah-full` beyond its events' reach.
 pub(super) fn build(
     tris: &[Triangle],
     prims: Vec<u32>,
@@ -114,6 +140,63 @@ pub(super) fn node(
     subtree(ctx, vec![refs], bounds, depth, budget)
 }
 
+/// What the parallel top makes of its nodes: [`BuildNode`]s for `sah-full` (whose subtrees
+/// come from its sweep), [`Part`]s for `sah-binned` (whose subtrees come packed).
+trait Sink: Sized + Send {
+    /// Whether a node of `n` references is built below the top, by [`Sink::below_top`].
+    fn is_below_top(ctx: &Ctx, n: usize) -> bool;
+    fn below_top(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32, budget: Budget) -> Self;
+    fn leaf(chunks: &Chunks) -> Self;
+    fn inner(axis: usize, pos: f32, l: Self, r: Self) -> Self;
+}
+
+impl Sink for BuildNode {
+    fn is_below_top(ctx: &Ctx, n: usize) -> bool {
+        ctx.handoff.is_some_and(|(at_most, _)| n <= at_most) || n <= PARALLEL_MIN
+    }
+
+    fn below_top(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32, budget: Budget) -> Self {
+        match ctx.handoff {
+            Some((at_most, sweep)) if refs.len() <= at_most => sweep(refs, bounds, depth, budget),
+            _ => serial::build(ctx, refs, bounds, depth, budget).unpack(),
+        }
+    }
+
+    fn leaf(chunks: &Chunks) -> Self {
+        BuildNode::Leaf(chunks.iter().flatten().map(|r| r.prim).collect())
+    }
+
+    fn inner(axis: usize, pos: f32, l: Self, r: Self) -> Self {
+        BuildNode::Inner {
+            axis,
+            pos,
+            children: Box::new((l, r)),
+        }
+    }
+}
+
+impl Sink for Part {
+    fn is_below_top(_: &Ctx, n: usize) -> bool {
+        n <= PARALLEL_MIN
+    }
+
+    fn below_top(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32, budget: Budget) -> Self {
+        Part::Packed(serial::build(ctx, refs, bounds, depth, budget))
+    }
+
+    fn leaf(chunks: &Chunks) -> Self {
+        Part::Packed(Packed::leaf(chunks.iter().flatten().map(|r| r.prim)))
+    }
+
+    fn inner(axis: usize, pos: f32, l: Self, r: Self) -> Self {
+        Part::Inner {
+            axis,
+            pos,
+            children: Box::new((l, r)),
+        }
+    }
+}
+
 /// A node's references in the parallel top: the concatenation of these lists, in order.
 /// A large node partitions each list on its own, and its children keep the lists that
 /// come out instead of joining them: joining copied every reference once per level into
@@ -133,24 +216,18 @@ fn joined(chunks: Chunks) -> Vec<Ref> {
 }
 
 /// [`node`] on references in chunks.
-fn subtree(ctx: &Ctx, chunks: Chunks, bounds: Aabb, depth: u32, budget: Budget) -> BuildNode {
+fn subtree<T: Sink>(ctx: &Ctx, chunks: Chunks, bounds: Aabb, depth: u32, budget: Budget) -> T {
     let n: usize = chunks.iter().map(Vec::len).sum();
-    if let Some((at_most, sweep)) = ctx.handoff
-        && n <= at_most
-    {
-        return sweep(joined(chunks), bounds, depth, budget);
+    if T::is_below_top(ctx, n) {
+        return T::below_top(ctx, joined(chunks), bounds, depth, budget);
     }
-    if n <= PARALLEL_MIN {
-        return serial::build(ctx, joined(chunks), bounds, depth, budget);
-    }
-    let leaf = |chunks: &Chunks| BuildNode::Leaf(chunks.iter().flatten().map(|r| r.prim).collect());
     if depth >= ctx.depth_limit {
-        return leaf(&chunks);
+        return T::leaf(&chunks);
     }
     let best = Pricer::new(&ctx.costs, &bounds).and_then(|p| best_binned(&chunks, n, &p, BINS));
     let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(n);
     let Some(plane) = best.filter(|p| p.cost < leaf_cost) else {
-        return leaf(&chunks);
+        return T::leaf(&chunks);
     };
     let (lo, hi) = bounds.split(Axis::from_index(plane.axis), plane.pos);
     let (below, above) = if n > PARALLEL_PASS_MIN {
@@ -161,11 +238,11 @@ fn subtree(ctx: &Ctx, chunks: Chunks, bounds: Aabb, depth: u32, budget: Budget) 
     let count = |c: &Chunks| c.iter().map(Vec::len).sum::<usize>();
     let (nb, na) = (count(&below), count(&above));
     if nb == n && na == n {
-        return leaf(&below);
+        return T::leaf(&below);
     }
     if !budget.allows(nb, na) {
         ctx.capped.hit();
-        return leaf(&chunks);
+        return T::leaf(&chunks);
     }
     drop(chunks);
     let (budget_lo, budget_hi) = budget.split(nb, na);
@@ -173,11 +250,7 @@ fn subtree(ctx: &Ctx, chunks: Chunks, bounds: Aabb, depth: u32, budget: Budget) 
         || subtree(ctx, below, lo, depth + 1, budget_lo),
         || subtree(ctx, above, hi, depth + 1, budget_hi),
     );
-    BuildNode::Inner {
-        axis: plane.axis,
-        pos: plane.pos,
-        children: Box::new((l, r)),
-    }
+    T::inner(plane.axis, plane.pos, l, r)
 }
 
 /// The pieces of at most [`PARALLEL_PASS_MIN`] references of `chunks`, in order.

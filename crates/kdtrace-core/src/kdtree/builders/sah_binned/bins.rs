@@ -15,6 +15,12 @@ pub(super) struct Bins {
     counts: [u32; 6 * BINS],
 }
 
+impl Default for Bins {
+    fn default() -> Bins {
+        Bins::EMPTY
+    }
+}
+
 impl Bins {
     /// No reference counted yet.
     pub const EMPTY: Bins = Bins {

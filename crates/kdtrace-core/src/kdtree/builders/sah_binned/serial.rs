@@ -4,7 +4,10 @@
 //! ranges after the buffer's end, the below child's first, and each child's subtree is built
 //! beyond those and truncated away when done. So the buffer holds the references of the
 //! nodes on the path from the subtree's root and of their waiting siblings (a few times the
-//! subtree's), and nothing is allocated per node but the leaves.
+//! subtree's). The buffers are the thread's, kept from one subtree to the next (a few
+//! hundred kilobytes a thread), so a subtree takes no fresh memory but its output: nodes and
+//! leaves are written straight into the tree's packed layout ([`Packed`]), nothing is
+//! allocated per node or leaf.
 //!
 //! The bins span the box of the node's references, not the node's box, and two more planes
 //! per axis lie just outside that box: a cut there trims all the empty space on its side at
@@ -13,15 +16,18 @@
 //! A node of at most [`SahCosts::block`](crate::SahCosts::block) references tries those
 //! planes only: any other split prices both sides as a full block, more than the leaf.
 
+use std::cell::Cell;
 use std::ops::Range;
 
 use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for};
-use crate::kdtree::builders::BuildNode;
 use crate::kdtree::builders::budget::Budget;
+use crate::kdtree::builders::packed::Packed;
+use crate::kdtree::node::Node;
 use crate::kdtree::builders::sah_full::clip::{clipped_pair_one_pass as clipped_pair, split_pair};
 use crate::{Aabb, Axis};
 
 /// The working memory of one subtree.
+#[derive(Default)]
 struct Scratch {
     /// The references of the nodes being built.
     refs: Vec<Ref>,
@@ -33,31 +39,37 @@ struct Scratch {
     bins: Bins,
 }
 
-/// Builds the subtree of the node `bounds` holding `refs`.
-pub(super) fn build(
-    ctx: &Ctx,
-    refs: Vec<Ref>,
-    bounds: Aabb,
-    depth: u32,
-    budget: Budget,
-) -> BuildNode {
+thread_local! {
+    /// The thread's scratch between subtrees: taken by a build, given back when it is done
+    /// (a build that finds it taken starts an empty one).
+    static SCRATCH: Cell<Scratch> = Cell::new(Scratch::default());
+}
+
+/// Builds the subtree of the node `bounds` holding `refs`, packed.
+pub(super) fn build(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32, budget: Budget) -> Packed {
     let n = refs.len();
-    let mut s = Scratch {
-        refs,
-        above: Vec::with_capacity(n),
-        bins: Bins::EMPTY,
-    };
+    let mut s = SCRATCH.take();
+    s.refs.clear();
     // Room for the children of the first few levels, the usual depth of the path's growth.
-    s.refs.reserve(2 * n);
+    s.refs.reserve(3 * n);
+    s.refs.extend_from_slice(&refs);
+    drop(refs);
+    s.above.clear();
+    s.above.reserve(n);
     let known = Known {
         tight: tight(&s.refs),
         binned: None,
     };
-    node(ctx, &mut s, 0..n, bounds, depth, budget, known)
+    // About a node and a leaf slot per reference and a half: the bunny's tree has 0.8 nodes
+    // and 2.7 leaf slots per root reference.
+    let mut out = Packed::with_capacity(n, 3 * n);
+    out.root = node(ctx, &mut s, &mut out, 0..n, bounds, depth, budget, known);
+    SCRATCH.set(s);
+    out
 }
 
-fn leaf(refs: &[Ref]) -> BuildNode {
-    BuildNode::Leaf(refs.iter().map(|r| r.prim).collect())
+fn leaf(out: &mut Packed, refs: &[Ref]) -> Node {
+    out.push_leaf(refs.iter().map(|r| r.prim))
 }
 
 /// What a node's subtree reuses of its parent's work: after a cut that only trims empty
@@ -148,38 +160,39 @@ fn best_of_bins(
     best
 }
 
+#[allow(clippy::too_many_arguments)]
 fn node(
     ctx: &Ctx,
     s: &mut Scratch,
+    out: &mut Packed,
     range: Range<usize>,
     bounds: Aabb,
     depth: u32,
     budget: Budget,
     mut known: Known,
-) -> BuildNode {
+) -> Node {
     let n = range.len();
     if n == 0 || depth >= ctx.depth_limit {
-        return leaf(&s.refs[range]);
+        return leaf(out, &s.refs[range]);
     }
     let Some(plane) = choose(ctx, s, range.clone(), &bounds, &mut known) else {
-        return leaf(&s.refs[range]);
+        return leaf(out, &s.refs[range]);
     };
     let (lo, hi) = bounds.split(Axis::from_index(plane.axis), plane.pos);
-    let inner = |l, r| BuildNode::Inner {
-        axis: plane.axis,
-        pos: plane.pos,
-        children: Box::new((l, r)),
-    };
     // A plane clear of every reference on one side: the other child holds the same
     // references, and its subtree reuses their box and bins.
     let (k, p) = (plane.axis, plane.pos);
     if p < known.tight.min[k] {
-        let r = node(ctx, s, range, hi, depth + 1, budget, known);
-        return inner(BuildNode::Leaf(Vec::new()), r);
+        let first = out.push_pair();
+        let l = out.push_leaf(std::iter::empty());
+        let r = node(ctx, s, out, range, hi, depth + 1, budget, known);
+        return out.set_pair(first, k, p, l, r);
     }
     if p > known.tight.max[k] {
-        let l = node(ctx, s, range, lo, depth + 1, budget, known);
-        return inner(l, BuildNode::Leaf(Vec::new()));
+        let first = out.push_pair();
+        let l = node(ctx, s, out, range, lo, depth + 1, budget, known);
+        let r = out.push_leaf(std::iter::empty());
+        return out.set_pair(first, k, p, l, r);
     }
     // The below child's references go straight onto the end of the buffer, the above
     // child's after them; both children's boxes come out of the same pass.
@@ -193,7 +206,7 @@ fn node(
             ctx.capped.hit();
         }
         s.refs.truncate(base);
-        return leaf(&s.refs[range]);
+        return leaf(out, &s.refs[range]);
     }
     let (budget_lo, budget_hi) = budget.split(nb, na);
     s.refs.extend_from_slice(&s.above);
@@ -202,19 +215,14 @@ fn node(
         binned: None,
     };
     let (known_lo, known_hi) = (fresh(tight_lo), fresh(tight_hi));
-    let l = node(ctx, s, base..base + nb, lo, depth + 1, budget_lo, known_lo);
+    let first = out.push_pair();
+    let below = base..base + nb;
+    let l = node(ctx, s, out, below, lo, depth + 1, budget_lo, known_lo);
     s.refs.truncate(base + nb + na);
-    let r = node(
-        ctx,
-        s,
-        base + nb..base + nb + na,
-        hi,
-        depth + 1,
-        budget_hi,
-        known_hi,
-    );
+    let above = base + nb..base + nb + na;
+    let r = node(ctx, s, out, above, hi, depth + 1, budget_hi, known_hi);
     s.refs.truncate(base);
-    inner(l, r)
+    out.set_pair(first, k, p, l, r)
 }
 
 /// Appends the references of `range` below `plane` to `s.refs` and those above it to
