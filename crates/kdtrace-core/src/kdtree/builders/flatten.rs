@@ -54,13 +54,16 @@ struct Sizes {
     children: Option<Box<(Sizes, Sizes)>>,
 }
 
+/// An inner node taken apart: its axis, position and children (below the plane first).
+type Opened<T> = (usize, f32, Box<(T, T)>);
+
 /// The nodes of a tree that [`flatten`] packs: inner nodes, and the rest ([`BuildNode`]'s
 /// leaves, [`Part`]'s packed subtrees), which it writes as they are.
 trait Packable: Sized + Send + Sync {
     /// An inner node's children.
     fn children(&self) -> Option<&(Self, Self)>;
     /// An inner node's plane and children, or the node back.
-    fn into_inner(self) -> Result<(usize, f32, Box<(Self, Self)>), Self>;
+    fn into_inner(self) -> Result<Opened<Self>, Self>;
     /// The inner nodes and leaf slots of a node that is not inner.
     fn own_size(&self) -> (usize, usize);
     fn is_empty_leaf(&self) -> bool;
@@ -76,7 +79,7 @@ impl Packable for BuildNode {
         }
     }
 
-    fn into_inner(self) -> Result<(usize, f32, Box<(Self, Self)>), Self> {
+    fn into_inner(self) -> Result<Opened<Self>, Self> {
         match self {
             BuildNode::Inner {
                 axis,
@@ -119,7 +122,7 @@ impl Packable for Part {
         }
     }
 
-    fn into_inner(self) -> Result<(usize, f32, Box<(Self, Self)>), Self> {
+    fn into_inner(self) -> Result<Opened<Self>, Self> {
         match self {
             Part::Inner {
                 axis,
@@ -145,7 +148,10 @@ impl Packable for Part {
         let Part::Packed(p) = self else {
             unreachable!("inner nodes are written by fill");
         };
-        let (nodes, lanes) = ((at.base + at.next) as u32, (at.lane_base + at.lane_next) as u32);
+        let (nodes, lanes) = (
+            (at.base + at.next) as u32,
+            (at.lane_base + at.lane_next) as u32,
+        );
         let dst = &mut at.nodes[at.next..at.next + p.nodes.len()];
         for (d, &s) in dst.iter_mut().zip(&p.nodes) {
             *d = Packed::rebase(s, nodes, lanes);

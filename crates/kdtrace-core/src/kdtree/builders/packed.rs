@@ -46,7 +46,8 @@ impl Packed {
         self.lanes.extend(prims);
         let count = self.lanes.len() - start;
         assert!(count as u64 <= MAX_PACKED as u64, "leaf too large");
-        self.lanes.resize(start + count.next_multiple_of(BLOCK), PAD);
+        self.lanes
+            .resize(start + count.next_multiple_of(BLOCK), PAD);
         // An empty leaf's offset is never read; like `flatten`'s, it is where the next
         // leaf would start.
         Node::leaf(start as u32, count as u32)
@@ -147,7 +148,12 @@ mod tests {
             0,
             0.5,
             inner(1, -2.0, leaf(&[]), leaf(&[3, 1, 4, 1, 5, 9, 2, 6, 5])),
-            inner(2, 7.25, leaf(&[8]), inner(0, 0.75, leaf(&[2, 7]), leaf(&[]))),
+            inner(
+                2,
+                7.25,
+                leaf(&[8]),
+                inner(0, 0.75, leaf(&[2, 7]), leaf(&[])),
+            ),
         )
     }
 
@@ -173,7 +179,10 @@ mod tests {
         let inner = Node::inner(2, 1.5, 6, [true, false]);
         let moved = Packed::rebase(inner, 10, 100);
         assert_eq!(moved, Node::inner(2, 1.5, 16, [true, false]));
-        assert_eq!(Packed::rebase(Node::leaf(8, 3), 10, 100), Node::leaf(108, 3));
+        assert_eq!(
+            Packed::rebase(Node::leaf(8, 3), 10, 100),
+            Node::leaf(108, 3)
+        );
         let one = Packed::leaf([5u32, 6].into_iter());
         let mut want = vec![5, 6];
         want.resize(2usize.next_multiple_of(BLOCK), PAD);

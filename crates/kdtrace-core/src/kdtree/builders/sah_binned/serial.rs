@@ -22,8 +22,8 @@ use std::ops::Range;
 use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for};
 use crate::kdtree::builders::budget::Budget;
 use crate::kdtree::builders::packed::Packed;
-use crate::kdtree::node::Node;
 use crate::kdtree::builders::sah_full::clip::{clipped_pair_one_pass as clipped_pair, split_pair};
+use crate::kdtree::node::Node;
 use crate::{Aabb, Axis};
 
 /// The working memory of one subtree.
