@@ -2,12 +2,6 @@ use clap::Parser;
 use kdtrace::cli::{Cli, Command};
 use std::process::ExitCode;
 
-/// mimalloc instead of the system allocator: the builds allocate and free reference lists
-/// on every worker thread, which glibc's allocator serves more slowly (see the README's
-/// `sah-binned` paragraph for the figures).
-#[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
