@@ -87,15 +87,26 @@ pub(super) fn build_packed(
     if prims.is_empty() || root.is_empty() {
         return Part::Packed(Packed::leaf(prims.into_iter()));
     }
-    let ctx = Ctx {
+    let ctx = own_ctx(tris, prims.len(), root, opts, capped);
+    subtree(&ctx, vec![root_refs(tris, prims)], root, 0, budget)
+}
+
+/// The context of a `sah-binned` build of `n` triangles inside `root`: binned to the leaves.
+fn own_ctx<'a>(
+    tris: &'a [Triangle],
+    n: usize,
+    root: Aabb,
+    opts: &BuildOptions,
+    capped: &'a CapCounter,
+) -> Ctx<'a> {
+    Ctx {
         tris,
         costs: opts.costs,
-        depth_limit: opts.depth_limit(prims.len()),
+        depth_limit: opts.depth_limit(n),
         margins: Margins::for_scene(&root),
         capped,
         handoff: None,
-    };
-    subtree(&ctx, vec![root_refs(tris, prims)], root, 0, budget)
+    }
 }
 
 /// [`build_packed`]'s tree as [`BuildNode`]s, for `sah-full` beyond its events' reach.
@@ -110,14 +121,7 @@ pub(super) fn build(
     if prims.is_empty() || root.is_empty() {
         return BuildNode::Leaf(prims);
     }
-    let ctx = Ctx {
-        tris,
-        costs: opts.costs,
-        depth_limit: opts.depth_limit(prims.len()),
-        margins: Margins::for_scene(&root),
-        capped,
-        handoff: None,
-    };
+    let ctx = own_ctx(tris, prims.len(), root, opts, capped);
     node(&ctx, root_refs(tris, prims), root, 0, budget)
 }
 
@@ -493,4 +497,63 @@ fn best_binned(chunks: &Chunks, n: usize, pricer: &Pricer, nbins: usize) -> Opti
         pricer.scan(axis, lo[axis], hi[axis], rows, nbins, n, &mut best);
     }
     best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{Tree, flatten};
+    use super::*;
+    use crate::Vec3;
+
+    /// The packed build and the build-node one (which `sah-full` falls back to) make the same
+    /// arrays, on one thread and on three: enough small triangles for the parallel top's
+    /// passes (over 32 Ki references), the parallel subtrees and the serial ones.
+    #[test]
+    fn packed_and_node_builds_flatten_alike() {
+        let mut rng = crate::splitmix::SplitMix64::new(3);
+        let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
+        let tris: Vec<Triangle> = (0..40_000)
+            .map(|_| {
+                let c = Vec3::new(next(), next() * 0.5, next());
+                let d = |n: &mut dyn FnMut() -> f32| Vec3::new(n(), n(), n()) * 0.02;
+                Triangle::new(c, c + d(&mut next), c + d(&mut next))
+            })
+            .collect();
+        let root = Aabb::new(Vec3::splat(-0.1), Vec3::splat(1.1));
+        let opts = BuildOptions::new(crate::SplitMethod::SahBinned);
+        let prims = || (0..tris.len() as u32).collect::<Vec<_>>();
+        let budget = Budget::root(tris.len());
+        let in_pool = |threads: usize, packed: bool| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let capped = CapCounter::default();
+                let tree = if packed {
+                    Tree::Parts(build_packed(&tris, prims(), root, &opts, budget, &capped))
+                } else {
+                    Tree::Nodes(build(&tris, prims(), root, &opts, budget, &capped))
+                };
+                flatten(tree)
+            })
+        };
+        let want = in_pool(1, false);
+        assert!(
+            want.nodes.len() > 1000,
+            "a deep tree: {} nodes",
+            want.nodes.len()
+        );
+        for (threads, packed) in [(1, true), (3, true), (3, false)] {
+            let got = in_pool(threads, packed);
+            assert!(
+                got.nodes == want.nodes,
+                "{threads} threads, packed {packed}"
+            );
+            assert!(
+                got.leaf_prims == want.leaf_prims,
+                "{threads} threads, packed {packed}"
+            );
+        }
+    }
 }
