@@ -84,29 +84,7 @@ pub(super) fn build_packed(
     budget: Budget,
     capped: &CapCounter,
 ) -> Part {
-    if prims.is_empty() || root.is_empty() {
-        return Part::Packed(Packed::leaf(prims.into_iter()));
-    }
-    let ctx = own_ctx(tris, prims.len(), root, opts, capped);
-    subtree(&ctx, vec![root_refs(tris, prims)], root, 0, budget)
-}
-
-/// The context of a `sah-binned` build of `n` triangles inside `root`: binned to the leaves.
-fn own_ctx<'a>(
-    tris: &'a [Triangle],
-    n: usize,
-    root: Aabb,
-    opts: &BuildOptions,
-    capped: &'a CapCounter,
-) -> Ctx<'a> {
-    Ctx {
-        tris,
-        costs: opts.costs,
-        depth_limit: opts.depth_limit(n),
-        margins: Margins::for_scene(&root),
-        capped,
-        handoff: None,
-    }
+    build_as(tris, prims, root, opts, budget, capped)
 }
 
 /// [`build_packed`]'s tree as [`BuildNode`]s, for `sah-full` beyond its events' reach.
@@ -118,11 +96,29 @@ pub(super) fn build(
     budget: Budget,
     capped: &CapCounter,
 ) -> BuildNode {
+    build_as(tris, prims, root, opts, budget, capped)
+}
+
+fn build_as<T: Sink>(
+    tris: &[Triangle],
+    prims: Vec<u32>,
+    root: Aabb,
+    opts: &BuildOptions,
+    budget: Budget,
+    capped: &CapCounter,
+) -> T {
     if prims.is_empty() || root.is_empty() {
-        return BuildNode::Leaf(prims);
+        return T::leaf(&vec![root_refs(tris, prims)]);
     }
-    let ctx = own_ctx(tris, prims.len(), root, opts, capped);
-    node(&ctx, root_refs(tris, prims), root, 0, budget)
+    let ctx = Ctx {
+        tris,
+        costs: opts.costs,
+        depth_limit: opts.depth_limit(prims.len()),
+        margins: Margins::for_scene(&root),
+        capped,
+        handoff: None,
+    };
+    subtree(&ctx, vec![root_refs(tris, prims)], root, 0, budget)
 }
 
 /// A chosen plane and its cost.
