@@ -391,31 +391,62 @@ pub(in crate::kdtree::builders) fn split_pair(
     m: &Margins,
 ) -> (Option<Aabb>, Option<Aabb>) {
     let (below, above) = b.split(crate::Axis::from_index(axis), pos);
-    let (mut lo, mut hi) = (Aabb::EMPTY, Aabb::EMPTY);
+    // Plain arrays and comparisons: the same values as `Aabb::union_point` (whose `min` and
+    // `max` would only differ on a NaN, which neither a box nor a point here holds) in
+    // fewer instructions.
+    let v = tri.v.map(|p| p.to_array());
+    let (mut lo, mut hi) = (Box32::NONE, Box32::NONE);
     for i in 0..3 {
-        let (p, q) = (tri.v[i], tri.v[(i + 1) % 3]);
+        let (p, q) = (v[i], v[(i + 1) % 3]);
         if p[axis] <= pos {
-            lo = lo.union_point(p);
+            lo.add(&p);
         }
         if p[axis] >= pos {
-            hi = hi.union_point(p);
+            hi.add(&p);
         }
         if (p[axis] < pos) != (q[axis] < pos) && p[axis] != pos && q[axis] != pos {
             let t = (pos - p[axis]) / (q[axis] - p[axis]);
-            let mut x = p + (q - p) * t;
+            let mut x: [f32; 3] = std::array::from_fn(|k| p[k] + (q[k] - p[k]) * t);
             x[axis] = pos;
-            lo = lo.union_point(x);
-            hi = hi.union_point(x);
+            lo.add(&x);
+            hi.add(&x);
         }
     }
     (finish_part(&lo, &below, m), finish_part(&hi, &above, m))
 }
 
+/// The box of a piece of a triangle in `f32`, gathered a point at a time.
+struct Box32 {
+    min: [f32; 3],
+    max: [f32; 3],
+}
+
+impl Box32 {
+    const NONE: Box32 = Box32 {
+        min: [f32::INFINITY; 3],
+        max: [f32::NEG_INFINITY; 3],
+    };
+
+    #[inline]
+    fn add(&mut self, p: &[f32; 3]) {
+        for k in 0..3 {
+            if p[k] < self.min[k] {
+                self.min[k] = p[k];
+            }
+            if p[k] > self.max[k] {
+                self.max[k] = p[k];
+            }
+        }
+    }
+}
+
 /// The box `part` (of a piece of a triangle, up to rounding) grown by the pad and clamped
 /// into `limit`; `None` when it misses `limit` by more than the keep margin, or is empty.
-fn finish_part(part: &Aabb, limit: &Aabb, m: &Margins) -> Option<Aabb> {
+#[inline]
+fn finish_part(part: &Box32, limit: &Aabb, m: &Margins) -> Option<Aabb> {
     let (pad, keep) = (m.pad as f32, m.keep as f32);
-    if part.is_empty() || limit.is_empty() {
+    // A piece with no point has min > max on every axis.
+    if part.min[0] > part.max[0] || limit.is_empty() {
         return None;
     }
     let mut out = *limit;
@@ -605,6 +636,84 @@ mod tests {
             assert_eq!(bits(got.0), bits(want.0), "case {case} below");
             assert_eq!(bits(got.1), bits(want.1), "case {case} above");
             both += usize::from(want.0.is_some() && want.1.is_some());
+        }
+        assert!(both > 1000, "too few straddlers: {both}");
+    }
+
+    /// `split_pair` as it was written with `Aabb::union_point`: the oracle for its
+    /// comparisons-and-arrays form, which must give the same bits.
+    fn split_pair_by_union(
+        tri: &Triangle,
+        b: &Aabb,
+        axis: usize,
+        pos: f32,
+        m: &Margins,
+    ) -> (Option<Aabb>, Option<Aabb>) {
+        let (below, above) = b.split(crate::Axis::from_index(axis), pos);
+        let (mut lo, mut hi) = (Aabb::EMPTY, Aabb::EMPTY);
+        for i in 0..3 {
+            let (p, q) = (tri.v[i], tri.v[(i + 1) % 3]);
+            if p[axis] <= pos {
+                lo = lo.union_point(p);
+            }
+            if p[axis] >= pos {
+                hi = hi.union_point(p);
+            }
+            if (p[axis] < pos) != (q[axis] < pos) && p[axis] != pos && q[axis] != pos {
+                let t = (pos - p[axis]) / (q[axis] - p[axis]);
+                let mut x = p + (q - p) * t;
+                x[axis] = pos;
+                lo = lo.union_point(x);
+                hi = hi.union_point(x);
+            }
+        }
+        let finish = |part: &Aabb, limit: &Aabb| {
+            let part = Box32 {
+                min: part.min.to_array(),
+                max: part.max.to_array(),
+            };
+            finish_part(&part, limit, m)
+        };
+        (finish(&lo, &below), finish(&hi, &above))
+    }
+
+    /// `split_pair` equals its `union_point` form bit for bit, cut through the triangle's
+    /// own box (as the builders call it) or a random box, often at a vertex's coordinate.
+    #[test]
+    fn split_pair_equals_its_union_form() {
+        let mut rng = Rng(11);
+        let m = Margins::for_scene(&cell([-1.0; 3], [1.0; 3]));
+        let mut both = 0;
+        for case in 0..20_000 {
+            let mut v = [[0.0f32; 3]; 3];
+            for p in &mut v {
+                *p = [rng.coord(), rng.coord(), rng.coord()];
+            }
+            if case % 3 == 0 {
+                let a = (rng.next() % 3) as usize;
+                v[1][a] = v[0][a];
+                v[2][a] = v[0][a];
+            }
+            let t = tri(v[0], v[1], v[2]);
+            let b = if case % 2 == 0 {
+                t.bounds()
+            } else {
+                let (x, y) = (rng.coord(), rng.coord());
+                cell([x.min(y); 3], [x.max(y); 3])
+            };
+            let axis = (rng.next() % 3) as usize;
+            let pos = if rng.next().is_multiple_of(2) {
+                v[(rng.next() % 3) as usize][axis]
+            } else {
+                rng.coord()
+            };
+            let got = split_pair(&t, &b, axis, pos, &m);
+            assert_eq!(
+                got,
+                split_pair_by_union(&t, &b, axis, pos, &m),
+                "case {case}"
+            );
+            both += usize::from(got.0.is_some() && got.1.is_some());
         }
         assert!(both > 1000, "too few straddlers: {both}");
     }
