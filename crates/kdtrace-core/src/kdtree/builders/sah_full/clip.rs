@@ -327,12 +327,12 @@ impl Gather {
     #[inline]
     fn add(&mut self, p: &[f64; 3]) {
         self.count += 1;
-        for k in 0..3 {
-            if p[k] < self.lo[k] {
-                self.lo[k] = p[k];
+        for ((lo, hi), &x) in self.lo.iter_mut().zip(&mut self.hi).zip(p) {
+            if x < *lo {
+                *lo = x;
             }
-            if p[k] > self.hi[k] {
-                self.hi[k] = p[k];
+            if x > *hi {
+                *hi = x;
             }
         }
     }
@@ -429,12 +429,12 @@ impl Box32 {
 
     #[inline]
     fn add(&mut self, p: &[f32; 3]) {
-        for k in 0..3 {
-            if p[k] < self.min[k] {
-                self.min[k] = p[k];
+        for ((lo, hi), &x) in self.min.iter_mut().zip(&mut self.max).zip(p) {
+            if x < *lo {
+                *lo = x;
             }
-            if p[k] > self.max[k] {
-                self.max[k] = p[k];
+            if x > *hi {
+                *hi = x;
             }
         }
     }
