@@ -327,12 +327,12 @@ impl Gather {
     #[inline]
     fn add(&mut self, p: &[f64; 3]) {
         self.count += 1;
-        for ((lo, hi), &x) in self.lo.iter_mut().zip(&mut self.hi).zip(p) {
-            if x < *lo {
-                *lo = x;
+        for (k, &x) in p.iter().enumerate() {
+            if x < self.lo[k] {
+                self.lo[k] = x;
             }
-            if x > *hi {
-                *hi = x;
+            if x > self.hi[k] {
+                self.hi[k] = x;
             }
         }
     }
@@ -429,12 +429,12 @@ impl Box32 {
 
     #[inline]
     fn add(&mut self, p: &[f32; 3]) {
-        for ((lo, hi), &x) in self.min.iter_mut().zip(&mut self.max).zip(p) {
-            if x < *lo {
-                *lo = x;
+        for (k, &x) in p.iter().enumerate() {
+            if x < self.min[k] {
+                self.min[k] = x;
             }
-            if x > *hi {
-                *hi = x;
+            if x > self.max[k] {
+                self.max[k] = x;
             }
         }
     }
