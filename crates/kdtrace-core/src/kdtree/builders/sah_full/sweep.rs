@@ -88,6 +88,28 @@ struct Slots<'a> {
 }
 
 impl Slots<'_> {
+    /// How many slots there are.
+    fn len(&self) -> usize {
+        self.pos.len().min(self.below.len()).min(self.above.len())
+    }
+
+    /// Writes slot `i`, without a bounds check: the sweep writes every plane a group could
+    /// give, kept or not, and nine checks a group cost more than the branches they replace.
+    ///
+    /// # Safety
+    ///
+    /// `i < self.len()`.
+    #[inline]
+    unsafe fn write_unchecked(&mut self, i: usize, c: Candidate) {
+        debug_assert!(i < self.len());
+        // SAFETY: the caller promises `i < self.len()`, the shortest of the three slices.
+        unsafe {
+            *self.pos.get_unchecked_mut(i) = c.pos;
+            *self.below.get_unchecked_mut(i) = c.below;
+            *self.above.get_unchecked_mut(i) = c.above;
+        }
+    }
+
     #[inline]
     fn write(&mut self, i: usize, c: Candidate) {
         self.pos[i] = c.pos;
@@ -143,13 +165,20 @@ impl Candidates {
     /// empty cut, which reuses the candidates, needs the pricing alone.
     #[inline(never)]
     pub fn sweep(&mut self, events: &Events, n: usize, clearance: f64) {
-        // At most two candidates a group of events.
-        let (mut out, ends) = self.room(2 * events.len());
+        // At most two candidates a group of events are kept, and each of a group's three
+        // writes lands at most one slot past the kept ones: two slots more than the events.
+        let (mut out, ends) = self.room(2 * events.len() + 2);
+        assert!(out.len() >= 2 * events.len() + 2);
         let mut w = 0;
         for (axis, list) in events.axes().into_iter().enumerate() {
-            sweep_axis(list, n as u32, clearance, |c| {
-                out.write(w, c);
-                w += 1;
+            sweep_axis(list, n as u32, clearance, |c, keep| {
+                // SAFETY: before a group, `w` is at most twice the groups swept (on every
+                // axis so far), and a group keeps at most two of its three planes (the one at
+                // its position only when neither other is), so its writes go to `w`, `w + 1`
+                // at most: below `2 * events.len()`, each group holding an event, and the
+                // room has two slots more (asserted above).
+                unsafe { out.write_unchecked(w, c) };
+                w += keep as usize;
             });
             ends[axis] = w;
         }
@@ -234,17 +263,21 @@ pub(super) fn only_empty_cuts_can_win(n: usize, costs: &SahCosts) -> bool {
 /// `sah_full` says so), and a child never has more than its parent.
 pub(super) const COUNT_LIMIT: usize = 1 << 21;
 
-/// [`Candidates::sweep`] on the events of one axis: `emit` gets each candidate, in
-/// ascending position.
+/// [`Candidates::sweep`] on the events of one axis: `emit` gets each plane a group of events
+/// could give, in ascending position, with whether it is a candidate; the caller writes
+/// every one into the next slot and moves on only past those kept, so the choice costs no
+/// branch.
 ///
-/// Its branches mispredict often (callgrind's branch model, bunny: 4.4 M in the sweep's
-/// 214 M instructions, most of all the build's), but each way tried of trading them for
-/// instructions lost more than it saved: every event writing the three planes its group
-/// could give, taken only at the group's last, without a branch (723 M instructions, 2.2 M
-/// mispredictions); a group's first four events counted without a branch on its end (310 M,
-/// 3.6 M); the plane tests joined by `&` rather than `&&` (271 M, 3.9 M).
+/// Which planes a group keeps depends on its kinds, which vary at random from group to
+/// group, so the choice is made without a branch: all three planes written, the plane tests
+/// joined by `&` (callgrind's branch model, bunny, the `stats` run on one thread: the
+/// sweep's mispredictions 4.4 M -> 2.2 M for 214 M -> 259 M instructions, the build ~7 %
+/// faster against Embree in `bench`). Either half alone lost: `&` with a branch per plane
+/// (271 M, 3.9 M), or the writes with `&&` (243 M, 3.9 M, no faster). Also lost: every
+/// event writing its group's three planes, taken only at the group's last (723 M, 2.2 M);
+/// a group's first four events counted without a branch on its end (310 M, 3.6 M).
 #[inline]
-fn sweep_axis(events: &[Event], n: u32, clearance: f64, mut emit: impl FnMut(Candidate)) {
+fn sweep_axis(events: &[Event], n: u32, clearance: f64, mut emit: impl FnMut(Candidate, bool)) {
     // In f32: the clearance is far above an ulp of any coordinate in the scene, so rounding
     // cannot bring a plane onto or past an event.
     debug_assert!((n as usize) < COUNT_LIMIT);
@@ -272,36 +305,41 @@ fn sweep_axis(events: &[Event], n: u32, clearance: f64, mut emit: impl FnMut(Can
         // The strict comparisons keep the counts right even where the clearance rounds away
         // (coordinates far outside the root box): a plane strictly between two groups.
         let lower = pos - 2.0 * c;
-        let lower_ok = starts + planars > 0 && prev < lower && lower < pos && prev <= lower - c;
+        let lower_ok =
+            (starts + planars > 0) & (prev < lower) & (lower < pos) & (prev <= lower - c);
         let upper = pos + 2.0 * c;
-        let upper_ok = ends + planars > 0 && pos < upper && upper < next && next >= upper + c;
-        if lower_ok {
-            // Nothing lies between the previous group and `lower`: the counts so far.
-            emit(Candidate {
+        let upper_ok = (ends + planars > 0) & (pos < upper) & (upper < next) & (next >= upper + c);
+        // Nothing lies between the previous group and `lower`: the counts so far.
+        emit(
+            Candidate {
                 pos: lower,
                 below: reached,
                 above: n - passed,
-            });
-        }
+            },
+            lower_ok,
+        );
         let touching = reached + starts + planars;
         // The plane at `pos` has the counts of `lower` or `upper`, or worse, at all but the
         // same areas: only worth trying when neither is.
-        if !lower_ok && !upper_ok && prev <= pos - c && next >= pos + c {
-            emit(Candidate {
+        let at_ok = !lower_ok & !upper_ok & (prev <= pos - c) & (next >= pos + c);
+        emit(
+            Candidate {
                 pos,
                 below: touching,
                 above: n - passed,
-            });
-        }
+            },
+            at_ok,
+        );
         reached = touching;
         passed += ends + planars;
-        if upper_ok {
-            emit(Candidate {
+        emit(
+            Candidate {
                 pos: upper,
                 below: reached,
                 above: n - passed,
-            });
-        }
+            },
+            upper_ok,
+        );
         prev = pos;
     }
 }
@@ -566,6 +604,43 @@ mod tests {
                 "empty cuts, axis {k}"
             );
             assert!(!fresh.axis_list(k).is_empty());
+        }
+    }
+
+    /// Point-sized boxes far apart: every event is a planar group of its own that keeps
+    /// both its off planes on every axis, the most a sweep writes (two candidates an event,
+    /// the bound its unchecked writes rely on), each with the counts of the points below it.
+    #[test]
+    fn every_event_keeping_two_planes_fills_the_room_exactly() {
+        let points: Vec<Aabb> = (0..9)
+            .map(|i| {
+                let p = [i as f32, 2.0 * i as f32, -(i as f32)];
+                cube(p, p)
+            })
+            .collect();
+        let events = sorted_events(&points);
+        let mut c = Candidates::default();
+        c.sweep(&events.view(), points.len(), CLEARANCE);
+        let total: usize = (0..3).map(|k| c.axis_list(k).len()).sum();
+        assert_eq!(total, 2 * events.0.len());
+        for k in 0..3 {
+            let list = c.axis_list(k);
+            let mut coords: Vec<f32> = points.iter().map(|b| b.min[k]).collect();
+            coords.sort_by(f32::total_cmp);
+            for (j, &x) in coords.iter().enumerate() {
+                let j = j as u32;
+                let (lo, hi) = (list[2 * j as usize], list[2 * j as usize + 1]);
+                assert_eq!(
+                    (lo.pos, lo.below, lo.above),
+                    (lower(x), j, 9 - j),
+                    "axis {k}"
+                );
+                assert_eq!(
+                    (hi.pos, hi.below, hi.above),
+                    (upper(x), j + 1, 8 - j),
+                    "axis {k}"
+                );
+            }
         }
     }
 
