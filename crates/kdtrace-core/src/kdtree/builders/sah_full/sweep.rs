@@ -275,7 +275,8 @@ pub(super) const COUNT_LIMIT: usize = 1 << 21;
 /// faster against Embree in `bench`). Either half alone lost: `&` with a branch per plane
 /// (271 M, 3.9 M), or the writes with `&&` (243 M, 3.9 M, no faster). Also lost: every
 /// event writing its group's three planes, taken only at the group's last (723 M, 2.2 M);
-/// a group's first four events counted without a branch on its end (310 M, 3.6 M).
+/// a group's first four events counted without a branch on its end (310 M, 3.6 M). Taking
+/// a group's first event without the equality test then cut them to 1.4 M (240 M).
 #[inline]
 fn sweep_axis(events: &[Event], n: u32, clearance: f64, mut emit: impl FnMut(Candidate, bool)) {
     // In f32: the clearance is far above an ulp of any coordinate in the scene, so rounding
@@ -293,7 +294,10 @@ fn sweep_axis(events: &[Event], n: u32, clearance: f64, mut emit: impl FnMut(Can
         // 21 bits each, more than a node's triangles (a node has at most one event per
         // triangle and kind at one position; see `COUNT_LIMIT`).
         const ONE: [u64; 4] = [1, 1 << 21, 1 << 42, 0];
-        let mut count = 0u64;
+        // The group's first event taken without the test: a compiler cannot drop it, as
+        // `pos == pos` fails for a NaN (never an event's position).
+        let mut count = ONE[events[i].kind()];
+        i += 1;
         while i < events.len() && events[i].pos() == pos {
             count += ONE[events[i].kind()];
             i += 1;
