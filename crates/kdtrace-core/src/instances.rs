@@ -357,12 +357,7 @@ impl Instances {
             let mut world = *ray;
             for &i in &self.order {
                 let tree = &trees[self.instances[i as usize].object as usize];
-                let found = if self.moved[i as usize] {
-                    tree.intersect(&self.local_ray(i, &world))
-                } else {
-                    tree.intersect(&world)
-                };
-                if let Some(hit) = found {
+                if let Some(hit) = tree.intersect(&self.local_ray(i, &world)) {
                     world.t_max = hit.t;
                     best = Some(InstanceHit { instance: i, hit });
                 }
@@ -442,12 +437,7 @@ impl Instances {
         }
         if self.order.len() <= FEW_INSTANCES {
             return self.order.iter().any(|&i| {
-                let tree = &trees[self.instances[i as usize].object as usize];
-                if self.moved[i as usize] {
-                    tree.occluded(&self.local_ray(i, ray))
-                } else {
-                    tree.occluded(ray)
-                }
+                trees[self.instances[i as usize].object as usize].occluded(&self.local_ray(i, ray))
             });
         }
         let mut blocked = false;
@@ -463,6 +453,7 @@ impl Instances {
     /// (which may shorten the ray) returns false. Only for more than [`FEW_INSTANCES`]:
     /// fewer are visited in turn by the callers.
     fn walk(&self, mut ray: Ray, mut visit: impl FnMut(u32, &mut Ray) -> bool) {
+        debug_assert!(self.order.len() > FEW_INSTANCES);
         let inv = [1.0 / ray.dir.x, 1.0 / ray.dir.y, 1.0 / ray.dir.z];
         let mut stack = [0u32; 64];
         let mut top = 1;

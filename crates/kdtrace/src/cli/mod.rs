@@ -76,9 +76,9 @@ pub struct BuildArgs {
     /// sah-sampled: random seed.
     #[arg(long, default_value_t = defaults().seed)]
     pub seed: u64,
-    /// SAH cost of a traversal step.
-    #[arg(long, default_value_t = defaults().costs.traversal, value_parser = parse_cost)]
-    pub cost_traversal: f32,
+    /// SAH cost of a traversal step [default: 135; for `render`, 90].
+    #[arg(long, value_parser = parse_cost)]
+    pub cost_traversal: Option<f32>,
     /// SAH cost of a ray/triangle test.
     #[arg(long, default_value_t = defaults().costs.intersection, value_parser = parse_cost)]
     pub cost_intersection: f32,
@@ -101,6 +101,13 @@ pub struct BuildArgs {
 /// the bunny (measured; see the README).
 pub const DEFAULT_SPLIT: &str = "sah-binned";
 
+/// `render`'s SAH traversal cost where `--cost-traversal` is not given. The library's
+/// default (135) makes fewer, fuller leaves, which single incoherent rays and the build
+/// like; a renderer's rays are mostly camera packets and shadow rays toward one point,
+/// which go faster through the smaller leaves of 90 (the bunny frame 49 against 57 ms,
+/// measured in the README's "SAH costs").
+pub const RENDER_COST_TRAVERSAL: f32 = 90.0;
+
 impl BuildArgs {
     /// The split rule's command-line name.
     pub fn split_name(&self) -> &'static str {
@@ -115,16 +122,22 @@ impl BuildArgs {
 
     /// The library's build options for these arguments.
     pub fn options(&self) -> BuildOptions {
-        self.options_defaulting_to(self.split())
+        self.options_defaulting_to(self.split(), defaults().costs.traversal)
     }
 
-    /// The build options, with `split` where `--split` is not given (scene files pick
-    /// their own default).
-    pub fn options_defaulting_to(&self, split: SplitMethod) -> BuildOptions {
+    /// The build options for `render`: [`RENDER_COST_TRAVERSAL`] where `--cost-traversal` is
+    /// not given, and `split` where `--split` is not (scene files pick their own default).
+    pub fn render_options(&self, split: SplitMethod) -> BuildOptions {
+        self.options_defaulting_to(split, RENDER_COST_TRAVERSAL)
+    }
+
+    /// The build options, with `split` and `traversal` where `--split` and
+    /// `--cost-traversal` are not given.
+    fn options_defaulting_to(&self, split: SplitMethod, traversal: f32) -> BuildOptions {
         BuildOptions {
             split: self.split.unwrap_or(split),
             costs: SahCosts {
-                traversal: self.cost_traversal,
+                traversal: self.cost_traversal.unwrap_or(traversal),
                 intersection: self.cost_intersection,
                 empty_bonus: self.empty_bonus,
                 block: self.sah_block,
@@ -430,4 +443,41 @@ pub fn parse_point(s: &str) -> Result<[f64; 3], String> {
             .ok_or_else(|| format!("{p:?} is not a finite number"))?;
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn build_args(args: &[&str]) -> BuildArgs {
+        let mut argv = vec!["kdtrace", "stats", "m.obj"];
+        argv.extend_from_slice(args);
+        match Cli::try_parse_from(argv).expect("valid arguments").command {
+            Command::Stats(s) => s.build,
+            other => panic!("parsed as {other:?}"),
+        }
+    }
+
+    /// `render` prices a traversal step at 90 unless told otherwise; every other subcommand
+    /// takes the library's default; a given `--cost-traversal` wins for both.
+    #[test]
+    fn traversal_cost_defaults_per_use() {
+        let none = build_args(&[]);
+        assert_eq!(
+            none.options().costs.traversal,
+            BuildOptions::default().costs.traversal
+        );
+        assert_ne!(
+            BuildOptions::default().costs.traversal,
+            RENDER_COST_TRAVERSAL
+        );
+        let render = none.render_options(SplitMethod::SahFull);
+        assert_eq!(render.costs.traversal, RENDER_COST_TRAVERSAL);
+        assert_eq!(render.split, SplitMethod::SahFull);
+        let given = build_args(&["--cost-traversal", "40", "--split", "sah-binned"]);
+        assert_eq!(given.options().costs.traversal, 40.0);
+        let render = given.render_options(SplitMethod::SahFull);
+        assert_eq!(render.costs.traversal, 40.0);
+        assert_eq!(render.split, SplitMethod::SahBinned);
+    }
 }

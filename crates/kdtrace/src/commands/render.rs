@@ -71,7 +71,10 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     }
 
     let start = Instant::now();
-    let tree = KdTree::build(&scene.triangles, &args.build.options());
+    let tree = KdTree::build(
+        &scene.triangles,
+        &args.build.render_options(args.build.split()),
+    );
     let build_time = start.elapsed();
     let bounds = scene.bounds();
 

@@ -28,7 +28,7 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         integrator: args.integrator,
     };
     let start = Instant::now();
-    let build = args.build.options_defaulting_to(SCENE_SPLIT);
+    let build = args.build.render_options(SCENE_SPLIT);
     let scene = scenefile::load(path, &over, &build)?;
     let load_time = start.elapsed();
     for w in &scene.warnings {

@@ -183,9 +183,15 @@ fn next_event(
         f.mul_elem(ls.radiance) * cos
     } else {
         // The power heuristic's weight over the light's density, a² / (a² + b²) / a, in one
-        // division rather than two.
+        // division rather than two; densities so small that both squares underflow give no
+        // weight rather than an infinite sample.
         let (a, b) = (ls.pdf, m.pdf(n, wo, ls.wi));
-        f.mul_elem(ls.radiance) * (cos * a / (a * a + b * b))
+        let den = a * a + b * b;
+        if den > 0.0 {
+            f.mul_elem(ls.radiance) * (cos * a / den)
+        } else {
+            Vec3::ZERO
+        }
     }
 }
 

@@ -106,6 +106,9 @@ struct Facet {
     material: u32,
 }
 
+// One record a triangle, one cache line for four: the layout the speed figures were taken with.
+const _: () = assert!(std::mem::size_of::<Facet>() == 16);
+
 /// A ray's hit, with what shading needs, in world space.
 #[derive(Clone, Copy, Debug)]
 pub struct SurfaceHit {
@@ -144,6 +147,15 @@ impl World {
         opts: &kdtrace_core::BuildOptions,
     ) -> Result<World, InstanceError> {
         use rayon::prelude::*;
+        for g in &geometry {
+            // A programming error, not bad input (the loaders give every triangle a
+            // material): said here rather than as an index panic in the middle of a render.
+            assert_eq!(
+                g.material.len(),
+                g.triangles.len(),
+                "a Geometry needs one material index per triangle"
+            );
+        }
         let (geometry, placed) = bake_single_use(geometry, placed)?;
         let placed = &placed[..];
         let trees: Vec<KdTree> = geometry

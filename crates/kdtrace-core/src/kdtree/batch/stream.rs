@@ -50,7 +50,7 @@
 //! as cheap a pair when its lanes are full, and a leaf's rays running their own tests keep
 //! the any-hit exit at each ray's first hit.
 
-use crate::kdtree::{KdTree, Kernel, MAX_DEPTH};
+use crate::kdtree::{KdTree, Kernel};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
 
@@ -124,7 +124,6 @@ pub(super) struct Scratch<R> {
     pre: Vec<R>,
     arena: Arena,
     stack: Vec<Pending>,
-    single_stack: Vec<(u32, f32, f32)>,
     /// For the caller: the rays it streams.
     pub(super) rays: Vec<Ray>,
     /// For the caller: the streamed rays' hits, in the order of `rays`.
@@ -142,7 +141,6 @@ impl<R> Default for Scratch<R> {
             pre: Vec::new(),
             arena: Arena::with_len(0),
             stack: Vec::new(),
-            single_stack: vec![(0, 0.0, 0.0); MAX_DEPTH as usize + 1],
             rays: Vec::new(),
             hits: Vec::new(),
             rest: Vec::new(),
@@ -215,7 +213,6 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
         pre,
         arena,
         stack,
-        single_stack,
         ..
     } = scratch;
     for a in axes.iter_mut() {
@@ -243,12 +240,8 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
         let t_far = t_en.abs().max(t_ex.abs());
         let (o, d) = ([ray.origin.x, ray.origin.y, ray.origin.z], [d.x, d.y, d.z]);
         for a in 0..3 {
-            // `traverse.rs`'s tolerance, bit for bit: zero where the coordinate is exact.
-            let tol = if d[a] == 0.0 {
-                0.0
-            } else {
-                16.0 * f32::EPSILON * (o[a].abs() + d[a].abs() * t_far)
-            };
+            // The single ray's own tolerance, so that both walks decide every node alike.
+            let tol = crate::kdtree::traverse::tolerance(o[a], d[a], t_far);
             axes[a][i] = Axis {
                 o: o[a],
                 d: d[a],
@@ -290,7 +283,6 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
                     &pre[i],
                     &c,
                     (cur.node as usize, t_en, t_ex),
-                    single_stack.as_mut_slice(),
                     &mut out[i],
                     &mut t_best[i],
                 );
@@ -401,8 +393,7 @@ fn test_leaf<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
 /// One ray through the subtree at `from.0`, entering it over the segment `(from.1, from.2)`
 /// with its hit so far: `traverse.rs`'s loop (its `walk_from`), started at that node rather
 /// than the root. True when the ray has finished (its answer is final), false when it leaves
-/// the subtree still looking, to go on with its parts waiting in the stream. (The walk keeps
-/// its own stack: `_stack` is not used.)
+/// the subtree still looking, to go on with its parts waiting in the stream.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn subtree<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
@@ -411,7 +402,6 @@ fn subtree<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
     pre: &T::RayData,
     c: &[Axis; 4],
     from: (usize, f32, f32),
-    _stack: &mut [(u32, f32, f32)],
     best: &mut Option<Hit>,
     t_best: &mut f32,
 ) -> bool {

@@ -60,8 +60,8 @@ pub(super) fn build(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32, budget:
         tight: tight(&s.refs),
         binned: None,
     };
-    // About a node and a leaf slot per reference and a half: the bunny's tree has 0.8 nodes
-    // and 2.7 leaf slots per root reference.
+    // Room for a node and three leaf slots per root reference, so that the vectors rarely
+    // grow: the bunny's tree has 0.8 nodes and 2.7 leaf slots per root reference.
     let mut out = Packed::with_capacity(n, 3 * n);
     out.root = node(ctx, &mut s, &mut out, 0..n, bounds, depth, budget, known);
     SCRATCH.set(s);

@@ -23,7 +23,7 @@ use crate::{Aabb, Triangle};
 /// Room for the clipped polygon's vertices. A convex polygon gains at most one vertex per
 /// plane (3 + 6 + 1 for the split = 10); rounding can make a computed polygon slightly
 /// non-convex, so there is room to spare, and running out gives up the clip (see
-/// [`clip_to_box`]), which is safe.
+/// [`clip_in_place`]), which is safe.
 const MAX_VERTS: usize = 12;
 
 /// A polygon of at most [`MAX_VERTS`] vertices, on the stack.
@@ -121,14 +121,16 @@ pub(super) fn crossing(a: &[f64; 3], b: &[f64; 3], axis: usize, plane: f64) -> [
 
 /// `tri` clipped to the box `[lo, hi]`, in `f64`, with no margin: the exact polygon up to
 /// rounding. `None` in the (rounding-made, never seen) case of a polygon outgrowing its
-/// room, which callers treat as "no clip".
+/// room, which callers treat as "no clip". The tests' oracles use it; the builders clip in
+/// place ([`clip_in_place`]).
+#[cfg(test)]
 pub(super) fn clip_to_box(tri: &Triangle, lo: [f64; 3], hi: [f64; 3]) -> Option<Polygon> {
     let mut polys = [Polygon::EMPTY; 2];
     let cur = clip_in_place(tri, &tri.bounds(), lo, hi, &mut polys)?;
     Some(polys[cur])
 }
 
-/// [`clip_to_box`] into `polys`, given the triangle's box `own`: the index of the polygon
+/// `tri` clipped to the box `[lo, hi]` (as `clip_to_box` does) into `polys`, given the triangle's box `own`: the index of the polygon
 /// that holds the result, so that a caller reads it where it was written.
 #[inline]
 fn clip_in_place(
@@ -251,7 +253,7 @@ pub(in crate::kdtree::builders) fn clipped_pair(
 }
 
 /// `clipped_pair`'s boxes, bit for bit (tested below), gathered in one pass over the cell's
-/// polygon with no half polygon written: what the binned builders clip straddlers with.
+/// polygon with no half polygon written: what `sah-binned` and `sah-full` clip straddlers with.
 ///
 /// The same arithmetic as `clipped_pair` on the same values, so the same bits, in fewer
 /// instructions (bunny, `sah-binned`, callgrind: 1,830 → 1,490 a call): the cell's polygon is read where

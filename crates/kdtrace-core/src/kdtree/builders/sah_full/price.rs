@@ -198,9 +198,11 @@ mod lanes {
     use crate::kdtree::options::SahCosts;
 
     /// Whether [`scan`] can price with `costs` here: the CPU has AVX2, and the block of
-    /// tests is a power of two, whose rounding is a mask.
+    /// tests is a power of two, whose rounding is a mask, small enough for the lanes' `i32`
+    /// counts (a larger block, which only the library's callers can ask for, prices scalar).
     pub fn available(costs: &SahCosts) -> bool {
-        costs.block.max(1).is_power_of_two() && std::is_x86_feature_detected!("avx2")
+        let block = costs.block.max(1);
+        block.is_power_of_two() && block <= 1 << 30 && std::is_x86_feature_detected!("avx2")
     }
 
     /// Offers `best` the cheapest of the first multiple of four candidates of `list` on
@@ -220,7 +222,7 @@ mod lanes {
             return 0;
         }
         let p = on.p;
-        let round = p.costs.block.max(1) as i32 - 1;
+        let round = (p.costs.block.max(1) - 1) as i32;
         let (round, keep) = (_mm_set1_epi32(round), _mm_set1_epi32(!round));
         let (min, max) = (_mm_set1_ps(on.min), _mm_set1_ps(on.max));
         let (cross, perim) = (_mm256_set1_pd(on.cross), _mm256_set1_pd(on.perim));
