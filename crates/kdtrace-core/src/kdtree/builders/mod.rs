@@ -138,7 +138,7 @@ pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built
         }
         SplitMethod::SahFull => sah_full::build(tris, prims, root, opts, budget, &capped),
         SplitMethod::SahBinned => {
-            let parts = sah_binned::build_packed(tris, prims, root, opts, budget, &capped);
+            let parts = sah_binned::build(tris, prims, root, opts, budget, &capped);
             return Built {
                 root: Tree::Parts(parts),
                 capped_leaves: capped.total(),

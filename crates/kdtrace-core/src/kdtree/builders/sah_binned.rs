@@ -75,31 +75,9 @@ pub(super) fn root_refs(tris: &[Triangle], prims: Vec<u32>) -> Vec<Ref> {
 
 /// Builds the `sah-binned` tree over triangles `prims` of `tris` inside `root`: binned (and
 /// for the smallest nodes exact) planes all the way down. Ends by cost, within
-/// `opts.depth_limit`.
-pub(super) fn build_packed(
-    tris: &[Triangle],
-    prims: Vec<u32>,
-    root: Aabb,
-    opts: &BuildOptions,
-    budget: Budget,
-    capped: &CapCounter,
-) -> Part {
-    build_as(tris, prims, root, opts, budget, capped)
-}
-
-/// [`build_packed`]'s tree as [`BuildNode`]s, for `sah-full` beyond its events' reach.
-pub(super) fn build(
-    tris: &[Triangle],
-    prims: Vec<u32>,
-    root: Aabb,
-    opts: &BuildOptions,
-    budget: Budget,
-    capped: &CapCounter,
-) -> BuildNode {
-    build_as(tris, prims, root, opts, budget, capped)
-}
-
-fn build_as<T: Sink>(
+/// `opts.depth_limit`. As [`Part`]s (packed subtrees, for `sah-binned` itself) or as
+/// [`BuildNode`]s (for `sah-full` beyond its events' reach), as the caller asks.
+pub(super) fn build<T: Sink>(
     tris: &[Triangle],
     prims: Vec<u32>,
     root: Aabb,
@@ -142,7 +120,7 @@ pub(super) fn node(
 
 /// What the parallel top makes of its nodes: [`BuildNode`]s for `sah-full` (whose subtrees
 /// come from its sweep), [`Part`]s for `sah-binned` (whose subtrees come packed).
-trait Sink: Sized + Send {
+pub(super) trait Sink: Sized + Send {
     /// Whether a node of `n` references is built below the top, by [`Sink::below_top`].
     fn is_below_top(ctx: &Ctx, n: usize) -> bool;
     fn below_top(ctx: &Ctx, refs: Vec<Ref>, bounds: Aabb, depth: u32, budget: Budget) -> Self;
@@ -527,7 +505,7 @@ mod tests {
             pool.install(|| {
                 let capped = CapCounter::default();
                 let tree = if packed {
-                    Tree::Parts(build_packed(&tris, prims(), root, &opts, budget, &capped))
+                    Tree::Parts(build(&tris, prims(), root, &opts, budget, &capped))
                 } else {
                     Tree::Nodes(build(&tris, prims(), root, &opts, budget, &capped))
                 };
