@@ -55,6 +55,12 @@ pub(super) fn bench_camera<T: TriangleTest>(args: &BenchArgs) -> anyhow::Result<
         cpu_busy_before,
         sets: Vec::new(),
         peers: Vec::new(),
+        #[cfg(feature = "peers")]
+        builds: if args.peers {
+            Some(super::builds::Builds::measure(args, &mesh, &tris, &pool)?)
+        } else {
+            None
+        },
     };
     // The packet traversal is reported like a peer, so its row carries single-ray / packet.
     report.peers.push(PeerResult {

@@ -30,9 +30,12 @@
 //!
 //! The parts: [`timing`] (passes and their interleaved measurement), [`sets`] (the camera,
 //! shadow and diffuse rays), [`framing`] (which framings, with which camera), [`camera`] and
-//! [`report`] (the camera-set form and its output), [`files`] (the ray-file form), [`ropes`]
+//! [`report`] (the camera-set form and its output), `builds` (with `--peers`: the build
+//! against Embree MEDIUM and HIGH, repeated), [`files`] (the ray-file form), [`ropes`]
 //! (the hidden `--ropes`: the rope walk against the stack traversal).
 
+#[cfg(feature = "peers")]
+mod builds;
 mod camera;
 mod files;
 mod framing;

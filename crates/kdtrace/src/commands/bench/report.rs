@@ -65,6 +65,10 @@ pub(super) struct Report {
     pub sets: Vec<SetResult>,
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub peers: Vec<PeerResult>,
+    /// With `--peers`: the build repeated against Embree MEDIUM and HIGH.
+    #[cfg(feature = "peers")]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub builds: Option<super::builds::Builds>,
 }
 
 /// The header line saying how busy the CPU was before the run, and what that means for it.
@@ -112,6 +116,10 @@ pub(super) fn print_header(r: &Report) {
         r.isect,
         &r.peers,
     );
+    #[cfg(feature = "peers")]
+    if let Some(b) = &r.builds {
+        b.print();
+    }
     println!(
         "rays     {}×{} camera rays per framing; shadow and diffuse rays from the hit pixels",
         r.width, r.height
