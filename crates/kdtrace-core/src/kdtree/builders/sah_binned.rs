@@ -24,7 +24,7 @@ use self::bins::Bins;
 use super::budget::Budget;
 use super::flatten::Part;
 use super::packed::Packed;
-use super::sah_full::clip::{Margins, clipped_pair_one_pass as clipped_pair};
+use super::sah_full::clip::{Margins, clipped_pair_one_pass as clipped_pair, split_pair};
 use super::{BuildNode, CapCounter};
 use crate::kdtree::options::{BuildOptions, SahCosts};
 use crate::{Aabb, Axis, Triangle};
@@ -279,7 +279,9 @@ fn partition(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
 }
 
 /// Appends each reference to `below` (`min <= pos`) and to `above` (`max > pos`), as
-/// `classify` does; a straddling triangle is clipped to each child's box.
+/// `classify` does; a straddling triangle is clipped to each child's box (for `sah-binned`
+/// through [`cut_straddler`], as its serial subtrees do: bunny, one thread, 403.9 → 395.7 M
+/// instructions for the whole `stats` run).
 fn partition_into(ctx: &Ctx, refs: &[Ref], p: Plane, below: &mut Vec<Ref>, above: &mut Vec<Ref>) {
     for &r in refs {
         let (min, max) = (r.b.min[p.axis], r.b.max[p.axis]);
@@ -288,7 +290,13 @@ fn partition_into(ctx: &Ctx, refs: &[Ref], p: Plane, below: &mut Vec<Ref>, above
             (false, true) => above.push(r),
             _ => {
                 let tri = &ctx.tris[r.prim as usize];
-                let (b, a) = clipped_pair(tri, &r.b, p.axis, p.pos, &ctx.margins);
+                // `sah-full`'s top keeps the clip for every straddler, and so its trees
+                // (the plane alone moves its SAH cost by rounding: bunny 1551.5 → 1550.6).
+                let (b, a) = if ctx.handoff.is_none() {
+                    cut_straddler(tri, &r.b, p, &ctx.margins)
+                } else {
+                    clipped_pair(tri, &r.b, p.axis, p.pos, &ctx.margins)
+                };
                 if let Some(b) = b {
                     below.push(Ref { prim: r.prim, b });
                 }
@@ -298,6 +306,23 @@ fn partition_into(ctx: &Ctx, refs: &[Ref], p: Plane, below: &mut Vec<Ref>, above
                 }
             }
         }
+    }
+}
+
+/// The boxes of straddler `tri`'s parts below and above `p` within `b`, the box of its part
+/// in the node, below first: by the plane alone for a triangle whole in the node (the clip's
+/// boxes, up to rounding, in less than half the instructions), else by the clip.
+#[inline]
+pub(super) fn cut_straddler(
+    tri: &Triangle,
+    b: &Aabb,
+    p: Plane,
+    m: &Margins,
+) -> (Option<Aabb>, Option<Aabb>) {
+    if *b == tri.bounds() {
+        split_pair(tri, b, p.axis, p.pos, m)
+    } else {
+        clipped_pair(tri, b, p.axis, p.pos, m)
     }
 }
 

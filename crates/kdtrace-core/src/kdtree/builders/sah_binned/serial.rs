@@ -19,10 +19,9 @@
 use std::cell::Cell;
 use std::ops::Range;
 
-use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for};
+use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for, cut_straddler};
 use crate::kdtree::builders::budget::Budget;
 use crate::kdtree::builders::packed::Packed;
-use crate::kdtree::builders::sah_full::clip::{clipped_pair_one_pass as clipped_pair, split_pair};
 use crate::kdtree::node::Node;
 use crate::{Aabb, Axis};
 
@@ -229,10 +228,11 @@ fn node(
 /// `s.above`, by the rule of `partition_into`, and returns the two children's boxes of
 /// references.
 ///
-/// A straddler that lies whole in the node is cut by the plane alone (`split_pair`: a few
-/// arithmetic steps in place of the polygon clips, the same box); one already clipped is
-/// clipped again (`clipped_pair`), since the plane alone would leave its box looser where
-/// the triangle leaves the node (bunny: SAH cost +2.2 % for 12 % fewer instructions).
+/// Straddlers go through [`cut_straddler`]: one that lies whole in the node is cut by the
+/// plane alone (`split_pair`: a few arithmetic steps in place of the polygon clips, the same
+/// box); one already clipped is clipped again (`clipped_pair`), since the plane alone would
+/// leave its box looser where the triangle leaves the node (bunny: SAH cost +2.2 % for 12 %
+/// fewer instructions).
 fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -> (Aabb, Aabb) {
     let (mut lo, mut hi) = (Aabb::EMPTY, Aabb::EMPTY);
     for i in range {
@@ -249,13 +249,7 @@ fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -
             }
             _ => {
                 let tri = &ctx.tris[r.prim as usize];
-                // A triangle whole in the node is cut exactly by the plane alone; one
-                // already clipped needs the polygon clip for as tight a box.
-                let (b, a) = if r.b == tri.bounds() {
-                    split_pair(tri, &r.b, p.axis, p.pos, &ctx.margins)
-                } else {
-                    clipped_pair(tri, &r.b, p.axis, p.pos, &ctx.margins)
-                };
+                let (b, a) = cut_straddler(tri, &r.b, p, &ctx.margins);
                 if let Some(b) = b {
                     lo = lo.union(&b);
                     s.refs.push(Ref { prim: r.prim, b });
