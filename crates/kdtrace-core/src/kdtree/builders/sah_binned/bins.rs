@@ -97,6 +97,8 @@ impl Bins {
     #[target_feature(enable = "sse2")]
     fn count_sse2(&mut self, refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) {
         use std::arch::x86_64::*;
+        // What makes the unchecked increments below sound; checked once a call.
+        assert!((1..=BINS).contains(&nbins), "{nbins} bins");
         let row = |r: usize| (r * BINS) as i32;
         let top = _mm_set1_ps((nbins - 1) as f32);
         let zero = _mm_setzero_ps();
@@ -132,7 +134,12 @@ impl Bins {
                 lane(b, 0),
                 lane(b, 1),
             ] {
-                self.counts[i] += 1;
+                // SAFETY: `i` is a row's start (at most `5 · BINS`) plus a bin clamped to
+                // `[0, nbins - 1]` before its conversion (a NaN clamps to 0, see above), and
+                // `nbins <= BINS` is asserted above, so `i < 6 · BINS`, the array's length.
+                // The six bounds checks were a quarter of the loop's instructions;
+                // `count_equals_the_scalar_count` exercises every row and bin count.
+                unsafe { *self.counts.get_unchecked_mut(i) += 1 };
             }
         }
     }
@@ -212,7 +219,7 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             ((seed >> 40) as f32 / (1u64 << 24) as f32) * 3.0 - 1.0
         };
-        let refs: Vec<Ref> = (0..500)
+        let mut refs: Vec<Ref> = (0..500)
             .map(|_| {
                 let (a, b) = ([next(), next(), next()], [next(), next(), next()]);
                 let min = std::array::from_fn(|k| a[k].min(b[k]));
@@ -220,6 +227,9 @@ mod tests {
                 r(min, max)
             })
             .collect();
+        // Bounds far outside the box and infinite ones clamp to the first and last bins.
+        refs.push(r([-1e30, -f32::INFINITY, 0.0], [1e30, f32::INFINITY, 3e38]));
+        refs.push(r([f32::NEG_INFINITY; 3], [f32::INFINITY; 3]));
         for nbins in [4, 8, 16, 32, 64] {
             for scale in [[nbins as f32; 3], [0.0, nbins as f32 * 0.5, f32::INFINITY]] {
                 let lo = [0.0, -0.25, 0.5];
