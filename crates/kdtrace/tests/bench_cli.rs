@@ -372,6 +372,23 @@ fn bench_peers_trace_the_same_sets() {
     let peers = j["peers"].as_array().expect("peer results");
     let names: Vec<&str> = peers.iter().map(|p| p["name"].as_str().unwrap()).collect();
     assert_eq!(names, ["packets", "embree", "bvh"]);
+    // The repeated builds: every median a time, every ratio that time over Embree's.
+    let b = &j["builds"];
+    assert_eq!(b["threads"], 2);
+    assert!(b["rounds"].as_u64().unwrap() >= 3, "{b}");
+    let ms = |k: &str| b[k].as_f64().unwrap();
+    for k in ["kdtrace_ms", "embree_medium_ms", "embree_high_ms"] {
+        assert!(ms(k) > 0.0, "{k}: {b}");
+    }
+    let close = |x: f64, y: f64| (x - y).abs() <= 1e-9 * y.abs();
+    assert!(close(
+        ms("kdtrace_over_medium"),
+        ms("kdtrace_ms") / ms("embree_medium_ms")
+    ));
+    assert!(close(
+        ms("kdtrace_over_high"),
+        ms("kdtrace_ms") / ms("embree_high_ms")
+    ));
     for p in peers {
         let sets = p["sets"].as_array().unwrap();
         assert_eq!(sets.len(), ours.len());
