@@ -113,27 +113,20 @@ impl Bins {
             let t = _mm_min_ps(_mm_max_ps(t, zero), top);
             _mm_add_epi32(_mm_cvttps_epi32(t), rows)
         };
-        let lane = |v: __m128i, k: i32| -> usize {
-            let x = match k {
-                0 => _mm_cvtsi128_si32(v),
-                1 => _mm_cvtsi128_si32(_mm_shuffle_epi32::<1>(v)),
-                2 => _mm_cvtsi128_si32(_mm_shuffle_epi32::<2>(v)),
-                _ => _mm_cvtsi128_si32(_mm_shuffle_epi32::<3>(v)),
-            };
-            x as usize
-        };
+        // The six indices through memory: two stores and six loads, fewer instructions
+        // than taking each lane out of its register.
+        let mut lanes = [0u32; 8];
         for r in refs {
             let (mn, mx) = (r.b.min, r.b.max);
             let a = index(_mm_setr_ps(mn.x, mn.y, mn.z, mx.x), lo_a, scale_a, rows_a);
             let b = index(_mm_setr_ps(mx.y, mx.z, 0.0, 0.0), lo_b, scale_b, rows_b);
-            for i in [
-                lane(a, 0),
-                lane(a, 1),
-                lane(a, 2),
-                lane(a, 3),
-                lane(b, 0),
-                lane(b, 1),
-            ] {
+            // SAFETY: `lanes` holds eight `u32`, room for the two unaligned 16-byte stores.
+            unsafe {
+                _mm_storeu_si128(lanes.as_mut_ptr().cast(), a);
+                _mm_storeu_si128(lanes.as_mut_ptr().add(4).cast(), b);
+            }
+            for &i in &lanes[..6] {
+                let i = i as usize;
                 // SAFETY: `i` is a row's start (at most `5 · BINS`) plus a bin clamped to
                 // `[0, nbins - 1]` before its conversion (a NaN clamps to 0, see above), and
                 // `nbins <= BINS` is asserted above, so `i < 6 · BINS`, the array's length.
