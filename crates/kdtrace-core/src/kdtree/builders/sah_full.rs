@@ -106,6 +106,18 @@ pub(crate) const FULL_SWEEP_BELOW: usize = 4096;
 // The sweep's packed counters hold any node's counts.
 const _: () = assert!(FULL_SWEEP_BELOW < sweep::COUNT_LIMIT);
 
+/// Entries of the per-subtree side table: a power of two at least [`FULL_SWEEP_BELOW`], so
+/// that a triangle's number within its subtree, masked, indexes it without a bounds check.
+const SIDES: usize = FULL_SWEEP_BELOW.next_power_of_two();
+
+/// The side table's entry of the triangle numbered `local` within its subtree (always below
+/// [`FULL_SWEEP_BELOW`]: the mask only spares the bounds check).
+#[inline]
+fn side_of(local: u32) -> usize {
+    debug_assert!((local as usize) < FULL_SWEEP_BELOW);
+    local as usize & (SIDES - 1)
+}
+
 /// Where a triangle goes, written per triangle while a node is split.
 const BELOW: u8 = 0;
 const ABOVE: u8 = 1;
@@ -125,9 +137,13 @@ struct Ctx<'a> {
 
 /// Per-thread working memory.
 struct Scratch {
-    /// Per input triangle, its side of the plane being split at; only the entries of the
-    /// node's triangles are meaningful, and each split writes them before reading.
-    sides: Vec<u8>,
+    /// Per triangle of the subtree (by its number there), its side of the plane being split
+    /// at; only the entries of the node's triangles are meaningful, and each split writes
+    /// them before reading. Numbered within the subtree, the table is 4 KiB, in L1, where
+    /// one entry per input triangle spread a subtree's over megabytes at 10^7 triangles.
+    sides: Box<[u8; SIDES]>,
+    /// The subtree's triangles, by their number there: events carry that number.
+    globals: Vec<u32>,
     candidates: Candidates,
     straddling: Vec<u32>,
     /// The straddling triangles' boxes in the child below and above, where they have one.
@@ -145,7 +161,8 @@ impl Ctx<'_> {
     fn take_scratch(&self) -> Scratch {
         let pooled = self.scratch.lock().map(|mut p| p.pop()).unwrap_or(None);
         pooled.unwrap_or_else(|| Scratch {
-            sides: vec![BELOW; self.tris.len()],
+            sides: Box::new([BELOW; SIDES]),
+            globals: Vec::new(),
             candidates: Candidates::default(),
             straddling: Vec::new(),
             clipped: Vec::new(),
@@ -194,10 +211,6 @@ pub(crate) fn build(
     if prims.is_empty() || root.is_empty() {
         return BuildNode::Leaf(prims);
     }
-    if tris.len() >= events::PRIM_LIMIT {
-        // Beyond an event's triangle numbers (a billion triangles): binned all the way down.
-        return sah_binned::build(tris, prims, root, opts, budget, capped);
-    }
     let ctx = Ctx {
         tris,
         costs: opts.costs,
@@ -210,9 +223,13 @@ pub(crate) fn build(
     let sweep = |n, item: &dyn Fn(usize) -> (u32, Aabb), bounds, depth, budget| {
         let mut scratch = ctx.take_scratch();
         let mark = scratch.arena.top();
+        // The events name each triangle by its number in the subtree (see `Scratch::sides`).
+        scratch.globals.clear();
+        scratch.globals.extend((0..n).map(|i| item(i).0));
+        let local = |i: usize| (i as u32, item(i).1);
         let node = Node {
             bounds,
-            events: scratch.arena.push_sorted(n, item),
+            events: scratch.arena.push_sorted(n, local),
             n,
             depth,
             known: false,
@@ -285,7 +302,7 @@ fn step(ctx: &Ctx, node: Node, scratch: &mut Scratch) -> Step {
     }
     let events = scratch.arena.events(node.events);
     if node.depth >= ctx.depth_limit {
-        return Step::Leaf(leaf(&events, node.n));
+        return Step::Leaf(leaf(&events, &scratch.globals, node.n));
     }
     let (bounds, costs, clearance) = (&node.bounds, &ctx.costs, ctx.margins.clearance);
     let c = &mut scratch.candidates;
@@ -300,18 +317,19 @@ fn step(ctx: &Ctx, node: Node, scratch: &mut Scratch) -> Step {
     let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(node.n);
     match plane {
         Some(plane) if plane.cost < leaf_cost => split(ctx, node, &plane, scratch),
-        _ => Step::Leaf(leaf(&events, node.n)),
+        _ => Step::Leaf(leaf(&events, &scratch.globals, node.n)),
     }
 }
 
-/// A leaf holding the node's triangles, in ascending index order.
-fn leaf(events: &Events, n: usize) -> BuildNode {
+/// A leaf holding the node's triangles, in ascending index order; `globals` maps the
+/// subtree's numbers to the input's.
+fn leaf(events: &Events, globals: &[u32], n: usize) -> BuildNode {
     // Each triangle has exactly one start or planar event on the x axis.
     let mut prims: Vec<u32> = events
         .axis(0)
         .iter()
         .filter(|e| e.kind() != Kind::End as usize)
-        .map(|e| e.prim())
+        .map(|e| globals[e.prim() as usize])
         .collect();
     debug_assert_eq!(prims.len(), n);
     prims.sort_unstable();
@@ -354,6 +372,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     }
     let Scratch {
         sides,
+        globals,
         straddling,
         clipped,
         new_below,
@@ -385,20 +404,20 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     for e in events.axis(k) {
         let at = usize::from(e.pos() >= p) + usize::from(e.pos() > p);
         let new = SIDE[e.kind()][at];
-        let side = &mut sides[e.prim() as usize];
+        let side = &mut sides[side_of(e.prim())];
         if new == BOTH {
             straddling.push(e.prim());
         }
         let keep = 0u8.wrapping_sub(u8::from(new == KEEP));
         *side = (*side & keep) | (new & !keep);
     }
-    straddling.retain(|&t| sides[t as usize] == BOTH);
+    straddling.retain(|&t| sides[side_of(t)] == BOTH);
 
     // Straddling triangles get new boxes, clipped to each child, and new events, generated
     // axis by axis so that each axis's few are sorted on their own.
     clipped.clear();
     clipped.extend(straddling.iter().map(|&t| {
-        let tri = &ctx.tris[t as usize];
+        let tri = &ctx.tris[globals[t as usize] as usize];
         let (b, a) = straddle::child_boxes(tri, &node.bounds, k, p, &ctx.margins);
         (t, b, a)
     }));
@@ -408,7 +427,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let n_above = plane.above - straddling.len() + kept_above;
     if !node.budget.allows(n_below, n_above) {
         ctx.capped.hit();
-        return Step::Leaf(leaf(&events, node.n));
+        return Step::Leaf(leaf(&events, globals, node.n));
     }
     let (budget_below, budget_above) = node.budget.split(n_below, n_above);
     new_below.clear();
@@ -476,7 +495,7 @@ fn room(parent: usize, new: usize) -> usize {
 /// that one goes to, and after those at its position.
 fn distribute(
     events: &Events,
-    sides: &[u8],
+    sides: &[u8; SIDES],
     (new_below, lens_below, b_slots): (&[Event], [usize; 3], &mut [Event]),
     (new_above, lens_above, a_slots): (&[Event], [usize; 3], &mut [Event]),
 ) -> ([usize; 3], [usize; 3]) {
@@ -514,7 +533,7 @@ fn distribute(
                 }
                 next = nearer(next_b, next_a);
             }
-            let side = sides[e.prim() as usize];
+            let side = sides[side_of(e.prim())];
             // SAFETY: `n_b` and `n_a` are under their rooms (the assertions above);
             // `distribute_partitions_and_merges` and every sah-full build run this.
             unsafe {
@@ -690,7 +709,8 @@ mod tests {
         ];
         let all = [&x[..], &y[..]].concat();
         let events = Events::from_parts(&all, [6, 3, 0]);
-        let sides = [BELOW, ABOVE, BOTH];
+        let mut sides = [BELOW; SIDES];
+        sides[..3].copy_from_slice(&[BELOW, ABOVE, BOTH]);
         let new_below = [
             ev(0.2, 2, Kind::Start),
             ev(0.5, 2, Kind::End),

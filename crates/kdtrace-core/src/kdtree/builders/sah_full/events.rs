@@ -18,8 +18,8 @@ pub(super) enum Kind {
     Start = 2,
 }
 
-/// Triangles numbered at or above this do not fit an event's 30 bits of triangle index;
-/// larger inputs are built by binning alone.
+/// Triangles numbered at or above this do not fit an event's 30 bits of triangle number
+/// (numbers within a sweep subtree, below `FULL_SWEEP_BELOW`, in a build).
 pub(super) const PRIM_LIMIT: usize = 1 << 30;
 
 /// One candidate plane contributed by one triangle on the axis of the list holding it:
@@ -30,7 +30,8 @@ pub(super) const PRIM_LIMIT: usize = 1 << 30;
 pub(super) struct Event {
     /// The position; never `-0.0`, so that equal planes compare equal bitwise.
     pos: f32,
-    /// The triangle's index in the input, shifted by two, and the [`Kind`] in the low bits.
+    /// The triangle's number (within its subtree, in a build), shifted by two, and the
+    /// [`Kind`] in the low bits.
     tag: u32,
 }
 
@@ -51,7 +52,7 @@ impl Event {
         self.pos
     }
 
-    /// The triangle's index in the input.
+    /// The triangle's number.
     #[inline]
     pub fn prim(self) -> u32 {
         self.tag >> 2
@@ -175,8 +176,32 @@ pub(super) fn push_axis_words(prim: u32, b: &Aabb, axis: usize, out: &mut Vec<u6
 /// Sorts the words of [`push_axis_words`] and appends their events, in ascending position,
 /// to `out`: sorting plain words is much cheaper than sorting events by a key.
 pub(super) fn sort_words(words: &mut [u64], out: &mut Vec<Event>) {
+    if words.len() <= RANK_SORT_MAX {
+        rank_sort(words, out);
+        return;
+    }
     words.sort_unstable();
     out.extend(words.iter().map(|&w| Event::from_word(w)));
+}
+
+/// Lists of at most this many words are sorted by [`rank_sort`].
+const RANK_SORT_MAX: usize = 16;
+
+/// Appends `words` (distinct, at most [`RANK_SORT_MAX`]) to `out` as events in ascending
+/// order, each written at its rank, the number of words below it: n² comparisons without a
+/// branch on their outcome, where a comparison sort's branches on such short lists follow
+/// no pattern (bunny: ~1 misprediction a word).
+fn rank_sort(words: &[u64], out: &mut Vec<Event>) {
+    debug_assert!(words.len() <= RANK_SORT_MAX);
+    let start = out.len();
+    let none = Event::new(0.0, 0, Kind::End);
+    out.resize(start + words.len(), none);
+    let slots = &mut out[start..];
+    for &w in words {
+        let rank = words.iter().map(|&v| usize::from(v < w)).sum::<usize>();
+        // Distinct words have distinct ranks below their count, which the index checks.
+        slots[rank] = Event::from_word(w);
+    }
 }
 
 #[cfg(test)]
@@ -216,6 +241,44 @@ mod tests {
             ]
         );
         assert_eq!(v[0].pos().to_bits(), 0);
+    }
+
+    /// Short and long lists of random distinct words sort as `sort_unstable` sorts them.
+    #[test]
+    fn rank_sort_and_the_long_path_equal_the_standard_sort() {
+        let mut rng = crate::splitmix::SplitMix64::new(11);
+        for len in [
+            0,
+            1,
+            2,
+            3,
+            7,
+            RANK_SORT_MAX - 1,
+            RANK_SORT_MAX,
+            RANK_SORT_MAX + 1,
+            60,
+        ] {
+            for _ in 0..50 {
+                let mut words: Vec<u64> = Vec::new();
+                while words.len() < len {
+                    let pos = (rng.next_u64() % 9) as f32 * 0.25 - 1.0;
+                    let prim = (rng.next_u64() % 64) as u32;
+                    let kind =
+                        [Kind::End, Kind::Planar, Kind::Start][(rng.next_u64() % 3) as usize];
+                    let w = Event::new(pos, prim, kind).word();
+                    if !words.contains(&w) {
+                        words.push(w);
+                    }
+                }
+                let mut want = words.clone();
+                want.sort_unstable();
+                let want: Vec<Event> = want.into_iter().map(Event::from_word).collect();
+                let mut got = vec![Event::new(5.0, 1, Kind::Start)];
+                sort_words(&mut words, &mut got);
+                assert_eq!(got[0], Event::new(5.0, 1, Kind::Start));
+                assert_eq!(&got[1..], &want[..], "length {len}");
+            }
+        }
     }
 
     /// Words sort as the positions (negative, zero, tiny, huge), then the triangles.
