@@ -143,7 +143,7 @@ struct Scratch {
     /// one entry per input triangle spread a subtree's over megabytes at 10^7 triangles.
     sides: Box<[u8; SIDES]>,
     /// The subtree's triangles, by their number there: events carry that number.
-    globals: Vec<u32>,
+    numbers: Numbers,
     candidates: Candidates,
     straddling: Vec<u32>,
     /// The straddling triangles' boxes in the child below and above, where they have one.
@@ -162,7 +162,7 @@ impl Ctx<'_> {
         let pooled = self.scratch.lock().map(|mut p| p.pop()).unwrap_or(None);
         pooled.unwrap_or_else(|| Scratch {
             sides: Box::new([BELOW; SIDES]),
-            globals: Vec::new(),
+            numbers: Numbers::default(),
             candidates: Candidates::default(),
             straddling: Vec::new(),
             clipped: Vec::new(),
@@ -224,8 +224,7 @@ pub(crate) fn build(
         let mut scratch = ctx.take_scratch();
         let mark = scratch.arena.top();
         // The events name each triangle by its number in the subtree (see `Scratch::sides`).
-        scratch.globals.clear();
-        scratch.globals.extend((0..n).map(|i| item(i).0));
+        scratch.numbers.set((0..n).map(|i| item(i).0));
         let local = |i: usize| (i as u32, item(i).1);
         let node = Node {
             bounds,
@@ -302,7 +301,7 @@ fn step(ctx: &Ctx, node: Node, scratch: &mut Scratch) -> Step {
     }
     let events = scratch.arena.events(node.events);
     if node.depth >= ctx.depth_limit {
-        return Step::Leaf(leaf(&events, &scratch.globals, node.n));
+        return Step::Leaf(leaf(&events, &scratch.numbers, node.n));
     }
     let (bounds, costs, clearance) = (&node.bounds, &ctx.costs, ctx.margins.clearance);
     let c = &mut scratch.candidates;
@@ -317,20 +316,71 @@ fn step(ctx: &Ctx, node: Node, scratch: &mut Scratch) -> Step {
     let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(node.n);
     match plane {
         Some(plane) if plane.cost < leaf_cost => split(ctx, node, &plane, scratch),
-        _ => Step::Leaf(leaf(&events, &scratch.globals, node.n)),
+        _ => Step::Leaf(leaf(&events, &scratch.numbers, node.n)),
     }
 }
 
-/// A leaf holding the node's triangles, in ascending index order; `globals` maps the
-/// subtree's numbers to the input's.
-fn leaf(events: &Events, globals: &[u32], n: usize) -> BuildNode {
+/// The input's numbers of a subtree's triangles, by their number in the subtree.
+#[derive(Default)]
+struct Numbers {
+    globals: Vec<u32>,
+    /// Whether the input's numbers ascend with the subtree's (the binned top keeps the
+    /// input's order), so that a leaf's triangles come in order from a bitmap.
+    ascending: bool,
+}
+
+impl Numbers {
+    /// The numbers of a new subtree's triangles, in their order there.
+    fn set(&mut self, globals: impl Iterator<Item = u32>) {
+        self.globals.clear();
+        self.globals.extend(globals);
+        self.ascending = self.globals.windows(2).all(|w| w[0] < w[1]);
+    }
+
+    /// The input's number of the subtree's triangle `local`.
+    #[inline]
+    fn global(&self, local: u32) -> u32 {
+        self.globals[local as usize]
+    }
+}
+
+// A leaf's bitmap holds one bit per side table entry, in whole words.
+const _: () = assert!(SIDES % 64 == 0);
+
+/// Leaves of more triangles than this are ordered by a bitmap (see [`leaf`]).
+const BITMAP_LEAF_ABOVE: usize = 8;
+
+/// A leaf holding the node's triangles, in ascending index order.
+///
+/// Where the subtree's order is the input's, the triangles are marked in a bitmap of the
+/// subtree's numbers and read back in order: a leaf holds tens of triangles at the default
+/// costs, and sorting them cost tens of mispredicted branches a leaf (10^5-triangle
+/// terrain: 1 M of the build's 8.7 M in callgrind's model).
+fn leaf(events: &Events, numbers: &Numbers, n: usize) -> BuildNode {
     // Each triangle has exactly one start or planar event on the x axis.
-    let mut prims: Vec<u32> = events
+    let firsts = events
         .axis(0)
         .iter()
-        .filter(|e| e.kind() != Kind::End as usize)
-        .map(|e| globals[e.prim() as usize])
-        .collect();
+        .filter(|e| e.kind() != Kind::End as usize);
+    if numbers.ascending && n > BITMAP_LEAF_ABOVE {
+        let mut bits = [0u64; SIDES / 64];
+        for e in firsts {
+            let i = side_of(e.prim());
+            bits[i / 64] |= 1 << (i % 64);
+        }
+        let mut prims = Vec::with_capacity(n);
+        for (w, &word) in bits.iter().enumerate() {
+            let mut word = word;
+            while word != 0 {
+                let local = 64 * w + word.trailing_zeros() as usize;
+                prims.push(numbers.global(local as u32));
+                word &= word - 1;
+            }
+        }
+        debug_assert_eq!(prims.len(), n);
+        return BuildNode::Leaf(prims);
+    }
+    let mut prims: Vec<u32> = firsts.map(|e| numbers.global(e.prim())).collect();
     debug_assert_eq!(prims.len(), n);
     prims.sort_unstable();
     BuildNode::Leaf(prims)
@@ -372,7 +422,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     }
     let Scratch {
         sides,
-        globals,
+        numbers,
         straddling,
         clipped,
         new_below,
@@ -417,7 +467,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     // axis by axis so that each axis's few are sorted on their own.
     clipped.clear();
     clipped.extend(straddling.iter().map(|&t| {
-        let tri = &ctx.tris[globals[t as usize] as usize];
+        let tri = &ctx.tris[numbers.global(t) as usize];
         let (b, a) = straddle::child_boxes(tri, &node.bounds, k, p, &ctx.margins);
         (t, b, a)
     }));
@@ -427,7 +477,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let n_above = plane.above - straddling.len() + kept_above;
     if !node.budget.allows(n_below, n_above) {
         ctx.capped.hit();
-        return Step::Leaf(leaf(&events, globals, node.n));
+        return Step::Leaf(leaf(&events, numbers, node.n));
     }
     let (budget_below, budget_above) = node.budget.split(n_below, n_above);
     new_below.clear();
@@ -766,6 +816,49 @@ mod tests {
             [ev(0.0, 1, Kind::Planar), ev(0.0, 2, Kind::Planar)]
         );
         assert!(below.axis(2).is_empty() && above.axis(2).is_empty());
+    }
+
+    /// A leaf lists its triangles by the input's numbers in ascending order, through the
+    /// bitmap (input order kept) or the sort (not kept), for small and large leaves.
+    #[test]
+    fn leaves_ascend_whatever_the_subtree_order() {
+        let mut rng = crate::splitmix::SplitMix64::new(3);
+        for n in [
+            1,
+            BITMAP_LEAF_ABOVE,
+            BITMAP_LEAF_ABOVE + 1,
+            100,
+            FULL_SWEEP_BELOW,
+        ] {
+            // Subtree numbers 0..n, their x events in a shuffled order, as a sort leaves them.
+            let mut locals: Vec<u32> = (0..n as u32).collect();
+            for i in (1..n).rev() {
+                locals.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+            }
+            let x: Vec<Event> = locals
+                .iter()
+                .flat_map(|&l| {
+                    [
+                        Event::new(0.5, l, Kind::Start),
+                        Event::new(1.0, l, Kind::End),
+                    ]
+                })
+                .collect();
+            let events = Events::from_parts(&x, [x.len(), 0, 0]);
+            let ascending: Vec<u32> = (0..n as u32).map(|l| 3 * l + 7).collect();
+            let mut shuffled = ascending.clone();
+            shuffled.reverse();
+            for globals in [ascending, shuffled] {
+                let mut numbers = Numbers::default();
+                numbers.set(globals.iter().copied());
+                let mut want = globals.clone();
+                want.sort_unstable();
+                let BuildNode::Leaf(got) = leaf(&events, &numbers, n) else {
+                    panic!("not a leaf");
+                };
+                assert_eq!(got, want, "{n} triangles, ascending {}", numbers.ascending);
+            }
+        }
     }
 
     fn same(a: &BuildNode, b: &BuildNode) -> bool {
