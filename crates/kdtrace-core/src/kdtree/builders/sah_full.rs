@@ -358,15 +358,14 @@ const BITMAP_LEAF_ABOVE: usize = 8;
 /// terrain: 1 M of the build's 8.7 M in callgrind's model).
 fn leaf(events: &Events, numbers: &Numbers, n: usize) -> BuildNode {
     // Each triangle has exactly one start or planar event on the x axis.
-    let firsts = events
-        .axis(0)
-        .iter()
-        .filter(|e| e.kind() != Kind::End as usize);
+    let first = |e: &Event| e.kind() != Kind::End as usize;
     if numbers.ascending && n > BITMAP_LEAF_ABOVE {
         let mut bits = [0u64; SIDES / 64];
-        for e in firsts {
+        // Every event sets its bit or none, without a branch on its kind, which follows no
+        // pattern.
+        for e in events.axis(0) {
             let i = side_of(e.prim());
-            bits[i / 64] |= 1 << (i % 64);
+            bits[i / 64] |= u64::from(first(e)) << (i % 64);
         }
         let mut prims = Vec::with_capacity(n);
         for (w, &word) in bits.iter().enumerate() {
@@ -380,7 +379,10 @@ fn leaf(events: &Events, numbers: &Numbers, n: usize) -> BuildNode {
         debug_assert_eq!(prims.len(), n);
         return BuildNode::Leaf(prims);
     }
-    let mut prims: Vec<u32> = firsts.map(|e| numbers.global(e.prim())).collect();
+    let mut prims: Vec<u32> = (events.axis(0).iter())
+        .filter(|e| first(e))
+        .map(|e| numbers.global(e.prim()))
+        .collect();
     debug_assert_eq!(prims.len(), n);
     prims.sort_unstable();
     BuildNode::Leaf(prims)
