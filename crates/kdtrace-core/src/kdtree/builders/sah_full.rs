@@ -345,7 +345,7 @@ impl Numbers {
 }
 
 // A leaf's bitmap holds one bit per side table entry, in whole words.
-const _: () = assert!(SIDES % 64 == 0);
+const _: () = assert!(SIDES.is_multiple_of(64));
 
 /// Leaves of more triangles than this are ordered by a bitmap (see [`leaf`]).
 const BITMAP_LEAF_ABOVE: usize = 8;
