@@ -44,6 +44,16 @@
 //! [`FULL_SWEEP_BELOW`] is not grown with the scene: that would move work from the binning
 //! into the dearer sweep.
 //!
+//! Then, at the traversal cost of 135 (callgrind with its branch model, `stats` run on one
+//! thread; 2·10^5-triangle terrain / bunny): 1,857 M instructions and 9.54 M mispredictions
+//! / 824.1 M and 5.25 M. A subtree's events name its triangles by their number there, so
+//! that the side table a split writes and `distribute` reads is 4 KiB, in L1, indexed
+//! without a bounds check (one entry per input triangle was 10 MiB at 10^7), and the
+//! straddlers' new events of lists of at most 16 are sorted by rank, without branches:
+//! 1,877 M, 8.73 M / 830.7 M, 5.02 M. A leaf's triangles read back in order from a bitmap of
+//! the subtree's numbers instead of sorted, set without a branch on the kind: 1,844 M,
+//! 7.95 M / 821.2 M, 4.76 M. Every tree as before.
+//!
 //! A triangle goes below the plane when its box (in the node) has `min <= pos` and above
 //! when it has `max >= pos`: one touching the plane goes to both sides. That includes the
 //! other builders' rule (above only when `max > pos`), so a triangle lying in the plane is
@@ -97,6 +107,13 @@ use crate::{Aabb, Axis, Triangle};
 /// 1,088 M and 1398.1 / 1065.7 / 1118.3 / 1681.3. Below `sah_binned`'s serial size (2048)
 /// its serial builder takes nodes whole, binned to the leaves: 1024 gives 655 M but teapot
 /// +2.4 % and Sibenik +3.3 %. 4096 stays.
+///
+/// Again at the traversal cost of 135, with the subtree's own triangle numbers (callgrind of
+/// the `stats` run on one thread, 2·10^5-triangle terrain and bunny; SAH cost of bunny /
+/// teapot / spot / Sibenik / 10^6 terrain): 2048 1,857 M and 810 M, 1541.7 / 1214.4 /
+/// 1261.5 / 1944.0 / 1354.4; 4096 1,877 M and 831 M, 1551.5 / 1204.4 / 1283.5 / 1929.7 /
+/// 1355.5; 8192 1,917 M and 853 M, 1547.1 / 1209.7 / 1263.3 / 1919.4 / 1356.6. At most
+/// 2.5 % of the instructions either way, for changed trees: 4096 stays.
 ///
 /// Each subtree below it is built on one thread (its events on that worker's arena): the
 /// parallelism is the binned top's, which hands out many such subtrees, so a much larger
