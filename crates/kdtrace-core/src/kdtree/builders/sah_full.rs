@@ -587,19 +587,19 @@ fn distribute(
         let nearer = |b: f32, a: f32| if b < a { b } else { a };
         let mut next = nearer(next_b, next_a);
         for &e in seg {
-            if next < e.pos() {
-                while next_b < e.pos() {
-                    // SAFETY: `n_b` is under its room (the assertion above).
-                    unsafe { *b_slots.get_unchecked_mut(n_b) = new_b[i_b] };
-                    (n_b, i_b) = (n_b + 1, i_b + 1);
-                    next_b = head(new_b, i_b);
+            while next < e.pos() {
+                // At most one new event of each side a step, written whether or not it is
+                // taken and the length advanced if it is: which side has one here follows
+                // no pattern. A slot not taken gets `e` below.
+                let (take_b, take_a) = (next_b < e.pos(), next_a < e.pos());
+                // SAFETY: `n_b` and `n_a` are under their rooms (the assertions above).
+                unsafe {
+                    *b_slots.get_unchecked_mut(n_b) = *new_b.get(i_b).unwrap_or(&e);
+                    *a_slots.get_unchecked_mut(n_a) = *new_a.get(i_a).unwrap_or(&e);
                 }
-                while next_a < e.pos() {
-                    // SAFETY: `n_a` is under its room (the assertion above).
-                    unsafe { *a_slots.get_unchecked_mut(n_a) = new_a[i_a] };
-                    (n_a, i_a) = (n_a + 1, i_a + 1);
-                    next_a = head(new_a, i_a);
-                }
+                (n_b, i_b) = (n_b + usize::from(take_b), i_b + usize::from(take_b));
+                (n_a, i_a) = (n_a + usize::from(take_a), i_a + usize::from(take_a));
+                (next_b, next_a) = (head(new_b, i_b), head(new_a, i_a));
                 next = nearer(next_b, next_a);
             }
             let side = sides[side_of(e.prim())];
@@ -876,6 +876,85 @@ mod tests {
                     panic!("not a leaf");
                 };
                 assert_eq!(got, want, "{n} triangles, ascending {}", numbers.ascending);
+            }
+        }
+    }
+
+    /// Random lists, with runs of several new events between two parent events and ties
+    /// between new and parent positions: each child's list is its side's parent events in
+    /// order with its new events merged in, each new one before the first parent event
+    /// past its position.
+    #[test]
+    fn distribute_merges_as_a_plain_merge() {
+        let mut rng = crate::splitmix::SplitMix64::new(5);
+        let mut grid = move |k: u64| (rng.next_u64() % k) as f32 * 0.125;
+        let sorted = |mut v: Vec<Event>| {
+            v.sort_by(|a, b| a.pos().total_cmp(&b.pos()));
+            v
+        };
+        // What `distribute` writes for one side and axis, by the rule alone.
+        let merge = |parent: Vec<Event>, new: &[Event]| {
+            let mut out = Vec::new();
+            let mut q = 0;
+            for e in parent {
+                while q < new.len() && new[q].pos() < e.pos() {
+                    out.push(new[q]);
+                    q += 1;
+                }
+                out.push(e);
+            }
+            out.extend_from_slice(&new[q..]);
+            out
+        };
+        let mut sides = [BELOW; SIDES];
+        for case in 0..300 {
+            let n = 1 + case % 40;
+            for (t, side) in sides.iter_mut().enumerate().take(n) {
+                *side = [BELOW, ABOVE, BOTH][(t * 7 + case) % 3];
+            }
+            let axis = |count: usize, k: u64, g: &mut dyn FnMut(u64) -> f32| {
+                let v = (0..count).map(|i| Event::new(g(k), (i % n) as u32, Kind::Start));
+                sorted(v.collect())
+            };
+            let parents: Vec<Vec<Event>> = (0..3)
+                .map(|a| axis(n * (a + 1) / 2, 16, &mut grid))
+                .collect();
+            let new_b: Vec<Vec<Event>> = (0..3)
+                .map(|a| axis((case + a) % 9, 16, &mut grid))
+                .collect();
+            let new_a: Vec<Vec<Event>> = (0..3)
+                .map(|a| axis((case * 3 + a) % 7, 16, &mut grid))
+                .collect();
+            let all = parents.concat();
+            let lens = |v: &[Vec<Event>]| [v[0].len(), v[1].len(), v[2].len()];
+            let events = Events::from_parts(&all, lens(&parents));
+            let (flat_b, flat_a) = (new_b.concat(), new_a.concat());
+            let none = Event::new(-1.0, 0, Kind::End);
+            let mut slots_b = vec![none; room(all.len(), flat_b.len())];
+            let mut slots_a = vec![none; room(all.len(), flat_a.len())];
+            let (lens_b, lens_a) = distribute(
+                &events,
+                &sides,
+                (&flat_b, lens(&new_b), &mut slots_b),
+                (&flat_a, lens(&new_a), &mut slots_a),
+            );
+            for (slots, got_lens, new, keep) in [
+                (&slots_b, lens_b, &new_b, BELOW),
+                (&slots_a, lens_a, &new_a, ABOVE),
+            ] {
+                let mut want = Vec::new();
+                let mut want_lens = [0; 3];
+                for k in 0..3 {
+                    let side: Vec<Event> = (parents[k].iter())
+                        .filter(|e| sides[e.prim() as usize] == keep)
+                        .copied()
+                        .collect();
+                    let list = merge(side, &new[k]);
+                    want_lens[k] = list.len();
+                    want.extend(list);
+                }
+                assert_eq!(got_lens, want_lens, "case {case}");
+                assert_eq!(&slots[..want.len()], &want[..], "case {case}");
             }
         }
     }
