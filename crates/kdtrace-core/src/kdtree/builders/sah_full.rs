@@ -52,7 +52,8 @@
 //! straddlers' new events of lists of at most 16 are sorted by rank, without branches:
 //! 1,877 M, 8.73 M / 830.7 M, 5.02 M. A leaf's triangles read back in order from a bitmap of
 //! the subtree's numbers instead of sorted, set without a branch on the kind: 1,844 M,
-//! 7.95 M / 821.2 M, 4.76 M. Every tree as before.
+//! 7.95 M / 821.2 M, 4.76 M. `distribute` taking one new event of each side a step without a
+//! branch on the side: 1,833 M, 7.63 M / 818.8 M, 4.59 M. Every tree as before.
 //!
 //! A triangle goes below the plane when its box (in the node) has `min <= pos` and above
 //! when it has `max >= pos`: one touching the plane goes to both sides. That includes the
