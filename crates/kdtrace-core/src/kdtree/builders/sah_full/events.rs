@@ -184,7 +184,9 @@ pub(super) fn sort_words(words: &mut [u64], out: &mut Vec<Event>) {
     out.extend(words.iter().map(|&w| Event::from_word(w)));
 }
 
-/// Lists of at most this many words are sorted by [`rank_sort`].
+/// Lists of at most this many words are sorted by [`rank_sort`]. At 8 (2·10^5-triangle
+/// terrain, callgrind of the `stats` run on one thread) 35 M fewer instructions and 0.65 M
+/// more mispredictions than at 16, and level in CPU time.
 const RANK_SORT_MAX: usize = 16;
 
 /// Appends `words` (distinct, at most [`RANK_SORT_MAX`]) to `out` as events in ascending
