@@ -44,6 +44,17 @@
 //! [`FULL_SWEEP_BELOW`] is not grown with the scene: that would move work from the binning
 //! into the dearer sweep.
 //!
+//! Then, at the traversal cost of 135 (callgrind with its branch model, `stats` run on one
+//! thread; 2·10^5-triangle terrain / bunny): 1,857 M instructions and 9.54 M mispredictions
+//! / 824.1 M and 5.25 M. A subtree's events name its triangles by their number there, so
+//! that the side table a split writes and `distribute` reads is 4 KiB, in L1, indexed
+//! without a bounds check (one entry per input triangle was 10 MiB at 10^7), and the
+//! straddlers' new events of lists of at most 16 are sorted by rank, without branches:
+//! 1,877 M, 8.73 M / 830.7 M, 5.02 M. A leaf's triangles read back in order from a bitmap of
+//! the subtree's numbers instead of sorted, set without a branch on the kind: 1,844 M,
+//! 7.95 M / 821.2 M, 4.76 M. `distribute` taking one new event of each side a step without a
+//! branch on the side: 1,833 M, 7.63 M / 818.8 M, 4.59 M. Every tree as before.
+//!
 //! A triangle goes below the plane when its box (in the node) has `min <= pos` and above
 //! when it has `max >= pos`: one touching the plane goes to both sides. That includes the
 //! other builders' rule (above only when `max > pos`), so a triangle lying in the plane is
@@ -98,6 +109,13 @@ use crate::{Aabb, Axis, Triangle};
 /// its serial builder takes nodes whole, binned to the leaves: 1024 gives 655 M but teapot
 /// +2.4 % and Sibenik +3.3 %. 4096 stays.
 ///
+/// Again at the traversal cost of 135, with the subtree's own triangle numbers (callgrind of
+/// the `stats` run on one thread, 2·10^5-triangle terrain and bunny; SAH cost of bunny /
+/// teapot / spot / Sibenik / 10^6 terrain): 2048 1,857 M and 810 M, 1541.7 / 1214.4 /
+/// 1261.5 / 1944.0 / 1354.4; 4096 1,877 M and 831 M, 1551.5 / 1204.4 / 1283.5 / 1929.7 /
+/// 1355.5; 8192 1,917 M and 853 M, 1547.1 / 1209.7 / 1263.3 / 1919.4 / 1356.6. At most
+/// 2.5 % of the instructions either way, for changed trees: 4096 stays.
+///
 /// Each subtree below it is built on one thread (its events on that worker's arena): the
 /// parallelism is the binned top's, which hands out many such subtrees, so a much larger
 /// value would leave a small scene's build on few threads.
@@ -105,6 +123,18 @@ pub(crate) const FULL_SWEEP_BELOW: usize = 4096;
 
 // The sweep's packed counters hold any node's counts.
 const _: () = assert!(FULL_SWEEP_BELOW < sweep::COUNT_LIMIT);
+
+/// Entries of the per-subtree side table: a power of two at least [`FULL_SWEEP_BELOW`], so
+/// that a triangle's number within its subtree, masked, indexes it without a bounds check.
+const SIDES: usize = FULL_SWEEP_BELOW.next_power_of_two();
+
+/// The side table's entry of the triangle numbered `local` within its subtree (always below
+/// [`FULL_SWEEP_BELOW`]: the mask only spares the bounds check).
+#[inline]
+fn side_of(local: u32) -> usize {
+    debug_assert!((local as usize) < FULL_SWEEP_BELOW);
+    local as usize & (SIDES - 1)
+}
 
 /// Where a triangle goes, written per triangle while a node is split.
 const BELOW: u8 = 0;
@@ -125,9 +155,13 @@ struct Ctx<'a> {
 
 /// Per-thread working memory.
 struct Scratch {
-    /// Per input triangle, its side of the plane being split at; only the entries of the
-    /// node's triangles are meaningful, and each split writes them before reading.
-    sides: Vec<u8>,
+    /// Per triangle of the subtree (by its number there), its side of the plane being split
+    /// at; only the entries of the node's triangles are meaningful, and each split writes
+    /// them before reading. Numbered within the subtree, the table is 4 KiB, in L1, where
+    /// one entry per input triangle spread a subtree's over megabytes at 10^7 triangles.
+    sides: Box<[u8; SIDES]>,
+    /// The subtree's triangles, by their number there: events carry that number.
+    numbers: Numbers,
     candidates: Candidates,
     straddling: Vec<u32>,
     /// The straddling triangles' boxes in the child below and above, where they have one.
@@ -145,7 +179,8 @@ impl Ctx<'_> {
     fn take_scratch(&self) -> Scratch {
         let pooled = self.scratch.lock().map(|mut p| p.pop()).unwrap_or(None);
         pooled.unwrap_or_else(|| Scratch {
-            sides: vec![BELOW; self.tris.len()],
+            sides: Box::new([BELOW; SIDES]),
+            numbers: Numbers::default(),
             candidates: Candidates::default(),
             straddling: Vec::new(),
             clipped: Vec::new(),
@@ -194,10 +229,6 @@ pub(crate) fn build(
     if prims.is_empty() || root.is_empty() {
         return BuildNode::Leaf(prims);
     }
-    if tris.len() >= events::PRIM_LIMIT {
-        // Beyond an event's triangle numbers (a billion triangles): binned all the way down.
-        return sah_binned::build(tris, prims, root, opts, budget, capped);
-    }
     let ctx = Ctx {
         tris,
         costs: opts.costs,
@@ -210,9 +241,12 @@ pub(crate) fn build(
     let sweep = |n, item: &dyn Fn(usize) -> (u32, Aabb), bounds, depth, budget| {
         let mut scratch = ctx.take_scratch();
         let mark = scratch.arena.top();
+        // The events name each triangle by its number in the subtree (see `Scratch::sides`).
+        scratch.numbers.set((0..n).map(|i| item(i).0));
+        let local = |i: usize| (i as u32, item(i).1);
         let node = Node {
             bounds,
-            events: scratch.arena.push_sorted(n, item),
+            events: scratch.arena.push_sorted(n, local),
             n,
             depth,
             known: false,
@@ -285,7 +319,7 @@ fn step(ctx: &Ctx, node: Node, scratch: &mut Scratch) -> Step {
     }
     let events = scratch.arena.events(node.events);
     if node.depth >= ctx.depth_limit {
-        return Step::Leaf(leaf(&events, node.n));
+        return Step::Leaf(leaf(&events, &scratch.numbers, node.n));
     }
     let (bounds, costs, clearance) = (&node.bounds, &ctx.costs, ctx.margins.clearance);
     let c = &mut scratch.candidates;
@@ -300,18 +334,72 @@ fn step(ctx: &Ctx, node: Node, scratch: &mut Scratch) -> Step {
     let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(node.n);
     match plane {
         Some(plane) if plane.cost < leaf_cost => split(ctx, node, &plane, scratch),
-        _ => Step::Leaf(leaf(&events, node.n)),
+        _ => Step::Leaf(leaf(&events, &scratch.numbers, node.n)),
     }
 }
 
+/// The input's numbers of a subtree's triangles, by their number in the subtree.
+#[derive(Default)]
+struct Numbers {
+    globals: Vec<u32>,
+    /// Whether the input's numbers ascend with the subtree's (the binned top keeps the
+    /// input's order), so that a leaf's triangles come in order from a bitmap.
+    ascending: bool,
+}
+
+impl Numbers {
+    /// The numbers of a new subtree's triangles, in their order there.
+    fn set(&mut self, globals: impl Iterator<Item = u32>) {
+        self.globals.clear();
+        self.globals.extend(globals);
+        self.ascending = self.globals.windows(2).all(|w| w[0] < w[1]);
+    }
+
+    /// The input's number of the subtree's triangle `local`.
+    #[inline]
+    fn global(&self, local: u32) -> u32 {
+        self.globals[local as usize]
+    }
+}
+
+// A leaf's bitmap holds one bit per side table entry, in whole words.
+const _: () = assert!(SIDES.is_multiple_of(64));
+
+/// Leaves of more triangles than this are ordered by a bitmap (see [`leaf`]).
+const BITMAP_LEAF_ABOVE: usize = 8;
+
 /// A leaf holding the node's triangles, in ascending index order.
-fn leaf(events: &Events, n: usize) -> BuildNode {
+///
+/// Where the subtree's order is the input's, the triangles are marked in a bitmap of the
+/// subtree's numbers and read back in order: a leaf holds tens of triangles at the default
+/// costs, and sorting them cost tens of mispredicted branches a leaf (10^5-triangle
+/// terrain: 1 M of the build's 8.7 M in callgrind's model).
+fn leaf(events: &Events, numbers: &Numbers, n: usize) -> BuildNode {
     // Each triangle has exactly one start or planar event on the x axis.
-    let mut prims: Vec<u32> = events
-        .axis(0)
-        .iter()
-        .filter(|e| e.kind() != Kind::End as usize)
-        .map(|e| e.prim())
+    let first = |e: &Event| e.kind() != Kind::End as usize;
+    if numbers.ascending && n > BITMAP_LEAF_ABOVE {
+        let mut bits = [0u64; SIDES / 64];
+        // Every event sets its bit or none, without a branch on its kind, which follows no
+        // pattern.
+        for e in events.axis(0) {
+            let i = side_of(e.prim());
+            bits[i / 64] |= u64::from(first(e)) << (i % 64);
+        }
+        let mut prims = Vec::with_capacity(n);
+        for (w, &word) in bits.iter().enumerate() {
+            let mut word = word;
+            while word != 0 {
+                let local = 64 * w + word.trailing_zeros() as usize;
+                prims.push(numbers.global(local as u32));
+                word &= word - 1;
+            }
+        }
+        debug_assert_eq!(prims.len(), n);
+        return BuildNode::Leaf(prims);
+    }
+    let mut prims: Vec<u32> = (events.axis(0).iter())
+        .filter(|e| first(e))
+        .map(|e| numbers.global(e.prim()))
         .collect();
     debug_assert_eq!(prims.len(), n);
     prims.sort_unstable();
@@ -354,6 +442,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     }
     let Scratch {
         sides,
+        numbers,
         straddling,
         clipped,
         new_below,
@@ -385,20 +474,20 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     for e in events.axis(k) {
         let at = usize::from(e.pos() >= p) + usize::from(e.pos() > p);
         let new = SIDE[e.kind()][at];
-        let side = &mut sides[e.prim() as usize];
+        let side = &mut sides[side_of(e.prim())];
         if new == BOTH {
             straddling.push(e.prim());
         }
         let keep = 0u8.wrapping_sub(u8::from(new == KEEP));
         *side = (*side & keep) | (new & !keep);
     }
-    straddling.retain(|&t| sides[t as usize] == BOTH);
+    straddling.retain(|&t| sides[side_of(t)] == BOTH);
 
     // Straddling triangles get new boxes, clipped to each child, and new events, generated
     // axis by axis so that each axis's few are sorted on their own.
     clipped.clear();
     clipped.extend(straddling.iter().map(|&t| {
-        let tri = &ctx.tris[t as usize];
+        let tri = &ctx.tris[numbers.global(t) as usize];
         let (b, a) = straddle::child_boxes(tri, &node.bounds, k, p, &ctx.margins);
         (t, b, a)
     }));
@@ -408,7 +497,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let n_above = plane.above - straddling.len() + kept_above;
     if !node.budget.allows(n_below, n_above) {
         ctx.capped.hit();
-        return Step::Leaf(leaf(&events, node.n));
+        return Step::Leaf(leaf(&events, numbers, node.n));
     }
     let (budget_below, budget_above) = node.budget.split(n_below, n_above);
     new_below.clear();
@@ -476,7 +565,7 @@ fn room(parent: usize, new: usize) -> usize {
 /// that one goes to, and after those at its position.
 fn distribute(
     events: &Events,
-    sides: &[u8],
+    sides: &[u8; SIDES],
     (new_below, lens_below, b_slots): (&[Event], [usize; 3], &mut [Event]),
     (new_above, lens_above, a_slots): (&[Event], [usize; 3], &mut [Event]),
 ) -> ([usize; 3], [usize; 3]) {
@@ -499,22 +588,22 @@ fn distribute(
         let nearer = |b: f32, a: f32| if b < a { b } else { a };
         let mut next = nearer(next_b, next_a);
         for &e in seg {
-            if next < e.pos() {
-                while next_b < e.pos() {
-                    // SAFETY: `n_b` is under its room (the assertion above).
-                    unsafe { *b_slots.get_unchecked_mut(n_b) = new_b[i_b] };
-                    (n_b, i_b) = (n_b + 1, i_b + 1);
-                    next_b = head(new_b, i_b);
+            while next < e.pos() {
+                // At most one new event of each side a step, written whether or not it is
+                // taken and the length advanced if it is: which side has one here follows
+                // no pattern. A slot not taken gets `e` below.
+                let (take_b, take_a) = (next_b < e.pos(), next_a < e.pos());
+                // SAFETY: `n_b` and `n_a` are under their rooms (the assertions above).
+                unsafe {
+                    *b_slots.get_unchecked_mut(n_b) = *new_b.get(i_b).unwrap_or(&e);
+                    *a_slots.get_unchecked_mut(n_a) = *new_a.get(i_a).unwrap_or(&e);
                 }
-                while next_a < e.pos() {
-                    // SAFETY: `n_a` is under its room (the assertion above).
-                    unsafe { *a_slots.get_unchecked_mut(n_a) = new_a[i_a] };
-                    (n_a, i_a) = (n_a + 1, i_a + 1);
-                    next_a = head(new_a, i_a);
-                }
+                (n_b, i_b) = (n_b + usize::from(take_b), i_b + usize::from(take_b));
+                (n_a, i_a) = (n_a + usize::from(take_a), i_a + usize::from(take_a));
+                (next_b, next_a) = (head(new_b, i_b), head(new_a, i_a));
                 next = nearer(next_b, next_a);
             }
-            let side = sides[e.prim() as usize];
+            let side = sides[side_of(e.prim())];
             // SAFETY: `n_b` and `n_a` are under their rooms (the assertions above);
             // `distribute_partitions_and_merges` and every sah-full build run this.
             unsafe {
@@ -690,7 +779,8 @@ mod tests {
         ];
         let all = [&x[..], &y[..]].concat();
         let events = Events::from_parts(&all, [6, 3, 0]);
-        let sides = [BELOW, ABOVE, BOTH];
+        let mut sides = [BELOW; SIDES];
+        sides[..3].copy_from_slice(&[BELOW, ABOVE, BOTH]);
         let new_below = [
             ev(0.2, 2, Kind::Start),
             ev(0.5, 2, Kind::End),
@@ -746,6 +836,128 @@ mod tests {
             [ev(0.0, 1, Kind::Planar), ev(0.0, 2, Kind::Planar)]
         );
         assert!(below.axis(2).is_empty() && above.axis(2).is_empty());
+    }
+
+    /// A leaf lists its triangles by the input's numbers in ascending order, through the
+    /// bitmap (input order kept) or the sort (not kept), for small and large leaves.
+    #[test]
+    fn leaves_ascend_whatever_the_subtree_order() {
+        let mut rng = crate::splitmix::SplitMix64::new(3);
+        for n in [
+            1,
+            BITMAP_LEAF_ABOVE,
+            BITMAP_LEAF_ABOVE + 1,
+            100,
+            FULL_SWEEP_BELOW,
+        ] {
+            // Subtree numbers 0..n, their x events in a shuffled order, as a sort leaves them.
+            let mut locals: Vec<u32> = (0..n as u32).collect();
+            for i in (1..n).rev() {
+                locals.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+            }
+            let x: Vec<Event> = locals
+                .iter()
+                .flat_map(|&l| {
+                    [
+                        Event::new(0.5, l, Kind::Start),
+                        Event::new(1.0, l, Kind::End),
+                    ]
+                })
+                .collect();
+            let events = Events::from_parts(&x, [x.len(), 0, 0]);
+            let ascending: Vec<u32> = (0..n as u32).map(|l| 3 * l + 7).collect();
+            let mut shuffled = ascending.clone();
+            shuffled.reverse();
+            for globals in [ascending, shuffled] {
+                let mut numbers = Numbers::default();
+                numbers.set(globals.iter().copied());
+                let mut want = globals.clone();
+                want.sort_unstable();
+                let BuildNode::Leaf(got) = leaf(&events, &numbers, n) else {
+                    panic!("not a leaf");
+                };
+                assert_eq!(got, want, "{n} triangles, ascending {}", numbers.ascending);
+            }
+        }
+    }
+
+    /// Random lists, with runs of several new events between two parent events and ties
+    /// between new and parent positions: each child's list is its side's parent events in
+    /// order with its new events merged in, each new one before the first parent event
+    /// past its position.
+    #[test]
+    fn distribute_merges_as_a_plain_merge() {
+        let mut rng = crate::splitmix::SplitMix64::new(5);
+        let mut grid = move |k: u64| (rng.next_u64() % k) as f32 * 0.125;
+        let sorted = |mut v: Vec<Event>| {
+            v.sort_by(|a, b| a.pos().total_cmp(&b.pos()));
+            v
+        };
+        // What `distribute` writes for one side and axis, by the rule alone.
+        let merge = |parent: Vec<Event>, new: &[Event]| {
+            let mut out = Vec::new();
+            let mut q = 0;
+            for e in parent {
+                while q < new.len() && new[q].pos() < e.pos() {
+                    out.push(new[q]);
+                    q += 1;
+                }
+                out.push(e);
+            }
+            out.extend_from_slice(&new[q..]);
+            out
+        };
+        let mut sides = [BELOW; SIDES];
+        for case in 0..300 {
+            let n = 1 + case % 40;
+            for (t, side) in sides.iter_mut().enumerate().take(n) {
+                *side = [BELOW, ABOVE, BOTH][(t * 7 + case) % 3];
+            }
+            let axis = |count: usize, k: u64, g: &mut dyn FnMut(u64) -> f32| {
+                let v = (0..count).map(|i| Event::new(g(k), (i % n) as u32, Kind::Start));
+                sorted(v.collect())
+            };
+            let parents: Vec<Vec<Event>> = (0..3)
+                .map(|a| axis(n * (a + 1) / 2, 16, &mut grid))
+                .collect();
+            let new_b: Vec<Vec<Event>> = (0..3)
+                .map(|a| axis((case + a) % 9, 16, &mut grid))
+                .collect();
+            let new_a: Vec<Vec<Event>> = (0..3)
+                .map(|a| axis((case * 3 + a) % 7, 16, &mut grid))
+                .collect();
+            let all = parents.concat();
+            let lens = |v: &[Vec<Event>]| [v[0].len(), v[1].len(), v[2].len()];
+            let events = Events::from_parts(&all, lens(&parents));
+            let (flat_b, flat_a) = (new_b.concat(), new_a.concat());
+            let none = Event::new(-1.0, 0, Kind::End);
+            let mut slots_b = vec![none; room(all.len(), flat_b.len())];
+            let mut slots_a = vec![none; room(all.len(), flat_a.len())];
+            let (lens_b, lens_a) = distribute(
+                &events,
+                &sides,
+                (&flat_b, lens(&new_b), &mut slots_b),
+                (&flat_a, lens(&new_a), &mut slots_a),
+            );
+            for (slots, got_lens, new, keep) in [
+                (&slots_b, lens_b, &new_b, BELOW),
+                (&slots_a, lens_a, &new_a, ABOVE),
+            ] {
+                let mut want = Vec::new();
+                let mut want_lens = [0; 3];
+                for k in 0..3 {
+                    let side: Vec<Event> = (parents[k].iter())
+                        .filter(|e| sides[e.prim() as usize] == keep)
+                        .copied()
+                        .collect();
+                    let list = merge(side, &new[k]);
+                    want_lens[k] = list.len();
+                    want.extend(list);
+                }
+                assert_eq!(got_lens, want_lens, "case {case}");
+                assert_eq!(&slots[..want.len()], &want[..], "case {case}");
+            }
+        }
     }
 
     fn same(a: &BuildNode, b: &BuildNode) -> bool {
