@@ -167,13 +167,21 @@ impl<'a> WideTree<'a> {
         if !self.nodes.is_empty() && Kernel::best() == Kernel::Avx2 {
             // SAFETY: `Kernel::best` is AVX2 only where the CPU has every feature
             // `walk_avx2` is compiled with.
-            if let Some(hit) = unsafe { walk_avx2::<Watertight, ANY_HIT>(self, ray) } {
+            let r = if *STRAIGHT_ON {
+                unsafe { walk_avx2::<Watertight, ANY_HIT, true>(self, ray) }
+            } else {
+                unsafe { walk_avx2::<Watertight, ANY_HIT, false>(self, ray) }
+            };
+            if let Some(hit) = r {
                 return hit;
             }
         }
         traverse::traverse::<Watertight, NoCount, ANY_HIT>(self.tree, ray, &mut NoCount)
     }
 }
+
+static STRAIGHT_ON: std::sync::LazyLock<bool> =
+    std::sync::LazyLock::new(|| std::env::var_os("WIDE_STRAIGHT").is_some());
 
 /// For each combination of the three planes' direction signs (bit p set where the ray goes
 /// down plane p's axis), the cell at each rank from near to far.
@@ -207,7 +215,7 @@ const ROUNDING: f32 = 32.0 * f32::EPSILON;
 /// The CPU must have AVX2, FMA, BMI1, BMI2 and LZCNT.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-unsafe fn walk_avx2<T: TriangleTest, const ANY_HIT: bool>(
+unsafe fn walk_avx2<T: TriangleTest, const ANY_HIT: bool, const STRAIGHT: bool>(
     w: &WideTree,
     ray: &Ray,
 ) -> Option<Option<Hit>> {
@@ -229,12 +237,16 @@ unsafe fn walk_avx2<T: TriangleTest, const ANY_HIT: bool>(
         return Some(None);
     };
     let t_far = t_en.abs().max(t_ex.abs());
-    let od = [0, 1, 2].map(|a| o[a] * inv[a]);
-    let tol = [0, 1, 2].map(|a| ROUNDING * (od[a].abs() + t_far));
-    let v = |x: [f32; 3]| _mm_setr_ps(x[0], x[1], x[2], 0.0);
-    let inv_v = v(inv);
-    let odl = v([0, 1, 2].map(|a| od[a] + tol[a]));
-    let odh = v([0, 1, 2].map(|a| od[a] - tol[a]));
+    // Lanes, not `array::map`: its closures stay calls in builds without LTO.
+    let inv_v = _mm_setr_ps(inv[0], inv[1], inv[2], 0.0);
+    let od = _mm_mul_ps(_mm_setr_ps(o[0], o[1], o[2], 0.0), inv_v);
+    let abs = _mm_castsi128_ps(_mm_set1_epi32(i32::MAX));
+    let tol = _mm_mul_ps(
+        _mm_set1_ps(ROUNDING),
+        _mm_add_ps(_mm_and_ps(od, abs), _mm_set1_ps(t_far)),
+    );
+    let odl = _mm_add_ps(od, tol);
+    let odh = _mm_sub_ps(od, tol);
     let pre = T::prepare(ray);
     let mut best: Option<Hit> = None;
     let mut t_best = ray.t_max.min(f32::MAX);
@@ -310,6 +322,19 @@ unsafe fn walk_avx2<T: TriangleTest, const ANY_HIT: bool>(
             store!(_mm_movehl_ps(dd, bb), 3);
             store!(_mm_movelh_ps(bb, dd), 2);
             store!(_mm_movehl_ps(c, a), 1);
+            if STRAIGHT && entered & 1 != 0 {
+                // The nearest cell by a branch, so that its load can start on the
+                // prediction before the mask is known.
+                sp += n;
+                let r0 = _mm_movelh_ps(a, c);
+                e = Entry {
+                    cell: _mm_cvtsi128_si32(_mm_castps_si128(r0)) as u32,
+                    t_en: _mm_cvtss_f32(_mm_movehdup_ps(r0)),
+                    t_ex: _mm_cvtss_f32(_mm_movehl_ps(r0, r0)),
+                    _pad: 0,
+                };
+                continue;
+            }
             store!(_mm_movelh_ps(a, c), 0);
             sp += n;
         } else {
