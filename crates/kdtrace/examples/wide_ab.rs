@@ -33,6 +33,15 @@ fn main() {
             let rays = kdtrace::rayfile::read_rays(&p).unwrap();
             let occ = kind == "shadow";
             let mut diff = 0;
+            let s0 = kdtrace_core::kdtree::wide::STEPS.load(std::sync::atomic::Ordering::Relaxed);
+            let mut counts = kdtrace_core::kdtree::Counts::default();
+            for r in &rays {
+                if occ {
+                    tree.occluded_counted(r, &mut counts);
+                } else {
+                    tree.intersect_counted(r, &mut counts);
+                }
+            }
             for r in &rays {
                 if occ {
                     diff += (w.occluded(r) != tree.occluded(r)) as usize;
@@ -40,6 +49,8 @@ fn main() {
                     diff += (w.intersect(r) != tree.intersect(r)) as usize;
                 }
             }
+            let s1 = kdtrace_core::kdtree::wide::STEPS.load(std::sync::atomic::Ordering::Relaxed);
+            println!("{m} {kind}: wide steps a ray {:.2}, kd counts {:?} over {} rays", (s1 - s0) as f64 / rays.len() as f64, counts, rays.len());
             let run = |wide: bool| {
                 let t0 = cpu();
                 let mut n = 0usize;

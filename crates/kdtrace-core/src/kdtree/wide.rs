@@ -180,6 +180,9 @@ impl<'a> WideTree<'a> {
     }
 }
 
+/// Temporary: wide steps taken.
+pub static STEPS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
 static STRAIGHT_ON: std::sync::LazyLock<bool> =
     std::sync::LazyLock::new(|| std::env::var_os("WIDE_STRAIGHT").is_some());
 
@@ -266,6 +269,7 @@ unsafe fn walk_avx2<T: TriangleTest, const ANY_HIT: bool, const STRAIGHT: bool>(
     let farc_bits = _mm_castsi128_ps(_mm_setr_epi32(0, S, 0, S));
     loop {
         if e.cell & LEAF == 0 {
+            STEPS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             let node = &nodes[e.cell as usize];
             let ten = _mm_set1_ps(e.t_en);
             let tex = _mm_set1_ps(e.t_ex.min(t_best));
