@@ -28,7 +28,11 @@ fn main() {
         let tris = kdtrace::mesh::load(&mo).unwrap().triangles();
         let tree = KdTree::build(&tris, &BuildOptions::new(SplitMethod::SahFull));
         let w = WideTree::new(&tree);
+        let kinds = std::env::args().nth(3);
         for kind in ["primary", "shadow", "diffuse"] {
+            if kinds.as_deref().is_some_and(|k| k != kind) {
+                continue;
+            }
             let p = s.join(format!("bench/rays/closeup/{m}-{kind}.rays"));
             let rays = kdtrace::rayfile::read_rays(&p).unwrap();
             let occ = kind == "shadow";

@@ -167,7 +167,9 @@ impl<'a> WideTree<'a> {
         if !self.nodes.is_empty() && Kernel::best() == Kernel::Avx2 {
             // SAFETY: `Kernel::best` is AVX2 only where the CPU has every feature
             // `walk_avx2` is compiled with.
-            let r = if *STRAIGHT_ON {
+            let r = if *LEAN_ON {
+                unsafe { walk_lean_avx2::<Watertight, ANY_HIT>(self, ray) }
+            } else if *STRAIGHT_ON {
                 unsafe { walk_avx2::<Watertight, ANY_HIT, true>(self, ray) }
             } else {
                 unsafe { walk_avx2::<Watertight, ANY_HIT, false>(self, ray) }
@@ -185,6 +187,36 @@ pub static STEPS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::n
 
 static STRAIGHT_ON: std::sync::LazyLock<bool> =
     std::sync::LazyLock::new(|| std::env::var_os("WIDE_STRAIGHT").is_some());
+
+static LEAN_ON: std::sync::LazyLock<bool> =
+    std::sync::LazyLock::new(|| std::env::var_os("WIDE_LEAN").is_some());
+
+/// For each combination of the three planes' direction signs (`k`, as [`ORDER`]) and set of
+/// entered cells (`m`, bit c for cell c), at `16k + m`: the permutation that puts the entered
+/// cells first, far to near, so that one store of each vector pushes them and the nearest is
+/// on top.
+static PACK: [[i32; 4]; 128] = pack();
+
+const fn pack() -> [[i32; 4]; 128] {
+    let order = order();
+    let mut t = [[0; 4]; 128];
+    let mut i = 0;
+    while i < 128 {
+        let (k, m) = (i / 16, i % 16);
+        let mut n = 0;
+        let mut r = 4;
+        while r > 0 {
+            r -= 1;
+            let c = order[k][r];
+            if m >> c & 1 != 0 {
+                t[i][n] = c;
+                n += 1;
+            }
+        }
+        i += 1;
+    }
+    t
+}
 
 /// For each combination of the three planes' direction signs (bit p set where the ray goes
 /// down plane p's axis), the cell at each rank from near to far.
@@ -269,7 +301,6 @@ unsafe fn walk_avx2<T: TriangleTest, const ANY_HIT: bool, const STRAIGHT: bool>(
     let farc_bits = _mm_castsi128_ps(_mm_setr_epi32(0, S, 0, S));
     loop {
         if e.cell & LEAF == 0 {
-            STEPS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             let node = &nodes[e.cell as usize];
             let ten = _mm_set1_ps(e.t_en);
             let tex = _mm_set1_ps(e.t_ex.min(t_best));
@@ -364,6 +395,134 @@ unsafe fn walk_avx2<T: TriangleTest, const ANY_HIT: bool, const STRAIGHT: bool>(
             let p = unsafe { stack[sp].assume_init() };
             if p.t_en <= t_best {
                 e = p;
+                break;
+            }
+        }
+    }
+}
+
+/// [`walk_avx2`] with fewer instructions a step: the stack as three arrays (cells, entries,
+/// exits), the entered cells ordered and packed by one permutation from [`PACK`] and pushed
+/// by one store of each vector.
+///
+/// # Safety
+///
+/// The CPU must have AVX2, FMA, BMI1, BMI2, LZCNT and POPCNT.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+unsafe fn walk_lean_avx2<T: TriangleTest, const ANY_HIT: bool>(
+    w: &WideTree,
+    ray: &Ray,
+) -> Option<Option<Hit>> {
+    use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
+    let tree = w.tree;
+    let d = [ray.dir.x, ray.dir.y, ray.dir.z];
+    let o = [ray.origin.x, ray.origin.y, ray.origin.z];
+    let inv = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
+    let b = tree.bounds();
+    for a in 0..3 {
+        let m = o[a].abs().max(b.min[a].abs()).max(b.max[a].abs());
+        if !(m * inv[a].abs() < 1e36) || d[a] == 0.0 {
+            return None;
+        }
+    }
+    let Some((t_en, t_ex)) = b.clip_ray_inv(ray, inv) else {
+        return Some(None);
+    };
+    let t_far = t_en.abs().max(t_ex.abs());
+    let inv_v = _mm_setr_ps(inv[0], inv[1], inv[2], 0.0);
+    let od = _mm_mul_ps(_mm_setr_ps(o[0], o[1], o[2], 0.0), inv_v);
+    let abs = _mm_castsi128_ps(_mm_set1_epi32(i32::MAX));
+    let tol = _mm_mul_ps(
+        _mm_set1_ps(ROUNDING),
+        _mm_add_ps(_mm_and_ps(od, abs), _mm_set1_ps(t_far)),
+    );
+    let odl = _mm_add_ps(od, tol);
+    let odh = _mm_sub_ps(od, tol);
+    let pre = T::prepare(ray);
+    let mut best: Option<Hit> = None;
+    let mut t_best = ray.t_max.min(f32::MAX);
+
+    let nodes = w.nodes.as_slice();
+    let kd = tree.nodes();
+    const N: usize = STACK + 4;
+    let mut cells = [const { MaybeUninit::<u32>::uninit() }; N];
+    let mut ens = [const { MaybeUninit::<f32>::uninit() }; N];
+    let mut exs = [const { MaybeUninit::<f32>::uninit() }; N];
+    let mut sp = 0usize;
+    let (mut cell, mut e_en, mut e_ex) = (0u32, t_en, t_ex);
+    const S: i32 = i32::MIN;
+    let far0_bits = _mm_castsi128_ps(_mm_setr_epi32(0, 0, S, S));
+    let farc_bits = _mm_castsi128_ps(_mm_setr_epi32(0, S, 0, S));
+    loop {
+        if cell & LEAF == 0 {
+            let node = &nodes[cell as usize];
+            let ten = _mm_set1_ps(e_en);
+            let tex = _mm_set1_ps(e_ex.min(t_best));
+            // SAFETY: the node's arrays are four lanes of four bytes.
+            let (sc, ac, cw) = unsafe {
+                (
+                    _mm_loadu_ps(node.sc.as_ptr()),
+                    _mm_loadu_si128(node.ac.as_ptr().cast()),
+                    _mm_loadu_si128(node.cell.as_ptr().cast()),
+                )
+            };
+            let s0 = _mm_set1_ps(node.s0);
+            let a0 = _mm_set1_epi32(node.a0 as i32);
+            let inv0 = _mm_permutevar_ps(inv_v, a0);
+            let invc = _mm_permutevar_ps(inv_v, ac);
+            let l0 = _mm_fmsub_ps(s0, inv0, _mm_permutevar_ps(odl, a0));
+            let h0 = _mm_fmsub_ps(s0, inv0, _mm_permutevar_ps(odh, a0));
+            let lc = _mm_fmsub_ps(sc, invc, _mm_permutevar_ps(odl, ac));
+            let hc = _mm_fmsub_ps(sc, invc, _mm_permutevar_ps(odh, ac));
+            let far0 = _mm_xor_ps(inv0, far0_bits);
+            let farc = _mm_xor_ps(invc, farc_bits);
+            let lo = _mm_max_ps(_mm_blendv_ps(ten, l0, far0), _mm_blendv_ps(ten, lc, farc));
+            let hi = _mm_min_ps(_mm_blendv_ps(h0, tex, far0), _mm_blendv_ps(hc, tex, farc));
+            let empty = _mm_castsi128_ps(_mm_cmpeq_epi32(cw, _mm_set1_epi32(-1)));
+            let live = _mm_andnot_ps(empty, _mm_cmple_ps(lo, hi));
+            let m = _mm_movemask_ps(live) as usize;
+            let mc = _mm_movemask_ps(invc) as usize;
+            let signs = (_mm_movemask_ps(inv0) as usize & 1) | (mc & 1) << 1 | (mc & 4);
+            // SAFETY: a PACK row is four i32.
+            let perm = unsafe { _mm_loadu_si128(PACK[(signs << 4) | m].as_ptr().cast()) };
+            let lo = _mm_permutevar_ps(_mm_max_ps(lo, ten), perm);
+            let hi = _mm_permutevar_ps(_mm_min_ps(hi, tex), perm);
+            let cw = _mm_permutevar_ps(_mm_castsi128_ps(cw), perm);
+            assert!(sp + 4 <= N);
+            // SAFETY: each array has four entries from `sp` on (just checked).
+            unsafe {
+                _mm_storeu_ps(cells.as_mut_ptr().add(sp).cast(), cw);
+                _mm_storeu_ps(ens.as_mut_ptr().add(sp).cast(), lo);
+                _mm_storeu_ps(exs.as_mut_ptr().add(sp).cast(), hi);
+            }
+            sp += m.count_ones() as usize;
+        } else {
+            let leaf = kd[(cell & !LEAF) as usize];
+            let (start, count) = (leaf.offset() as usize, leaf.count() as usize);
+            // SAFETY: the CPU has AVX2 (this function's contract).
+            let done = unsafe {
+                T::test_leaf_avx2::<ANY_HIT>(&pre, ray, tree, start, count, &mut best, &mut t_best)
+            };
+            if done {
+                return Some(best);
+            }
+        }
+        loop {
+            if sp == 0 {
+                return Some(best);
+            }
+            sp -= 1;
+            // SAFETY: entries below `sp` were written: `sp` moves only past stored lanes.
+            let en = unsafe { ens[sp].assume_init() };
+            if en <= t_best {
+                // SAFETY: as above.
+                unsafe {
+                    cell = cells[sp].assume_init();
+                    e_ex = exs[sp].assume_init();
+                }
+                e_en = en;
                 break;
             }
         }
