@@ -18,7 +18,6 @@ pub mod packet;
 pub mod ropes;
 pub mod stats;
 mod traverse;
-pub mod wide;
 
 pub use counters::{Counter, Counts, NoCount};
 pub use node::Node;
