@@ -347,6 +347,10 @@ pub(super) fn walk_from<T: TriangleTest, C: Counter, const ANY_HIT: bool, const 
     t_best: &mut f32,
     counter: &mut C,
 ) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if SIMD_CMP.load(Ordering::Relaxed) {
+        return walk_from_lanes::<T, C, ANY_HIT, AVX2>(tree, ray, pre, rc, from, best, t_best, counter);
+    }
     let nodes = tree.nodes.as_slice();
     let (mut cur, mut t_en, mut t_ex) = from;
     // Not initialised: a ray reads back only the few entries it pushed, and zeroing all 65
@@ -438,6 +442,142 @@ pub(super) fn walk_from<T: TriangleTest, C: Counter, const ANY_HIT: bool, const 
             // that just wrote `stack[sp]`.
             let p = unsafe { stack[sp].assume_init() };
             // Skip subtrees that start beyond the hit found so far.
+            if p.t_en <= *t_best {
+                cur = p.node as usize;
+                t_en = p.t_en;
+                t_ex = p.t_ex;
+                break;
+            }
+        }
+    }
+}
+
+/// Temporary A/B switch.
+pub static SIMD_CMP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// [`walk_from`] with the segment's end coordinates kept for all three axes in SSE lanes,
+/// recomputed when the segment changes, so that a step's side tests are one broadcast of
+/// the split, a subtraction and an addition of the tolerances, two comparisons and two
+/// movemasks: the same operations on the same values as the scalar step, so the same
+/// decisions bit for bit, with no load that waits for the node's axis.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn walk_from_lanes<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
+    tree: &KdTree,
+    ray: &Ray,
+    pre: &T::RayData,
+    rc: &RayConsts,
+    from: (usize, f32, f32),
+    best: &mut Option<Hit>,
+    t_best: &mut f32,
+    counter: &mut C,
+) -> bool {
+    use std::arch::x86_64::*;
+    let nodes = tree.nodes.as_slice();
+    let (mut cur, mut t_en, mut t_ex) = from;
+    let mut stack = [const { MaybeUninit::<Pending>::uninit() }; STACK];
+    let mut sp = 0usize;
+    // SAFETY: SSE and SSE2 are part of every x86-64 CPU; the loads read arrays of four.
+    let (o_v, d_v, tol_v) = unsafe {
+        (
+            _mm_loadu_ps(rc.o.as_ptr()),
+            _mm_loadu_ps(rc.d.as_ptr()),
+            _mm_loadu_ps(rc.tol.as_ptr()),
+        )
+    };
+    // The segment's end coordinates on every axis, lower and higher, as the scalar step
+    // computes them (`o + d·t`, a multiply then an add).
+    macro_rules! ends {
+        ($t_en:expr, $t_ex:expr) => {
+            // SAFETY: SSE is part of every x86-64 CPU.
+            unsafe {
+                let a = _mm_add_ps(o_v, _mm_mul_ps(d_v, _mm_set1_ps($t_en)));
+                let b = _mm_add_ps(o_v, _mm_mul_ps(d_v, _mm_set1_ps($t_ex)));
+                (_mm_min_ps(a, b), _mm_max_ps(b, a))
+            }
+        };
+    }
+    loop {
+        'leaf: {
+            let (mut lo_v, mut hi_v) = ends!(t_en, t_ex);
+            let mut node = nodes[cur];
+            while !node.is_leaf() {
+                counter.step();
+                let axis = node.axis() & 3;
+                let split = node.split();
+                let below = node.below() as usize;
+                // SAFETY: SSE is part of every x86-64 CPU.
+                let (all_below, all_above) = unsafe {
+                    let s = _mm_set1_ps(split);
+                    (
+                        _mm_movemask_ps(_mm_cmple_ps(hi_v, _mm_sub_ps(s, tol_v))),
+                        _mm_cmpgt_ps(lo_v, _mm_add_ps(s, tol_v)),
+                    )
+                };
+                if all_below >> axis & 1 != 0 {
+                    if node.child_is_empty(0) {
+                        break 'leaf;
+                    }
+                    cur = below;
+                } else if unsafe { _mm_movemask_ps(all_above) } >> axis & 1 != 0 {
+                    if node.child_is_empty(1) {
+                        break 'leaf;
+                    }
+                    cur = below + 1;
+                } else {
+                    let near_side = rc.near_above[axis] as usize;
+                    let t = (split - rc.o[axis]) * rc.inv_d[axis];
+                    let t = if t < t_en {
+                        t_en
+                    } else if t > t_ex {
+                        t_ex
+                    } else {
+                        t
+                    };
+                    if node.child_is_empty(near_side ^ 1) {
+                        if node.child_is_empty(near_side) {
+                            break 'leaf;
+                        }
+                        t_ex = t;
+                        cur = below + near_side;
+                    } else if node.child_is_empty(near_side) {
+                        t_en = t;
+                        cur = below + (near_side ^ 1);
+                    } else {
+                        stack[sp].write(Pending {
+                            node: (below + (near_side ^ 1)) as u32,
+                            t_en: t,
+                            t_ex,
+                        });
+                        sp += 1;
+                        t_ex = t;
+                        cur = below + near_side;
+                    }
+                    (lo_v, hi_v) = ends!(t_en, t_ex);
+                }
+                node = nodes[cur];
+            }
+
+            let (start, count) = (node.offset() as usize, node.count() as usize);
+            counter.leaf(count);
+            let done = if AVX2 {
+                // SAFETY: as in `walk_from`.
+                unsafe { T::test_leaf_avx2::<ANY_HIT>(pre, ray, tree, start, count, best, t_best) }
+            } else {
+                T::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
+            };
+            if done || (best.is_some() && *t_best <= t_ex) {
+                return true;
+            }
+        }
+        loop {
+            if sp == 0 {
+                return false;
+            }
+            sp -= 1;
+            // SAFETY: as in `walk_from`.
+            let p = unsafe { stack[sp].assume_init() };
             if p.t_en <= *t_best {
                 cur = p.node as usize;
                 t_en = p.t_en;
