@@ -327,6 +327,88 @@ fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
     best
 }
 
+/// How a step tells on which sides of a plane the ray's current segment lies: the segment's
+/// end coordinates `o + d·t` on the plane's axis, lower and higher, against the split moved
+/// by the axis's rounding bound (`hi <= split − tol`: all below; `lo > split + tol`: all
+/// above). Both forms make the same operations on the same values (a multiply, then an add,
+/// no fused multiply-add), so they take the same decisions, bit for bit.
+trait Sides: Copy {
+    /// The sides' state for the segment `(t_en, t_ex)`, made again whenever it changes.
+    fn new(rc: &RayConsts, t_en: f32, t_ex: f32) -> Self;
+    /// Whether the segment lies all below and whether all above the plane `split` on `axis`.
+    fn of(self, rc: &RayConsts, axis: usize, split: f32) -> (bool, bool);
+}
+
+/// The end coordinates computed at each step, on the plane's axis only: the form of targets
+/// without SSE, and the reference the lanes are tested against.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[derive(Clone, Copy)]
+struct ScalarSides {
+    t_en: f32,
+    t_ex: f32,
+}
+
+impl Sides for ScalarSides {
+    #[inline(always)]
+    fn new(_: &RayConsts, t_en: f32, t_ex: f32) -> Self {
+        ScalarSides { t_en, t_ex }
+    }
+
+    #[inline(always)]
+    fn of(self, rc: &RayConsts, axis: usize, split: f32) -> (bool, bool) {
+        let a = rc.o[axis] + rc.d[axis] * self.t_en;
+        let b = rc.o[axis] + rc.d[axis] * self.t_ex;
+        // Plain comparisons, not f32::min/max: their NaN handling costs instructions and a
+        // and b are never NaN here.
+        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+        (hi <= split - rc.tol[axis], lo > split + rc.tol[axis])
+    }
+}
+
+/// The end coordinates on all three axes in SSE lanes, computed when the segment changes:
+/// a step then needs no load that waits for the node's axis, only the split broadcast, the
+/// tolerances subtracted and added, two comparisons and their masks' bit for the axis. On
+/// the 12 close-up files this made the walk 2–10 % faster than [`ScalarSides`] (see
+/// `docs/traversal-experiments.md`).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct LaneSides {
+    lo: std::arch::x86_64::__m128,
+    hi: std::arch::x86_64::__m128,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Sides for LaneSides {
+    #[inline(always)]
+    fn new(rc: &RayConsts, t_en: f32, t_ex: f32) -> Self {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE is part of every x86-64 CPU; the loads read arrays of four.
+        unsafe {
+            let (o, d) = (_mm_loadu_ps(rc.o.as_ptr()), _mm_loadu_ps(rc.d.as_ptr()));
+            let a = _mm_add_ps(o, _mm_mul_ps(d, _mm_set1_ps(t_en)));
+            let b = _mm_add_ps(o, _mm_mul_ps(d, _mm_set1_ps(t_ex)));
+            // `(a < b) ? a : b` and `(a < b) ? b : a`, as the scalar form's comparison.
+            LaneSides {
+                lo: _mm_min_ps(a, b),
+                hi: _mm_max_ps(b, a),
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn of(self, rc: &RayConsts, axis: usize, split: f32) -> (bool, bool) {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE is part of every x86-64 CPU; the load reads an array of four.
+        unsafe {
+            let s = _mm_set1_ps(split);
+            let tol = _mm_loadu_ps(rc.tol.as_ptr());
+            let below = _mm_movemask_ps(_mm_cmple_ps(self.hi, _mm_sub_ps(s, tol)));
+            let above = _mm_movemask_ps(_mm_cmpgt_ps(self.lo, _mm_add_ps(s, tol)));
+            ((below >> axis) & 1 != 0, (above >> axis) & 1 != 0)
+        }
+    }
+}
+
 /// The traversal loop: `ray` (prepared as `pre`, its constants `rc`) through the subtree at
 /// node `from.0`, entering it over the segment `(from.1, from.2)` with its hit so far in
 /// `best` and `t_best`. True when the answer is final (a leaf test said so, or a hit lies
@@ -348,9 +430,25 @@ pub(super) fn walk_from<T: TriangleTest, C: Counter, const ANY_HIT: bool, const 
     counter: &mut C,
 ) -> bool {
     #[cfg(target_arch = "x86_64")]
-    if SIMD_CMP.load(Ordering::Relaxed) {
-        return walk_from_lanes::<T, C, ANY_HIT, AVX2>(tree, ray, pre, rc, from, best, t_best, counter);
-    }
+    type Chosen = LaneSides;
+    #[cfg(not(target_arch = "x86_64"))]
+    type Chosen = ScalarSides;
+    walk_with::<Chosen, T, C, ANY_HIT, AVX2>(tree, ray, pre, rc, from, best, t_best, counter)
+}
+
+/// [`walk_from`] with the side tests of `S`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn walk_with<S: Sides, T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
+    tree: &KdTree,
+    ray: &Ray,
+    pre: &T::RayData,
+    rc: &RayConsts,
+    from: (usize, f32, f32),
+    best: &mut Option<Hit>,
+    t_best: &mut f32,
+    counter: &mut C,
+) -> bool {
     let nodes = tree.nodes.as_slice();
     let (mut cur, mut t_en, mut t_ex) = from;
     // Not initialised: a ray reads back only the few entries it pushed, and zeroing all 65
@@ -359,24 +457,21 @@ pub(super) fn walk_from<T: TriangleTest, C: Counter, const ANY_HIT: bool, const 
     let mut sp = 0usize;
     loop {
         'leaf: {
+            let mut sides = S::new(rc, t_en, t_ex);
             let mut node = nodes[cur];
             while !node.is_leaf() {
                 counter.step();
                 let axis = node.axis() & 3;
                 let split = node.split();
-                let a = rc.o[axis] + rc.d[axis] * t_en;
-                let b = rc.o[axis] + rc.d[axis] * t_ex;
                 let below = node.below() as usize;
-                // Plain comparisons, not f32::min/max: their NaN handling costs instructions
-                // and a and b are never NaN here.
-                let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-                if hi <= split - rc.tol[axis] {
+                let (all_below, all_above) = sides.of(rc, axis, split);
+                if all_below {
                     // N1, N2, N3, P5, Z1, Z2, Z3.
                     if node.child_is_empty(0) {
                         break 'leaf;
                     }
                     cur = below;
-                } else if lo > split + rc.tol[axis] {
+                } else if all_above {
                     // P1, P2, P3, N5.
                     if node.child_is_empty(1) {
                         break 'leaf;
@@ -415,6 +510,7 @@ pub(super) fn walk_from<T: TriangleTest, C: Counter, const ANY_HIT: bool, const 
                         t_ex = t;
                         cur = below + near_side;
                     }
+                    sides = S::new(rc, t_en, t_ex);
                 }
                 node = nodes[cur];
             }
@@ -452,145 +548,113 @@ pub(super) fn walk_from<T: TriangleTest, C: Counter, const ANY_HIT: bool, const 
     }
 }
 
-/// Temporary A/B switch.
-pub static SIMD_CMP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-
-/// [`walk_from`] with the segment's end coordinates kept for all three axes in SSE lanes,
-/// recomputed when the segment changes, so that a step's side tests are one broadcast of
-/// the split, a subtraction and an addition of the tolerances, two comparisons and two
-/// movemasks: the same operations on the same values as the scalar step, so the same
-/// decisions bit for bit, with no load that waits for the node's axis.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn walk_from_lanes<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
-    tree: &KdTree,
-    ray: &Ray,
-    pre: &T::RayData,
-    rc: &RayConsts,
-    from: (usize, f32, f32),
-    best: &mut Option<Hit>,
-    t_best: &mut f32,
-    counter: &mut C,
-) -> bool {
-    use std::arch::x86_64::*;
-    let nodes = tree.nodes.as_slice();
-    let (mut cur, mut t_en, mut t_ex) = from;
-    let mut stack = [const { MaybeUninit::<Pending>::uninit() }; STACK];
-    let mut sp = 0usize;
-    // SAFETY: SSE and SSE2 are part of every x86-64 CPU; the loads read arrays of four.
-    let (o_v, d_v, tol_v) = unsafe {
-        (
-            _mm_loadu_ps(rc.o.as_ptr()),
-            _mm_loadu_ps(rc.d.as_ptr()),
-            _mm_loadu_ps(rc.tol.as_ptr()),
-        )
-    };
-    // The segment's end coordinates on every axis, lower and higher, as the scalar step
-    // computes them (`o + d·t`, a multiply then an add).
-    macro_rules! ends {
-        ($t_en:expr, $t_ex:expr) => {
-            // SAFETY: SSE is part of every x86-64 CPU.
-            unsafe {
-                let a = _mm_add_ps(o_v, _mm_mul_ps(d_v, _mm_set1_ps($t_en)));
-                let b = _mm_add_ps(o_v, _mm_mul_ps(d_v, _mm_set1_ps($t_ex)));
-                (_mm_min_ps(a, b), _mm_max_ps(b, a))
-            }
-        };
-    }
-    loop {
-        'leaf: {
-            let (mut lo_v, mut hi_v) = ends!(t_en, t_ex);
-            let mut node = nodes[cur];
-            while !node.is_leaf() {
-                counter.step();
-                let axis = node.axis() & 3;
-                let split = node.split();
-                let below = node.below() as usize;
-                // SAFETY: SSE is part of every x86-64 CPU.
-                let (all_below, all_above) = unsafe {
-                    let s = _mm_set1_ps(split);
-                    (
-                        _mm_movemask_ps(_mm_cmple_ps(hi_v, _mm_sub_ps(s, tol_v))),
-                        _mm_cmpgt_ps(lo_v, _mm_add_ps(s, tol_v)),
-                    )
-                };
-                if all_below >> axis & 1 != 0 {
-                    if node.child_is_empty(0) {
-                        break 'leaf;
-                    }
-                    cur = below;
-                } else if unsafe { _mm_movemask_ps(all_above) } >> axis & 1 != 0 {
-                    if node.child_is_empty(1) {
-                        break 'leaf;
-                    }
-                    cur = below + 1;
-                } else {
-                    let near_side = rc.near_above[axis] as usize;
-                    let t = (split - rc.o[axis]) * rc.inv_d[axis];
-                    let t = if t < t_en {
-                        t_en
-                    } else if t > t_ex {
-                        t_ex
-                    } else {
-                        t
-                    };
-                    if node.child_is_empty(near_side ^ 1) {
-                        if node.child_is_empty(near_side) {
-                            break 'leaf;
-                        }
-                        t_ex = t;
-                        cur = below + near_side;
-                    } else if node.child_is_empty(near_side) {
-                        t_en = t;
-                        cur = below + (near_side ^ 1);
-                    } else {
-                        stack[sp].write(Pending {
-                            node: (below + (near_side ^ 1)) as u32,
-                            t_en: t,
-                            t_ex,
-                        });
-                        sp += 1;
-                        t_ex = t;
-                        cur = below + near_side;
-                    }
-                    (lo_v, hi_v) = ends!(t_en, t_ex);
-                }
-                node = nodes[cur];
-            }
-
-            let (start, count) = (node.offset() as usize, node.count() as usize);
-            counter.leaf(count);
-            let done = if AVX2 {
-                // SAFETY: as in `walk_from`.
-                unsafe { T::test_leaf_avx2::<ANY_HIT>(pre, ray, tree, start, count, best, t_best) }
-            } else {
-                T::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
-            };
-            if done || (best.is_some() && *t_best <= t_ex) {
-                return true;
-            }
-        }
-        loop {
-            if sp == 0 {
-                return false;
-            }
-            sp -= 1;
-            // SAFETY: as in `walk_from`.
-            let p = unsafe { stack[sp].assume_init() };
-            if p.t_en <= *t_best {
-                cur = p.node as usize;
-                t_en = p.t_en;
-                t_ex = p.t_ex;
-                break;
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kdtree::{BuildOptions, Counts, SplitMethod};
+    use crate::triangle::Watertight;
+    use crate::{Triangle, Vec3};
+
+    /// The walk with side tests `S`: the answer and the steps, leaves and tests.
+    #[inline(always)]
+    fn one<S: Sides, const ANY_HIT: bool, const AVX2: bool>(
+        tree: &KdTree,
+        ray: &Ray,
+    ) -> (Option<Hit>, Counts) {
+        let mut counts = Counts::default();
+        let mut best = None;
+        if let Some((t_en, t_ex, rc)) = setup(ray, &tree.bounds) {
+            let pre = Watertight::prepare(ray);
+            let mut t_best = ray.t_max.min(f32::MAX);
+            let (b, t, c) = (&mut best, &mut t_best, &mut counts);
+            let from = (0, t_en, t_ex);
+            walk_with::<S, Watertight, Counts, ANY_HIT, AVX2>(tree, ray, &pre, &rc, from, b, t, c);
+        }
+        (best, counts)
+    }
+
+    /// [`one`] compiled with AVX2, as `walk_avx2` is.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+    fn one_avx2<S: Sides, const ANY_HIT: bool>(tree: &KdTree, ray: &Ray) -> (Option<Hit>, Counts) {
+        one::<S, ANY_HIT, true>(tree, ray)
+    }
+
+    /// [`one`] on both kernels (the AVX2 one where the CPU has it).
+    fn run<S: Sides, const ANY_HIT: bool>(tree: &KdTree, ray: &Ray) -> Vec<(Option<Hit>, Counts)> {
+        let mut out = vec![one::<S, ANY_HIT, false>(tree, ray)];
+        #[cfg(target_arch = "x86_64")]
+        if Kernel::Avx2.available() {
+            // SAFETY: the CPU has every feature `one_avx2` is compiled with, just checked.
+            out.push(unsafe { one_avx2::<S, ANY_HIT>(tree, ray) });
+        }
+        out
+    }
+
+    /// The side tests in lanes take the scalar form's steps exactly (the same steps, leaves
+    /// and tests, and the same answers bit for bit) on random meshes and rays, among them
+    /// rays with zero direction components and rays lying in split planes.
+    #[test]
+    fn lane_sides_walk_as_the_scalar_ones() {
+        let mut s = 11u64;
+        let mut r = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut steps = 0;
+        for case in 0..6 {
+            let mut v = || Vec3::new(2.0 * r() - 1.0, 2.0 * r() - 1.0, 2.0 * r() - 1.0);
+            let tris: Vec<Triangle> = (0..200 + 300 * case)
+                .map(|_| {
+                    let c = v();
+                    Triangle::new(c, c + v() * 0.2, c + v() * 0.2)
+                })
+                .collect();
+            let split = [SplitMethod::SahFull, SplitMethod::SpatialMedian][case % 2];
+            let tree = KdTree::build(&tris, &BuildOptions::new(split));
+            let planes: Vec<(usize, f32)> = tree
+                .nodes()
+                .iter()
+                .filter(|n| !n.is_leaf())
+                .map(|n| (n.axis(), n.split()))
+                .collect();
+            for i in 0..3000 {
+                let mut o = v() * 1.5;
+                let mut d = v();
+                match i % 6 {
+                    0 => d[i % 3] = 0.0,
+                    1 if !planes.is_empty() => {
+                        let (axis, pos) = planes[i % planes.len()];
+                        o[axis] = pos;
+                        d[axis] = if i % 4 == 1 { 0.0 } else { -0.0 };
+                    }
+                    2 => o = tris[i % tris.len()].v[0],
+                    _ => {}
+                }
+                if d == Vec3::ZERO {
+                    d.x = 1.0;
+                }
+                let mut ray = Ray::new(o, d);
+                if i % 5 == 0 {
+                    ray.t_min = 1e-4;
+                    ray.t_max = 0.7;
+                }
+                #[cfg(target_arch = "x86_64")]
+                {
+                    let lanes = run::<LaneSides, false>(&tree, &ray);
+                    assert_eq!(lanes, run::<ScalarSides, false>(&tree, &ray), "{ray:?}");
+                    let lanes_any = run::<LaneSides, true>(&tree, &ray);
+                    assert_eq!(lanes_any, run::<ScalarSides, true>(&tree, &ray), "{ray:?}");
+                    steps += lanes[0].1.steps;
+                }
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        assert!(steps > 100_000, "{steps}");
+        let _ = steps;
+    }
 
     /// The lanes' set-up equals the scalar one exactly, on random rays and on the cases where
     /// SIMD and scalar semantics could part: zero and negative-zero direction components,
