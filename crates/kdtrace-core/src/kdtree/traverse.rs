@@ -35,7 +35,7 @@
 //! read it before trying another.
 
 use super::counters::Counter;
-use super::{KdTree, MAX_DEPTH};
+use super::{KdTree, MAX_DEPTH, Node};
 use crate::triangle::TriangleTest;
 use crate::{Aabb, Hit, Ray, Vec3};
 use std::mem::MaybeUninit;
@@ -335,8 +335,9 @@ fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
 trait Sides: Copy {
     /// The sides' state for the segment `(t_en, t_ex)`, made again whenever it changes.
     fn new(rc: &RayConsts, t_en: f32, t_ex: f32) -> Self;
-    /// Whether the segment lies all below and whether all above the plane `split` on `axis`.
-    fn of(self, rc: &RayConsts, axis: usize, split: f32) -> (bool, bool);
+    /// Whether the segment lies all below and whether all above the plane of inner node
+    /// `node` (on its `axis`).
+    fn of(self, rc: &RayConsts, axis: usize, node: &Node) -> (bool, bool);
 }
 
 /// The end coordinates computed at each step, on the plane's axis only: the form of targets
@@ -355,7 +356,8 @@ impl Sides for ScalarSides {
     }
 
     #[inline(always)]
-    fn of(self, rc: &RayConsts, axis: usize, split: f32) -> (bool, bool) {
+    fn of(self, rc: &RayConsts, axis: usize, node: &Node) -> (bool, bool) {
+        let split = node.split();
         let a = rc.o[axis] + rc.d[axis] * self.t_en;
         let b = rc.o[axis] + rc.d[axis] * self.t_ex;
         // Plain comparisons, not f32::min/max: their NaN handling costs instructions and a
@@ -367,9 +369,9 @@ impl Sides for ScalarSides {
 
 /// The end coordinates on all three axes in SSE lanes, computed when the segment changes:
 /// a step then needs no load that waits for the node's axis, only the split broadcast, the
-/// tolerances subtracted and added, two comparisons and their masks' bit for the axis. On
-/// the 12 close-up files this made the walk 2–10 % faster than [`ScalarSides`] (see
-/// `docs/traversal-experiments.md`).
+/// tolerances subtracted and added, two comparisons and their masks' bit for the axis, so a
+/// mispredicted side test is found out sooner. On the 12 close-up files this made the walk
+/// 3–8 % faster than [`ScalarSides`] (see `docs/traversal-experiments.md`).
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
 struct LaneSides {
@@ -396,11 +398,15 @@ impl Sides for LaneSides {
     }
 
     #[inline(always)]
-    fn of(self, rc: &RayConsts, axis: usize, split: f32) -> (bool, bool) {
+    fn of(self, rc: &RayConsts, axis: usize, node: &Node) -> (bool, bool) {
         use std::arch::x86_64::*;
-        // SAFETY: SSE is part of every x86-64 CPU; the load reads an array of four.
+        // SAFETY: SSE is part of every x86-64 CPU; the loads read an array of four and the
+        // node's first word, its split position (`Node` is `repr(C)`).
         unsafe {
-            let s = _mm_set1_ps(split);
+            // Broadcast from memory, not from the split already read into a register: the
+            // broadcast then issues beside the node's load rather than after it and a move
+            // (4 cycles less before the branch resolves; 1.050 against 1.046 in time).
+            let s = _mm_load1_ps((node as *const Node).cast::<f32>());
             let tol = _mm_loadu_ps(rc.tol.as_ptr());
             let below = _mm_movemask_ps(_mm_cmple_ps(self.hi, _mm_sub_ps(s, tol)));
             let above = _mm_movemask_ps(_mm_cmpgt_ps(self.lo, _mm_add_ps(s, tol)));
@@ -458,13 +464,13 @@ fn walk_with<S: Sides, T: TriangleTest, C: Counter, const ANY_HIT: bool, const A
     loop {
         'leaf: {
             let mut sides = S::new(rc, t_en, t_ex);
-            let mut node = nodes[cur];
+            let mut node = &nodes[cur];
             while !node.is_leaf() {
                 counter.step();
                 let axis = node.axis() & 3;
                 let split = node.split();
                 let below = node.below() as usize;
-                let (all_below, all_above) = sides.of(rc, axis, split);
+                let (all_below, all_above) = sides.of(rc, axis, node);
                 if all_below {
                     // N1, N2, N3, P5, Z1, Z2, Z3.
                     if node.child_is_empty(0) {
@@ -512,7 +518,7 @@ fn walk_with<S: Sides, T: TriangleTest, C: Counter, const ANY_HIT: bool, const A
                     }
                     sides = S::new(rc, t_en, t_ex);
                 }
-                node = nodes[cur];
+                node = &nodes[cur];
             }
 
             let (start, count) = (node.offset() as usize, node.count() as usize);
