@@ -405,7 +405,7 @@ impl Sides for LaneSides {
         unsafe {
             // Broadcast from memory, not from the split already read into a register: the
             // broadcast then issues beside the node's load rather than after it and a move
-            // (4 cycles less before the branch resolves; 1.050 against 1.046 in time).
+            // (4 cycles less before the branch resolves; median 1.050 against 1.046 in time).
             let s = _mm_load1_ps((node as *const Node).cast::<f32>());
             let tol = _mm_loadu_ps(rc.tol.as_ptr());
             let below = _mm_movemask_ps(_mm_cmple_ps(self.hi, _mm_sub_ps(s, tol)));
