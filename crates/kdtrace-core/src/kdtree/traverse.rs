@@ -10,7 +10,7 @@
 //! builders put the triangles lying in that plane. Comparing coordinates rather than distances
 //! means a zero direction component never divides.
 //!
-//! Two departures from the thesis, both for robustness and speed:
+//! Three departures from the thesis, for robustness and speed:
 //! - Havran's stack keeps each entry/exit point once, with its full 3D coordinates and a link
 //!   to the previous one. Here a stack entry is the far node and its segment `(t_en, t_ex)`,
 //!   and a point's coordinate on a split axis is recomputed as `o + t·d` when needed: twelve
@@ -18,6 +18,10 @@
 //! - A coordinate within rounding distance of the plane counts as on both sides (`tol`), so
 //!   that cells thinner than the rounding of `o + t·d` (the builders make such cells around
 //!   vertices) are never skipped.
+//! - On x86-64 the segment's end coordinates are computed for all three axes at once, in SSE
+//!   lanes, whenever the segment changes (`LaneSides`), so a step compares them with the
+//!   split without first loading its axis's values: the same operations on the same values
+//!   as the scalar form (`ScalarSides`), so the same steps, bit for bit.
 //!
 //! An empty child (flagged in its parent, see [`node`](super::node)) is never entered: a ray
 //! that would go only there pops the stack, and one crossing into it from its sibling just
