@@ -561,11 +561,13 @@ fn walk_with<S: Sides, T: TriangleTest, C: Counter, const ANY_HIT: bool, const A
 #[cfg(test)]
 mod tests {
     use super::*;
+    #[cfg(target_arch = "x86_64")]
     use crate::kdtree::{BuildOptions, Counts, SplitMethod};
-    use crate::triangle::Watertight;
-    use crate::{Triangle, Vec3};
+    #[cfg(target_arch = "x86_64")]
+    use crate::{Triangle, triangle::Watertight};
 
     /// The walk with side tests `S`: the answer and the steps, leaves and tests.
+    #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     fn one<S: Sides, const ANY_HIT: bool, const AVX2: bool>(
         tree: &KdTree,
@@ -591,9 +593,9 @@ mod tests {
     }
 
     /// [`one`] on both kernels (the AVX2 one where the CPU has it).
+    #[cfg(target_arch = "x86_64")]
     fn run<S: Sides, const ANY_HIT: bool>(tree: &KdTree, ray: &Ray) -> Vec<(Option<Hit>, Counts)> {
         let mut out = vec![one::<S, ANY_HIT, false>(tree, ray)];
-        #[cfg(target_arch = "x86_64")]
         if Kernel::Avx2.available() {
             // SAFETY: the CPU has every feature `one_avx2` is compiled with, just checked.
             out.push(unsafe { one_avx2::<S, ANY_HIT>(tree, ray) });
@@ -604,6 +606,7 @@ mod tests {
     /// The side tests in lanes take the scalar form's steps exactly (the same steps, leaves
     /// and tests, and the same answers bit for bit) on random meshes and rays, among them
     /// rays with zero direction components and rays lying in split planes.
+    #[cfg(target_arch = "x86_64")]
     #[test]
     fn lane_sides_walk_as_the_scalar_ones() {
         let mut s = 11u64;
@@ -651,19 +654,14 @@ mod tests {
                     ray.t_min = 1e-4;
                     ray.t_max = 0.7;
                 }
-                #[cfg(target_arch = "x86_64")]
-                {
-                    let lanes = run::<LaneSides, false>(&tree, &ray);
-                    assert_eq!(lanes, run::<ScalarSides, false>(&tree, &ray), "{ray:?}");
-                    let lanes_any = run::<LaneSides, true>(&tree, &ray);
-                    assert_eq!(lanes_any, run::<ScalarSides, true>(&tree, &ray), "{ray:?}");
-                    steps += lanes[0].1.steps;
-                }
+                let lanes = run::<LaneSides, false>(&tree, &ray);
+                assert_eq!(lanes, run::<ScalarSides, false>(&tree, &ray), "{ray:?}");
+                let lanes_any = run::<LaneSides, true>(&tree, &ray);
+                assert_eq!(lanes_any, run::<ScalarSides, true>(&tree, &ray), "{ray:?}");
+                steps += lanes[0].1.steps;
             }
         }
-        #[cfg(target_arch = "x86_64")]
         assert!(steps > 100_000, "{steps}");
-        let _ = steps;
     }
 
     /// The lanes' set-up equals the scalar one exactly, on random rays and on the cases where
