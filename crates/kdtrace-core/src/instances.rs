@@ -268,6 +268,9 @@ pub struct Instances {
     /// Per instance, whether its transform is not the identity; rays skip the carrying into
     /// object space of those that are not moved.
     moved: Vec<bool>,
+    /// `order` by world box surface area, smallest first: the order in which up to
+    /// [`FEW_INSTANCES`] are asked whether they block a ray (see [`Instances::occluded`]).
+    blockers_first: Vec<u32>,
 }
 
 /// Up to this many instances the top level visits every instance in turn instead of walking
@@ -315,12 +318,24 @@ impl Instances {
             .map(|inst| inst.to_world != Affine::IDENTITY)
             .collect();
         let lone = (instances.len() == 1 && !moved[0]).then_some(0);
+        // Only the in-turn visit uses it; the hierarchy keeps its own order.
+        let mut blockers_first = if order.len() <= FEW_INSTANCES {
+            order.clone()
+        } else {
+            Vec::new()
+        };
+        // Stable: instances of equal area keep their order.
+        blockers_first.sort_by(|&a, &b| {
+            let area = |i: u32| instances[i as usize].bounds.surface_area();
+            area(a).total_cmp(&area(b))
+        });
         Ok(Instances {
             instances,
             nodes,
             order,
             lone,
             moved,
+            blockers_first,
         })
     }
 
@@ -338,7 +353,7 @@ impl Instances {
     pub fn bytes(&self) -> usize {
         self.instances.len() * std::mem::size_of::<Instance>()
             + self.nodes.len() * std::mem::size_of::<Node>()
-            + self.order.len() * std::mem::size_of::<u32>()
+            + (self.order.len() + self.blockers_first.len()) * std::mem::size_of::<u32>()
     }
 
     /// The closest hit of `ray` among all instances; `trees` are the meshes' trees, as given
@@ -417,7 +432,7 @@ impl Instances {
             return rays.each_ref().map(|r| self.occluded(trees, r));
         }
         let mut blocked = [false; 8];
-        for &i in &self.order {
+        for &i in &self.blockers_first {
             let local = rays.each_ref().map(|r| self.local_ray(i, r));
             let got = trees[self.instances[i as usize].object as usize].occluded8(&local);
             for (b, g) in blocked.iter_mut().zip(got) {
@@ -431,12 +446,16 @@ impl Instances {
     }
 
     /// Whether anything blocks `ray` (any hit, stopping at the first).
+    ///
+    /// Up to [`FEW_INSTANCES`] are asked smallest world box first: a ray that a large
+    /// instance's box holds (a room around the objects in it, and the shadow rays crossing
+    /// it) is more often blocked by the small ones, and a blocked ray then skips the rest.
     pub fn occluded(&self, trees: &[KdTree], ray: &Ray) -> bool {
         if let Some(i) = self.lone {
             return trees[self.instances[i as usize].object as usize].occluded(ray);
         }
         if self.order.len() <= FEW_INSTANCES {
-            return self.order.iter().any(|&i| {
+            return self.blockers_first.iter().any(|&i| {
                 trees[self.instances[i as usize].object as usize].occluded(&self.local_ray(i, ray))
             });
         }
@@ -724,6 +743,9 @@ mod tests {
         ];
         let set = Instances::build(&trees, &placed).unwrap();
         assert!(set.lone.is_none() && set.instances().len() <= FEW_INSTANCES);
+        // The half-size copy is asked first whether it blocks, so the answers below check
+        // an order other than the given one.
+        assert_eq!(set.blockers_first, [2, 0, 1]);
         let world: Vec<Triangle> = placed
             .iter()
             .flat_map(|(_, a)| placed_at(&tris, a))
