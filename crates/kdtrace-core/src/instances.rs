@@ -271,35 +271,6 @@ pub struct Instances {
     /// `order` by world box surface area, smallest first: the order in which up to
     /// [`FEW_INSTANCES`] are asked whether they block a ray (see [`Instances::occluded`]).
     blockers_first: Vec<u32>,
-    /// Per instance, the box that up to [`FEW_INSTANCES`] test a ray against before calling
-    /// the instance's tree, or `None` where the test would not pay (see [`gate`]).
-    gates: Vec<Option<Aabb>>,
-}
-
-/// The box that a ray must meet before instance `inst` (of `scene`'s box) is traced, when
-/// there are few instances, or `None` for an instance whose box is the scene's: every ray in
-/// the scene meets that box, and its tree clips the ray to it anyway. For the others the test
-/// is worth it, as one reciprocal of the direction serves every instance, and a ray that
-/// misses the box (most of a room's rays miss the box of a statue in it) is spared the call
-/// and the tree's own set-up (a division, the clip, the ray's constants).
-///
-/// An unmoved instance's box is its tree's, which the tree clips to the same way (the same
-/// reciprocals, the same slab order), so the test turns away exactly the rays the tree would.
-/// A moved instance's world box is the hull of a transformed box, which rounding can leave a
-/// hair short of where the object-space clip lets a ray in: it is grown by far more than that.
-fn gate(inst: &Instance, moved: bool, scene: &Aabb) -> Option<Aabb> {
-    let b = inst.bounds;
-    if b.is_empty() || b == *scene {
-        return None;
-    }
-    if !moved {
-        return Some(b);
-    }
-    let m = Vec3::splat(1e-4 * (b.extent().max_elem() + b.min.abs().max(b.max.abs()).max_elem()));
-    Some(Aabb {
-        min: b.min - m,
-        max: b.max + m,
-    })
 }
 
 /// Up to this many instances the top level visits every instance in turn instead of walking
@@ -358,13 +329,6 @@ impl Instances {
             let area = |i: u32| instances[i as usize].bounds.surface_area();
             area(a).total_cmp(&area(b))
         });
-        let gates = if order.len() <= FEW_INSTANCES {
-            (instances.iter().zip(&moved))
-                .map(|(inst, &m)| gate(inst, m, &nodes[0].bounds))
-                .collect()
-        } else {
-            Vec::new()
-        };
         Ok(Instances {
             instances,
             nodes,
@@ -372,7 +336,6 @@ impl Instances {
             lone,
             moved,
             blockers_first,
-            gates,
         })
     }
 
@@ -391,7 +354,6 @@ impl Instances {
         self.instances.len() * std::mem::size_of::<Instance>()
             + self.nodes.len() * std::mem::size_of::<Node>()
             + (self.order.len() + self.blockers_first.len()) * std::mem::size_of::<u32>()
-            + self.gates.len() * std::mem::size_of::<Option<Aabb>>()
     }
 
     /// The closest hit of `ray` among all instances; `trees` are the meshes' trees, as given
@@ -408,11 +370,7 @@ impl Instances {
             // In turn, without `walk`'s closure: the Cornell bunny's two instances spent
             // a tenth of their time outside the trees in that call and its ray copies.
             let mut world = *ray;
-            let inv = inverse(ray);
             for &i in &self.order {
-                if self.gated(i, &world, inv) {
-                    continue;
-                }
                 let tree = &trees[self.instances[i as usize].object as usize];
                 if let Some(hit) = tree.intersect(&self.local_ray(i, &world)) {
                     world.t_max = hit.t;
@@ -497,11 +455,8 @@ impl Instances {
             return trees[self.instances[i as usize].object as usize].occluded(ray);
         }
         if self.order.len() <= FEW_INSTANCES {
-            let inv = inverse(ray);
             return self.blockers_first.iter().any(|&i| {
-                !self.gated(i, ray, inv)
-                    && trees[self.instances[i as usize].object as usize]
-                        .occluded(&self.local_ray(i, ray))
+                trees[self.instances[i as usize].object as usize].occluded(&self.local_ray(i, ray))
             });
         }
         let mut blocked = false;
@@ -554,20 +509,7 @@ impl Instances {
     }
 }
 
-/// The reciprocals of `ray`'s direction, as the trees' clip computes them.
-#[inline(always)]
-fn inverse(ray: &Ray) -> [f32; 3] {
-    [1.0 / ray.dir.x, 1.0 / ray.dir.y, 1.0 / ray.dir.z]
-}
-
 impl Instances {
-    /// Whether `world` (with the reciprocals `inv` of its direction) misses instance `i`'s
-    /// [`gate`], so that its tree need not be asked. Only for up to [`FEW_INSTANCES`].
-    #[inline(always)]
-    fn gated(&self, i: u32, world: &Ray, inv: [f32; 3]) -> bool {
-        self.gates[i as usize].is_some_and(|b| b.clip_ray_inv(world, inv).is_none())
-    }
-
     /// `world` carried into instance `i`'s object space (as it is, for an unmoved instance).
     // Always: release builds kept it a call (1.5 % of the Cornell bunny's render in perf).
     #[inline(always)]
@@ -846,86 +788,6 @@ mod tests {
             packet_hits > 20 && packet_hits < 236,
             "{packet_hits} of 256 hit"
         );
-    }
-
-    /// The box test in front of each of a few instances turns away no ray that its tree would
-    /// hit, even for flat meshes whose boxes have no thickness and rays that graze their
-    /// edges: every answer is brute force's.
-    #[test]
-    fn gated_instances_answer_as_their_triangles() {
-        let room = vec![
-            Triangle::new(
-                Vec3::new(-4.0, 0.0, -4.0),
-                Vec3::new(4.0, 0.0, -4.0),
-                Vec3::new(4.0, 0.0, 4.0),
-            ),
-            Triangle::new(
-                Vec3::new(-4.0, 0.0, -4.0),
-                Vec3::new(4.0, 0.0, 4.0),
-                Vec3::new(-4.0, 0.0, 4.0),
-            ),
-            // A wall, so that the room's box holds the tiles.
-            Triangle::new(
-                Vec3::new(-4.0, 0.0, -4.0),
-                Vec3::new(4.0, 4.0, -4.0),
-                Vec3::new(4.0, 0.0, -4.0),
-            ),
-        ];
-        let tile = vec![Triangle::new(
-            Vec3::new(0.0, 1.0, 0.0),
-            Vec3::new(1.0, 1.0, 0.0),
-            Vec3::new(0.0, 1.0, 1.0),
-        )];
-        let opts = BuildOptions::default();
-        let trees = vec![KdTree::build(&room, &opts), KdTree::build(&tile, &opts)];
-        let placed = [
-            (0, Affine::IDENTITY),
-            (1, Affine::IDENTITY),
-            (
-                1,
-                Affine::translate(Vec3::new(-2.0, 0.5, -1.0))
-                    .then_after(&Affine::rotate(Vec3::new(1.0, 0.2, 0.0), 30.0)),
-            ),
-        ];
-        let set = Instances::build(&trees, &placed).unwrap();
-        // The room's box is the scene's: not tested; the tiles' are.
-        assert!(set.gates[0].is_none() && set.gates[1].is_some() && set.gates[2].is_some());
-        let world: Vec<Triangle> = placed
-            .iter()
-            .flat_map(|&(o, a)| {
-                placed_at(if o == 0 { &room } else { &tile }, &a).collect::<Vec<_>>()
-            })
-            .collect();
-        let mut tile_hits = 0;
-        for k in 0..3000 {
-            let f = k as f32;
-            // Aimed at the tiles' corners and edges (u, v in {0, 1/2, 1} mostly), from above.
-            let (u, v) = ((k % 3) as f32 * 0.5, ((k / 3) % 3) as f32 * 0.5);
-            let target = if k % 2 == 0 {
-                Vec3::new(u - v * 0.5, 1.0, v)
-            } else {
-                Vec3::new(-2.0 + u, 0.5 + v * 0.3, -1.0 + v)
-            };
-            let o = Vec3::new(
-                (f * 0.37).sin() * 3.0,
-                3.0 + (f * 0.11).cos(),
-                (f * 0.23).cos() * 3.0,
-            );
-            let ray = Ray::new(o, target - o);
-            let got = set.intersect(&trees, &ray);
-            let want = brute::intersect(&world, &ray);
-            let id = |g: &InstanceHit| {
-                if g.instance == 0 {
-                    g.hit.prim
-                } else {
-                    g.instance + 2
-                }
-            };
-            assert_eq!(got.map(|g| id(&g)), want.map(|w| w.prim), "ray {k}");
-            assert_eq!(set.occluded(&trees, &ray), want.is_some(), "ray {k}");
-            tile_hits += usize::from(got.is_some_and(|g| g.instance > 0));
-        }
-        assert!(tile_hits > 300, "only {tile_hits} rays hit a tile");
     }
 
     #[test]
