@@ -18,6 +18,9 @@ pub struct Node {
     word1: u32,
 }
 
+// The walk's lane side tests broadcast the split straight from a node's first four bytes.
+const _: () = assert!(std::mem::offset_of!(Node, word0) == 0);
+
 const LEAF_TAG: u32 = 3;
 
 /// The largest leaf the packing allows.

@@ -346,13 +346,14 @@ trait Sides: Copy {
 
 /// The end coordinates computed at each step, on the plane's axis only: the form of targets
 /// without SSE, and the reference the lanes are tested against.
-#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[cfg(any(test, not(target_arch = "x86_64")))]
 #[derive(Clone, Copy)]
 struct ScalarSides {
     t_en: f32,
     t_ex: f32,
 }
 
+#[cfg(any(test, not(target_arch = "x86_64")))]
 impl Sides for ScalarSides {
     #[inline(always)]
     fn new(_: &RayConsts, t_en: f32, t_ex: f32) -> Self {
@@ -374,8 +375,10 @@ impl Sides for ScalarSides {
 /// The end coordinates on all three axes in SSE lanes, computed when the segment changes:
 /// a step then needs no load that waits for the node's axis, only the split broadcast, the
 /// tolerances subtracted and added, two comparisons and their masks' bit for the axis, so a
-/// mispredicted side test is found out sooner. On the 12 close-up files this made the walk
-/// 3–8 % faster than [`ScalarSides`] (see `docs/traversal-experiments.md`).
+/// mispredicted side test is found out sooner. Against `ScalarSides` it took 3.3–4.5 % fewer
+/// instructions on the bunny's diffuse and shadow files (callgrind, identical branch counts)
+/// and read 3–8 % faster on the 12 close-up files in one loaded process (the method and
+/// figures in `docs/traversal-experiments.md`).
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
 struct LaneSides {

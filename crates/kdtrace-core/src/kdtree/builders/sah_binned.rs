@@ -75,8 +75,8 @@ pub(super) fn root_refs(tris: &[Triangle], prims: Vec<u32>) -> Vec<Ref> {
 
 /// Builds the `sah-binned` tree over triangles `prims` of `tris` inside `root`: binned (and
 /// for the smallest nodes exact) planes all the way down. Ends by cost, within
-/// `opts.depth_limit`. As [`Part`]s (packed subtrees, for `sah-binned` itself) or as
-/// [`BuildNode`]s (for `sah-full` beyond its events' reach), as the caller asks.
+/// `opts.depth_limit`. As [`Part`]s (packed subtrees) for `sah-binned` itself; `sah-full`'s
+/// binned top calls [`node`] for [`BuildNode`]s instead, with its sweep as the hand-off.
 pub(super) fn build<T: Sink>(
     tris: &[Triangle],
     prims: Vec<u32>,

@@ -239,6 +239,8 @@ pub(crate) fn build(
     };
     // A subtree is built on one thread, with one scratch space and its arena.
     let sweep = |n, item: &dyn Fn(usize) -> (u32, Aabb), bounds, depth, budget| {
+        // The side table's mask relies on it (`side_of`): a larger subtree would alias.
+        assert!(n <= FULL_SWEEP_BELOW, "sweep subtree of {n} triangles");
         let mut scratch = ctx.take_scratch();
         let mark = scratch.arena.top();
         // The events name each triangle by its number in the subtree (see `Scratch::sides`).

@@ -28,12 +28,19 @@ const ROUNDS_FOR_S: f64 = 5.0;
 /// The repeated builds' medians, and kdtrace's over Embree's (below 1: kdtrace is faster).
 #[derive(Clone, Debug, Serialize)]
 pub(super) struct Builds {
+    /// Threads every build ran on (rayon's pool for kdtrace, TBB's for Embree).
     pub threads: usize,
+    /// Rounds of the three builds, taken in turn.
     pub rounds: usize,
+    /// Median of kdtrace's builds (the chosen `--split`), in milliseconds.
     pub kdtrace_ms: f64,
+    /// Median of Embree's MEDIUM builds (binned SAH BVH).
     pub embree_medium_ms: f64,
+    /// Median of Embree's HIGH builds (with spatial splits).
     pub embree_high_ms: f64,
+    /// `kdtrace_ms / embree_medium_ms`.
     pub kdtrace_over_medium: f64,
+    /// `kdtrace_ms / embree_high_ms`.
     pub kdtrace_over_high: f64,
 }
 

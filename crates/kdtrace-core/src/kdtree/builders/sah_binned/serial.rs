@@ -229,8 +229,8 @@ fn node(
 /// references.
 ///
 /// Straddlers go through [`cut_straddler`]: one that lies whole in the node is cut by the
-/// plane alone (`split_pair`: a few arithmetic steps in place of the polygon clips, the same
-/// box); one already clipped is clipped again (`clipped_pair`), since the plane alone would
+/// plane alone (`split_pair`: a few arithmetic steps in place of the polygon clips, the
+/// clip's box up to rounding); one already clipped is clipped again (`clipped_pair`), since the plane alone would
 /// leave its box looser where the triangle leaves the node (bunny: SAH cost +2.2 % for 12 %
 /// fewer instructions).
 fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -> (Aabb, Aabb) {

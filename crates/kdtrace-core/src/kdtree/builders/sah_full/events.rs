@@ -204,6 +204,7 @@ fn rank_sort(words: &[u64], out: &mut Vec<Event>) {
         // Distinct words have distinct ranks below their count, which the index checks.
         slots[rank] = Event::from_word(w);
     }
+    debug_assert!(slots.windows(2).all(|p| p[0].word() < p[1].word()));
 }
 
 #[cfg(test)]
