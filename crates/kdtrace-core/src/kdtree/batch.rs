@@ -54,6 +54,8 @@ use super::packet::WIDE_LANES;
 use crate::triangle::{TriangleTest, Watertight};
 use crate::{Hit, Ray, Vec3};
 use rayon::prelude::*;
+use std::any::Any;
+use std::cell::Cell;
 use std::marker::PhantomData;
 
 /// Rays a worker takes at a time (and the span within which the sorting orders reorder):
@@ -255,11 +257,29 @@ impl<T: TriangleTest> Query for AnyHit<T> {
     }
 }
 
-/// The buffers for the streams of a run of chunks (one per rayon job of `for_each_init`, so
-/// kept from chunk to chunk within a job, not for the worker's lifetime): allocating
-/// them for each chunk made the allocator hand its pages back and fault them in again (perf:
-/// page faults and page clearing took more time than the spot model's diffuse stream itself).
+/// The buffers for a thread's streams (see [`with_scratch`]).
 type Scratch<Q> = stream::Scratch<<<Q as Query>::Test as TriangleTest>::RayData>;
+
+thread_local! {
+    /// The stream buffers of this thread, kept from one chunk and one batch call to the next
+    /// (about 1 MB a thread for chunks of [`BATCH_CHUNK`] rays). Buffers made for each chunk
+    /// had the allocator hand its pages back and fault them in again (perf: page faults and
+    /// page clearing took more time than the spot model's diffuse stream itself); buffers made
+    /// for each call (one per rayon job) still paid that once a call.
+    static SCRATCH: Cell<Option<Box<dyn Any>>> = const { Cell::new(None) };
+}
+
+/// `f` with this thread's stream buffers for test data `R`: the kept ones if the thread's last
+/// stream was of the same test, new ones otherwise (or if a panic lost them).
+fn with_scratch<R: 'static, X>(f: impl FnOnce(&mut stream::Scratch<R>) -> X) -> X {
+    let mut s: Box<stream::Scratch<R>> = SCRATCH
+        .take()
+        .and_then(|b| b.downcast().ok())
+        .unwrap_or_default();
+    let x = f(&mut s);
+    SCRATCH.set(Some(s));
+    x
+}
 
 /// The rays `rays[i]` for `i` in `rest` (or all of `rays`) as one stream, answers into `out`.
 fn stream_rays<Q: Query>(
@@ -307,9 +327,7 @@ fn run<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q::O
     );
     rays.par_chunks(BATCH_CHUNK)
         .zip(out.par_chunks_mut(BATCH_CHUNK))
-        .for_each_init(Scratch::<Q>::default, |s, (r, o)| {
-            chunk::<Q>(tree, order, r, o, s)
-        });
+        .for_each(|(r, o)| with_scratch(|s| chunk::<Q>(tree, order, r, o, s)));
 }
 
 /// The order [`BatchOrder::Auto`] picks for one chunk: packets and single rays where at least
