@@ -6,8 +6,7 @@
 //! chunk, each run of eight consecutive rays whose direction signs agree (and no component is
 //! zero) goes through the tree as one eight-ray packet ([`KdTree::intersect8`]). What becomes
 //! of the other rays depends on how many there are ([`BatchOrder::Auto`]): in a chunk where at
-//! least half the runs are packets, and in trees of fewer than 2¹⁴ nodes, they go as single
-//! rays; in a chunk of mostly incoherent rays they go through the tree together as one ray
+//! least half the runs are packets, they go as single rays; in a chunk of mostly incoherent rays they go through the tree together as one ray
 //! stream (`batch/stream.rs`: each inner node splits
 //! the list of rays that reach it in one SIMD pass, so its hard-to-predict branch becomes data,
 //! and rays finish alone once fewer than eight share a node). Callers that produce coherent
@@ -21,8 +20,18 @@
 //! shadow rays (1.10–1.21 against 1.34–1.36); packets for the runs that allow them and a
 //! stream for the rest (`Hybrid`) matched the stream on diffuse rays but came out a little
 //! below packets with single rays on camera rays, hence the choice per chunk. On Sibenik's
-//! diffuse file the stream gave 1.17 (packets 0.98); on the small trees of the teapot and spot
-//! (about 4,600 nodes) it lost, 0.65–0.70, hence the bound on the tree's size.
+//! diffuse file the stream gave 1.17 (packets 0.98).
+//!
+//! Small trees stream too. Until the seventh sitting trees of fewer than 2¹⁴ nodes never
+//! streamed: the teapot's and spot's diffuse files (about 4,600 nodes) alone in a process had
+//! measured the stream slower than single rays, while traced after other files in one
+//! process it was faster. The buffers were the difference: they were made afresh for each
+//! batch call. With each thread's buffers kept from call to call ([`with_scratch`]), stream /
+//! single rays on those files alone in a process, thread CPU clock, quick build, three rounds
+//! alternated with the old buffers: teapot 1.27–1.33 (was 1.20–1.22), spot 1.29–1.31 (was
+//! 0.67–0.69), packets 0.96–0.97 both ways; on generated blobs of 64 and 1,000 triangles (13
+//! and 435 nodes) with random rays from inside their box, 1.10–1.14 and 1.30–1.33. So no
+//! bound remains.
 //!
 //! Reordering the incoherent rays first, so that rays from nearby origins in one direction
 //! octant meet in a packet, was measured and does not pay (so the batch keeps the caller's
@@ -61,22 +70,6 @@ use std::marker::PhantomData;
 /// Rays a worker takes at a time (and the span within which the sorting orders reorder):
 /// enough to amortize rayon's bookkeeping, few enough that the workers finish together.
 pub const BATCH_CHUNK: usize = 4096;
-
-/// Trees with fewer nodes than this never stream: their rays take too few steps for a stream's
-/// per-node work to pay. Measured (stream / single rays on the close-up diffuse files, quick
-/// build, loaded machine): 1.17–1.25 on the bunny (56,523 nodes) and Sibenik, 0.65–0.70 on the
-/// teapot and spot (about 4,600 nodes, depth 24), so the bound sits between the two.
-///
-/// Measured again in the sixth sitting, and left: timed on the thread's CPU clock with the
-/// teapot's and spot's diffuse files traced after their camera and shadow files in one
-/// process, the stream won there too (stream or `hybrid` / single rays 1.13–1.33 against
-/// 0.96–0.97 for packets, eight runs); the teapot's diffuse file alone in a process gave 0.67
-/// against 0.96 (CPU clock, quick build) and, in the release build, 0.69–0.72 against 0.98 on
-/// the wall clock (spot 0.79–0.83 against 0.98). The likely difference is the stream's
-/// buffers, made afresh by every batch call (one `Scratch` per rayon job): a process that has
-/// freed larger buffers before gets them back without page faults. Buffers kept from call to
-/// call (per thread) would decide it; until then the bound stays.
-const STREAM_MIN_NODES: usize = 1 << 14;
 
 /// For the sorting orders: the mean resultant length of eight unit directions above which
 /// they travel as a packet. 0.95 keeps the eight within about 25° of their mean; camera and
@@ -331,13 +324,9 @@ fn run<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q::O
 }
 
 /// The order [`BatchOrder::Auto`] picks for one chunk: packets and single rays where at least
-/// half its runs of eight can travel as packets or the tree is too small for a stream to pay
-/// (fewer than [`STREAM_MIN_NODES`] nodes), packets plus one stream for the rest otherwise.
-fn auto_order(nodes: usize, rays: &[Ray]) -> BatchOrder {
-    // The node count first: on small trees the runs need not be counted at all.
-    if nodes < STREAM_MIN_NODES {
-        return BatchOrder::Given;
-    }
+/// half its runs of eight can travel as packets, packets plus one stream for the rest
+/// otherwise.
+fn auto_order(rays: &[Ray]) -> BatchOrder {
     let runs = rays.chunks_exact(WIDE_LANES);
     let n = runs.len();
     let packets = runs
@@ -359,7 +348,7 @@ fn chunk<Q: Query>(
     s: &mut Scratch<Q>,
 ) {
     let order = match order {
-        BatchOrder::Auto => auto_order(tree.nodes.len(), rays),
+        BatchOrder::Auto => auto_order(rays),
         order => order,
     };
     match order {
@@ -639,15 +628,13 @@ mod tests {
         let mixed: Vec<Ray> = (0..64)
             .map(|i| ray(if i % 2 == 0 { 1.0 } else { -1.0 }))
             .collect();
-        let big = STREAM_MIN_NODES;
-        assert_eq!(auto_order(big, &coherent), BatchOrder::Given);
-        assert_eq!(auto_order(big, &mixed), BatchOrder::Hybrid);
-        assert_eq!(auto_order(big - 1, &mixed), BatchOrder::Given);
+        assert_eq!(auto_order(&coherent), BatchOrder::Given);
+        assert_eq!(auto_order(&mixed), BatchOrder::Hybrid);
         // Exactly half the runs as packets still counts as coherent.
         let half: Vec<Ray> = coherent[..32].iter().chain(&mixed[32..]).copied().collect();
-        assert_eq!(auto_order(big, &half), BatchOrder::Given);
+        assert_eq!(auto_order(&half), BatchOrder::Given);
         let less: Vec<Ray> = coherent[..24].iter().chain(&mixed[24..]).copied().collect();
-        assert_eq!(auto_order(big, &less), BatchOrder::Hybrid);
+        assert_eq!(auto_order(&less), BatchOrder::Hybrid);
     }
 
     #[test]
