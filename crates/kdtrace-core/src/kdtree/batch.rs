@@ -69,6 +69,9 @@ use std::marker::PhantomData;
 
 /// Rays a worker takes at a time (and the span within which the sorting orders reorder):
 /// enough to amortize rayon's bookkeeping, few enough that the workers finish together.
+/// Longer streams measured no better with the per-thread buffers either (16,384, batch /
+/// single rays on the close-up diffuse files, thread CPU clock, two rounds: bunny 1.44–1.46
+/// → 1.33–1.36, Sibenik 1.29–1.30 → 1.34–1.39, teapot 1.23–1.26 → 1.07–1.23).
 pub const BATCH_CHUNK: usize = 4096;
 
 /// For the sorting orders: the mean resultant length of eight unit directions above which
