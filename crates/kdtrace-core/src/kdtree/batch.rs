@@ -496,16 +496,25 @@ fn octant(d: Vec3) -> u32 {
 
 /// Whether the rays' direction components have one sign per axis and none is zero: what a
 /// packet needs to travel at all, checked on the bits, so that runs of incoherent rays skip
-/// the packet's setup and go straight to single rays.
+/// the packet's setup and go straight to single rays. One pass of ands and ors without a
+/// branch: it runs for every run of eight of a batch, and the first form (each ray against
+/// the first, stopping at a difference) took about 175 instructions a run, 4–9 % of a camera
+/// batch's (callgrind, the spot's close-up camera file).
 #[inline]
 fn same_signs(rays: &[Ray; WIDE_LANES]) -> bool {
-    let bits = |r: &Ray| [r.dir.x, r.dir.y, r.dir.z].map(f32::to_bits);
-    let first = bits(&rays[0]);
-    let sign = first.map(|b| b & 0x8000_0000);
-    rays.iter().all(|r| {
-        let b = bits(r);
-        (0..3).all(|a| b[a] & 0x8000_0000 == sign[a] && b[a] & 0x7fff_ffff != 0)
-    })
+    let (mut and, mut or, mut zero) = ([u32::MAX; 3], [0u32; 3], false);
+    for r in rays {
+        let b = [r.dir.x, r.dir.y, r.dir.z].map(f32::to_bits);
+        for a in 0..3 {
+            and[a] &= b[a];
+            or[a] |= b[a];
+            // ±0: nothing but the sign bit set.
+            zero |= b[a] << 1 == 0;
+        }
+    }
+    // One sign per axis: the sign bit set in every ray or in none.
+    let mixed = (and[0] ^ or[0]) | (and[1] ^ or[1]) | (and[2] ^ or[2]);
+    mixed >> 31 == 0 && !zero
 }
 
 /// Whether rays can travel as one packet to advantage: one octant, no zero direction
