@@ -326,16 +326,31 @@ fn run<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q::O
         .for_each(|(r, o)| with_scratch(|s| chunk::<Q>(tree, order, r, o, s)));
 }
 
-/// The order [`BatchOrder::Auto`] picks for one chunk: packets and single rays where at least
-/// half its runs of eight can travel as packets, packets plus one stream for the rest
-/// otherwise.
-fn auto_order(rays: &[Ray]) -> BatchOrder {
-    let runs = rays.chunks_exact(WIDE_LANES);
-    let n = runs.len();
-    let packets = runs
-        .filter(|&r| same_signs(r.try_into().expect("eight rays")))
-        .count();
-    if 2 * packets >= n {
+/// Bit `k`: the chunk's run of eight rays from `8k` can travel as a packet ([`same_signs`]).
+type Runs = [u64; BATCH_CHUNK / WIDE_LANES / 64];
+
+/// Which runs of eight of a chunk (at most [`BATCH_CHUNK`] rays) can travel as packets: found
+/// once, for the rule and then for the loop that traces them.
+fn packet_runs(rays: &[Ray]) -> Runs {
+    let mut runs = Runs::default();
+    for (k, r) in rays.chunks_exact(WIDE_LANES).enumerate() {
+        runs[k / 64] |= u64::from(same_signs(r.try_into().expect("eight rays"))) << (k % 64);
+    }
+    runs
+}
+
+/// Whether run `k` can travel as a packet.
+#[inline]
+fn is_packet(runs: &Runs, k: usize) -> bool {
+    runs[k / 64] >> (k % 64) & 1 != 0
+}
+
+/// The order [`BatchOrder::Auto`] picks for a chunk of `n` runs of eight (and a last shorter
+/// one): packets and single rays where at least half its runs can travel as packets, packets
+/// plus one stream for the rest otherwise.
+fn auto_order(runs: &Runs, n: usize) -> BatchOrder {
+    let packets: u32 = runs.iter().map(|w| w.count_ones()).sum();
+    if 2 * packets as usize >= n {
         BatchOrder::Given
     } else {
         BatchOrder::Hybrid
@@ -350,8 +365,18 @@ fn chunk<Q: Query>(
     out: &mut [Q::Out],
     s: &mut Scratch<Q>,
 ) {
+    debug_assert!(rays.len() <= BATCH_CHUNK);
+    let uses_runs = matches!(
+        order,
+        BatchOrder::Auto | BatchOrder::Given | BatchOrder::Hybrid
+    );
+    let runs = if uses_runs {
+        packet_runs(rays)
+    } else {
+        Runs::default()
+    };
     let order = match order {
-        BatchOrder::Auto => auto_order(rays),
+        BatchOrder::Auto => auto_order(&runs, rays.len() / WIDE_LANES),
         order => order,
     };
     match order {
@@ -362,9 +387,13 @@ fn chunk<Q: Query>(
             return;
         }
         BatchOrder::Given => {
-            for (o, r) in out.chunks_mut(WIDE_LANES).zip(rays.chunks(WIDE_LANES)) {
+            for (k, (o, r)) in out
+                .chunks_mut(WIDE_LANES)
+                .zip(rays.chunks(WIDE_LANES))
+                .enumerate()
+            {
                 match <&[Ray; WIDE_LANES]>::try_from(r) {
-                    Ok(eight) if same_signs(eight) => o.copy_from_slice(&Q::eight(tree, eight)),
+                    Ok(eight) if is_packet(&runs, k) => o.copy_from_slice(&Q::eight(tree, eight)),
                     _ => {
                         for (o, r) in o.iter_mut().zip(r) {
                             *o = Q::one(tree, r);
@@ -406,7 +435,7 @@ fn chunk<Q: Query>(
                 .enumerate()
             {
                 match <&[Ray; WIDE_LANES]>::try_from(r) {
-                    Ok(eight) if same_signs(eight) => o.copy_from_slice(&Q::eight(tree, eight)),
+                    Ok(eight) if is_packet(&runs, k) => o.copy_from_slice(&Q::eight(tree, eight)),
                     _ => rest.extend((k * WIDE_LANES..k * WIDE_LANES + r.len()).map(|i| i as u32)),
                 }
             }
@@ -634,19 +663,22 @@ mod tests {
 
     #[test]
     fn auto_rule() {
+        let auto = |rays: &[Ray]| auto_order(&packet_runs(rays), rays.len() / WIDE_LANES);
         let ray = |x: f32| Ray::new(Vec3::ZERO, Vec3::new(x, 0.5, 0.3));
         let coherent: Vec<Ray> = (0..64).map(|i| ray(1.0 + i as f32)).collect();
         // Every run of eight mixes the signs on x.
         let mixed: Vec<Ray> = (0..64)
             .map(|i| ray(if i % 2 == 0 { 1.0 } else { -1.0 }))
             .collect();
-        assert_eq!(auto_order(&coherent), BatchOrder::Given);
-        assert_eq!(auto_order(&mixed), BatchOrder::Hybrid);
+        assert_eq!(auto(&coherent), BatchOrder::Given);
+        assert_eq!(auto(&mixed), BatchOrder::Hybrid);
         // Exactly half the runs as packets still counts as coherent.
         let half: Vec<Ray> = coherent[..32].iter().chain(&mixed[32..]).copied().collect();
-        assert_eq!(auto_order(&half), BatchOrder::Given);
+        assert_eq!(auto(&half), BatchOrder::Given);
+        let runs = packet_runs(&half);
+        assert!((0..4).all(|k| is_packet(&runs, k)) && !(4..8).any(|k| is_packet(&runs, k)));
         let less: Vec<Ray> = coherent[..24].iter().chain(&mixed[24..]).copied().collect();
-        assert_eq!(auto_order(&less), BatchOrder::Hybrid);
+        assert_eq!(auto(&less), BatchOrder::Hybrid);
     }
 
     #[test]
