@@ -115,8 +115,8 @@ impl Arena {
     }
 }
 
-/// The buffers of one rayon job (`for_each_init`), kept from one chunk to the next (`R`: the
-/// test's per-ray data).
+/// The buffers of one thread's streams (`batch.rs` keeps one per thread), kept from one chunk
+/// and one batch call to the next (`R`: the test's per-ray data).
 pub(super) struct Scratch<R> {
     axes: [Vec<Axis>; 3],
     t_best: Vec<f32>,
