@@ -26,7 +26,7 @@
 //! streamed: the teapot's and spot's diffuse files (about 4,600 nodes) alone in a process had
 //! measured the stream slower than single rays, while traced after other files in one
 //! process it was faster. The buffers were the difference: they were made afresh for each
-//! batch call. With each thread's buffers kept from call to call ([`with_scratch`]), stream /
+//! batch call. With each thread's buffers kept from call to call (`with_scratch`), stream /
 //! single rays on those files alone in a process, thread CPU clock, quick build, three rounds
 //! alternated with the old buffers: teapot 1.27–1.33 (was 1.20–1.22), spot 1.29–1.31 (was
 //! 0.67–0.69), packets 0.96–0.97 both ways; on generated blobs of 64 and 1,000 triangles (13
