@@ -6,8 +6,7 @@
 //! chunk, each run of eight consecutive rays whose direction signs agree (and no component is
 //! zero) goes through the tree as one eight-ray packet ([`KdTree::intersect8`]). What becomes
 //! of the other rays depends on how many there are ([`BatchOrder::Auto`]): in a chunk where at
-//! least half the runs are packets, and in trees of fewer than 2¹⁴ nodes, they go as single
-//! rays; in a chunk of mostly incoherent rays they go through the tree together as one ray
+//! least half the runs are packets, they go as single rays; in a chunk of mostly incoherent rays they go through the tree together as one ray
 //! stream (`batch/stream.rs`: each inner node splits
 //! the list of rays that reach it in one SIMD pass, so its hard-to-predict branch becomes data,
 //! and rays finish alone once fewer than eight share a node). Callers that produce coherent
@@ -21,8 +20,18 @@
 //! shadow rays (1.10–1.21 against 1.34–1.36); packets for the runs that allow them and a
 //! stream for the rest (`Hybrid`) matched the stream on diffuse rays but came out a little
 //! below packets with single rays on camera rays, hence the choice per chunk. On Sibenik's
-//! diffuse file the stream gave 1.17 (packets 0.98); on the small trees of the teapot and spot
-//! (about 4,600 nodes) it lost, 0.65–0.70, hence the bound on the tree's size.
+//! diffuse file the stream gave 1.17 (packets 0.98).
+//!
+//! Small trees stream too. Until the seventh sitting trees of fewer than 2¹⁴ nodes never
+//! streamed: the teapot's and spot's diffuse files (about 4,600 nodes) alone in a process had
+//! measured the stream slower than single rays, while traced after other files in one
+//! process it was faster. The buffers were the difference: they were made afresh for each
+//! batch call. With each thread's buffers kept from call to call (`with_scratch`), stream /
+//! single rays on those files alone in a process, thread CPU clock, quick build, three rounds
+//! alternated with the old buffers: teapot 1.27–1.33 (was 1.20–1.22), spot 1.29–1.31 (was
+//! 0.67–0.69), packets 0.96–0.97 both ways; on generated blobs of 64 and 1,000 triangles (13
+//! and 435 nodes) with random rays from inside their box, 1.10–1.14 and 1.30–1.33. So no
+//! bound remains.
 //!
 //! Reordering the incoherent rays first, so that rays from nearby origins in one direction
 //! octant meet in a packet, was measured and does not pay (so the batch keeps the caller's
@@ -54,27 +63,16 @@ use super::packet::WIDE_LANES;
 use crate::triangle::{TriangleTest, Watertight};
 use crate::{Hit, Ray, Vec3};
 use rayon::prelude::*;
+use std::any::Any;
+use std::cell::Cell;
 use std::marker::PhantomData;
 
 /// Rays a worker takes at a time (and the span within which the sorting orders reorder):
 /// enough to amortize rayon's bookkeeping, few enough that the workers finish together.
+/// Longer streams measured no better with the per-thread buffers either (16,384, batch /
+/// single rays on the close-up diffuse files, thread CPU clock, two rounds: bunny 1.44–1.46
+/// → 1.33–1.36, Sibenik 1.29–1.30 → 1.34–1.39, teapot 1.23–1.26 → 1.07–1.23).
 pub const BATCH_CHUNK: usize = 4096;
-
-/// Trees with fewer nodes than this never stream: their rays take too few steps for a stream's
-/// per-node work to pay. Measured (stream / single rays on the close-up diffuse files, quick
-/// build, loaded machine): 1.17–1.25 on the bunny (56,523 nodes) and Sibenik, 0.65–0.70 on the
-/// teapot and spot (about 4,600 nodes, depth 24), so the bound sits between the two.
-///
-/// Measured again in the sixth sitting, and left: timed on the thread's CPU clock with the
-/// teapot's and spot's diffuse files traced after their camera and shadow files in one
-/// process, the stream won there too (stream or `hybrid` / single rays 1.13–1.33 against
-/// 0.96–0.97 for packets, eight runs); the teapot's diffuse file alone in a process gave 0.67
-/// against 0.96 (CPU clock, quick build) and, in the release build, 0.69–0.72 against 0.98 on
-/// the wall clock (spot 0.79–0.83 against 0.98). The likely difference is the stream's
-/// buffers, made afresh by every batch call (one `Scratch` per rayon job): a process that has
-/// freed larger buffers before gets them back without page faults. Buffers kept from call to
-/// call (per thread) would decide it; until then the bound stays.
-const STREAM_MIN_NODES: usize = 1 << 14;
 
 /// For the sorting orders: the mean resultant length of eight unit directions above which
 /// they travel as a packet. 0.95 keeps the eight within about 25° of their mean; camera and
@@ -255,11 +253,29 @@ impl<T: TriangleTest> Query for AnyHit<T> {
     }
 }
 
-/// The buffers for the streams of a run of chunks (one per rayon job of `for_each_init`, so
-/// kept from chunk to chunk within a job, not for the worker's lifetime): allocating
-/// them for each chunk made the allocator hand its pages back and fault them in again (perf:
-/// page faults and page clearing took more time than the spot model's diffuse stream itself).
+/// The buffers for a thread's streams (see [`with_scratch`]).
 type Scratch<Q> = stream::Scratch<<<Q as Query>::Test as TriangleTest>::RayData>;
+
+thread_local! {
+    /// The stream buffers of this thread, kept from one chunk and one batch call to the next
+    /// (about 1 MB a thread for chunks of [`BATCH_CHUNK`] rays). Buffers made for each chunk
+    /// had the allocator hand its pages back and fault them in again (perf: page faults and
+    /// page clearing took more time than the spot model's diffuse stream itself); buffers made
+    /// for each call (one per rayon job) still paid that once a call.
+    static SCRATCH: Cell<Option<Box<dyn Any>>> = const { Cell::new(None) };
+}
+
+/// `f` with this thread's stream buffers for test data `R`: the kept ones if the thread's last
+/// stream was of the same test, new ones otherwise (or if a panic lost them).
+fn with_scratch<R: 'static, X>(f: impl FnOnce(&mut stream::Scratch<R>) -> X) -> X {
+    let mut s: Box<stream::Scratch<R>> = SCRATCH
+        .take()
+        .and_then(|b| b.downcast().ok())
+        .unwrap_or_default();
+    let x = f(&mut s);
+    SCRATCH.set(Some(s));
+    x
+}
 
 /// The rays `rays[i]` for `i` in `rest` (or all of `rays`) as one stream, answers into `out`.
 fn stream_rays<Q: Query>(
@@ -307,25 +323,34 @@ fn run<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q::O
     );
     rays.par_chunks(BATCH_CHUNK)
         .zip(out.par_chunks_mut(BATCH_CHUNK))
-        .for_each_init(Scratch::<Q>::default, |s, (r, o)| {
-            chunk::<Q>(tree, order, r, o, s)
-        });
+        .for_each(|(r, o)| with_scratch(|s| chunk::<Q>(tree, order, r, o, s)));
 }
 
-/// The order [`BatchOrder::Auto`] picks for one chunk: packets and single rays where at least
-/// half its runs of eight can travel as packets or the tree is too small for a stream to pay
-/// (fewer than [`STREAM_MIN_NODES`] nodes), packets plus one stream for the rest otherwise.
-fn auto_order(nodes: usize, rays: &[Ray]) -> BatchOrder {
-    // The node count first: on small trees the runs need not be counted at all.
-    if nodes < STREAM_MIN_NODES {
-        return BatchOrder::Given;
+/// Bit `k`: the chunk's run of eight rays from `8k` can travel as a packet ([`same_signs`]).
+type Runs = [u64; BATCH_CHUNK / WIDE_LANES / 64];
+
+/// Which runs of eight of a chunk (at most [`BATCH_CHUNK`] rays) can travel as packets: found
+/// once, for the rule and then for the loop that traces them.
+fn packet_runs(rays: &[Ray]) -> Runs {
+    let mut runs = Runs::default();
+    for (k, r) in rays.chunks_exact(WIDE_LANES).enumerate() {
+        runs[k / 64] |= u64::from(same_signs(r.try_into().expect("eight rays"))) << (k % 64);
     }
-    let runs = rays.chunks_exact(WIDE_LANES);
-    let n = runs.len();
-    let packets = runs
-        .filter(|&r| same_signs(r.try_into().expect("eight rays")))
-        .count();
-    if 2 * packets >= n {
+    runs
+}
+
+/// Whether run `k` can travel as a packet.
+#[inline]
+fn is_packet(runs: &Runs, k: usize) -> bool {
+    runs[k / 64] >> (k % 64) & 1 != 0
+}
+
+/// The order [`BatchOrder::Auto`] picks for a chunk of `n` runs of eight (and a last shorter
+/// one): packets and single rays where at least half its runs can travel as packets, packets
+/// plus one stream for the rest otherwise.
+fn auto_order(runs: &Runs, n: usize) -> BatchOrder {
+    let packets: u32 = runs.iter().map(|w| w.count_ones()).sum();
+    if 2 * packets as usize >= n {
         BatchOrder::Given
     } else {
         BatchOrder::Hybrid
@@ -340,8 +365,18 @@ fn chunk<Q: Query>(
     out: &mut [Q::Out],
     s: &mut Scratch<Q>,
 ) {
+    debug_assert!(rays.len() <= BATCH_CHUNK);
+    let uses_runs = matches!(
+        order,
+        BatchOrder::Auto | BatchOrder::Given | BatchOrder::Hybrid
+    );
+    let runs = if uses_runs {
+        packet_runs(rays)
+    } else {
+        Runs::default()
+    };
     let order = match order {
-        BatchOrder::Auto => auto_order(tree.nodes.len(), rays),
+        BatchOrder::Auto => auto_order(&runs, rays.len() / WIDE_LANES),
         order => order,
     };
     match order {
@@ -352,9 +387,13 @@ fn chunk<Q: Query>(
             return;
         }
         BatchOrder::Given => {
-            for (o, r) in out.chunks_mut(WIDE_LANES).zip(rays.chunks(WIDE_LANES)) {
+            for (k, (o, r)) in out
+                .chunks_mut(WIDE_LANES)
+                .zip(rays.chunks(WIDE_LANES))
+                .enumerate()
+            {
                 match <&[Ray; WIDE_LANES]>::try_from(r) {
-                    Ok(eight) if same_signs(eight) => o.copy_from_slice(&Q::eight(tree, eight)),
+                    Ok(eight) if is_packet(&runs, k) => o.copy_from_slice(&Q::eight(tree, eight)),
                     _ => {
                         for (o, r) in o.iter_mut().zip(r) {
                             *o = Q::one(tree, r);
@@ -396,7 +435,7 @@ fn chunk<Q: Query>(
                 .enumerate()
             {
                 match <&[Ray; WIDE_LANES]>::try_from(r) {
-                    Ok(eight) if same_signs(eight) => o.copy_from_slice(&Q::eight(tree, eight)),
+                    Ok(eight) if is_packet(&runs, k) => o.copy_from_slice(&Q::eight(tree, eight)),
                     _ => rest.extend((k * WIDE_LANES..k * WIDE_LANES + r.len()).map(|i| i as u32)),
                 }
             }
@@ -486,16 +525,25 @@ fn octant(d: Vec3) -> u32 {
 
 /// Whether the rays' direction components have one sign per axis and none is zero: what a
 /// packet needs to travel at all, checked on the bits, so that runs of incoherent rays skip
-/// the packet's setup and go straight to single rays.
+/// the packet's setup and go straight to single rays. One pass of ands and ors without a
+/// branch: it runs for every run of eight of a batch, and the first form (each ray against
+/// the first, stopping at a difference) took about 175 instructions a run, 4–9 % of a camera
+/// batch's (callgrind, the spot's close-up camera file).
 #[inline]
 fn same_signs(rays: &[Ray; WIDE_LANES]) -> bool {
-    let bits = |r: &Ray| [r.dir.x, r.dir.y, r.dir.z].map(f32::to_bits);
-    let first = bits(&rays[0]);
-    let sign = first.map(|b| b & 0x8000_0000);
-    rays.iter().all(|r| {
-        let b = bits(r);
-        (0..3).all(|a| b[a] & 0x8000_0000 == sign[a] && b[a] & 0x7fff_ffff != 0)
-    })
+    let (mut and, mut or, mut zero) = ([u32::MAX; 3], [0u32; 3], false);
+    for r in rays {
+        let b = [r.dir.x, r.dir.y, r.dir.z].map(f32::to_bits);
+        for a in 0..3 {
+            and[a] &= b[a];
+            or[a] |= b[a];
+            // ±0: nothing but the sign bit set.
+            zero |= b[a] << 1 == 0;
+        }
+    }
+    // One sign per axis: the sign bit set in every ray or in none.
+    let mixed = (and[0] ^ or[0]) | (and[1] ^ or[1]) | (and[2] ^ or[2]);
+    mixed >> 31 == 0 && !zero
 }
 
 /// Whether rays can travel as one packet to advantage: one octant, no zero direction
@@ -615,21 +663,22 @@ mod tests {
 
     #[test]
     fn auto_rule() {
+        let auto = |rays: &[Ray]| auto_order(&packet_runs(rays), rays.len() / WIDE_LANES);
         let ray = |x: f32| Ray::new(Vec3::ZERO, Vec3::new(x, 0.5, 0.3));
         let coherent: Vec<Ray> = (0..64).map(|i| ray(1.0 + i as f32)).collect();
         // Every run of eight mixes the signs on x.
         let mixed: Vec<Ray> = (0..64)
             .map(|i| ray(if i % 2 == 0 { 1.0 } else { -1.0 }))
             .collect();
-        let big = STREAM_MIN_NODES;
-        assert_eq!(auto_order(big, &coherent), BatchOrder::Given);
-        assert_eq!(auto_order(big, &mixed), BatchOrder::Hybrid);
-        assert_eq!(auto_order(big - 1, &mixed), BatchOrder::Given);
+        assert_eq!(auto(&coherent), BatchOrder::Given);
+        assert_eq!(auto(&mixed), BatchOrder::Hybrid);
         // Exactly half the runs as packets still counts as coherent.
         let half: Vec<Ray> = coherent[..32].iter().chain(&mixed[32..]).copied().collect();
-        assert_eq!(auto_order(big, &half), BatchOrder::Given);
+        assert_eq!(auto(&half), BatchOrder::Given);
+        let runs = packet_runs(&half);
+        assert!((0..4).all(|k| is_packet(&runs, k)) && !(4..8).any(|k| is_packet(&runs, k)));
         let less: Vec<Ray> = coherent[..24].iter().chain(&mixed[24..]).copied().collect();
-        assert_eq!(auto_order(big, &less), BatchOrder::Hybrid);
+        assert_eq!(auto(&less), BatchOrder::Hybrid);
     }
 
     #[test]
