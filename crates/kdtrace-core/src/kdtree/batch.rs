@@ -6,12 +6,12 @@
 //! chunk, each run of eight consecutive rays whose direction signs agree (and no component is
 //! zero) goes through the tree as one eight-ray packet ([`KdTree::intersect8`]). What becomes
 //! of the other rays depends on how many there are ([`BatchOrder::Auto`]): in a chunk where at
-//! least half the runs are packets, they go as single rays; in a chunk of mostly incoherent rays they go through the tree together as one ray
-//! stream (`batch/stream.rs`: each inner node splits
-//! the list of rays that reach it in one SIMD pass, so its hard-to-predict branch becomes data,
-//! and rays finish alone once fewer than eight share a node). Callers that produce coherent
-//! rays side by side (camera rays of neighbouring pixels, shadow rays from them towards one
-//! light) get packets; diffuse rays get the stream.
+//! least half the runs are packets, they go as single rays; in a chunk of mostly incoherent
+//! rays they go through the tree together as one ray stream (`batch/stream.rs`: each inner
+//! node splits the list of rays that reach it in one SIMD pass, so its hard-to-predict branch
+//! becomes data, and rays finish alone once fewer than eight share a node). Callers that
+//! produce coherent rays side by side (camera rays of neighbouring pixels, shadow rays from
+//! them towards one light) get packets; diffuse rays get the stream.
 //!
 //! The rule was measured on the bunny's close-up files (`kdtrace bench --batch-order
 //! given,stream,hybrid`, one thread, quick build, loaded machine; ratios to single rays in the
