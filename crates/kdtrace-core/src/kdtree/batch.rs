@@ -69,9 +69,10 @@ use std::marker::PhantomData;
 
 /// Rays a worker takes at a time (and the span within which the sorting orders reorder):
 /// enough to amortize rayon's bookkeeping, few enough that the workers finish together.
-/// Longer streams measured no better with the per-thread buffers either (16,384, batch /
+/// Longer streams with the per-thread buffers measured mixed, so not kept (16,384, batch /
 /// single rays on the close-up diffuse files, thread CPU clock, two rounds: bunny 1.44–1.46
-/// → 1.33–1.36, Sibenik 1.29–1.30 → 1.34–1.39, teapot 1.23–1.26 → 1.07–1.23).
+/// → 1.33–1.36 and teapot 1.23–1.26 → 1.07–1.23 worse, Sibenik 1.29–1.30 → 1.34–1.39
+/// better).
 pub const BATCH_CHUNK: usize = 4096;
 
 /// For the sorting orders: the mean resultant length of eight unit directions above which
@@ -261,7 +262,9 @@ thread_local! {
     /// (about 1 MB a thread for chunks of [`BATCH_CHUNK`] rays). Buffers made for each chunk
     /// had the allocator hand its pages back and fault them in again (perf: page faults and
     /// page clearing took more time than the spot model's diffuse stream itself); buffers made
-    /// for each call (one per rayon job) still paid that once a call.
+    /// for each call (one per rayon job) still paid that once a call. They are held for the
+    /// thread's life and never shrink (a stream's arena doubles when short), and they are
+    /// kept for one ray-data type: a thread alternating triangle tests makes them anew.
     static SCRATCH: Cell<Option<Box<dyn Any>>> = const { Cell::new(None) };
 }
 
@@ -328,6 +331,9 @@ fn run<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q::O
 
 /// Bit `k`: the chunk's run of eight rays from `8k` can travel as a packet ([`same_signs`]).
 type Runs = [u64; BATCH_CHUNK / WIDE_LANES / 64];
+
+// `Runs` holds a bit for every run of a chunk only if the chunk is whole words of runs.
+const _: () = assert!(BATCH_CHUNK % (WIDE_LANES * 64) == 0);
 
 /// Which runs of eight of a chunk (at most [`BATCH_CHUNK`] rays) can travel as packets: found
 /// once, for the rule and then for the loop that traces them.
