@@ -333,7 +333,7 @@ fn run<Q: Query>(tree: &KdTree, order: BatchOrder, rays: &[Ray], out: &mut [Q::O
 type Runs = [u64; BATCH_CHUNK / WIDE_LANES / 64];
 
 // `Runs` holds a bit for every run of a chunk only if the chunk is whole words of runs.
-const _: () = assert!(BATCH_CHUNK % (WIDE_LANES * 64) == 0);
+const _: () = assert!(BATCH_CHUNK.is_multiple_of(WIDE_LANES * 64));
 
 /// Which runs of eight of a chunk (at most [`BATCH_CHUNK`] rays) can travel as packets: found
 /// once, for the rule and then for the loop that traces them.
