@@ -299,7 +299,7 @@ pub(super) fn traverse_on<T: TriangleTest, C: Counter, const ANY_HIT: bool>(
         return unsafe { walk_avx2::<T, C, ANY_HIT>(tree, ray, counter) };
     }
     let _ = kernel;
-    walk::<T, C, ANY_HIT, false>(tree, ray, counter)
+    walk::<NativeSides, T, C, ANY_HIT, false>(tree, ray, counter)
 }
 
 /// The loop compiled with AVX2 and its companions, leaves by `test_leaf_avx2`.
@@ -310,13 +310,13 @@ fn walk_avx2<T: TriangleTest, C: Counter, const ANY_HIT: bool>(
     ray: &Ray,
     counter: &mut C,
 ) -> Option<Hit> {
-    walk::<T, C, ANY_HIT, true>(tree, ray, counter)
+    walk::<NativeSides, T, C, ANY_HIT, true>(tree, ray, counter)
 }
 
-/// The traversal from the root; `AVX2` only where the caller is compiled with AVX2 on a CPU
-/// that has it.
+/// The traversal from the root, with the side tests of `S`; `AVX2` only where the caller is
+/// compiled with AVX2 on a CPU that has it.
 #[inline(always)]
-fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
+fn walk<S: Sides, T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
     tree: &KdTree,
     ray: &Ray,
     counter: &mut C,
@@ -327,7 +327,8 @@ fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
     // f32::MAX, not ∞: a test must never report an infinite t as a hit.
     let mut t_best = ray.t_max.min(f32::MAX);
     let from = (0, t_en, t_ex);
-    walk_from::<T, C, ANY_HIT, AVX2>(tree, ray, &pre, &rc, from, &mut best, &mut t_best, counter);
+    let (b, t) = (&mut best, &mut t_best);
+    walk_from::<S, T, C, ANY_HIT, AVX2>(tree, ray, &pre, &rc, from, b, t, counter);
     best
 }
 
@@ -336,7 +337,7 @@ fn walk<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
 /// by the axis's rounding bound (`hi <= split − tol`: all below; `lo > split + tol`: all
 /// above). Both forms make the same operations on the same values (a multiply, then an add,
 /// no fused multiply-add), so they take the same decisions, bit for bit.
-trait Sides: Copy {
+pub(super) trait Sides: Copy {
     /// The sides' state for the segment `(t_en, t_ex)`, made again whenever it changes.
     fn new(rc: &RayConsts, t_en: f32, t_ex: f32) -> Self;
     /// Whether the segment lies all below and whether all above the plane of inner node
@@ -348,7 +349,7 @@ trait Sides: Copy {
 /// without SSE, and the reference the lanes are tested against.
 #[cfg(any(test, not(target_arch = "x86_64")))]
 #[derive(Clone, Copy)]
-struct ScalarSides {
+pub(super) struct ScalarSides {
     t_en: f32,
     t_ex: f32,
 }
@@ -381,7 +382,7 @@ impl Sides for ScalarSides {
 /// figures in `docs/traversal-experiments.md`).
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
-struct LaneSides {
+pub(super) struct LaneSides {
     lo: std::arch::x86_64::__m128,
     hi: std::arch::x86_64::__m128,
 }
@@ -422,6 +423,13 @@ impl Sides for LaneSides {
     }
 }
 
+/// The side tests the walks use: the lanes where SSE is (every x86-64 CPU).
+#[cfg(target_arch = "x86_64")]
+pub(super) type NativeSides = LaneSides;
+/// The side tests the walks use: the scalar form without SSE.
+#[cfg(not(target_arch = "x86_64"))]
+pub(super) type NativeSides = ScalarSides;
+
 /// The traversal loop: `ray` (prepared as `pre`, its constants `rc`) through the subtree at
 /// node `from.0`, entering it over the segment `(from.1, from.2)` with its hit so far in
 /// `best` and `t_best`. True when the answer is final (a leaf test said so, or a hit lies
@@ -429,30 +437,17 @@ impl Sides for LaneSides {
 ///
 /// The single ray runs it from the root; a ray stream's small lists (`batch/stream.rs`) run
 /// it from the node where a ray leaves the stream, so both walks take the same steps.
-/// `AVX2` only where the caller is compiled with AVX2 on a CPU that has it.
+/// `S` the side tests ([`NativeSides`] but in a test); `AVX2` only where the caller is
+/// compiled with AVX2 on a CPU that has it.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-pub(super) fn walk_from<T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
-    tree: &KdTree,
-    ray: &Ray,
-    pre: &T::RayData,
-    rc: &RayConsts,
-    from: (usize, f32, f32),
-    best: &mut Option<Hit>,
-    t_best: &mut f32,
-    counter: &mut C,
-) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    type Chosen = LaneSides;
-    #[cfg(not(target_arch = "x86_64"))]
-    type Chosen = ScalarSides;
-    walk_with::<Chosen, T, C, ANY_HIT, AVX2>(tree, ray, pre, rc, from, best, t_best, counter)
-}
-
-/// [`walk_from`] with the side tests of `S`.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn walk_with<S: Sides, T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: bool>(
+pub(super) fn walk_from<
+    S: Sides,
+    T: TriangleTest,
+    C: Counter,
+    const ANY_HIT: bool,
+    const AVX2: bool,
+>(
     tree: &KdTree,
     ray: &Ray,
     pre: &T::RayData,
@@ -577,14 +572,7 @@ mod tests {
         ray: &Ray,
     ) -> (Option<Hit>, Counts) {
         let mut counts = Counts::default();
-        let mut best = None;
-        if let Some((t_en, t_ex, rc)) = setup(ray, &tree.bounds) {
-            let pre = Watertight::prepare(ray);
-            let mut t_best = ray.t_max.min(f32::MAX);
-            let (b, t, c) = (&mut best, &mut t_best, &mut counts);
-            let from = (0, t_en, t_ex);
-            walk_with::<S, Watertight, Counts, ANY_HIT, AVX2>(tree, ray, &pre, &rc, from, b, t, c);
-        }
+        let best = walk::<S, Watertight, Counts, ANY_HIT, AVX2>(tree, ray, &mut counts);
         (best, counts)
     }
 

@@ -407,7 +407,7 @@ fn subtree<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
 ) -> bool {
     use crate::kdtree::{NoCount, traverse};
     let rc = traverse::RayConsts::from_axes(c.map(|a| [a.o, a.d, a.inv_d, a.tol]));
-    traverse::walk_from::<T, NoCount, ANY_HIT, AVX2>(
+    traverse::walk_from::<traverse::NativeSides, T, NoCount, ANY_HIT, AVX2>(
         tree,
         ray,
         pre,
