@@ -328,9 +328,21 @@ fn walk<S: Sides, T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: 
     let mut t_best = ray.t_max.min(f32::MAX);
     let from = (0, t_en, t_ex);
     let (b, t) = (&mut best, &mut t_best);
-    if PAIR_STEP.load(Ordering::Relaxed) {
-        walk_from_pair::<S, T, C, ANY_HIT, AVX2>(tree, ray, &pre, &rc, from, b, t, counter);
+    #[cfg(target_arch = "x86_64")]
+    if AVX2
+        && S::PAIR
+        && PAIR_STEP.load(Ordering::Relaxed)
+        && t_en.is_finite()
+        && t_ex.is_finite()
+        && rc.o.iter().chain(&rc.d).all(|x| x.is_finite())
+    {
+        // SAFETY: `AVX2` is set only by callers compiled with AVX2 on CPUs that have it.
+        unsafe { pair::walk_from_pair::<T, C, ANY_HIT>(tree, ray, &pre, &rc, from, b, t, counter) };
     } else {
+        walk_from::<S, T, C, ANY_HIT, AVX2>(tree, ray, &pre, &rc, from, b, t, counter);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
         walk_from::<S, T, C, ANY_HIT, AVX2>(tree, ray, &pre, &rc, from, b, t, counter);
     }
     best
@@ -352,37 +364,8 @@ pub(super) trait Sides: Copy {
     /// `node` (on its `axis`).
     fn of(self, rc: &RayConsts, axis: usize, node: &Node) -> (bool, bool);
 
-    /// [`Sides::of`] for `node` on its own axis as one number: 1 all below, 2 all above, 0
-    /// both sides. Meaningless, but harmless, for a leaf (its axis bits read 3).
-    #[inline(always)]
-    fn code(self, rc: &RayConsts, node: &Node) -> u32 {
-        let (b, a) = self.of(rc, node.axis() & 3, node);
-        b as u32 | (a as u32) << 1
-    }
-
-    /// The side tests of both children `pair` of a node at once, on all axes: bit `4c + a`
-    /// says child `c` lies all below on axis `a`, bit `8 + 4c + a` all above. A step then
-    /// takes the chosen child's code as `(mask >> (axis + 4c)) & 0x101`.
-    #[inline(always)]
-    fn pair_mask(self, rc: &RayConsts, pair: &[Node]) -> u32 {
-        let mut m = 0;
-        for (c, n) in pair[..2].iter().enumerate() {
-            for a in 0..3 {
-                let (b, up) = self.of(rc, a, n);
-                m |= (b as u32) << (4 * c + a) | (up as u32) << (8 + 4 * c + a);
-            }
-        }
-        m
-    }
-
-    /// [`Sides::pair_mask`] in code compiled with AVX2.
-    ///
-    /// # Safety
-    /// Only where the CPU has AVX2.
-    #[inline(always)]
-    unsafe fn pair_mask_avx2(self, rc: &RayConsts, pair: &[Node]) -> u32 {
-        self.pair_mask(rc, pair)
-    }
+    /// Whether the lean pair step may run with these side tests (throwaway experiment).
+    const PAIR: bool = false;
 }
 
 /// The end coordinates computed at each step, on the plane's axis only: the form of targets
@@ -462,57 +445,7 @@ impl Sides for LaneSides {
         }
     }
 
-    #[inline(always)]
-    fn code(self, rc: &RayConsts, node: &Node) -> u32 {
-        use std::arch::x86_64::*;
-        // SAFETY: as in `of`.
-        unsafe {
-            let s = _mm_load1_ps((node as *const Node).cast::<f32>());
-            let tol = _mm_loadu_ps(rc.tol.as_ptr());
-            let below = _mm_movemask_ps(_mm_cmple_ps(self.hi, _mm_sub_ps(s, tol))) as u32;
-            let above = _mm_movemask_ps(_mm_cmpgt_ps(self.lo, _mm_add_ps(s, tol))) as u32;
-            let axis = node.axis() as u32 & 3;
-            ((below >> axis) & 1) | (((above >> axis) & 1) << 1)
-        }
-    }
-
-    #[inline(always)]
-    fn pair_mask(self, rc: &RayConsts, pair: &[Node]) -> u32 {
-        use std::arch::x86_64::*;
-        let pair = &pair[..2];
-        // SAFETY: SSE is part of every x86-64 CPU; the loads read an array of four and the
-        // two nodes' first words.
-        unsafe {
-            let tol = _mm_loadu_ps(rc.tol.as_ptr());
-            let mut m = 0;
-            for (c, n) in pair.iter().enumerate() {
-                let s = _mm_load1_ps((n as *const Node).cast::<f32>());
-                let below = _mm_movemask_ps(_mm_cmple_ps(self.hi, _mm_sub_ps(s, tol))) as u32;
-                let above = _mm_movemask_ps(_mm_cmpgt_ps(self.lo, _mm_add_ps(s, tol))) as u32;
-                m |= below << (4 * c) | above << (8 + 4 * c);
-            }
-            m
-        }
-    }
-
-    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
-    #[inline]
-    unsafe fn pair_mask_avx2(self, rc: &RayConsts, pair: &[Node]) -> u32 {
-        use std::arch::x86_64::*;
-        let pair = &pair[..2];
-        // SAFETY: the caller's CPU has AVX2; the loads read an array of four and the 16 bytes
-        // of two adjacent nodes.
-        unsafe {
-            let p = _mm256_broadcast_ps(&*pair.as_ptr().cast::<__m128>());
-            let s = _mm256_permutevar_ps(p, _mm256_setr_epi32(0, 0, 0, 0, 2, 2, 2, 2));
-            let tol = _mm256_broadcast_ps(&*rc.tol.as_ptr().cast::<__m128>());
-            let hi = _mm256_set_m128(self.hi, self.hi);
-            let lo = _mm256_set_m128(self.lo, self.lo);
-            let below = _mm256_cmp_ps::<_CMP_LE_OQ>(hi, _mm256_sub_ps(s, tol));
-            let above = _mm256_cmp_ps::<_CMP_GT_OQ>(lo, _mm256_add_ps(s, tol));
-            _mm256_movemask_ps(below) as u32 | (_mm256_movemask_ps(above) as u32) << 8
-        }
-    }
+    const PAIR: bool = true;
 }
 
 /// The side tests the walks use: the lanes where SSE is (every x86-64 CPU).
@@ -648,132 +581,9 @@ pub(super) fn walk_from<
     }
 }
 
-/// Experiment: [`walk_from`] with the one-sided step as a select.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn walk_from_pair<
-    S: Sides,
-    T: TriangleTest,
-    C: Counter,
-    const ANY_HIT: bool,
-    const AVX2: bool,
->(
-    tree: &KdTree,
-    ray: &Ray,
-    pre: &T::RayData,
-    rc: &RayConsts,
-    from: (usize, f32, f32),
-    best: &mut Option<Hit>,
-    t_best: &mut f32,
-    counter: &mut C,
-) -> bool {
-    let nodes = tree.nodes.as_slice();
-    let (mut cur, mut t_en, mut t_ex) = from;
-    // Not initialised: a ray reads back only the few entries it pushed, and zeroing all 65
-    // (780 bytes) for every ray is measurable on short rays.
-    let mut stack = [const { MaybeUninit::<Pending>::uninit() }; STACK];
-    let mut sp = 0usize;
-    loop {
-        'leaf: {
-            let mut sides = S::new(rc, t_en, t_ex);
-            let mut node = nodes[cur];
-            let spread = |c: u32| (c & 1) | (c >> 1) << 8;
-            let mut code = spread(sides.code(rc, &nodes[cur]));
-            while !node.is_leaf() {
-                counter.step();
-                let below = node.below() as usize;
-                // Both children's side tests at once, on all axes, before this node's own
-                // code is known: a one-sided step then only selects.
-                let pair = &nodes[below..below + 2];
-                let (w0, w1) = (pair[0].second_word(), pair[1].second_word());
-                let m = if AVX2 {
-                    // SAFETY: `AVX2` is set only by callers compiled with AVX2 on CPUs that
-                    // have it.
-                    unsafe { sides.pair_mask_avx2(rc, pair) }
-                } else {
-                    sides.pair_mask(rc, pair)
-                };
-                if code != 0 {
-                    let up = code > 0xff;
-                    let side = up as usize;
-                    if node.child_is_empty(side) {
-                        break 'leaf;
-                    }
-                    cur = std::hint::select_unpredictable(up, below + 1, below);
-                    let w = std::hint::select_unpredictable(up, w1, w0);
-                    node = Node::from_second_word(w);
-                    code = (m >> ((w & 3) + 4 * side as u32)) & 0x101;
-                    continue;
-                }
-                let axis = node.axis() & 3;
-                let split = nodes[cur].split();
-                // N4 / P4 (or a segment ending within rounding of the plane): near child
-                // now, far child from the crossing on; an empty child is not visited.
-                let near_side = rc.near_above[axis] as usize;
-                let t = (split - rc.o[axis]) * rc.inv_d[axis];
-                let t = if t < t_en {
-                    t_en
-                } else if t > t_ex {
-                    t_ex
-                } else {
-                    t
-                };
-                if node.child_is_empty(near_side ^ 1) {
-                    if node.child_is_empty(near_side) {
-                        break 'leaf;
-                    }
-                    t_ex = t;
-                    cur = below + near_side;
-                } else if node.child_is_empty(near_side) {
-                    t_en = t;
-                    cur = below + (near_side ^ 1);
-                } else {
-                    stack[sp].write(Pending {
-                        node: (below + (near_side ^ 1)) as u32,
-                        t_en: t,
-                        t_ex,
-                    });
-                    sp += 1;
-                    t_ex = t;
-                    cur = below + near_side;
-                }
-                sides = S::new(rc, t_en, t_ex);
-                node = nodes[cur];
-                code = spread(sides.code(rc, &nodes[cur]));
-            }
-
-            let (start, count) = (nodes[cur].offset() as usize, node.count() as usize);
-            counter.leaf(count);
-            let done = if AVX2 {
-                // SAFETY: `AVX2` is set only by callers compiled with AVX2 (`walk_avx2`, the
-                // streams' AVX2 kernel), which run only on CPUs that have it.
-                unsafe { T::test_leaf_avx2::<ANY_HIT>(pre, ray, tree, start, count, best, t_best) }
-            } else {
-                T::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
-            };
-            // A hit up to this leaf's exit point is the closest: every later leaf starts there.
-            if done || (best.is_some() && *t_best <= t_ex) {
-                return true;
-            }
-        }
-        loop {
-            if sp == 0 {
-                return false;
-            }
-            sp -= 1;
-            // SAFETY: entries below `sp` were written by pushes: `sp` only grows by a push
-            // that just wrote `stack[sp]`.
-            let p = unsafe { stack[sp].assume_init() };
-            // Skip subtrees that start beyond the hit found so far.
-            if p.t_en <= *t_best {
-                cur = p.node as usize;
-                t_en = p.t_en;
-                t_ex = p.t_ex;
-                break;
-            }
-        }
-    }
-}
+#[cfg(target_arch = "x86_64")]
+#[path = "pair.rs"]
+mod pair;
 
 #[cfg(test)]
 mod tests {
