@@ -25,8 +25,6 @@ pub use options::{BuildOptions, SahCosts, SplitMethod};
 pub use ropes::{LeafHint, RopeTree};
 pub use stats::{LeafHistograms, TreeStats};
 pub use traverse::Kernel;
-#[doc(hidden)]
-pub use traverse::PAIR_STEP;
 
 use crate::triangle::watertight4::{BLOCK, Tri4};
 use crate::triangle::{TriangleTest, Watertight};

@@ -54,20 +54,6 @@ impl Node {
         }
     }
 
-    /// The second word alone (axis or leaf tag, empty bits, child index or count), for a walk
-    /// that keeps it in a register while the first is read from memory.
-    #[inline]
-    pub(crate) fn second_word(self) -> u32 {
-        self.word1
-    }
-
-    /// A node with `word1` as its second word and a zero first word: only its second word's
-    /// getters mean anything.
-    #[inline]
-    pub(crate) fn from_second_word(word1: u32) -> Node {
-        Node { word0: 0, word1 }
-    }
-
     /// True for leaves.
     #[inline]
     pub fn is_leaf(self) -> bool {

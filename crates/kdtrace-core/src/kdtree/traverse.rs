@@ -328,17 +328,9 @@ fn walk<S: Sides, T: TriangleTest, C: Counter, const ANY_HIT: bool, const AVX2: 
     let mut t_best = ray.t_max.min(f32::MAX);
     let from = (0, t_en, t_ex);
     let (b, t) = (&mut best, &mut t_best);
-    if PAIR_STEP.load(Ordering::Relaxed) {
-        walk_from_b::<S, T, C, ANY_HIT, AVX2>(tree, ray, &pre, &rc, from, b, t, counter);
-    } else {
-        walk_from::<S, T, C, ANY_HIT, AVX2>(tree, ray, &pre, &rc, from, b, t, counter);
-    }
+    walk_from::<S, T, C, ANY_HIT, AVX2>(tree, ray, &pre, &rc, from, b, t, counter);
     best
 }
-
-/// Experiment switch (throwaway): the one-sided step without a branch.
-#[doc(hidden)]
-pub static PAIR_STEP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 /// How a step tells on which sides of a plane the ray's current segment lies: the segment's
 /// end coordinates `o + d·t` on the plane's axis, lower and higher, against the split moved
@@ -351,9 +343,6 @@ pub(super) trait Sides: Copy {
     /// Whether the segment lies all below and whether all above the plane of inner node
     /// `node` (on its `axis`).
     fn of(self, rc: &RayConsts, axis: usize, node: &Node) -> (bool, bool);
-
-    /// Whether the lean pair step may run with these side tests (throwaway experiment).
-    const PAIR: bool = false;
 }
 
 /// The end coordinates computed at each step, on the plane's axis only: the form of targets
@@ -432,8 +421,6 @@ impl Sides for LaneSides {
             ((below >> axis) & 1 != 0, (above >> axis) & 1 != 0)
         }
     }
-
-    const PAIR: bool = true;
 }
 
 /// The side tests the walks use: the lanes where SSE is (every x86-64 CPU).
@@ -534,126 +521,6 @@ pub(super) fn walk_from<
                     sides = S::new(rc, t_en, t_ex);
                 }
                 node = &nodes[cur];
-            }
-
-            let (start, count) = (node.offset() as usize, node.count() as usize);
-            counter.leaf(count);
-            let done = if AVX2 {
-                // SAFETY: `AVX2` is set only by callers compiled with AVX2 (`walk_avx2`, the
-                // streams' AVX2 kernel), which run only on CPUs that have it.
-                unsafe { T::test_leaf_avx2::<ANY_HIT>(pre, ray, tree, start, count, best, t_best) }
-            } else {
-                T::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
-            };
-            // A hit up to this leaf's exit point is the closest: every later leaf starts there.
-            if done || (best.is_some() && *t_best <= t_ex) {
-                return true;
-            }
-        }
-        loop {
-            if sp == 0 {
-                return false;
-            }
-            sp -= 1;
-            // SAFETY: entries below `sp` were written by pushes: `sp` only grows by a push
-            // that just wrote `stack[sp]`.
-            let p = unsafe { stack[sp].assume_init() };
-            // Skip subtrees that start beyond the hit found so far.
-            if p.t_en <= *t_best {
-                cur = p.node as usize;
-                t_en = p.t_en;
-                t_ex = p.t_ex;
-                break;
-            }
-        }
-    }
-}
-
-/// Experiment: [`walk_from`] with unchecked node loads.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn walk_from_b<
-    S: Sides,
-    T: TriangleTest,
-    C: Counter,
-    const ANY_HIT: bool,
-    const AVX2: bool,
->(
-    tree: &KdTree,
-    ray: &Ray,
-    pre: &T::RayData,
-    rc: &RayConsts,
-    from: (usize, f32, f32),
-    best: &mut Option<Hit>,
-    t_best: &mut f32,
-    counter: &mut C,
-) -> bool {
-    let nodes = tree.nodes.as_slice();
-    let (mut cur, mut t_en, mut t_ex) = from;
-    // Not initialised: a ray reads back only the few entries it pushed, and zeroing all 65
-    // (780 bytes) for every ray is measurable on short rays.
-    let mut stack = [const { MaybeUninit::<Pending>::uninit() }; STACK];
-    let mut sp = 0usize;
-    loop {
-        'leaf: {
-            let mut sides = S::new(rc, t_en, t_ex);
-            let mut // SAFETY: (experiment) every child index and pushed node is below the node count.
-                node = unsafe { nodes.get_unchecked(cur) };
-            while !node.is_leaf() {
-                counter.step();
-                let axis = node.axis() & 3;
-                let split = node.split();
-                let below = node.below() as usize;
-                let (all_below, all_above) = sides.of(rc, axis, node);
-                if all_below {
-                    // N1, N2, N3, P5, Z1, Z2, Z3.
-                    if node.child_is_empty(0) {
-                        break 'leaf;
-                    }
-                    cur = below;
-                } else if all_above {
-                    // P1, P2, P3, N5.
-                    if node.child_is_empty(1) {
-                        break 'leaf;
-                    }
-                    cur = below + 1;
-                } else {
-                    // N4 / P4 (or a segment ending within rounding of the plane): near child
-                    // now, far child from the crossing on; an empty child is not visited.
-                    let near_side = rc.near_above[axis] as usize;
-                    // d ≠ 0 here: with d = 0 the tolerance is zero and a = b, so one of the
-                    // branches above was taken.
-                    let t = (split - rc.o[axis]) * rc.inv_d[axis];
-                    let t = if t < t_en {
-                        t_en
-                    } else if t > t_ex {
-                        t_ex
-                    } else {
-                        t
-                    };
-                    if node.child_is_empty(near_side ^ 1) {
-                        if node.child_is_empty(near_side) {
-                            break 'leaf;
-                        }
-                        t_ex = t;
-                        cur = below + near_side;
-                    } else if node.child_is_empty(near_side) {
-                        t_en = t;
-                        cur = below + (near_side ^ 1);
-                    } else {
-                        stack[sp].write(Pending {
-                            node: (below + (near_side ^ 1)) as u32,
-                            t_en: t,
-                            t_ex,
-                        });
-                        sp += 1;
-                        t_ex = t;
-                        cur = below + near_side;
-                    }
-                    sides = S::new(rc, t_en, t_ex);
-                }
-                // SAFETY: (experiment) every child index and pushed node is below the node count.
-                node = unsafe { nodes.get_unchecked(cur) };
             }
 
             let (start, count) = (node.offset() as usize, node.count() as usize);
