@@ -58,6 +58,8 @@ pub(super) struct Candidates {
     above: Vec<u32>,
     /// `pos[ends[k - 1]..ends[k]]` (and the counts' entries) are axis `k`'s.
     ends: [usize; 3],
+    /// The sweep's groups of one axis at a time (see [`Groups`]).
+    groups: Groups,
 }
 
 /// The candidates of one axis, as [`Candidates`] keeps them.
@@ -165,13 +167,16 @@ impl Candidates {
     /// empty cut, which reuses the candidates, needs the pricing alone.
     #[inline(never)]
     pub fn sweep(&mut self, events: &Events, n: usize, clearance: f64) {
+        // Taken out for the sweep, as the candidates' room borrows the rest.
+        let mut groups = std::mem::take(&mut self.groups);
         // At most two candidates a group of events are kept, and each of a group's three
         // writes lands at most one slot past the kept ones: two slots more than the events.
         let (mut out, ends) = self.room(2 * events.len() + 2);
         assert!(out.len() >= 2 * events.len() + 2);
         let mut w = 0;
         for (axis, list) in events.axes().into_iter().enumerate() {
-            sweep_axis(list, n as u32, clearance, |c, keep| {
+            groups.gather(list);
+            sweep_groups(&groups, n as u32, clearance, |c, keep| {
                 // SAFETY: before a group, `w` is at most twice the groups swept (on every
                 // axis so far), and a group keeps at most two of its three planes (the one at
                 // its position only when neither other is), so its writes go to `w`, `w + 1`
@@ -182,6 +187,7 @@ impl Candidates {
             });
             ends[axis] = w;
         }
+        self.groups = groups;
     }
 
     /// The candidate slots, at least `need` of them, to be written from the first, and the
@@ -258,15 +264,65 @@ pub(super) fn only_empty_cuts_can_win(n: usize, costs: &SahCosts) -> bool {
     n <= costs.block.max(1) as usize && costs.traversal > 0.0 && costs.intersection >= 0.0
 }
 
-/// The packed counters of [`sweep_axis`] hold counts below this. Every node swept has
-/// fewer triangles: its subtree has at most `FULL_SWEEP_BELOW` (a constant assertion in
-/// `sah_full` says so), and a child never has more than its parent.
+/// The packed counters of [`Groups`] and the pricing's `i32` lanes hold counts below this.
+/// Every node swept has fewer triangles: its subtree has at most `FULL_SWEEP_BELOW` (a
+/// constant assertion in `sah_full` says so), and a child never has more than its parent.
 pub(super) const COUNT_LIMIT: usize = 1 << 21;
 
-/// [`Candidates::sweep`] on the events of one axis: `emit` gets each plane a group of events
-/// could give, in ascending position, with whether it is a candidate; the caller writes
-/// every one into the next slot and moves on only past those kept, so the choice costs no
-/// branch.
+/// An axis's events, one entry per group of equal positions: the position, and the counts of
+/// the events up to and including the group's, packed in one word, the starts and planars
+/// (boxes with `min <= pos`) in the low half and the ends and planars (`max <= pos`) in the
+/// high one.
+///
+/// The sweep made the groups as it went, an inner loop to each group's end, and that loop's
+/// exit followed no pattern: on the 2·10^5-triangle terrain (callgrind of the `stats` run on
+/// one thread) 1.65 M of the build's 8.0 M mispredictions. Gathered first, in a pass that
+/// writes every event's entry and moves on past a group's last without a branch, the sweep
+/// over the groups has no branch on the data.
+#[derive(Clone, Debug, Default)]
+struct Groups {
+    /// The groups' positions, and after the last one more, `+∞`, read as the next group's.
+    pos: Vec<f32>,
+    counts: Vec<u64>,
+    /// How many groups.
+    len: usize,
+}
+
+impl Groups {
+    /// Replaces the groups with those of `events` (sorted by position).
+    #[inline]
+    fn gather(&mut self, events: &[Event]) {
+        // Each event's count, by kind (end, planar, start, and a row no event has).
+        const ONE: [u64; 4] = [1 << 32, 1 | 1 << 32, 1, 0];
+        // One entry an event at most, and the closing `+∞`.
+        let need = events.len() + 1;
+        if self.pos.len() < need {
+            self.pos.resize(need, 0.0);
+            self.counts.resize(need, 0);
+        }
+        assert!(self.pos.len() >= need && self.counts.len() >= need);
+        let (mut g, mut count) = (0, 0u64);
+        for (i, e) in events.iter().enumerate() {
+            count += ONE[e.kind()];
+            // SAFETY: `g <= i < events.len()`, under both lengths (asserted above): `g` moves
+            // at most once an event, after its write.
+            unsafe {
+                *self.pos.get_unchecked_mut(g) = e.pos();
+                *self.counts.get_unchecked_mut(g) = count;
+            }
+            // The last event ends its group; `!=` is the group's end, positions being never
+            // NaN.
+            let next = events.get(i + 1).map_or(f32::NAN, |e| e.pos());
+            g += usize::from(next != e.pos());
+        }
+        self.pos[g] = f32::INFINITY;
+        self.len = g;
+    }
+}
+
+/// [`Candidates::sweep`] over one axis's [`Groups`]: `emit` gets each plane a group could
+/// give, in ascending position, with whether it is a candidate; the caller writes every one
+/// into the next slot and moves on only past those kept, so the choice costs no branch.
 ///
 /// Which planes a group keeps depends on its kinds, which vary at random from group to
 /// group, so the choice is made without a branch: all three planes written, the plane tests
@@ -275,44 +331,28 @@ pub(super) const COUNT_LIMIT: usize = 1 << 21;
 /// faster against Embree in `bench`). Either half alone lost: `&` with a branch per plane
 /// (271 M, 3.9 M), or the writes with `&&` (243 M, 3.9 M, no faster). Also lost: every
 /// event writing its group's three planes, taken only at the group's last (723 M, 2.2 M);
-/// a group's first four events counted without a branch on its end (310 M, 3.6 M). Taking
-/// a group's first event without the equality test then cut them to 1.4 M (240 M).
+/// a group's first four events counted without a branch on its end (310 M, 3.6 M).
 #[inline]
-fn sweep_axis(events: &[Event], n: u32, clearance: f64, mut emit: impl FnMut(Candidate, bool)) {
+fn sweep_groups(groups: &Groups, n: u32, clearance: f64, mut emit: impl FnMut(Candidate, bool)) {
     // In f32: the clearance is far above an ulp of any coordinate in the scene, so rounding
     // cannot bring a plane onto or past an event.
     debug_assert!((n as usize) < COUNT_LIMIT);
     let c = clearance as f32;
-    // Triangles with `min <= p` and with `max <= p` among the groups swept so far.
-    let mut reached = 0u32;
-    let mut passed = 0u32;
+    let len = groups.len;
+    let (pos, next) = (&groups.pos[..len], &groups.pos[1..=len]);
+    // The counts of the groups before this one: boxes with `min <= p` and with `max <= p`.
+    let (mut reached, mut passed) = (0u32, 0u32);
     let mut prev = f32::NEG_INFINITY;
-    let mut i = 0;
-    while i < events.len() {
-        let pos = events[i].pos();
-        // Counts of this position's events by kind (end, planar, start), in one register:
-        // 21 bits each, more than a node's triangles (a node has at most one event per
-        // triangle and kind at one position; see `COUNT_LIMIT`).
-        const ONE: [u64; 4] = [1, 1 << 21, 1 << 42, 0];
-        // The group's first event taken without the test: a compiler cannot drop it, as
-        // `pos == pos` fails for a NaN (never an event's position).
-        let mut count = ONE[events[i].kind()];
-        i += 1;
-        while i < events.len() && events[i].pos() == pos {
-            count += ONE[events[i].kind()];
-            i += 1;
-        }
-        let field = |k: u32| ((count >> (21 * k)) & ((1 << 21) - 1)) as u32;
-        let (ends, planars, starts) = (field(0), field(1), field(2));
-        let next = events.get(i).map_or(f32::INFINITY, |e| e.pos());
+    for ((&pos, &next), &count) in pos.iter().zip(next).zip(&groups.counts[..len]) {
+        // With this group's: `touching` has `min <= pos`, `through` `max <= pos`.
+        let (touching, through) = (count as u32, (count >> 32) as u32);
 
         // The strict comparisons keep the counts right even where the clearance rounds away
         // (coordinates far outside the root box): a plane strictly between two groups.
         let lower = pos - 2.0 * c;
-        let lower_ok =
-            (starts + planars > 0) & (prev < lower) & (lower < pos) & (prev <= lower - c);
+        let lower_ok = (touching > reached) & (prev < lower) & (lower < pos) & (prev <= lower - c);
         let upper = pos + 2.0 * c;
-        let upper_ok = (ends + planars > 0) & (pos < upper) & (upper < next) & (next >= upper + c);
+        let upper_ok = (through > passed) & (pos < upper) & (upper < next) & (next >= upper + c);
         // Nothing lies between the previous group and `lower`: the counts so far.
         emit(
             Candidate {
@@ -322,7 +362,6 @@ fn sweep_axis(events: &[Event], n: u32, clearance: f64, mut emit: impl FnMut(Can
             },
             lower_ok,
         );
-        let touching = reached + starts + planars;
         // The plane at `pos` has the counts of `lower` or `upper`, or worse, at all but the
         // same areas: only worth trying when neither is.
         let at_ok = !lower_ok & !upper_ok & (prev <= pos - c) & (next >= pos + c);
@@ -334,17 +373,15 @@ fn sweep_axis(events: &[Event], n: u32, clearance: f64, mut emit: impl FnMut(Can
             },
             at_ok,
         );
-        reached = touching;
-        passed += ends + planars;
         emit(
             Candidate {
                 pos: upper,
-                below: reached,
-                above: n - passed,
+                below: touching,
+                above: n - through,
             },
             upper_ok,
         );
-        prev = pos;
+        (reached, passed, prev) = (touching, through, pos);
     }
 }
 
