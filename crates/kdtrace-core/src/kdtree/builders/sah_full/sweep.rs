@@ -302,18 +302,25 @@ impl Groups {
         }
         assert!(self.pos.len() >= need && self.counts.len() >= need);
         let (mut g, mut count) = (0, 0u64);
-        for (i, e) in events.iter().enumerate() {
+        // Each event's entry written, and `g` moved on past a group's last event: where the
+        // next event's position differs. Bits compare as the positions do, which are never
+        // NaN or -0.0, and spare the float compare's unordered case.
+        let mut add = |e: &Event, next_bits: u32| {
             count += ONE[e.kind()];
-            // SAFETY: `g <= i < events.len()`, under both lengths (asserted above): `g` moves
-            // at most once an event, after its write.
+            // SAFETY: `g` is at most the events before `e`, under both lengths (asserted
+            // above): it moves at most once an event, after the event's write.
             unsafe {
                 *self.pos.get_unchecked_mut(g) = e.pos();
                 *self.counts.get_unchecked_mut(g) = count;
             }
-            // The last event ends its group; `!=` is the group's end, positions being never
-            // NaN.
-            let next = events.get(i + 1).map_or(f32::NAN, |e| e.pos());
-            g += usize::from(next != e.pos());
+            g += usize::from(next_bits != e.pos().to_bits());
+        };
+        for (e, next) in events.iter().zip(events.iter().skip(1)) {
+            add(e, next.pos().to_bits());
+        }
+        if let Some(last) = events.last() {
+            // Its group ends with it.
+            add(last, !last.pos().to_bits());
         }
         self.pos[g] = f32::INFINITY;
         self.len = g;
