@@ -692,6 +692,49 @@ mod tests {
         }
     }
 
+    /// Boxes on a coarse grid, so that many events share a position, in every mix of kinds:
+    /// one group a distinct position, and every candidate's counts those of the boxes.
+    #[test]
+    fn groups_and_counts_equal_a_count_over_the_boxes() {
+        let mut rng = crate::splitmix::SplitMix64::new(17);
+        let mut grid = move || (rng.next_u64() % 6) as f32 * 0.25;
+        for n in [1, 2, 5, 40, 300] {
+            let boxes: Vec<Aabb> = (0..n)
+                .map(|_| {
+                    let (a, b, c, d, e, f) = (grid(), grid(), grid(), grid(), grid(), grid());
+                    cube(
+                        [a.min(b), c.min(d), e.min(f)],
+                        [a.max(b), c.max(d), e.max(f)],
+                    )
+                })
+                .collect();
+            let lists = sorted_events(&boxes);
+            let mut groups = Groups::default();
+            for k in 0..3 {
+                let axis = lists.view().axis(k);
+                groups.gather(axis);
+                let mut distinct: Vec<f32> = axis.iter().map(|e| e.pos()).collect();
+                distinct.dedup();
+                assert_eq!(
+                    &groups.pos[..groups.len],
+                    &distinct[..],
+                    "{n} boxes, axis {k}"
+                );
+                assert_eq!(groups.pos[groups.len], f32::INFINITY);
+                sweep_groups(&groups, n as u32, CLEARANCE, |c, _| {
+                    let below = boxes.iter().filter(|b| b.min[k] <= c.pos).count();
+                    let above = boxes.iter().filter(|b| b.max[k] >= c.pos).count();
+                    assert_eq!(
+                        (c.below, c.above),
+                        (below as u32, above as u32),
+                        "at {}",
+                        c.pos
+                    );
+                });
+            }
+        }
+    }
+
     #[test]
     fn no_candidate_inside_the_box_means_none() {
         let boxes = [cube([0.0, 0.0, 0.0], [1.0, 1.0, 1.0])];
