@@ -8,7 +8,11 @@
 //! instructions (≈ 46 a candidate over 3.9 M candidates), now 75.6 M (52.9 M in the lanes,
 //! the rest the few candidates after an axis's last whole vector and the set-up). Padding
 //! each axis to whole vectors, so that no candidate is priced alone, was dropped: 2.2 M
-//! more instructions in all (the padding is written by every sweep and priced too).
+//! more instructions in all (the padding is written by every sweep and priced too). Now the
+//! candidates after the last whole vector go through one more vector, the axis's last four
+//! with the lanes already priced masked off, and the lanes' cheapest is found in the lanes:
+//! 2·10^5-triangle terrain, 6.35 M → 5.59 M mispredictions for 1,860 → 1,862 M
+//! instructions.
 
 use super::sweep::{AxisCandidates, Candidate, Candidates};
 use crate::Aabb;
@@ -205,22 +209,28 @@ mod lanes {
         block.is_power_of_two() && block <= 1 << 30 && std::is_x86_feature_detected!("avx2")
     }
 
-    /// Offers `best` the cheapest of the first multiple of four candidates of `list` on
-    /// `axis`, priced as [`AxisPricer::price`] does; returns how many it priced. Only where
-    /// [`available`] says so.
+    /// Offers `best` the cheapest of the candidates of `list` on `axis`, priced as
+    /// [`AxisPricer::price`] does; returns how many it priced: all of them, or none when
+    /// there are fewer than four. Only where [`available`] says so.
     pub fn scan(on: &AxisPricer, list: AxisCandidates, axis: usize, best: &mut Best) -> usize {
         assert!(available(&on.p.costs));
         // SAFETY: the CPU has AVX2 (asserted above).
         unsafe { scan_avx2(on, list, axis, best) }
     }
 
+    /// The candidates after the last whole vector are priced by one more vector, the last
+    /// four, with the lanes already priced masked off: each was a mispredicted trip or two
+    /// of the scalar loop (2·10^5-triangle terrain, callgrind of the `stats` run on one
+    /// thread: 0.33 M of the pricing's 1.0 M mispredictions). The lanes' cheapest is taken
+    /// in the lanes too, without a branch on the costs (a scalar loop's selects compiled to
+    /// branches).
     #[target_feature(enable = "avx2")]
     fn scan_avx2(on: &AxisPricer, list: AxisCandidates, axis: usize, best: &mut Best) -> usize {
         let n = list.pos.len().min(list.below.len()).min(list.above.len());
-        let n4 = n / 4 * 4;
-        if n4 == 0 {
+        if n < 4 {
             return 0;
         }
+        let n4 = n / 4 * 4;
         let p = on.p;
         let round = (p.costs.block.max(1) - 1) as i32;
         let (round, keep) = (_mm_set1_epi32(round), _mm_set1_epi32(!round));
@@ -233,10 +243,10 @@ mod lanes {
         let zero = _mm_setzero_si128();
         let mut best_cost = inf;
         let mut best_at = _mm256_set1_epi64x(-1);
-        let mut at = _mm256_setr_epi64x(0, 1, 2, 3);
-        let four = _mm256_set1_epi64x(4);
-        for i in (0..n4).step_by(4) {
-            // SAFETY: `i + 4 <= n4 <= n`, within each of the three arrays.
+        // Prices candidates `i..i + 4` (`i + 4 <= n`; `at` holds their indices), those of
+        // the lanes in `fresh` (a 64-bit mask) only, and keeps each lane's first cheapest.
+        let mut price = |i: usize, at: __m256i, fresh: __m256d| {
+            // SAFETY: `i + 4 <= n`, within each of the three arrays (the callers below).
             let (pos, below, above) = unsafe {
                 (
                     _mm_loadu_ps(list.pos.as_ptr().add(i)),
@@ -258,31 +268,49 @@ mod lanes {
             let empty = _mm_or_si128(_mm_cmpeq_epi32(below, zero), _mm_cmpeq_epi32(above, zero));
             let empty = _mm256_castsi256_pd(_mm256_cvtepi32_epi64(empty));
             let cost = _mm256_mul_pd(_mm256_blendv_pd(one, bonus, empty), s);
-            let cost = _mm256_blendv_pd(inf, cost, inside);
-            // Each lane keeps its first cheapest.
+            let cost = _mm256_blendv_pd(inf, cost, _mm256_and_pd(inside, fresh));
             let less = _mm256_cmp_pd::<_CMP_LT_OQ>(cost, best_cost);
             best_cost = _mm256_blendv_pd(best_cost, cost, less);
             let (was, now) = (_mm256_castsi256_pd(best_at), _mm256_castsi256_pd(at));
             best_at = _mm256_castpd_si256(_mm256_blendv_pd(was, now, less));
+        };
+        let all = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+        let mut at = _mm256_setr_epi64x(0, 1, 2, 3);
+        let four = _mm256_set1_epi64x(4);
+        for i in (0..n4).step_by(4) {
+            price(i, at, all);
             at = _mm256_add_epi64(at, four);
         }
-        let (mut costs, mut ats) = ([0.0f64; 4], [0i64; 4]);
-        // SAFETY: four lanes into arrays of four.
-        unsafe {
-            _mm256_storeu_pd(costs.as_mut_ptr(), best_cost);
-            _mm256_storeu_si256(ats.as_mut_ptr().cast(), best_at);
+        if n4 < n {
+            // The last four: those below `n4` were priced in the loop.
+            let last = (n - 4) as i64;
+            let at = _mm256_setr_epi64x(last, last + 1, last + 2, last + 3);
+            let fresh = _mm256_cmpgt_epi64(at, _mm256_set1_epi64x(n4 as i64 - 1));
+            price(n - 4, at, _mm256_castsi256_pd(fresh));
         }
-        // The lanes' cheapest, the first of equals: the one the scalar loop would keep.
-        let mut lane: Option<(f64, i64)> = None;
-        for (&c, &a) in costs.iter().zip(&ats) {
-            if a >= 0 && lane.is_none_or(|(lc, la)| c < lc || (c == lc && a < la)) {
-                lane = Some((c, a));
-            }
+        // The lanes' cheapest, the first of equals: the one the scalar loop would keep. A
+        // lane that priced none holds +∞ and no index (-1), so it is at the minimum only
+        // when every lane is, and then the index says so.
+        let low = _mm256_min_pd(best_cost, _mm256_permute_pd::<0b0101>(best_cost));
+        let low = _mm256_min_pd(low, _mm256_permute2f128_pd::<1>(low, low));
+        let at_low = _mm256_cmp_pd::<_CMP_EQ_OQ>(best_cost, low);
+        let none = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
+        let ats = _mm256_castpd_si256(_mm256_blendv_pd(none, _mm256_castsi256_pd(best_at), at_low));
+        let first = |a: __m256i, b: __m256i| {
+            let later = _mm256_castsi256_pd(_mm256_cmpgt_epi64(a, b));
+            _mm256_castpd_si256(_mm256_blendv_pd(
+                _mm256_castsi256_pd(a),
+                _mm256_castsi256_pd(b),
+                later,
+            ))
+        };
+        let ats = first(ats, _mm256_permute4x64_epi64::<0b10_11_00_01>(ats));
+        let ats = first(ats, _mm256_permute4x64_epi64::<0b01_00_11_10>(ats));
+        let (cost, at) = (_mm256_cvtsd_f64(low), _mm256_extract_epi64::<0>(ats));
+        if at >= 0 {
+            best.offer(axis, at as usize, Some(cost));
         }
-        if let Some((c, a)) = lane {
-            best.offer(axis, a as usize, Some(c));
-        }
-        n4
+        n
     }
 }
 
