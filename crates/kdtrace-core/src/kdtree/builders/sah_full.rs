@@ -162,6 +162,10 @@ struct Scratch {
     sides: Box<[u8; SIDES]>,
     /// The subtree's triangles, by their number there: events carry that number.
     numbers: Numbers,
+    /// Their vertices, by the same number, for clipping the straddlers: a subtree's fit in
+    /// L2 (at most 147 KiB), where reading them from the mesh missed the cache at every
+    /// level (10^6 terrain: ~3 % of the build's samples in `perf`, one load).
+    tris: Vec<Triangle>,
     candidates: Candidates,
     straddling: Vec<u32>,
     /// The straddling triangles' boxes in the child below and above, where they have one.
@@ -181,6 +185,7 @@ impl Ctx<'_> {
         pooled.unwrap_or_else(|| Scratch {
             sides: Box::new([BELOW; SIDES]),
             numbers: Numbers::default(),
+            tris: Vec::new(),
             candidates: Candidates::default(),
             straddling: Vec::new(),
             clipped: Vec::new(),
@@ -245,6 +250,9 @@ pub(crate) fn build(
         let mark = scratch.arena.top();
         // The events name each triangle by its number in the subtree (see `Scratch::sides`).
         scratch.numbers.set((0..n).map(|i| item(i).0));
+        let globals = &scratch.numbers.globals;
+        scratch.tris.clear();
+        (scratch.tris).extend(globals.iter().map(|&g| ctx.tris[g as usize]));
         let local = |i: usize| (i as u32, item(i).1);
         let node = Node {
             bounds,
@@ -445,6 +453,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let Scratch {
         sides,
         numbers,
+        tris,
         straddling,
         clipped,
         new_below,
@@ -489,7 +498,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     // axis by axis so that each axis's few are sorted on their own.
     clipped.clear();
     clipped.extend(straddling.iter().map(|&t| {
-        let tri = &ctx.tris[numbers.global(t) as usize];
+        let tri = &tris[t as usize];
         let (b, a) = straddle::child_boxes(tri, &node.bounds, k, p, &ctx.margins);
         (t, b, a)
     }));
