@@ -55,6 +55,11 @@
 //! 7.95 M / 821.2 M, 4.76 M. `distribute` taking one new event of each side a step without a
 //! branch on the side: 1,833 M, 7.63 M / 818.8 M, 4.59 M. Every tree as before.
 //!
+//! Then (`quick` builds; main 1,837 M, 8.45 M / 822.5 M, 4.81 M): the sweep over groups
+//! gathered without a branch ([`sweep`]), the pricing's tails and reduction in the lanes
+//! ([`price`]), and the subtree's vertices copied once for clipping its straddlers:
+//! 1,863 M, 5.56 M / 826.6 M, 3.16 M. Every tree as before.
+//!
 //! A triangle goes below the plane when its box (in the node) has `min <= pos` and above
 //! when it has `max >= pos`: one touching the plane goes to both sides. That includes the
 //! other builders' rule (above only when `max > pos`), so a triangle lying in the plane is
