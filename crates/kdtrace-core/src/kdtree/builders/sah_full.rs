@@ -55,6 +55,11 @@
 //! 7.95 M / 821.2 M, 4.76 M. `distribute` taking one new event of each side a step without a
 //! branch on the side: 1,833 M, 7.63 M / 818.8 M, 4.59 M. Every tree as before.
 //!
+//! Then (`quick` builds; main 1,837 M, 8.45 M / 822.5 M, 4.81 M): the sweep over groups
+//! gathered without a branch ([`sweep`]), the pricing's tails and reduction in the lanes
+//! ([`price`]), and the subtree's vertices copied once for clipping its straddlers:
+//! 1,863 M, 5.56 M / 826.6 M, 3.16 M. Every tree as before.
+//!
 //! A triangle goes below the plane when its box (in the node) has `min <= pos` and above
 //! when it has `max >= pos`: one touching the plane goes to both sides. That includes the
 //! other builders' rule (above only when `max > pos`), so a triangle lying in the plane is
@@ -162,6 +167,10 @@ struct Scratch {
     sides: Box<[u8; SIDES]>,
     /// The subtree's triangles, by their number there: events carry that number.
     numbers: Numbers,
+    /// Their vertices, by the same number, for clipping the straddlers: a subtree's fit in
+    /// L2 (at most 147 KiB), where reading them from the mesh missed the cache at every
+    /// level (10^6 terrain: ~3 % of the build's samples in `perf`, one load).
+    tris: Vec<Triangle>,
     candidates: Candidates,
     straddling: Vec<u32>,
     /// The straddling triangles' boxes in the child below and above, where they have one.
@@ -181,6 +190,7 @@ impl Ctx<'_> {
         pooled.unwrap_or_else(|| Scratch {
             sides: Box::new([BELOW; SIDES]),
             numbers: Numbers::default(),
+            tris: Vec::new(),
             candidates: Candidates::default(),
             straddling: Vec::new(),
             clipped: Vec::new(),
@@ -245,6 +255,9 @@ pub(crate) fn build(
         let mark = scratch.arena.top();
         // The events name each triangle by its number in the subtree (see `Scratch::sides`).
         scratch.numbers.set((0..n).map(|i| item(i).0));
+        let globals = &scratch.numbers.globals;
+        scratch.tris.clear();
+        (scratch.tris).extend(globals.iter().map(|&g| ctx.tris[g as usize]));
         let local = |i: usize| (i as u32, item(i).1);
         let node = Node {
             bounds,
@@ -445,6 +458,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let Scratch {
         sides,
         numbers,
+        tris,
         straddling,
         clipped,
         new_below,
@@ -489,7 +503,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     // axis by axis so that each axis's few are sorted on their own.
     clipped.clear();
     clipped.extend(straddling.iter().map(|&t| {
-        let tri = &ctx.tris[numbers.global(t) as usize];
+        let tri = &tris[t as usize];
         let (b, a) = straddle::child_boxes(tri, &node.bounds, k, p, &ctx.margins);
         (t, b, a)
     }));
