@@ -9,6 +9,8 @@
 //! The ray is transformed without normalizing its direction, so a hit's `t` means the same
 //! point in both spaces and hits from different instances compare directly.
 
+mod one_leaf;
+
 use crate::{Aabb, Hit, KdTree, Ray, Vec3};
 
 /// An affine map `p ↦ M·p + t`, stored as the three rows of the 3×4 matrix `[M | t]`.
@@ -361,9 +363,7 @@ impl Instances {
     pub fn intersect(&self, trees: &[KdTree], ray: &Ray) -> Option<InstanceHit> {
         if let Some(i) = self.lone {
             let tree = &trees[self.instances[i as usize].object as usize];
-            return tree
-                .intersect(ray)
-                .map(|hit| InstanceHit { instance: i, hit });
+            return one_leaf::intersect(tree, ray).map(|hit| InstanceHit { instance: i, hit });
         }
         let mut best = None;
         if self.order.len() <= FEW_INSTANCES {
@@ -372,7 +372,7 @@ impl Instances {
             let mut world = *ray;
             for &i in &self.order {
                 let tree = &trees[self.instances[i as usize].object as usize];
-                if let Some(hit) = tree.intersect(&self.local_ray(i, &world)) {
+                if let Some(hit) = one_leaf::intersect(tree, &self.local_ray(i, &world)) {
                     world.t_max = hit.t;
                     best = Some(InstanceHit { instance: i, hit });
                 }
@@ -382,7 +382,7 @@ impl Instances {
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
             let local = self.local_ray(i, world);
-            if let Some(hit) = trees[inst.object as usize].intersect(&local) {
+            if let Some(hit) = one_leaf::intersect(&trees[inst.object as usize], &local) {
                 world.t_max = hit.t;
                 best = Some(InstanceHit { instance: i, hit });
             }
@@ -452,17 +452,20 @@ impl Instances {
     /// it) is more often blocked by the small ones, and a blocked ray then skips the rest.
     pub fn occluded(&self, trees: &[KdTree], ray: &Ray) -> bool {
         if let Some(i) = self.lone {
-            return trees[self.instances[i as usize].object as usize].occluded(ray);
+            return one_leaf::occluded(&trees[self.instances[i as usize].object as usize], ray);
         }
         if self.order.len() <= FEW_INSTANCES {
             return self.blockers_first.iter().any(|&i| {
-                trees[self.instances[i as usize].object as usize].occluded(&self.local_ray(i, ray))
+                one_leaf::occluded(
+                    &trees[self.instances[i as usize].object as usize],
+                    &self.local_ray(i, ray),
+                )
             });
         }
         let mut blocked = false;
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
-            blocked = trees[inst.object as usize].occluded(&self.local_ray(i, world));
+            blocked = one_leaf::occluded(&trees[inst.object as usize], &self.local_ray(i, world));
             blocked
         });
         blocked
