@@ -445,59 +445,6 @@ impl Instances {
         blocked
     }
 
-    /// Whether each of eight rays that need not be coherent (shadow rays of different paths)
-    /// is blocked: the answers of eight [`Instances::occluded`] calls. A tree that is one leaf
-    /// takes the rays as one packet ([`KdTree::occluded8`]), whose leaf test takes one
-    /// triangle against all rays at once and has no traversal for their directions to
-    /// disagree on; other trees take them one by one (packets of scattered rays lose in a
-    /// real tree), and a ray found blocked is not traced further.
-    pub fn occluded8_scattered(&self, trees: &[KdTree], rays: &[Ray; 8]) -> [bool; 8] {
-        let few: &[u32] = match &self.lone {
-            Some(i) => std::slice::from_ref(i),
-            None if self.order.len() <= FEW_INSTANCES => &self.blockers_first,
-            None => return rays.each_ref().map(|r| self.occluded(trees, r)),
-        };
-        let mut blocked = [false; 8];
-        for &i in few {
-            let tree = &trees[self.instances[i as usize].object as usize];
-            if one_leaf::is_one_leaf(tree) {
-                let local = std::array::from_fn(|k| {
-                    if blocked[k] {
-                        one_leaf::NO_RAY
-                    } else {
-                        self.local_ray(i, &rays[k])
-                    }
-                });
-                for (b, got) in blocked.iter_mut().zip(tree.occluded8(&local)) {
-                    *b |= got;
-                }
-            } else {
-                for (b, ray) in blocked.iter_mut().zip(rays) {
-                    if !*b {
-                        *b = one_leaf::occluded(tree, &self.local_ray(i, ray));
-                    }
-                }
-            }
-            if blocked.iter().all(|&b| b) {
-                break;
-            }
-        }
-        blocked
-    }
-
-    /// Whether [`Instances::occluded8_scattered`] takes any packets here: whether a ray may
-    /// meet a tree that is one leaf among instances visited in turn. Where it does not, the
-    /// scattered rays are best traced one by one as they come.
-    pub fn packs_scattered(&self, trees: &[KdTree]) -> bool {
-        let few: &[u32] = match &self.lone {
-            Some(i) => std::slice::from_ref(i),
-            None if self.order.len() <= FEW_INSTANCES => &self.blockers_first,
-            None => &[],
-        };
-        few.iter()
-            .any(|&i| one_leaf::is_one_leaf(&trees[self.instances[i as usize].object as usize]))
-    }
-
     /// Whether anything blocks `ray` (any hit, stopping at the first).
     ///
     /// Up to [`FEW_INSTANCES`] are asked smallest world box first: a ray that a large

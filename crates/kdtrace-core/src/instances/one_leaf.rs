@@ -11,21 +11,7 @@
 
 use crate::kdtree::{Kernel, Node};
 use crate::triangle::{TriangleTest, Watertight};
-use crate::{Hit, KdTree, Ray, Vec3};
-
-/// A ray that takes no part in a packet: its segment is empty, so it hits nothing.
-pub(super) const NO_RAY: Ray = Ray {
-    origin: Vec3::ZERO,
-    dir: Vec3::new(0.0, 0.0, 1.0),
-    t_min: 1.0,
-    t_max: 0.0,
-};
-
-/// Whether `tree` is a single leaf.
-#[inline(always)]
-pub(super) fn is_one_leaf(tree: &KdTree) -> bool {
-    tree.nodes().first().is_some_and(|root| root.is_leaf())
-}
+use crate::{Hit, KdTree, Ray};
 
 /// The tree's closest hit of `ray` ([`KdTree::intersect`]'s answer), without the walk's
 /// set-up where the tree is one leaf.

@@ -6,7 +6,7 @@
 //! together equal the whole frame bit for bit, whatever the thread count.
 
 use super::camera::Camera;
-use super::integrators::{self, Params, PathRecord};
+use super::integrators::{self, Params};
 use super::sampling::{Pcg32, Sampler};
 use super::world::World;
 use kdtrace_core::{Ray, Vec3};
@@ -66,24 +66,12 @@ pub fn render_frame(world: &World, camera: &Camera, s: &FrameSettings) -> (Film,
     let mut pixels = vec![Vec3::ZERO; cw as usize * ch as usize];
     let bar = super::progress_bar(s.progress, u64::from(ch));
     let spp = s.spp as usize;
-    // Where the world has a tree that takes scattered rays as packets (a room that is one
-    // leaf), the path tracer records a pixel's paths and answers their shadow rays afterwards,
-    // eight at a time (`paths`); otherwise each sample is shaded as it is traced (the record
-    // costs the Cornell box 3 % of its instructions for nothing).
-    let record_paths =
-        s.params.integrator == integrators::Integrator::Path && world.packs_scattered();
     let rays: u64 = pixels
         .par_chunks_mut(cw.max(1) as usize)
         .enumerate()
         .map_init(
-            || {
-                (
-                    Sampler::new(s.spp),
-                    vec![(0.0f32, 0.0f32); spp],
-                    PathRecord::default(),
-                )
-            },
-            |(sampler, offsets, record), (row, out)| {
+            || (Sampler::new(s.spp), vec![(0.0f32, 0.0f32); spp]),
+            |(sampler, offsets), (row, out)| {
                 let y = c.y0 + row as u32;
                 let mut rays = 0u64;
                 for (i, px) in out.iter_mut().enumerate() {
@@ -91,19 +79,12 @@ pub fn render_frame(world: &World, camera: &Camera, s: &FrameSettings) -> (Film,
                     let mut rng = Pcg32::for_pixel_seeded(x, y, s.seed);
                     sampler.fill(&mut rng, offsets);
                     let mut sum = Vec3::ZERO;
-                    record.clear();
-                    let mut add = |ray: &Ray, hit, rng: &mut Pcg32, sum: &mut Vec3| {
-                        if record_paths {
-                            integrators::path_into(
-                                world, &s.params, *ray, hit, rng, &mut rays, record,
-                            );
-                            return;
-                        }
+                    let mut add = |ray: &Ray, hit, rng: &mut Pcg32| {
                         let l =
                             integrators::radiance_from(world, &s.params, ray, hit, rng, &mut rays);
                         // A rare NaN (a degenerate triangle's normal) would spoil the pixel.
                         if l.is_finite() {
-                            *sum = *sum + l;
+                            sum = sum + l;
                         }
                     };
                     let ray_at = |&(dx, dy): &(f32, f32)| camera.ray(x as f32 + dx, y as f32 + dy);
@@ -115,21 +96,12 @@ pub fn render_frame(world: &World, camera: &Camera, s: &FrameSettings) -> (Film,
                         let cam: [Ray; 8] = std::array::from_fn(|k| ray_at(&chunk[k]));
                         let hits = world.intersect8(&cam);
                         for (ray, hit) in cam.iter().zip(hits) {
-                            add(ray, hit, &mut rng, &mut sum);
+                            add(ray, hit, &mut rng);
                         }
                     }
                     for o in eights.remainder() {
                         let ray = ray_at(o);
-                        add(&ray, world.intersect(&ray), &mut rng, &mut sum);
-                    }
-                    if record_paths {
-                        record.answer_shadows(world, true);
-                        // In sample order, as the samples traced one by one are summed.
-                        for l in record.radiances() {
-                            if l.is_finite() {
-                                sum = sum + l;
-                            }
-                        }
+                        add(&ray, world.intersect(&ray), &mut rng);
                     }
                     *px = sum / s.spp as f32;
                 }

@@ -10,7 +10,6 @@
 //!   hemisphere within `ao_distance`.
 
 use super::material::{Bsdf, Material, cosine_hemisphere, fresnel_dielectric, reflect, refract};
-pub use super::paths::{PathRecord, PathSink};
 use super::sampling::Pcg32;
 use super::world::{SurfaceHit, World, shadow_to, spawn};
 use kdtrace_core::{InstanceHit, Ray, Vec3};
@@ -87,56 +86,12 @@ fn power_heuristic(a: f32, b: f32) -> f32 {
 fn path(
     world: &World,
     p: &Params,
-    ray: Ray,
-    first: Option<InstanceHit>,
-    rng: &mut Pcg32,
-    rays: &mut u64,
-) -> Vec3 {
-    let mut now = Immediate {
-        world,
-        l: Vec3::ZERO,
-    };
-    path_into(world, p, ray, first, rng, rays, &mut now);
-    now.l
-}
-
-/// A path's terms summed as they come, each shadow ray answered at once.
-struct Immediate<'a> {
-    world: &'a World,
-    l: Vec3,
-}
-
-impl PathSink for Immediate<'_> {
-    #[inline(always)]
-    fn add(&mut self, v: Vec3) {
-        self.l = self.l + v;
-    }
-
-    #[inline(always)]
-    fn light(&mut self, beta: Vec3, value: Vec3, shadow: Option<Ray>) {
-        let blocked = shadow.is_some_and(|r| self.world.occluded(&r));
-        self.l = self.l + beta.mul_elem(if blocked { Vec3::ZERO } else { value });
-    }
-
-    #[inline(always)]
-    fn end_path(&mut self) {}
-}
-
-/// Traces one path of the path tracer (camera ray `ray`, whose closest hit `first` is known)
-/// into `record`: into a [`PathRecord`], its shadow rays are left for
-/// [`PathRecord::answer_shadows`], and once they are answered the path's radiance is
-/// [`radiance_from`]'s for the `path` integrator, bit for bit. The path draws the same numbers
-/// from `rng` whatever its shadow rays will answer.
-#[inline]
-pub fn path_into<S: PathSink>(
-    world: &World,
-    p: &Params,
     mut ray: Ray,
     first: Option<InstanceHit>,
     rng: &mut Pcg32,
     rays: &mut u64,
-    record: &mut S,
-) {
+) -> Vec3 {
+    let mut l = Vec3::ZERO;
     let mut beta = Vec3::splat(1.0);
     // The previous scattering point and its BSDF density, for the MIS weight of emission found
     // by chance; `None` after the camera and after a specular bounce.
@@ -149,7 +104,7 @@ pub fn path_into<S: PathSink>(
             world.intersect(&ray)
         };
         let Some(hit) = found else {
-            record.add(beta.mul_elem(world.background.radiance(ray.dir.normalized())));
+            l = l + beta.mul_elem(world.background.radiance(ray.dir.normalized()));
             break;
         };
         let s = world.surface(&ray, &hit);
@@ -163,7 +118,7 @@ pub fn path_into<S: PathSink>(
                     world.lights.pdf_hit(s.instance, s.prim, from, s.p),
                 ),
             };
-            record.add(beta.mul_elem(m.emission) * w);
+            l = l + beta.mul_elem(m.emission) * w;
         }
         if depth == p.max_depth || !(visible || m.transmits()) {
             break;
@@ -171,7 +126,7 @@ pub fn path_into<S: PathSink>(
         let wo = -ray.dir.normalized();
         let (n, ng) = facing(&s);
         if !m.is_delta() {
-            next_event(world, m, &s, n, ng, wo, rng, rays, beta, record);
+            l = l + beta.mul_elem(next_event(world, m, &s, n, ng, wo, rng, rays));
         }
         let u = (rng.next_f32(), rng.next_f32());
         let Some(bs) = m.sample(n, wo, s.front, u, rng.next_f32(), s.uv) else {
@@ -192,14 +147,12 @@ pub fn path_into<S: PathSink>(
             beta = beta / q;
         }
     }
-    record.end_path();
+    l
 }
 
-/// One light sample at a non-specular hit, weighted against the BSDF's density, handed to
-/// `sink` with the path's throughput `beta` and the shadow ray that must be clear for it to
-/// count.
+/// One light sample at a non-specular hit, weighted against the BSDF's density.
 #[allow(clippy::too_many_arguments)]
-fn next_event<S: PathSink>(
+fn next_event(
     world: &World,
     m: &Material,
     s: &SurfaceHit,
@@ -208,25 +161,25 @@ fn next_event<S: PathSink>(
     wo: Vec3,
     rng: &mut Pcg32,
     rays: &mut u64,
-    beta: Vec3,
-    sink: &mut S,
-) {
+) -> Vec3 {
     let pick = rng.next_f32();
     let u = (rng.next_f32(), rng.next_f32());
     let Some(ls) = world.lights.sample(s.p, pick, u) else {
-        return sink.light(beta, Vec3::ZERO, None);
+        return Vec3::ZERO;
     };
     let cos = ls.wi.dot(n);
     if cos <= 0.0 || ls.wi.dot(ng) <= 0.0 {
-        return sink.light(beta, Vec3::ZERO, None);
+        return Vec3::ZERO;
     }
     let f = m.eval(n, wo, ls.wi, s.uv);
     if f.max_elem() <= 0.0 {
-        return sink.light(beta, Vec3::ZERO, None);
+        return Vec3::ZERO;
     }
     *rays += 1;
-    let shadow = Some(shadow_ray(s, &ls));
-    let value = if ls.pdf == 0.0 {
+    if world.occluded(&shadow_ray(s, &ls)) {
+        return Vec3::ZERO;
+    }
+    if ls.pdf == 0.0 {
         f.mul_elem(ls.radiance) * cos
     } else {
         // The power heuristic's weight over the light's density, a² / (a² + b²) / a, in one
@@ -239,8 +192,7 @@ fn next_event<S: PathSink>(
         } else {
             Vec3::ZERO
         }
-    };
-    sink.light(beta, value, shadow);
+    }
 }
 
 fn shadow_ray(s: &SurfaceHit, ls: &super::lights::LightSample) -> Ray {

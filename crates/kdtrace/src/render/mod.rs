@@ -13,7 +13,6 @@ pub mod image;
 pub mod integrators;
 pub mod lights;
 pub mod material;
-pub mod paths;
 pub mod sampling;
 pub mod scene;
 pub mod shading;

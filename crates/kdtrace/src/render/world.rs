@@ -248,19 +248,6 @@ impl World {
         self.instances.occluded(&self.trees, ray)
     }
 
-    /// Whether each of eight rays that need not be coherent (the shadow rays of different
-    /// paths) is blocked: [`World::occluded`]'s answers, through
-    /// [`Instances::occluded8_scattered`].
-    pub fn occluded8_scattered(&self, rays: &[Ray; 8]) -> [bool; 8] {
-        self.instances.occluded8_scattered(&self.trees, rays)
-    }
-
-    /// Whether [`World::occluded8_scattered`] traces any packets in this world (see
-    /// [`Instances::packs_scattered`]).
-    pub fn packs_scattered(&self) -> bool {
-        self.instances.packs_scattered(&self.trees)
-    }
-
     /// The closest hits of eight rays, as one packet where the world allows
     /// ([`Instances::intersect8`]).
     pub fn intersect8(&self, rays: &[Ray; 8]) -> [Option<InstanceHit>; 8] {
