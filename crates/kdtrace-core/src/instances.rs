@@ -267,6 +267,10 @@ pub struct Instances {
     /// The one instance when there is exactly one and it is not moved: rays then go straight
     /// to its tree, skipping the box test, the stack and the transform of the top level.
     lone: Option<u32>,
+    /// Whether the lone instance's tree is one leaf, answered by the leaf test alone
+    /// ([`one_leaf`]); found once here, so that a lone tree of several leaves (the Cornell
+    /// box) goes straight to its walk.
+    lone_leaf: bool,
     /// Per instance, whether its transform is not the identity; rays skip the carrying into
     /// object space of those that are not moved.
     moved: Vec<bool>,
@@ -320,6 +324,8 @@ impl Instances {
             .map(|inst| inst.to_world != Affine::IDENTITY)
             .collect();
         let lone = (instances.len() == 1 && !moved[0]).then_some(0);
+        let lone_leaf =
+            lone.is_some() && one_leaf::is_one_leaf(&trees[instances[0].object as usize]);
         // Only the in-turn visit uses it; the hierarchy keeps its own order.
         let mut blockers_first = if order.len() <= FEW_INSTANCES {
             order.clone()
@@ -336,6 +342,7 @@ impl Instances {
             nodes,
             order,
             lone,
+            lone_leaf,
             moved,
             blockers_first,
         })
@@ -363,7 +370,12 @@ impl Instances {
     pub fn intersect(&self, trees: &[KdTree], ray: &Ray) -> Option<InstanceHit> {
         if let Some(i) = self.lone {
             let tree = &trees[self.instances[i as usize].object as usize];
-            return one_leaf::intersect(tree, ray).map(|hit| InstanceHit { instance: i, hit });
+            let hit = if self.lone_leaf {
+                one_leaf::intersect(tree, ray)
+            } else {
+                tree.intersect(ray)
+            };
+            return hit.map(|hit| InstanceHit { instance: i, hit });
         }
         let mut best = None;
         if self.order.len() <= FEW_INSTANCES {
@@ -452,7 +464,12 @@ impl Instances {
     /// it) is more often blocked by the small ones, and a blocked ray then skips the rest.
     pub fn occluded(&self, trees: &[KdTree], ray: &Ray) -> bool {
         if let Some(i) = self.lone {
-            return one_leaf::occluded(&trees[self.instances[i as usize].object as usize], ray);
+            let tree = &trees[self.instances[i as usize].object as usize];
+            return if self.lone_leaf {
+                one_leaf::occluded(tree, ray)
+            } else {
+                tree.occluded(ray)
+            };
         }
         if self.order.len() <= FEW_INSTANCES {
             return self.blockers_first.iter().any(|&i| {

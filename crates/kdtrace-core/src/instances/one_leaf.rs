@@ -13,6 +13,12 @@ use crate::kdtree::{Kernel, Node};
 use crate::triangle::{TriangleTest, Watertight};
 use crate::{Hit, KdTree, Ray};
 
+/// Whether `tree` is a single leaf.
+#[inline(always)]
+pub(super) fn is_one_leaf(tree: &KdTree) -> bool {
+    tree.nodes().first().is_some_and(|root| root.is_leaf())
+}
+
 /// The tree's closest hit of `ray` ([`KdTree::intersect`]'s answer), without the walk's
 /// set-up where the tree is one leaf.
 #[inline(always)]
