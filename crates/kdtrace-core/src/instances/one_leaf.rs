@@ -4,8 +4,8 @@
 //! The walk from the root first clips the ray to the tree's box and makes the ray's
 //! traversal constants; for a tree that is one leaf neither decides anything the leaf test
 //! does not: the test reads the ray's own `[t_min, t_max]`, not the clipped segment, and a
-//! hit lies on a triangle, which lies inside the (enlarged) box. So the answers are the
-//! walk's, and a ray that visits several instances pays the set-up only where a tree has
+//! hit lies on a triangle, which lies inside the box (enlarged beyond the clip's rounding, so
+//! no hit near a face is cut off). So the answers are the walk's, and a ray that visits several instances pays the set-up only where a tree has
 //! steps to take. In the Cornell bunny scene the room is such a tree and every path ray
 //! meets it.
 
@@ -147,6 +147,19 @@ mod tests {
             }
             out.push(r);
         }
+        // Bad rays: a NaN origin, a zero direction, a NaN segment end.
+        let inside = Vec3::new(0.1, 1.0, 0.2);
+        out.push(Ray::new(
+            Vec3::new(f32::NAN, 1.0, 0.0),
+            Vec3::new(0.0, 0.0, 1.0),
+        ));
+        out.push(Ray::new(inside, Vec3::ZERO));
+        out.push(Ray::segment(
+            inside,
+            Vec3::new(0.3, -1.0, 0.1),
+            0.0,
+            f32::NAN,
+        ));
         out
     }
 
