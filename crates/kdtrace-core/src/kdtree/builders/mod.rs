@@ -105,6 +105,17 @@ pub(crate) fn area64(b: &Aabb) -> f64 {
 
 /// Builds the tree for `tris` inside `root`, the box the traversal clips rays to.
 pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built {
+    let budget = Budget::root(tris.len());
+    let capped = CapCounter::default();
+    if opts.split == SplitMethod::SahBinned {
+        // Its references carry the boxes, found in the pass that leaves out the triangles
+        // that cannot be hit.
+        let parts = sah_binned::build_all(tris, root, opts, budget, &capped);
+        return Built {
+            root: Tree::Parts(parts),
+            capped_leaves: capped.total(),
+        };
+    }
     // Triangles that cannot be hit (non-finite vertices) are left out of the tree.
     use rayon::prelude::*;
     let prims: Vec<u32> = (0..tris.len() as u32)
@@ -112,8 +123,6 @@ pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built
         .filter(|&i| tris[i as usize].v.iter().all(|p| p.is_finite()))
         .collect();
     let depth_limit = opts.depth_limit(prims.len());
-    let budget = Budget::root(tris.len());
-    let capped = CapCounter::default();
     // The top-down rules read every triangle's box; sah-full and sah-binned keep their own,
     // clipped to each node.
     let prim_bounds = || -> Vec<Aabb> { tris.par_iter().map(Triangle::bounds).collect() };
@@ -137,13 +146,7 @@ pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built
             top_down(&rule, &prim_bounds(), root, prims, 0, budget, &capped)
         }
         SplitMethod::SahFull => sah_full::build(tris, prims, root, opts, budget, &capped),
-        SplitMethod::SahBinned => {
-            let parts = sah_binned::build(tris, prims, root, opts, budget, &capped);
-            return Built {
-                root: Tree::Parts(parts),
-                capped_leaves: capped.total(),
-            };
-        }
+        SplitMethod::SahBinned => unreachable!("built above"),
     };
     Built {
         root: Tree::Nodes(nodes),

@@ -73,30 +73,64 @@ pub(super) fn root_refs(tris: &[Triangle], prims: Vec<u32>) -> Vec<Ref> {
         .collect()
 }
 
-/// Builds the `sah-binned` tree over triangles `prims` of `tris` inside `root`: binned (and
-/// for the smallest nodes exact) planes all the way down. Ends by cost, within
-/// `opts.depth_limit`. As [`Part`]s (packed subtrees) for `sah-binned` itself; `sah-full`'s
-/// binned top calls [`node`] for [`BuildNode`]s instead, with its sweep as the hand-off.
-pub(super) fn build<T: Sink>(
+/// The references of every triangle of `tris` that can be hit (whose vertices are finite),
+/// in order: [`root_refs`] of those triangles, with the test and the boxes in one pass.
+fn finite_refs(tris: &[Triangle]) -> Vec<Ref> {
+    use rayon::prelude::*;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    // An indexed map writes the list in place; a filter would collect pieces and join them.
+    // Triangles that cannot be hit are rare: they are marked and taken out after.
+    let unhittable = AtomicBool::new(false);
+    let mut refs: Vec<Ref> = tris
+        .par_iter()
+        .enumerate()
+        .map(|(i, t)| {
+            if !t.v.iter().all(|p| p.is_finite()) {
+                unhittable.store(true, Ordering::Relaxed);
+                return Ref {
+                    prim: u32::MAX,
+                    b: Aabb::EMPTY,
+                };
+            }
+            Ref {
+                prim: i as u32,
+                b: t.bounds(),
+            }
+        })
+        .collect();
+    if unhittable.into_inner() {
+        refs.retain(|r| r.prim != u32::MAX);
+    }
+    refs
+}
+
+/// Builds the `sah-binned` tree over the triangles of `tris` that can be hit, inside `root`:
+/// binned (and for the smallest nodes exact) planes all the way down. Ends by cost, within
+/// `opts.depth_limit`. As [`Part`]s (packed subtrees) for `sah-binned` itself (and
+/// [`BuildNode`]s for a test); `sah-full`'s binned top calls [`node`] for [`BuildNode`]s
+/// instead, with its sweep as the hand-off.
+pub(super) fn build_all<T: Sink>(
     tris: &[Triangle],
-    prims: Vec<u32>,
     root: Aabb,
     opts: &BuildOptions,
     budget: Budget,
     capped: &CapCounter,
 ) -> T {
-    if prims.is_empty() || root.is_empty() {
-        return T::leaf(&vec![root_refs(tris, prims)]);
+    // The indices must fit the references' `u32`, as the other builders' `prims` do.
+    assert!(u32::try_from(tris.len()).is_ok(), "too many triangles");
+    let refs = finite_refs(tris);
+    if refs.is_empty() || root.is_empty() {
+        return T::leaf(&vec![refs]);
     }
     let ctx = Ctx {
         tris,
         costs: opts.costs,
-        depth_limit: opts.depth_limit(prims.len()),
+        depth_limit: opts.depth_limit(refs.len()),
         margins: Margins::for_scene(&root),
         capped,
         handoff: None,
     };
-    subtree(&ctx, vec![root_refs(tris, prims)], root, 0, budget, None)
+    subtree(&ctx, vec![refs], root, 0, budget, None)
 }
 
 /// A chosen plane and its cost.
@@ -655,7 +689,6 @@ mod tests {
             .collect();
         let root = Aabb::new(Vec3::splat(-0.1), Vec3::splat(1.1));
         let opts = BuildOptions::new(crate::SplitMethod::SahBinned);
-        let prims = || (0..tris.len() as u32).collect::<Vec<_>>();
         let budget = Budget::root(tris.len());
         let in_pool = |threads: usize, packed: bool| {
             let pool = rayon::ThreadPoolBuilder::new()
@@ -665,9 +698,9 @@ mod tests {
             pool.install(|| {
                 let capped = CapCounter::default();
                 let tree = if packed {
-                    Tree::Parts(build(&tris, prims(), root, &opts, budget, &capped))
+                    Tree::Parts(build_all(&tris, root, &opts, budget, &capped))
                 } else {
-                    Tree::Nodes(build(&tris, prims(), root, &opts, budget, &capped))
+                    Tree::Nodes(build_all(&tris, root, &opts, budget, &capped))
                 };
                 flatten(tree)
             })
@@ -689,5 +722,88 @@ mod tests {
                 "{threads} threads, packed {packed}"
             );
         }
+    }
+
+    /// Random small triangles in the unit cube.
+    fn soup(count: usize, seed: u64) -> Vec<Triangle> {
+        let mut rng = crate::splitmix::SplitMix64::new(seed);
+        let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
+        (0..count)
+            .map(|_| {
+                let c = Vec3::new(next(), next(), next());
+                let d = |n: &mut dyn FnMut() -> f32| Vec3::new(n(), n(), n()) * 0.1;
+                Triangle::new(c, c + d(&mut next), c + d(&mut next))
+            })
+            .collect()
+    }
+
+    /// The children's bins tallied while partitioning (one piece, several pieces in
+    /// parallel, and a side without a tally) are the bins counted over their lists after.
+    #[test]
+    fn tallied_bins_are_the_counted_ones() {
+        let tris = soup(3 * PARALLEL_PASS_MIN / 2, 5);
+        let cell = Aabb::new(Vec3::splat(0.0), Vec3::splat(1.2));
+        let capped = CapCounter::default();
+        let ctx = Ctx {
+            tris: &tris,
+            costs: BuildOptions::new(crate::SplitMethod::SahBinned).costs,
+            depth_limit: 20,
+            margins: Margins::for_scene(&cell),
+            capped: &capped,
+            handoff: None,
+        };
+        let refs = root_refs(&tris, (0..tris.len() as u32).collect());
+        let n = refs.len();
+        let chunks = vec![refs];
+        let p = Plane {
+            cost: 0.0,
+            axis: 1,
+            pos: 0.4,
+        };
+        let (lo, hi) = cell.split(Axis::Y, p.pos);
+        let count = |c: &Chunks, cell: &Aabb| {
+            let (l, scale) = frame(cell, BINS);
+            let mut all = Bins::EMPTY;
+            for v in c {
+                all = all.add(&Bins::count(v, l, scale, BINS));
+            }
+            all
+        };
+        for parallel in [false, true] {
+            for tallies in [
+                [Some(Tally::new(&lo)), Some(Tally::new(&hi))],
+                [None, Some(Tally::new(&hi))],
+            ] {
+                let ((below, above), bins) = if parallel {
+                    partition_parallel(&ctx, &chunks, p, tallies)
+                } else {
+                    partition_chunks(&ctx, &chunks, n, p, tallies)
+                };
+                assert!(parallel == (below.len() > 1), "{} lists", below.len());
+                let want = [count(&below, &lo), count(&above, &hi)];
+                for side in 0..2 {
+                    assert_eq!(bins[side].is_some(), tallies[side].is_some());
+                    if let Some(b) = &bins[side] {
+                        for axis in 0..3 {
+                            assert_eq!(b.rows(axis), want[side].rows(axis), "side {side}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Triangles with a NaN or an infinite vertex are left out; the others keep their order
+    /// and their own boxes.
+    #[test]
+    fn finite_refs_leave_out_what_cannot_be_hit() {
+        let mut tris = soup(10, 9);
+        tris[2].v[1].x = f32::NAN;
+        tris[7].v[0].z = f32::INFINITY;
+        let refs = finite_refs(&tris);
+        let prims: Vec<u32> = refs.iter().map(|r| r.prim).collect();
+        assert_eq!(prims, [0, 1, 3, 4, 5, 6, 8, 9]);
+        assert!(refs.iter().all(|r| r.b == tris[r.prim as usize].bounds()));
+        assert_eq!(finite_refs(&tris[..2]).len(), 2);
     }
 }
