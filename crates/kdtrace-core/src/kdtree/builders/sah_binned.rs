@@ -94,7 +94,7 @@ fn finite_refs(tris: &[Triangle]) -> Vec<Ref> {
             }
             Ref {
                 prim: i as u32,
-                b: t.bounds(),
+                b: finite_bounds(t),
             }
         })
         .collect();
@@ -102,6 +102,18 @@ fn finite_refs(tris: &[Triangle]) -> Vec<Ref> {
         refs.retain(|r| r.prim != u32::MAX);
     }
     refs
+}
+
+/// The box of `tri`, whose vertices are finite: [`Triangle::bounds`] by plain comparisons,
+/// which need no case for a NaN (`f32::min` and `max` take several instructions for it).
+#[inline]
+fn finite_bounds(tri: &Triangle) -> Aabb {
+    let [a, b, c] = tri.v.map(|p| p.to_array());
+    let lo = |x: f32, y: f32| if y < x { y } else { x };
+    let hi = |x: f32, y: f32| if y > x { y } else { x };
+    let min: [f32; 3] = std::array::from_fn(|k| lo(lo(a[k], b[k]), c[k]));
+    let max: [f32; 3] = std::array::from_fn(|k| hi(hi(a[k], b[k]), c[k]));
+    Aabb::new(min.into(), max.into())
 }
 
 /// Builds the `sah-binned` tree over the triangles of `tris` that can be hit, inside `root`:
