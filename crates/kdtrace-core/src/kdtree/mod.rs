@@ -63,14 +63,9 @@ impl KdTree {
     pub fn build(tris: &[Triangle], opts: &BuildOptions) -> KdTree {
         use rayon::prelude::*;
         // Every step runs on all threads: whatever stays serial caps the speed-up (Amdahl).
-        // Min and max are exact, so the reduction order cannot change the box.
-        let tight = tris
-            .par_iter()
-            .filter(|t| t.v.iter().all(|p| p.is_finite()))
-            .fold(|| Aabb::EMPTY, |b, t| b.union(&t.bounds()))
-            .reduce(|| Aabb::EMPTY, |a, b| a.union(&b));
-        let bounds = enlarge(tight);
-        let built = builders::build(tris, bounds, opts);
+        // The builder finds the box of the triangles that can be hit (`sah-binned` from the
+        // boxes it needs anyway); the tree's is that box enlarged.
+        let (bounds, built) = builders::build(tris, enlarge, opts);
         let flat = builders::flatten(built.root);
         let leaf_blocks = flat
             .leaf_prims

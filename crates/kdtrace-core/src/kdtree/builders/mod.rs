@@ -103,21 +103,34 @@ pub(crate) fn area64(b: &Aabb) -> f64 {
     2.0 * (x * y + y * z + z * x)
 }
 
-/// Builds the tree for `tris` inside `root`, the box the traversal clips rays to.
-pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built {
+/// Builds the tree for `tris` inside `enlarge` of the box of the triangles that can be hit,
+/// the box the traversal clips rays to; returns that box and the tree.
+pub(crate) fn build(
+    tris: &[Triangle],
+    enlarge: impl Fn(Aabb) -> Aabb,
+    opts: &BuildOptions,
+) -> (Aabb, Built) {
+    use rayon::prelude::*;
     let budget = Budget::root(tris.len());
     let capped = CapCounter::default();
     if opts.split == SplitMethod::SahBinned {
         // Its references carry the boxes, found in the pass that leaves out the triangles
-        // that cannot be hit.
-        let parts = sah_binned::build_all(tris, root, opts, budget, &capped);
-        return Built {
+        // that cannot be hit; the box of those is theirs.
+        let (root, parts) = sah_binned::build_all(tris, enlarge, opts, budget, &capped);
+        let built = Built {
             root: Tree::Parts(parts),
             capped_leaves: capped.total(),
         };
+        return (root, built);
     }
+    // Min and max are exact, so the reduction order cannot change the box.
+    let tight = tris
+        .par_iter()
+        .filter(|t| t.v.iter().all(|p| p.is_finite()))
+        .fold(|| Aabb::EMPTY, |b, t| b.union(&t.bounds()))
+        .reduce(|| Aabb::EMPTY, |a, b| a.union(&b));
+    let root = enlarge(tight);
     // Triangles that cannot be hit (non-finite vertices) are left out of the tree.
-    use rayon::prelude::*;
     let prims: Vec<u32> = (0..tris.len() as u32)
         .into_par_iter()
         .filter(|&i| tris[i as usize].v.iter().all(|p| p.is_finite()))
@@ -148,10 +161,11 @@ pub(crate) fn build(tris: &[Triangle], root: Aabb, opts: &BuildOptions) -> Built
         SplitMethod::SahFull => sah_full::build(tris, prims, root, opts, budget, &capped),
         SplitMethod::SahBinned => unreachable!("built above"),
     };
-    Built {
+    let built = Built {
         root: Tree::Nodes(nodes),
         capped_leaves: capped.total(),
-    }
+    };
+    (root, built)
 }
 
 /// The generic top-down build: ask `rule` for a plane, classify, recurse.

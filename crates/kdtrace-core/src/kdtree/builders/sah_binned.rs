@@ -116,23 +116,31 @@ fn finite_bounds(tri: &Triangle) -> Aabb {
     Aabb::new(min.into(), max.into())
 }
 
-/// Builds the `sah-binned` tree over the triangles of `tris` that can be hit, inside `root`:
-/// binned (and for the smallest nodes exact) planes all the way down. Ends by cost, within
-/// `opts.depth_limit`. As [`Part`]s (packed subtrees) for `sah-binned` itself (and
-/// [`BuildNode`]s for a test); `sah-full`'s binned top calls [`node`] for [`BuildNode`]s
-/// instead, with its sweep as the hand-off.
+/// Builds the `sah-binned` tree over the triangles of `tris` that can be hit, inside
+/// `enlarge` of their box, which it returns with the tree: binned (and for the smallest
+/// nodes exact) planes all the way down. Ends by cost, within `opts.depth_limit`. As
+/// [`Part`]s (packed subtrees) for `sah-binned` itself (and [`BuildNode`]s for a test);
+/// `sah-full`'s binned top calls [`node`] for [`BuildNode`]s instead, with its sweep as the
+/// hand-off.
 pub(super) fn build_all<T: Sink>(
     tris: &[Triangle],
-    root: Aabb,
+    enlarge: impl Fn(Aabb) -> Aabb,
     opts: &BuildOptions,
     budget: Budget,
     capped: &CapCounter,
-) -> T {
+) -> (Aabb, T) {
+    use rayon::prelude::*;
     // The indices must fit the references' `u32`, as the other builders' `prims` do.
     assert!(u32::try_from(tris.len()).is_ok(), "too many triangles");
     let refs = finite_refs(tris);
+    // Min and max are exact, so the reduction order cannot change the box.
+    let tight = refs
+        .par_iter()
+        .fold(|| Aabb::EMPTY, |b, r| b.union(&r.b))
+        .reduce(|| Aabb::EMPTY, |a, b| a.union(&b));
+    let root = enlarge(tight);
     if refs.is_empty() || root.is_empty() {
-        return T::leaf(&vec![refs]);
+        return (root, T::leaf(&vec![refs]));
     }
     let ctx = Ctx {
         tris,
@@ -142,7 +150,7 @@ pub(super) fn build_all<T: Sink>(
         capped,
         handoff: None,
     };
-    subtree(&ctx, vec![refs], root, 0, budget, None)
+    (root, subtree(&ctx, vec![refs], root, 0, budget, None))
 }
 
 /// A chosen plane and its cost.
@@ -319,11 +327,14 @@ type Tallies = [Option<Tally>; 2];
 /// The children's lists, and their bins where they were tallied.
 type Sides = ((Chunks, Chunks), [Option<Bins>; 2]);
 
+/// One piece's references below and above a plane.
+type PieceSides = (Vec<Ref>, Vec<Ref>);
+
 /// [`partition`] on pieces in parallel; each side's lists in order, and the pieces' tallies
 /// added up (integer counts: the order cannot change them).
 fn partition_parallel(ctx: &Ctx, chunks: &Chunks, p: Plane, tallies: Tallies) -> Sides {
     use rayon::prelude::*;
-    let parts: Vec<((Vec<Ref>, Vec<Ref>), Tallies)> = pieces(chunks)
+    let parts: Vec<(PieceSides, Tallies)> = pieces(chunks)
         .collect::<Vec<_>>()
         .into_par_iter()
         .map(|c| {
@@ -699,7 +710,7 @@ mod tests {
                 Triangle::new(c, c + d(&mut next), c + d(&mut next))
             })
             .collect();
-        let root = Aabb::new(Vec3::splat(-0.1), Vec3::splat(1.1));
+        let root = |_| Aabb::new(Vec3::splat(-0.1), Vec3::splat(1.1));
         let opts = BuildOptions::new(crate::SplitMethod::SahBinned);
         let budget = Budget::root(tris.len());
         let in_pool = |threads: usize, packed: bool| {
@@ -710,9 +721,9 @@ mod tests {
             pool.install(|| {
                 let capped = CapCounter::default();
                 let tree = if packed {
-                    Tree::Parts(build_all(&tris, root, &opts, budget, &capped))
+                    Tree::Parts(build_all(&tris, root, &opts, budget, &capped).1)
                 } else {
-                    Tree::Nodes(build_all(&tris, root, &opts, budget, &capped))
+                    Tree::Nodes(build_all(&tris, root, &opts, budget, &capped).1)
                 };
                 flatten(tree)
             })
