@@ -10,7 +10,10 @@
 //! chosen plane are clipped to each child (Sutherland–Hodgman, made conservative:
 //! `sah_full`'s `clip`). Large nodes bin and partition their references on all threads
 //! (integer counts merged, chunk lists kept in order, so the result is the one thread's),
-//! and subtrees are rayon tasks. `sah-full` hands subtrees small enough to Wald & Havran's
+//! and subtrees are rayon tasks; a child that stays at the top gets its bins counted by its
+//! parent's partition as the references are written ([`Tally`]), which saves each level a
+//! pass over its references (10^6 terrain, one thread: L1 read misses −25 %, instructions
+//! level). `sah-full` hands subtrees small enough to Wald & Havran's
 //! exact sweep (`sah_full`): Mitsuba 0.6's `gkdtree.h` scheme. `sah-binned` bins all the way
 //! down ([`serial`]), each subtree of at most [`PARALLEL_MIN`] references in one buffer, with
 //! fewer bins as nodes shrink, written straight into the tree's packed layout ([`Packed`]):
