@@ -10,10 +10,7 @@
 //! chosen plane are clipped to each child (Sutherland–Hodgman, made conservative:
 //! `sah_full`'s `clip`). Large nodes bin and partition their references on all threads
 //! (integer counts merged, chunk lists kept in order, so the result is the one thread's),
-//! and subtrees are rayon tasks; a child that stays at the top gets its bins counted by its
-//! parent's partition as the references are written ([`Tally`]), which saves each level a
-//! pass over its references (10^6 terrain, one thread: L1 read misses −25 %, instructions
-//! level). `sah-full` hands subtrees small enough to Wald & Havran's
+//! and subtrees are rayon tasks. `sah-full` hands subtrees small enough to Wald & Havran's
 //! exact sweep (`sah_full`): Mitsuba 0.6's `gkdtree.h` scheme. `sah-binned` bins all the way
 //! down ([`serial`]), each subtree of at most [`PARALLEL_MIN`] references in one buffer, with
 //! fewer bins as nodes shrink, written straight into the tree's packed layout ([`Packed`]):
@@ -22,7 +19,7 @@
 mod bins;
 mod serial;
 
-use self::bins::{Binner, Bins};
+use self::bins::Bins;
 
 use super::budget::Budget;
 use super::flatten::Part;
@@ -30,7 +27,7 @@ use super::packed::Packed;
 use super::sah_full::clip::{Margins, clipped_pair_one_pass as clipped_pair, split_pair};
 use super::{BuildNode, CapCounter};
 use crate::kdtree::options::{BuildOptions, SahCosts};
-use crate::{Aabb, Axis, Triangle, Vec3};
+use crate::{Aabb, Axis, Triangle};
 
 /// Bins per axis for large nodes; [`bins_for`] gives the count for smaller ones.
 const BINS: usize = 64;
@@ -153,7 +150,7 @@ pub(super) fn build_all<T: Sink>(
         capped,
         handoff: None,
     };
-    (root, subtree(&ctx, vec![refs], root, 0, budget, None))
+    (root, subtree(&ctx, vec![refs], root, 0, budget))
 }
 
 /// A chosen plane and its cost.
@@ -172,7 +169,7 @@ pub(super) fn node(
     depth: u32,
     budget: Budget,
 ) -> BuildNode {
-    subtree(ctx, vec![refs], bounds, depth, budget, None)
+    subtree(ctx, vec![refs], bounds, depth, budget)
 }
 
 /// What the parallel top makes of its nodes: [`BuildNode`]s for `sah-full` (whose subtrees
@@ -250,16 +247,8 @@ fn joined(chunks: Chunks) -> Vec<Ref> {
     all
 }
 
-/// [`node`] on references in chunks; `bins` holds their counts in the node's [`BINS`] bins
-/// when the parent's partition counted them.
-fn subtree<T: Sink>(
-    ctx: &Ctx,
-    chunks: Chunks,
-    bounds: Aabb,
-    depth: u32,
-    budget: Budget,
-    bins: Option<Bins>,
-) -> T {
+/// [`node`] on references in chunks.
+fn subtree<T: Sink>(ctx: &Ctx, chunks: Chunks, bounds: Aabb, depth: u32, budget: Budget) -> T {
     let n: usize = chunks.iter().map(Vec::len).sum();
     if T::is_below_top(ctx, n) {
         return T::below_top(ctx, joined(chunks), bounds, depth, budget);
@@ -267,21 +256,16 @@ fn subtree<T: Sink>(
     if depth >= ctx.depth_limit {
         return T::leaf(&chunks);
     }
-    let best = Pricer::new(&ctx.costs, &bounds)
-        .and_then(|p| best_binned(&chunks, n, &p, BINS, bins.as_ref()));
+    let best = Pricer::new(&ctx.costs, &bounds).and_then(|p| best_binned(&chunks, n, &p, BINS));
     let leaf_cost = f64::from(ctx.costs.intersection) * ctx.costs.tests(n);
-    let Some((plane, [est_b, est_a])) = best.filter(|(p, _)| p.cost < leaf_cost) else {
+    let Some(plane) = best.filter(|p| p.cost < leaf_cost) else {
         return T::leaf(&chunks);
     };
     let (lo, hi) = bounds.split(Axis::from_index(plane.axis), plane.pos);
-    // A child that stays in the top bins its references: they are counted as the partition
-    // writes them, while they are in cache, instead of in a pass of their own.
-    let stays = |cell: &Aabb, est: usize| (!T::is_below_top(ctx, est)).then(|| Tally::new(cell));
-    let tallies = [stays(&lo, est_b), stays(&hi, est_a)];
-    let ((below, above), [bins_lo, bins_hi]) = if n > PARALLEL_PASS_MIN {
-        partition_parallel(ctx, &chunks, plane, tallies)
+    let (below, above) = if n > PARALLEL_PASS_MIN {
+        partition_parallel(ctx, &chunks, plane)
     } else {
-        partition_chunks(ctx, &chunks, n, plane, tallies)
+        partition_chunks(ctx, &chunks, n, plane)
     };
     let count = |c: &Chunks| c.iter().map(Vec::len).sum::<usize>();
     let (nb, na) = (count(&below), count(&above));
@@ -295,8 +279,8 @@ fn subtree<T: Sink>(
     drop(chunks);
     let (budget_lo, budget_hi) = budget.split(nb, na);
     let (l, r) = rayon::join(
-        || subtree(ctx, below, lo, depth + 1, budget_lo, bins_lo),
-        || subtree(ctx, above, hi, depth + 1, budget_hi, bins_hi),
+        || subtree(ctx, below, lo, depth + 1, budget_lo),
+        || subtree(ctx, above, hi, depth + 1, budget_hi),
     );
     T::inner(plane.axis, plane.pos, l, r)
 }
@@ -306,140 +290,58 @@ fn pieces(chunks: &Chunks) -> impl Iterator<Item = &[Ref]> {
     chunks.iter().flat_map(|c| c.chunks(PARALLEL_PASS_MIN))
 }
 
-/// A child's bins, counted as the partition writes its references.
-#[derive(Clone, Copy)]
-struct Tally {
-    binner: Binner,
-    bins: Bins,
-}
-
-impl Tally {
-    /// Counts into the [`BINS`] bins of the node `cell`, as [`best_binned`] would.
-    fn new(cell: &Aabb) -> Tally {
-        let (lo, scale) = frame(cell, BINS);
-        Tally {
-            binner: Binner::new(lo, scale, BINS),
-            bins: Bins::EMPTY,
-        }
-    }
-}
-
-/// The children's tallies, below first; `None` for a child that does not bin.
-type Tallies = [Option<Tally>; 2];
-
-/// The children's lists, and their bins where they were tallied.
-type Sides = ((Chunks, Chunks), [Option<Bins>; 2]);
-
-/// One piece's references below and above a plane.
-type PieceSides = (Vec<Ref>, Vec<Ref>);
-
-/// [`partition`] on pieces in parallel; each side's lists in order, and the pieces' tallies
-/// added up (integer counts: the order cannot change them).
-fn partition_parallel(ctx: &Ctx, chunks: &Chunks, p: Plane, tallies: Tallies) -> Sides {
+/// [`partition`] on pieces in parallel; each side's lists in order.
+fn partition_parallel(ctx: &Ctx, chunks: &Chunks, p: Plane) -> (Chunks, Chunks) {
     use rayon::prelude::*;
-    let parts: Vec<(PieceSides, Tallies)> = pieces(chunks)
+    let parts: Vec<(Vec<Ref>, Vec<Ref>)> = pieces(chunks)
         .collect::<Vec<_>>()
         .into_par_iter()
         .map(|c| {
-            let mut t = tallies;
             // The lists live on down the tree: the room no reference filled goes back (in
             // place, no copy), or other allocations would fill it and hold it.
-            let (mut b, mut a) = partition(ctx, c, p, &mut t);
+            let (mut b, mut a) = partition(ctx, c, p);
             b.shrink_to_fit();
             a.shrink_to_fit();
-            ((b, a), t)
+            (b, a)
         })
         .collect();
-    let mut bins = tallies.map(|t| t.map(|_| Bins::EMPTY));
-    let (mut below, mut above) = (Chunks::new(), Chunks::new());
-    for ((b, a), t) in parts {
-        for (sum, t) in bins.iter_mut().zip(&t) {
-            if let (Some(sum), Some(t)) = (sum.as_mut(), t) {
-                *sum = sum.add(&t.bins);
-            }
-        }
-        below.extend((!b.is_empty()).then_some(b));
-        above.extend((!a.is_empty()).then_some(a));
-    }
-    ((below, above), bins)
+    let (below, above): (Chunks, Chunks) = parts.into_iter().unzip();
+    let keep = |c: Chunks| c.into_iter().filter(|v| !v.is_empty()).collect();
+    (keep(below), keep(above))
 }
 
 /// [`partition_into`] on every chunk of a node of `n` references, into one list a side.
-fn partition_chunks(ctx: &Ctx, chunks: &Chunks, n: usize, p: Plane, tallies: Tallies) -> Sides {
-    let mut t = tallies;
+fn partition_chunks(ctx: &Ctx, chunks: &Chunks, n: usize, p: Plane) -> (Chunks, Chunks) {
     let mut below = Vec::with_capacity(n);
     let mut above = Vec::with_capacity(n);
     for c in chunks {
-        partition_into(ctx, c, p, &mut below, &mut above, &mut t);
+        partition_into(ctx, c, p, &mut below, &mut above);
     }
-    ((vec![below], vec![above]), t.map(|t| t.map(|t| t.bins)))
+    (vec![below], vec![above])
 }
 
 /// [`partition_into`] new lists.
-fn partition(ctx: &Ctx, refs: &[Ref], p: Plane, t: &mut Tallies) -> (Vec<Ref>, Vec<Ref>) {
+fn partition(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
     // Room for every reference on each side: a side that outgrew a smaller guess was copied
     // to a larger buffer (10^6 terrain: 1,462 reallocations, 2 % of the build's
     // instructions), and the room that no reference fills is never touched, so it costs no
     // memory.
     let mut below = Vec::with_capacity(refs.len());
     let mut above = Vec::with_capacity(refs.len());
-    partition_into(ctx, refs, p, &mut below, &mut above, t);
+    partition_into(ctx, refs, p, &mut below, &mut above);
     (below, above)
 }
 
 /// Appends each reference to `below` (`min <= pos`) and to `above` (`max > pos`), as
 /// `classify` does; a straddling triangle is clipped to each child's box (for `sah-binned`
 /// through [`cut_straddler`], as its serial subtrees do: bunny, one thread, 403.9 → 395.7 M
-/// instructions for the whole `stats` run). Each reference written is counted into its
-/// side's tally, if the side has one.
-fn partition_into(
-    ctx: &Ctx,
-    refs: &[Ref],
-    p: Plane,
-    below: &mut Vec<Ref>,
-    above: &mut Vec<Ref>,
-    t: &mut Tallies,
-) {
-    // One loop for each set of tallies, so that none tests for its tallies per reference.
-    let out = (below, above);
-    match t {
-        [None, None] => split_into::<false, false>(ctx, refs, p, out, t),
-        [Some(_), None] => split_into::<true, false>(ctx, refs, p, out, t),
-        [None, Some(_)] => split_into::<false, true>(ctx, refs, p, out, t),
-        [Some(_), Some(_)] => split_into::<true, true>(ctx, refs, p, out, t),
-    }
-}
-
-/// [`partition_into`] with a tally below when `TB` and above when `TA` (which `t` holds).
-#[inline(always)]
-fn split_into<const TB: bool, const TA: bool>(
-    ctx: &Ctx,
-    refs: &[Ref],
-    p: Plane,
-    (below, above): (&mut Vec<Ref>, &mut Vec<Ref>),
-    t: &mut Tallies,
-) {
-    // The binners and bins in locals of their own, apart from the lists: the binners stay in
-    // registers.
-    let none = Tally::new(&Aabb::new(Vec3::splat(0.0), Vec3::splat(1.0)));
-    let [mut tb, mut ta] = t.map(|t| t.unwrap_or(none));
-    let (binner_b, binner_a) = (tb.binner, ta.binner);
-    let (bins_b, bins_a) = (&mut tb.bins, &mut ta.bins);
+/// instructions for the whole `stats` run).
+fn partition_into(ctx: &Ctx, refs: &[Ref], p: Plane, below: &mut Vec<Ref>, above: &mut Vec<Ref>) {
     for &r in refs {
         let (min, max) = (r.b.min[p.axis], r.b.max[p.axis]);
         match (min <= p.pos, max > p.pos) {
-            (true, false) => {
-                if TB {
-                    binner_b.add(bins_b, &r.b);
-                }
-                below.push(r);
-            }
-            (false, true) => {
-                if TA {
-                    binner_a.add(bins_a, &r.b);
-                }
-                above.push(r);
-            }
+            (true, false) => below.push(r),
+            (false, true) => above.push(r),
             _ => {
                 let tri = &ctx.tris[r.prim as usize];
                 // `sah-full`'s top keeps the clip for every straddler, and so its trees
@@ -450,26 +352,14 @@ fn split_into<const TB: bool, const TA: bool>(
                     clipped_pair(tri, &r.b, p.axis, p.pos, &ctx.margins)
                 };
                 if let Some(b) = b {
-                    if TB {
-                        binner_b.add(bins_b, &b);
-                    }
                     below.push(Ref { prim: r.prim, b });
                 }
                 // The clip may end on the plane itself; above needs max > pos.
                 if let Some(a) = a.filter(|a| a.max[p.axis] > p.pos) {
-                    if TA {
-                        binner_a.add(bins_a, &a);
-                    }
                     above.push(Ref { prim: r.prim, b: a });
                 }
             }
         }
-    }
-    if TB {
-        t[0] = Some(tb);
-    }
-    if TA {
-        t[1] = Some(ta);
     }
 }
 
@@ -629,33 +519,14 @@ fn bins_for(n: usize) -> usize {
     }
 }
 
-/// Where `nbins` equal bins over `cell` start and how many there are per unit, per axis.
-fn frame(cell: &Aabb, nbins: usize) -> ([f32; 3], [f32; 3]) {
-    let (lo, hi) = (cell.min.to_array(), cell.max.to_array());
-    let ext: [f32; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
-    // Also zero for a NaN extent; such an axis is skipped by the pricing.
-    let scale = ext.map(|e| if e > 0.0 { nbins as f32 / e } else { 0.0 });
-    (lo, scale)
-}
-
 /// The cheapest plane among the boundaries of `nbins` (at most [`BINS`]) equal bins per axis
-/// of the node that `pricer` prices, holding the `n` references of `chunks`, whose counts
-/// are `counted` when the parent's partition tallied them; with the references below and
-/// above it by the bins' counts (which the partition's can differ from: a bound on a bin
-/// boundary, a clip that leaves a side empty).
-fn best_binned(
-    chunks: &Chunks,
-    n: usize,
-    pricer: &Pricer,
-    nbins: usize,
-    counted: Option<&Bins>,
-) -> Option<(Plane, [usize; 2])> {
-    let cell = Aabb::new(pricer.lo32.into(), pricer.hi32.into());
-    let (lo, scale) = frame(&cell, nbins);
-    let hi = pricer.hi32;
-    let bins = if let Some(b) = counted {
-        *b
-    } else if n > PARALLEL_PASS_MIN {
+/// of the node that `pricer` prices, holding the `n` references of `chunks`.
+fn best_binned(chunks: &Chunks, n: usize, pricer: &Pricer, nbins: usize) -> Option<Plane> {
+    let (lo, hi) = (pricer.lo32, pricer.hi32);
+    let ext: [f32; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
+    // Also zero for a NaN extent; such an axis is skipped below.
+    let scale = ext.map(|e| if e > 0.0 { nbins as f32 / e } else { 0.0 });
+    let bins = if n > PARALLEL_PASS_MIN {
         use rayon::prelude::*;
         // Integer counts: the merge order cannot change the sums.
         pieces(chunks)
@@ -678,26 +549,14 @@ fn best_binned(
         let rows = bins.rows(axis);
         pricer.scan(axis, lo[axis], hi[axis], rows, nbins, n, &mut best);
     }
-    let plane = best?;
-    // The plane's counts, from the bin boundary it lies on (found as `scan` places them).
-    let (starts, ends) = bins.rows(plane.axis);
-    let (l, ext) = (lo[plane.axis], hi[plane.axis] - lo[plane.axis]);
-    let count = nbins as i32 as f32;
-    let (mut nb, mut ended) = (0, 0);
-    for j in 1..nbins {
-        nb += starts[j - 1] as usize;
-        ended += ends[j - 1] as usize;
-        if l + ext * (j as i32 as f32 / count) == plane.pos {
-            break;
-        }
-    }
-    Some((plane, [nb, n - ended]))
+    best
 }
 
 #[cfg(test)]
 mod tests {
     use super::super::{Tree, flatten};
     use super::*;
+    use crate::Vec3;
 
     /// The packed build and the build-node one (which `sah-full` falls back to) make the same
     /// arrays, on one thread and on three: enough small triangles for the parallel top's
@@ -761,62 +620,6 @@ mod tests {
                 Triangle::new(c, c + d(&mut next), c + d(&mut next))
             })
             .collect()
-    }
-
-    /// The children's bins tallied while partitioning (one piece, several pieces in
-    /// parallel, and a side without a tally) are the bins counted over their lists after.
-    #[test]
-    fn tallied_bins_are_the_counted_ones() {
-        let tris = soup(3 * PARALLEL_PASS_MIN / 2, 5);
-        let cell = Aabb::new(Vec3::splat(0.0), Vec3::splat(1.2));
-        let capped = CapCounter::default();
-        let ctx = Ctx {
-            tris: &tris,
-            costs: BuildOptions::new(crate::SplitMethod::SahBinned).costs,
-            depth_limit: 20,
-            margins: Margins::for_scene(&cell),
-            capped: &capped,
-            handoff: None,
-        };
-        let refs = root_refs(&tris, (0..tris.len() as u32).collect());
-        let n = refs.len();
-        let chunks = vec![refs];
-        let p = Plane {
-            cost: 0.0,
-            axis: 1,
-            pos: 0.4,
-        };
-        let (lo, hi) = cell.split(Axis::Y, p.pos);
-        let count = |c: &Chunks, cell: &Aabb| {
-            let (l, scale) = frame(cell, BINS);
-            let mut all = Bins::EMPTY;
-            for v in c {
-                all = all.add(&Bins::count(v, l, scale, BINS));
-            }
-            all
-        };
-        for parallel in [false, true] {
-            for tallies in [
-                [Some(Tally::new(&lo)), Some(Tally::new(&hi))],
-                [None, Some(Tally::new(&hi))],
-            ] {
-                let ((below, above), bins) = if parallel {
-                    partition_parallel(&ctx, &chunks, p, tallies)
-                } else {
-                    partition_chunks(&ctx, &chunks, n, p, tallies)
-                };
-                assert!(parallel == (below.len() > 1), "{} lists", below.len());
-                let want = [count(&below, &lo), count(&above, &hi)];
-                for side in 0..2 {
-                    assert_eq!(bins[side].is_some(), tallies[side].is_some());
-                    if let Some(b) = &bins[side] {
-                        for axis in 0..3 {
-                            assert_eq!(b.rows(axis), want[side].rows(axis), "side {side}");
-                        }
-                    }
-                }
-            }
-        }
     }
 
     /// Triangles with a NaN or an infinite vertex are left out; the others keep their order

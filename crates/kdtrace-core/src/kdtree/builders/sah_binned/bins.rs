@@ -6,7 +6,6 @@
 //! are incremented one by one as before; elsewhere a scalar loop gives the same counts.
 
 use super::{BINS, Ref};
-use crate::Aabb;
 
 /// Per axis and bin, how many reference boxes start and end in it: `starts[a][j]` is
 /// `counts[a * BINS + j]`, `ends` follow at `3 * BINS`. Only the first `nbins` of each row
@@ -60,39 +59,81 @@ impl Bins {
     /// bound rounding below the box goes to bin 0, and so does a NaN (from an infinite scale
     /// at 0).
     pub fn count_into(&mut self, refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) {
-        self.clear(nbins);
-        let binner = Binner::new(lo, scale, nbins);
-        for r in refs {
-            binner.add(self, &r.b);
-        }
-    }
-
-    /// Clears the first `nbins` bins of each row.
-    pub fn clear(&mut self, nbins: usize) {
         for row in self.counts.chunks_exact_mut(BINS) {
             row[..nbins].fill(0);
         }
+        // SAFETY: the function only needs SSE2, which every x86-64 CPU has (it is part of
+        // the architecture's baseline); `count_equals_the_scalar_count` exercises it.
+        #[cfg(target_arch = "x86_64")]
+        unsafe {
+            self.count_sse2(refs, lo, scale, nbins)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        self.count_scalar(refs, lo, scale, nbins);
     }
 
     /// The portable count, and the oracle the SSE2 count is tested against.
     #[cfg(any(test, not(target_arch = "x86_64")))]
     fn count_scalar(&mut self, refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) {
-        for r in refs {
-            self.add_scalar(&r.b, lo, scale, nbins);
-        }
-    }
-
-    /// One box into the bins, one bound at a time.
-    #[cfg(any(test, not(target_arch = "x86_64")))]
-    #[inline]
-    fn add_scalar(&mut self, b: &Aabb, lo: [f32; 3], scale: [f32; 3], nbins: usize) {
         // Clamped in `f32` and converted to `i32`, cheaper than a saturating conversion to
         // `usize`.
         let top = (nbins - 1) as f32;
         let bin = |x: f32, a: usize| ((x - lo[a]) * scale[a]).clamp(0.0, top) as i32 as usize;
-        for a in 0..3 {
-            self.counts[a * BINS + bin(b.min[a], a)] += 1;
-            self.counts[(3 + a) * BINS + bin(b.max[a], a)] += 1;
+        for r in refs {
+            for a in 0..3 {
+                self.counts[a * BINS + bin(r.b.min[a], a)] += 1;
+                self.counts[(3 + a) * BINS + bin(r.b.max[a], a)] += 1;
+            }
+        }
+    }
+
+    /// The count with the six bin indices of a reference found in two SSE2 vectors: the
+    /// minimum's x, y, z and the maximum's x in one, the maximum's y and z in the other,
+    /// each lane offset by its row. `max(t, 0)` gives 0 for a NaN `t` (the instruction
+    /// returns its second operand when one is NaN), as the scalar clamp and conversion do.
+    ///
+    /// Marked for SSE2, so that the intrinsics are safe to call inside it.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "sse2")]
+    fn count_sse2(&mut self, refs: &[Ref], lo: [f32; 3], scale: [f32; 3], nbins: usize) {
+        use std::arch::x86_64::*;
+        // What makes the unchecked increments below sound; checked once a call.
+        assert!((1..=BINS).contains(&nbins), "{nbins} bins");
+        let row = |r: usize| (r * BINS) as i32;
+        let top = _mm_set1_ps((nbins - 1) as f32);
+        let zero = _mm_setzero_ps();
+        let lo_a = _mm_setr_ps(lo[0], lo[1], lo[2], lo[0]);
+        let scale_a = _mm_setr_ps(scale[0], scale[1], scale[2], scale[0]);
+        let rows_a = _mm_setr_epi32(row(0), row(1), row(2), row(3));
+        let lo_b = _mm_setr_ps(lo[1], lo[2], 0.0, 0.0);
+        let scale_b = _mm_setr_ps(scale[1], scale[2], 0.0, 0.0);
+        let rows_b = _mm_setr_epi32(row(4), row(5), 0, 0);
+        let index = |v: __m128, lo: __m128, scale: __m128, rows: __m128i| {
+            let t = _mm_mul_ps(_mm_sub_ps(v, lo), scale);
+            let t = _mm_min_ps(_mm_max_ps(t, zero), top);
+            _mm_add_epi32(_mm_cvttps_epi32(t), rows)
+        };
+        // The six indices through memory: two stores and six loads, fewer instructions
+        // than taking each lane out of its register.
+        let mut lanes = [0u32; 8];
+        for r in refs {
+            let (mn, mx) = (r.b.min, r.b.max);
+            let a = index(_mm_setr_ps(mn.x, mn.y, mn.z, mx.x), lo_a, scale_a, rows_a);
+            let b = index(_mm_setr_ps(mx.y, mx.z, 0.0, 0.0), lo_b, scale_b, rows_b);
+            // SAFETY: `lanes` holds eight `u32`, room for the two unaligned 16-byte stores.
+            unsafe {
+                _mm_storeu_si128(lanes.as_mut_ptr().cast(), a);
+                _mm_storeu_si128(lanes.as_mut_ptr().add(4).cast(), b);
+            }
+            for &i in &lanes[..6] {
+                let i = i as usize;
+                // SAFETY: `i` is a row's start (at most `5 · BINS`) plus a bin clamped to
+                // `[0, nbins - 1]` before its conversion (a NaN clamps to 0, see above), and
+                // `nbins <= BINS` is asserted above, so `i < 6 · BINS`, the array's length.
+                // The six bounds checks were a quarter of the loop's instructions;
+                // `count_equals_the_scalar_count` exercises every row and bin count.
+                unsafe { *self.counts.get_unchecked_mut(i) += 1 };
+            }
         }
     }
 
@@ -105,139 +146,10 @@ impl Bins {
     }
 }
 
-/// What counting a box into bins needs, set up once per set of bins: the bins' start, bins
-/// per unit and count on each axis. So the top of the tree can count a child's references
-/// as its partition writes them, one at a time, and get [`Bins::count`]'s counts.
-#[derive(Clone, Copy)]
-pub(super) struct Binner {
-    #[cfg(target_arch = "x86_64")]
-    sse: Sse,
-    #[cfg(not(target_arch = "x86_64"))]
-    frame: ([f32; 3], [f32; 3], usize),
-}
-
-/// The six bounds' offsets, scales and rows in two SSE2 vectors: the minimum's x, y, z and
-/// the maximum's x in the first, the maximum's y and z in the second.
-#[cfg(target_arch = "x86_64")]
-#[derive(Clone, Copy)]
-struct Sse {
-    top: std::arch::x86_64::__m128,
-    lo_a: std::arch::x86_64::__m128,
-    scale_a: std::arch::x86_64::__m128,
-    rows_a: std::arch::x86_64::__m128i,
-    lo_b: std::arch::x86_64::__m128,
-    scale_b: std::arch::x86_64::__m128,
-    rows_b: std::arch::x86_64::__m128i,
-}
-
-impl Binner {
-    /// Counts into the first `nbins` (1 to [`BINS`]) bins from `lo`, `scale` bins per unit
-    /// on each axis.
-    pub fn new(lo: [f32; 3], scale: [f32; 3], nbins: usize) -> Binner {
-        // What makes the unchecked increments of `add` sound; checked once a set of bins.
-        assert!((1..=BINS).contains(&nbins), "{nbins} bins");
-        // SAFETY: SSE2 is part of the x86-64 baseline, so every x86-64 CPU runs it;
-        // `count_equals_the_scalar_count` exercises it.
-        #[cfg(target_arch = "x86_64")]
-        unsafe {
-            Binner {
-                sse: Sse::new(lo, scale, nbins),
-            }
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        Binner {
-            frame: (lo, scale, nbins),
-        }
-    }
-
-    /// Counts box `b` into `bins`, as [`Sse::add`] says.
-    #[cfg(target_arch = "x86_64")]
-    #[inline]
-    pub fn add(&self, bins: &mut Bins, b: &Aabb) {
-        // SAFETY: as in `new`, SSE2 is part of the x86-64 baseline.
-        unsafe { self.sse.add(bins, b) }
-    }
-
-    /// Counts box `b` into `bins`, one bound at a time.
-    #[cfg(not(target_arch = "x86_64"))]
-    #[inline]
-    pub fn add(&self, bins: &mut Bins, b: &Aabb) {
-        let (lo, scale, nbins) = self.frame;
-        bins.add_scalar(b, lo, scale, nbins);
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-impl Sse {
-    /// Marked for SSE2, so that the intrinsics are safe to call inside it.
-    #[target_feature(enable = "sse2")]
-    fn new(lo: [f32; 3], scale: [f32; 3], nbins: usize) -> Sse {
-        use std::arch::x86_64::*;
-        let row = |r: usize| (r * BINS) as i32;
-        Sse {
-            top: _mm_set1_ps((nbins - 1) as f32),
-            lo_a: _mm_setr_ps(lo[0], lo[1], lo[2], lo[0]),
-            scale_a: _mm_setr_ps(scale[0], scale[1], scale[2], scale[0]),
-            rows_a: _mm_setr_epi32(row(0), row(1), row(2), row(3)),
-            lo_b: _mm_setr_ps(lo[1], lo[2], 0.0, 0.0),
-            scale_b: _mm_setr_ps(scale[1], scale[2], 0.0, 0.0),
-            rows_b: _mm_setr_epi32(row(4), row(5), 0, 0),
-        }
-    }
-
-    /// Counts box `b` into `bins`: the six bin indices found together in two SSE2 vectors
-    /// (one subtract, multiply, clamp and conversion each, instead of six of each), then the
-    /// bins incremented one by one. `max(t, 0)` gives 0 for a NaN `t` (the instruction
-    /// returns its second operand when one is NaN), as the scalar clamp and conversion do.
-    ///
-    /// Marked for SSE2, so that the intrinsics are safe to call inside it.
-    #[target_feature(enable = "sse2")]
-    #[inline]
-    fn add(&self, bins: &mut Bins, b: &Aabb) {
-        use std::arch::x86_64::*;
-        let s = self;
-        let index = |v: __m128, lo: __m128, scale: __m128, rows: __m128i| {
-            let t = _mm_mul_ps(_mm_sub_ps(v, lo), scale);
-            let t = _mm_min_ps(_mm_max_ps(t, _mm_setzero_ps()), s.top);
-            _mm_add_epi32(_mm_cvttps_epi32(t), rows)
-        };
-        let (mn, mx) = (b.min, b.max);
-        let a = index(
-            _mm_setr_ps(mn.x, mn.y, mn.z, mx.x),
-            s.lo_a,
-            s.scale_a,
-            s.rows_a,
-        );
-        let c = index(
-            _mm_setr_ps(mx.y, mx.z, 0.0, 0.0),
-            s.lo_b,
-            s.scale_b,
-            s.rows_b,
-        );
-        // The six indices through memory: two stores and six loads, fewer instructions
-        // than taking each lane out of its register.
-        let mut lanes = [0u32; 8];
-        // SAFETY: `lanes` holds eight `u32`, room for the two unaligned 16-byte stores.
-        unsafe {
-            _mm_storeu_si128(lanes.as_mut_ptr().cast(), a);
-            _mm_storeu_si128(lanes.as_mut_ptr().add(4).cast(), c);
-        }
-        for &i in &lanes[..6] {
-            let i = i as usize;
-            // SAFETY: `i` is a row's start (at most `5 · BINS`) plus a bin clamped to
-            // `[0, nbins - 1]` before its conversion (a NaN clamps to 0, see above), and
-            // `nbins <= BINS` is asserted in `Binner::new`, so `i < 6 · BINS`, the array's length.
-            // The six bounds checks were a quarter of the count's instructions;
-            // `count_equals_the_scalar_count` exercises every row and bin count.
-            unsafe { *bins.counts.get_unchecked_mut(i) += 1 };
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Vec3;
+    use crate::{Aabb, Vec3};
 
     fn r(min: [f32; 3], max: [f32; 3]) -> Ref {
         Ref {
