@@ -73,30 +73,84 @@ pub(super) fn root_refs(tris: &[Triangle], prims: Vec<u32>) -> Vec<Ref> {
         .collect()
 }
 
-/// Builds the `sah-binned` tree over triangles `prims` of `tris` inside `root`: binned (and
-/// for the smallest nodes exact) planes all the way down. Ends by cost, within
-/// `opts.depth_limit`. As [`Part`]s (packed subtrees) for `sah-binned` itself; `sah-full`'s
-/// binned top calls [`node`] for [`BuildNode`]s instead, with its sweep as the hand-off.
-pub(super) fn build<T: Sink>(
+/// The references of every triangle of `tris` that can be hit (whose vertices are finite),
+/// in order: [`root_refs`] of those triangles, with the test and the boxes in one pass.
+fn finite_refs(tris: &[Triangle]) -> Vec<Ref> {
+    use rayon::prelude::*;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    // An indexed map writes the list in place; a filter would collect pieces and join them.
+    // Triangles that cannot be hit are rare: they are marked and taken out after.
+    let unhittable = AtomicBool::new(false);
+    let mut refs: Vec<Ref> = tris
+        .par_iter()
+        .enumerate()
+        .map(|(i, t)| {
+            if !t.v.iter().all(|p| p.is_finite()) {
+                unhittable.store(true, Ordering::Relaxed);
+                return Ref {
+                    prim: u32::MAX,
+                    b: Aabb::EMPTY,
+                };
+            }
+            Ref {
+                prim: i as u32,
+                b: finite_bounds(t),
+            }
+        })
+        .collect();
+    if unhittable.into_inner() {
+        refs.retain(|r| r.prim != u32::MAX);
+    }
+    refs
+}
+
+/// The box of `tri`, whose vertices are finite: [`Triangle::bounds`] by plain comparisons,
+/// which need no case for a NaN (`f32::min` and `max` take several instructions for it).
+#[inline]
+fn finite_bounds(tri: &Triangle) -> Aabb {
+    let [a, b, c] = tri.v.map(|p| p.to_array());
+    let lo = |x: f32, y: f32| if y < x { y } else { x };
+    let hi = |x: f32, y: f32| if y > x { y } else { x };
+    let min: [f32; 3] = std::array::from_fn(|k| lo(lo(a[k], b[k]), c[k]));
+    let max: [f32; 3] = std::array::from_fn(|k| hi(hi(a[k], b[k]), c[k]));
+    Aabb::new(min.into(), max.into())
+}
+
+/// Builds the `sah-binned` tree over the triangles of `tris` that can be hit, inside
+/// `enlarge` of their box, which it returns with the tree: binned (and for the smallest
+/// nodes exact) planes all the way down. Ends by cost, within `opts.depth_limit`. As
+/// [`Part`]s (packed subtrees) for `sah-binned` itself (and [`BuildNode`]s for a test);
+/// `sah-full`'s binned top calls [`node`] for [`BuildNode`]s instead, with its sweep as the
+/// hand-off.
+pub(super) fn build_all<T: Sink>(
     tris: &[Triangle],
-    prims: Vec<u32>,
-    root: Aabb,
+    enlarge: impl Fn(Aabb) -> Aabb,
     opts: &BuildOptions,
     budget: Budget,
     capped: &CapCounter,
-) -> T {
-    if prims.is_empty() || root.is_empty() {
-        return T::leaf(&vec![root_refs(tris, prims)]);
+) -> (Aabb, T) {
+    use rayon::prelude::*;
+    // The indices must fit the references' `u32`, as the other builders' `prims` do.
+    assert!(u32::try_from(tris.len()).is_ok(), "too many triangles");
+    let refs = finite_refs(tris);
+    // Min and max are exact, so the reduction order cannot change the box.
+    let tight = refs
+        .par_iter()
+        .fold(|| Aabb::EMPTY, |b, r| b.union(&r.b))
+        .reduce(|| Aabb::EMPTY, |a, b| a.union(&b));
+    let root = enlarge(tight);
+    if refs.is_empty() || root.is_empty() {
+        return (root, T::leaf(&vec![refs]));
     }
     let ctx = Ctx {
         tris,
         costs: opts.costs,
-        depth_limit: opts.depth_limit(prims.len()),
+        depth_limit: opts.depth_limit(refs.len()),
         margins: Margins::for_scene(&root),
         capped,
         handoff: None,
     };
-    subtree(&ctx, vec![root_refs(tris, prims)], root, 0, budget)
+    (root, subtree(&ctx, vec![refs], root, 0, budget))
 }
 
 /// A chosen plane and its cost.
@@ -518,9 +572,8 @@ mod tests {
                 Triangle::new(c, c + d(&mut next), c + d(&mut next))
             })
             .collect();
-        let root = Aabb::new(Vec3::splat(-0.1), Vec3::splat(1.1));
+        let root = |_| Aabb::new(Vec3::splat(-0.1), Vec3::splat(1.1));
         let opts = BuildOptions::new(crate::SplitMethod::SahBinned);
-        let prims = || (0..tris.len() as u32).collect::<Vec<_>>();
         let budget = Budget::root(tris.len());
         let in_pool = |threads: usize, packed: bool| {
             let pool = rayon::ThreadPoolBuilder::new()
@@ -530,9 +583,9 @@ mod tests {
             pool.install(|| {
                 let capped = CapCounter::default();
                 let tree = if packed {
-                    Tree::Parts(build(&tris, prims(), root, &opts, budget, &capped))
+                    Tree::Parts(build_all(&tris, root, &opts, budget, &capped).1)
                 } else {
-                    Tree::Nodes(build(&tris, prims(), root, &opts, budget, &capped))
+                    Tree::Nodes(build_all(&tris, root, &opts, budget, &capped).1)
                 };
                 flatten(tree)
             })
@@ -554,5 +607,32 @@ mod tests {
                 "{threads} threads, packed {packed}"
             );
         }
+    }
+
+    /// Random small triangles in the unit cube.
+    fn soup(count: usize, seed: u64) -> Vec<Triangle> {
+        let mut rng = crate::splitmix::SplitMix64::new(seed);
+        let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
+        (0..count)
+            .map(|_| {
+                let c = Vec3::new(next(), next(), next());
+                let d = |n: &mut dyn FnMut() -> f32| Vec3::new(n(), n(), n()) * 0.1;
+                Triangle::new(c, c + d(&mut next), c + d(&mut next))
+            })
+            .collect()
+    }
+
+    /// Triangles with a NaN or an infinite vertex are left out; the others keep their order
+    /// and their own boxes.
+    #[test]
+    fn finite_refs_leave_out_what_cannot_be_hit() {
+        let mut tris = soup(10, 9);
+        tris[2].v[1].x = f32::NAN;
+        tris[7].v[0].z = f32::INFINITY;
+        let refs = finite_refs(&tris);
+        let prims: Vec<u32> = refs.iter().map(|r| r.prim).collect();
+        assert_eq!(prims, [0, 1, 3, 4, 5, 6, 8, 9]);
+        assert!(refs.iter().all(|r| r.b == tris[r.prim as usize].bounds()));
+        assert_eq!(finite_refs(&tris[..2]).len(), 2);
     }
 }
