@@ -1,5 +1,6 @@
 //! Ray streams (`BatchOrder::Stream`, and `Hybrid` and `Auto`, which use them for the rays
-//! packets cannot take) answer exactly as single rays do: same triangle, bit-identical `t`,
+//! packets cannot take) and rays as lanes (`Lanes`, `HybridLanes`) answer exactly as single
+//! rays do: same triangle, bit-identical `t`,
 //! `u`, `v`, for closest and any hit. The rays are the ones streams exist for, diffuse-like
 //! rays from surface points in every direction (so every node sees crossings going up and
 //! going down the axis, whose far parts the stream orders differently), shadow segments that
@@ -14,7 +15,13 @@ use kdtrace_core::kdtree::batch::BatchOrder;
 use kdtrace_core::triangle::Watertight;
 use kdtrace_core::{Hit, KdTree, Ray, Triangle, Vec3};
 
-const ORDERS: [BatchOrder; 3] = [BatchOrder::Stream, BatchOrder::Hybrid, BatchOrder::Auto];
+const ORDERS: [BatchOrder; 5] = [
+    BatchOrder::Stream,
+    BatchOrder::Hybrid,
+    BatchOrder::Lanes,
+    BatchOrder::HybridLanes,
+    BatchOrder::Auto,
+];
 
 /// Bit-identical hits.
 fn same(a: Option<Hit>, b: Option<Hit>) -> bool {

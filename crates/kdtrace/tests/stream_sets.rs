@@ -1,5 +1,5 @@
 //! The batch API's ray streams on the shared close-up ray files: every ray of every file, as a
-//! stream (`BatchOrder::Stream`) and in the public calls' order, gives exactly the single-ray
+//! stream (`BatchOrder::Stream`), as lanes (`BatchOrder::Lanes`) and in the public calls' order, gives exactly the single-ray
 //! answer (same triangle, bit-identical `t`, `u`, `v`; the same occlusion).
 
 mod common;
@@ -47,7 +47,7 @@ fn streams_answer_as_single_rays_on_the_close_up_files() {
             // Single rays once a file; each order must give their answers.
             if set.occlusion {
                 let want: Vec<bool> = rays.par_iter().map(|r| tree.occluded(r)).collect();
-                for order in [BatchOrder::Stream, BatchOrder::Auto] {
+                for order in [BatchOrder::Stream, BatchOrder::Lanes, BatchOrder::Auto] {
                     let mut got = vec![false; rays.len()];
                     tree.occluded_batch_ordered::<Watertight>(order, &rays, &mut got);
                     let bad = want.iter().zip(&got).filter(|(a, b)| a != b).count();
@@ -55,7 +55,7 @@ fn streams_answer_as_single_rays_on_the_close_up_files() {
                 }
             } else {
                 let want: Vec<Option<Hit>> = rays.par_iter().map(|r| tree.intersect(r)).collect();
-                for order in [BatchOrder::Stream, BatchOrder::Auto] {
+                for order in [BatchOrder::Stream, BatchOrder::Lanes, BatchOrder::Auto] {
                     let mut got = vec![None; rays.len()];
                     tree.intersect_batch_ordered::<Watertight>(order, &rays, &mut got);
                     let bad = want.iter().zip(&got).filter(|(a, b)| !same(a, b)).count();

@@ -56,6 +56,7 @@
 //! and `batch/stream.rs`), so a batch gives exactly the answers of one [`KdTree::intersect`] or
 //! [`KdTree::occluded`] per ray, whatever the order it traces them in.
 
+mod interleave;
 mod stream;
 
 use super::KdTree;
@@ -103,6 +104,14 @@ pub enum BatchOrder {
     Stream,
     /// Runs of eight whose signs agree as packets, the other rays of the chunk as a stream.
     Hybrid,
+    /// The whole chunk eight rays at a time, each in its own AVX2 lane (`batch/interleave.rs`).
+    Lanes,
+    /// Runs of eight whose signs agree as packets, the other rays as lanes.
+    HybridLanes,
+    /// As `Lanes`, one group of eight lanes.
+    Lanes1,
+    /// As `Lanes`, three groups of eight lanes.
+    Lanes3,
     /// What the public calls do: `Given` for a chunk where at least half the runs of eight
     /// can travel as packets, and on small trees; else `Hybrid`.
     Auto,
@@ -110,7 +119,7 @@ pub enum BatchOrder {
 
 impl BatchOrder {
     /// Every order.
-    pub const ALL: [BatchOrder; 9] = [
+    pub const ALL: [BatchOrder; 13] = [
         BatchOrder::Singles,
         BatchOrder::Given,
         BatchOrder::Sorted,
@@ -119,6 +128,10 @@ impl BatchOrder {
         BatchOrder::MortonPackets,
         BatchOrder::Stream,
         BatchOrder::Hybrid,
+        BatchOrder::Lanes,
+        BatchOrder::HybridLanes,
+        BatchOrder::Lanes1,
+        BatchOrder::Lanes3,
         BatchOrder::Auto,
     ];
 
@@ -133,6 +146,10 @@ impl BatchOrder {
             BatchOrder::MortonPackets => "morton-packets",
             BatchOrder::Stream => "stream",
             BatchOrder::Hybrid => "hybrid",
+            BatchOrder::Lanes => "lanes",
+            BatchOrder::HybridLanes => "hybrid-lanes",
+            BatchOrder::Lanes1 => "lanes1",
+            BatchOrder::Lanes3 => "lanes3",
             BatchOrder::Auto => "auto",
         }
     }
@@ -206,6 +223,8 @@ trait Query {
     fn answer(hit: Option<Hit>) -> Self::Out;
     /// The rays as one stream, their hits into `hits`.
     fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], s: &mut Scratch<Self>);
+    /// The rays as lanes, their hits into `hits`; false, nothing traced, without AVX2.
+    fn lanes<const G: usize>(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>]) -> bool;
 }
 
 /// Closest hits with test `T`.
@@ -229,6 +248,9 @@ impl<T: TriangleTest> Query for Closest<T> {
     fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], s: &mut Scratch<Self>) {
         stream::trace::<T, false>(tree, rays, hits, s)
     }
+    fn lanes<const G: usize>(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>]) -> bool {
+        interleave::trace::<T, false, G>(tree, rays, hits)
+    }
 }
 
 /// Any hit with test `T`.
@@ -251,6 +273,9 @@ impl<T: TriangleTest> Query for AnyHit<T> {
     }
     fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], s: &mut Scratch<Self>) {
         stream::trace::<T, true>(tree, rays, hits, s)
+    }
+    fn lanes<const G: usize>(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>]) -> bool {
+        interleave::trace::<T, true, G>(tree, rays, hits)
     }
 }
 
@@ -280,13 +305,24 @@ fn with_scratch<R: 'static, X>(f: impl FnOnce(&mut stream::Scratch<R>) -> X) -> 
     x
 }
 
-/// The rays `rays[i]` for `i` in `rest` (or all of `rays`) as one stream, answers into `out`.
+/// How the rays that do not travel as packets go together.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Together {
+    /// One ray stream.
+    Stream,
+    /// As AVX2 lanes, in this many groups of eight (a stream where the CPU lacks AVX2).
+    Lanes(usize),
+}
+
+/// The rays `rays[i]` for `i` in `rest` (or all of `rays`) together as `how` says, answers
+/// into `out`.
 fn stream_rays<Q: Query>(
     tree: &KdTree,
     rays: &[Ray],
     rest: Option<&[u32]>,
     out: &mut [Q::Out],
     s: &mut Scratch<Q>,
+    how: Together,
 ) {
     let mut picked = std::mem::take(&mut s.rays);
     let mut hits = std::mem::take(&mut s.hits);
@@ -300,7 +336,19 @@ fn stream_rays<Q: Query>(
     };
     hits.clear();
     hits.resize(some.len(), None);
-    Q::stream(tree, some, &mut hits, s);
+    match how {
+        Together::Stream => Q::stream(tree, some, &mut hits, s),
+        Together::Lanes(groups) => {
+            let traced = match groups {
+                1 => Q::lanes::<1>(tree, some, &mut hits),
+                3 => Q::lanes::<3>(tree, some, &mut hits),
+                _ => Q::lanes::<2>(tree, some, &mut hits),
+            };
+            if !traced {
+                Q::stream(tree, some, &mut hits, s)
+            }
+        }
+    }
     match rest {
         Some(rest) => {
             for (&i, &h) in rest.iter().zip(&hits) {
@@ -374,7 +422,7 @@ fn chunk<Q: Query>(
     debug_assert!(rays.len() <= BATCH_CHUNK);
     let uses_runs = matches!(
         order,
-        BatchOrder::Auto | BatchOrder::Given | BatchOrder::Hybrid
+        BatchOrder::Auto | BatchOrder::Given | BatchOrder::Hybrid | BatchOrder::HybridLanes
     );
     let runs = if uses_runs {
         packet_runs(rays)
@@ -428,11 +476,11 @@ fn chunk<Q: Query>(
             );
             return;
         }
-        BatchOrder::Stream => {
-            stream_rays::<Q>(tree, rays, None, out, s);
+        BatchOrder::Stream | BatchOrder::Lanes | BatchOrder::Lanes1 | BatchOrder::Lanes3 => {
+            stream_rays::<Q>(tree, rays, None, out, s, together(order));
             return;
         }
-        BatchOrder::Hybrid => {
+        BatchOrder::Hybrid | BatchOrder::HybridLanes => {
             let mut rest = std::mem::take(&mut s.rest);
             rest.clear();
             for (k, (o, r)) in out
@@ -446,7 +494,7 @@ fn chunk<Q: Query>(
                 }
             }
             if !rest.is_empty() {
-                stream_rays::<Q>(tree, rays, Some(&rest), out, s);
+                stream_rays::<Q>(tree, rays, Some(&rest), out, s, together(order));
             }
             s.rest = rest;
             return;
@@ -484,6 +532,16 @@ fn chunk<Q: Query>(
         n,
         all_packets,
     );
+}
+
+/// How an order sends the rays that are not packets together.
+fn together(order: BatchOrder) -> Together {
+    match order {
+        BatchOrder::Lanes | BatchOrder::HybridLanes => Together::Lanes(2),
+        BatchOrder::Lanes1 => Together::Lanes(1),
+        BatchOrder::Lanes3 => Together::Lanes(3),
+        _ => Together::Stream,
+    }
 }
 
 /// Traces the rays at `places` (a permutation of some of the chunk's, `n` of them) in that

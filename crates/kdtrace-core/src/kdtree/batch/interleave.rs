@@ -1,0 +1,453 @@
+//! Rays as lanes: eight rays of a chunk walk the tree at once, each in its own AVX2 lane with
+//! its own node, segment and stack, one step of all eight per round, the step without a
+//! branch on the rays.
+//!
+//! A single ray's walk is a chain of dependent steps, most ending in a branch the predictor
+//! cannot learn (below, above or both; an empty child or not). Here a round gathers the eight
+//! lanes' nodes, takes each lane's axis values by blend from its ray's constants (held per
+//! axis, so no gather), and decides all eight lanes' steps in vector masks: the child chosen
+//! by blend, the far child of a crossing written to the lane's stack always and the stack
+//! pointer raised by the crossing mask, and a lane that must pop (it went only into an empty
+//! child) taking its stack's top by gather and blend. The only branches left are per round:
+//! lanes that reached a leaf run their own single-ray leaf test (`TriangleTest::
+//! test_leaf_avx2`) and pop, lanes whose ray finished take the chunk's next ray, so the lanes
+//! stay full until the chunk runs out.
+//!
+//! Each ray makes the single-ray walk's decisions (`traverse.rs`) in its arithmetic: the same
+//! end coordinates (a multiply, then an add, no fused multiply-add) against the same split and
+//! tolerance, the same clamped crossing, the same empty children skipped, the same far parts
+//! dropped at a pop when they start beyond the hit so far, and the same stopping rule after a
+//! leaf. It meets the same leaves in the same order with the same hit so far, so its answer
+//! is the single ray's bit for bit.
+//!
+//! Measured first and dropped: the same step in plain scalar code, four or eight rays'
+//! states in small arrays, one step of each per round. With every select forced
+//! (`select_unpredictable`) it was branch-free but took about three times the single step's
+//! instructions, and ran at 0.58–0.67× single rays on the bunny's close-up diffuse and shadow
+//! files (quick build, one thread, loaded machine), four and eight rays alike: bound by
+//! instructions, not by the chains' latency.
+
+#![cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+
+use crate::kdtree::{KdTree, MAX_DEPTH};
+use crate::triangle::TriangleTest;
+use crate::{Hit, Ray};
+
+/// A lane's node index once its ray has finished (it popped its stack's bottom) or when it
+/// holds no ray: past every node.
+const DONE: u32 = u32::MAX;
+
+/// Lanes, rays walked at once.
+const LANES: usize = 8;
+
+/// A lane's stack: the bottom entry is the finishing sentinel, and every step writes one entry
+/// above the pointer (a crossing keeps it), so it holds the tree's depth plus two; a power of
+/// two, so a masked index stays inside.
+const STACK: usize = (MAX_DEPTH as usize + 2).next_power_of_two();
+
+/// A far part waiting on a lane's stack (three words, gathered field by field).
+#[derive(Clone, Copy)]
+#[repr(C)]
+struct Pending {
+    node: u32,
+    t_en: f32,
+    t_ex: f32,
+}
+
+/// The sentinel at the bottom of every stack: popping it finishes the ray.
+const BOTTOM: Pending = Pending {
+    node: DONE,
+    t_en: f32::NEG_INFINITY,
+    t_ex: f32::NEG_INFINITY,
+};
+
+/// The eight lanes' state, one array of eight a field, so a round loads each as a vector.
+#[derive(Clone, Copy)]
+#[repr(C, align(32))]
+struct Lanes<R> {
+    cur: [u32; LANES],
+    t_en: [f32; LANES],
+    t_ex: [f32; LANES],
+    sp: [u32; LANES],
+    /// All ones where the lane's segment was just popped: the single ray drops it if it starts
+    /// beyond the hit so far.
+    popped: [u32; LANES],
+    t_best: [f32; LANES],
+    /// The rays' origins, directions, reciprocals and tolerances, axis by axis.
+    o: [[f32; LANES]; 3],
+    d: [[f32; LANES]; 3],
+    inv_d: [[f32; LANES]; 3],
+    tol: [[f32; LANES]; 3],
+    best: [Option<Hit>; LANES],
+    /// The lane's ray, its place in the chunk (`usize::MAX`: none).
+    ray: [usize; LANES],
+    pre: [R; LANES],
+}
+
+/// Traces `rays` eight at a time as lanes: the closest hit (or with `ANY_HIT` the first hit
+/// found) of each into `out`, as [`KdTree::intersect_with`] / [`KdTree::occluded_with`] give
+/// it. False, with nothing traced, where the CPU lacks AVX2.
+pub(super) fn trace<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if crate::kdtree::Kernel::best() == crate::kdtree::Kernel::Avx2 {
+        // SAFETY: `Kernel::best` is AVX2 only where the CPU has every feature `walk` is
+        // compiled with.
+        unsafe { walk::<T, ANY_HIT, G>(tree, rays, out) };
+        return true;
+    }
+    let _ = (tree, rays, out);
+    false
+}
+
+/// The next ray from `*next` on that enters the tree's box, set up in lane `k` with an empty
+/// stack (its sentinel at the bottom); false, the lane left empty, when the chunk has none
+/// left. Rays that miss the box get their answer here.
+#[inline(always)]
+fn load<T: TriangleTest>(
+    tree: &KdTree,
+    rays: &[Ray],
+    next: &mut usize,
+    l: &mut Lanes<T::RayData>,
+    stacks: &mut [[Pending; STACK]; LANES],
+    k: usize,
+    out: &mut [Option<Hit>],
+) -> bool {
+    while *next < rays.len() {
+        let i = *next;
+        *next += 1;
+        let ray = &rays[i];
+        let d = ray.dir;
+        let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
+        let Some((t_en, t_ex)) = tree.bounds.clip_ray_inv(ray, inv_d) else {
+            out[i] = None;
+            continue;
+        };
+        let t_far = t_en.abs().max(t_ex.abs());
+        let o = [ray.origin.x, ray.origin.y, ray.origin.z];
+        let d = [d.x, d.y, d.z];
+        for a in 0..3 {
+            l.o[a][k] = o[a];
+            l.d[a][k] = d[a];
+            l.inv_d[a][k] = inv_d[a];
+            // The single ray's own tolerance, so that both walks decide alike.
+            l.tol[a][k] = crate::kdtree::traverse::tolerance(o[a], d[a], t_far);
+        }
+        l.cur[k] = 0;
+        l.t_en[k] = t_en;
+        l.t_ex[k] = t_ex;
+        // The step writes above a lane's top even once it has finished, over the sentinel.
+        stacks[k][0] = BOTTOM;
+        l.sp[k] = 1;
+        l.popped[k] = 0;
+        // f32::MAX, not ∞: a test must never report an infinite t as a hit.
+        l.t_best[k] = ray.t_max.min(f32::MAX);
+        l.best[k] = None;
+        l.ray[k] = i;
+        l.pre[k] = T::prepare(ray);
+        return true;
+    }
+    l.cur[k] = DONE;
+    l.ray[k] = usize::MAX;
+    false
+}
+
+/// Lane `k`'s stack top taken off: its node and segment become the lane's.
+#[inline(always)]
+fn pop<R>(l: &mut Lanes<R>, stacks: &[[Pending; STACK]; LANES], k: usize) {
+    l.sp[k] -= 1;
+    let p = stacks[k][l.sp[k] as usize & (STACK - 1)];
+    l.cur[k] = p.node;
+    l.t_en[k] = p.t_en;
+    l.t_ex[k] = p.t_ex;
+    l.popped[k] = u32::MAX;
+}
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+/// One lane group: eight rays' states and stacks, and which lanes hold a ray (a bit each).
+struct Group<R> {
+    l: Lanes<R>,
+    stacks: [[Pending; STACK]; LANES],
+    busy: u32,
+}
+
+/// The walk, `G` groups of eight lanes at a time: the groups' steps are independent, so the
+/// out-of-order core overlaps one group's node fetch with another's step.
+///
+/// # Safety
+///
+/// The CPU must have AVX2, FMA, BMI1, BMI2 and LZCNT.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+) {
+    assert_eq!(rays.len(), out.len());
+    let Some(first) = rays.first() else {
+        return;
+    };
+    // Node indices are below 2²⁸ (`MAX_CHILD`), so `8·index` fits the gathers' signed offsets.
+    debug_assert!(tree.nodes.len() <= 1 << 28);
+    let lanes = Lanes {
+        cur: [DONE; LANES],
+        t_en: [0.0; LANES],
+        t_ex: [0.0; LANES],
+        sp: [0; LANES],
+        popped: [0; LANES],
+        t_best: [0.0; LANES],
+        o: [[0.0; LANES]; 3],
+        d: [[0.0; LANES]; 3],
+        inv_d: [[0.0; LANES]; 3],
+        tol: [[0.0; LANES]; 3],
+        best: [None; LANES],
+        ray: [usize::MAX; LANES],
+        pre: [T::prepare(first); LANES],
+    };
+    let mut groups: [Group<T::RayData>; G] = std::array::from_fn(|_| Group {
+        l: lanes,
+        stacks: [[BOTTOM; STACK]; LANES],
+        busy: 0,
+    });
+    let mut next = 0usize;
+    for g in groups.iter_mut() {
+        for k in 0..LANES {
+            if load::<T>(tree, rays, &mut next, &mut g.l, &mut g.stacks, k, out) {
+                g.busy |= 1 << k;
+            }
+        }
+    }
+    let mut masks = [(0u32, 0u32); G];
+    while groups.iter().any(|g| g.busy != 0) {
+        for (g, m) in groups.iter_mut().zip(masks.iter_mut()) {
+            // SAFETY: the CPU has AVX2, as this function's caller promises.
+            *m = unsafe { step::<T::RayData>(tree, &mut g.l, &mut g.stacks, g.busy) };
+        }
+        for (g, &(exits, pops)) in groups.iter_mut().zip(masks.iter()) {
+            // SAFETY: as above.
+            unsafe { finish::<T, ANY_HIT>(tree, rays, out, &mut next, g, exits, pops) };
+        }
+    }
+}
+
+/// One step of a group's eight lanes; the lanes that left it (at a leaf, or finished) and the
+/// lanes that must pop, as bits.
+///
+/// # Safety
+///
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+#[inline]
+unsafe fn step<R>(
+    tree: &KdTree,
+    l: &mut Lanes<R>,
+    stacks: &mut [[Pending; STACK]; LANES],
+    busy: u32,
+) -> (u32, u32) {
+    let node_words = tree.nodes.as_ptr().cast::<i32>();
+    let one = _mm256_set1_epi32(1);
+    let three = _mm256_set1_epi32(3);
+    let zero = _mm256_setzero_ps();
+    let zero_int = _mm256_setzero_si256();
+    // SAFETY: every load and store below reads or writes one of `l`'s arrays of eight
+    // (32-byte aligned) or, through the gathers, a node of the tree (only lanes whose
+    // index is not `DONE`, which hold a node index) and an entry of a lane's stack (the
+    // index masked into it).
+    unsafe {
+        let cur = _mm256_load_si256(l.cur.as_ptr().cast());
+        let live = _mm256_xor_si256(
+            _mm256_cmpeq_epi32(cur, _mm256_set1_epi32(DONE as i32)),
+            _mm256_set1_epi32(-1),
+        );
+        let w0 = _mm256_mask_i32gather_epi32::<8>(zero_int, node_words, cur, live);
+        // Lanes without a node read as leaves (tag 3), so they leave the step alone.
+        let w1 = _mm256_mask_i32gather_epi32::<8>(three, node_words.add(1), cur, live);
+        let tag = _mm256_and_si256(w1, three);
+        let exits = _mm256_cmpeq_epi32(tag, three);
+        let m0 = _mm256_castsi256_ps(_mm256_cmpeq_epi32(tag, _mm256_setzero_si256()));
+        let m1 = _mm256_castsi256_ps(_mm256_cmpeq_epi32(tag, one));
+        // A macro, not a closure: a closure's `_mm256_*` can become calls (traverse.rs).
+        macro_rules! pick {
+            ($v:expr) => {
+                _mm256_blendv_ps(
+                    _mm256_blendv_ps(
+                        _mm256_load_ps($v[2].as_ptr()),
+                        _mm256_load_ps($v[1].as_ptr()),
+                        m1,
+                    ),
+                    _mm256_load_ps($v[0].as_ptr()),
+                    m0,
+                )
+            };
+        }
+        let (o, d, inv_d, tol) = (pick!(l.o), pick!(l.d), pick!(l.inv_d), pick!(l.tol));
+        let split = _mm256_castsi256_ps(w0);
+        let t_en = _mm256_load_ps(l.t_en.as_ptr());
+        let t_ex = _mm256_load_ps(l.t_ex.as_ptr());
+        let t_best = _mm256_load_ps(l.t_best.as_ptr());
+        let popped = _mm256_load_ps(l.popped.as_ptr().cast());
+        // The single ray's side test, lane by lane.
+        let a = _mm256_add_ps(o, _mm256_mul_ps(d, t_en));
+        let b = _mm256_add_ps(o, _mm256_mul_ps(d, t_ex));
+        let lo = _mm256_min_ps(a, b);
+        let hi = _mm256_max_ps(b, a);
+        let all_below = _mm256_cmp_ps::<_CMP_LE_OQ>(hi, _mm256_sub_ps(split, tol));
+        let all_above = _mm256_andnot_ps(
+            all_below,
+            _mm256_cmp_ps::<_CMP_GT_OQ>(lo, _mm256_add_ps(split, tol)),
+        );
+        let one_side = _mm256_or_ps(all_below, all_above);
+        let cross = _mm256_xor_ps(one_side, _mm256_castsi256_ps(_mm256_set1_epi32(-1)));
+        // Where the ray goes down the axis, its near child is the one above.
+        let near_above = _mm256_cmp_ps::<_CMP_LE_OQ>(d, zero);
+        let side0 = _mm256_or_ps(all_above, _mm256_and_ps(cross, near_above));
+        let e_below = _mm256_castsi256_ps(_mm256_cmpeq_epi32(
+            _mm256_and_si256(w1, _mm256_set1_epi32(4)),
+            _mm256_set1_epi32(4),
+        ));
+        let e_above = _mm256_castsi256_ps(_mm256_cmpeq_epi32(
+            _mm256_and_si256(w1, _mm256_set1_epi32(8)),
+            _mm256_set1_epi32(8),
+        ));
+        let empty_first = _mm256_blendv_ps(e_below, e_above, side0);
+        let empty_other = _mm256_and_ps(cross, _mm256_blendv_ps(e_above, e_below, side0));
+        let t = _mm256_mul_ps(_mm256_sub_ps(split, o), inv_d);
+        let t = _mm256_blendv_ps(
+            _mm256_blendv_ps(t, t_ex, _mm256_cmp_ps::<_CMP_GT_OQ>(t, t_ex)),
+            t_en,
+            _mm256_cmp_ps::<_CMP_LT_OQ>(t, t_en),
+        );
+        // The single ray's cull of a popped far part that starts beyond the hit so far.
+        let culled = _mm256_and_ps(popped, _mm256_cmp_ps::<_CMP_NLE_UQ>(t_en, t_best));
+        // A crossing whose near child is empty goes on in the far one from the crossing.
+        let take_far = _mm256_andnot_ps(empty_other, _mm256_and_ps(cross, empty_first));
+        let dead = _mm256_or_ps(
+            culled,
+            _mm256_and_ps(empty_first, _mm256_or_ps(one_side, empty_other)),
+        );
+        let push = _mm256_andnot_ps(
+            _mm256_or_ps(_mm256_or_ps(empty_first, empty_other), culled),
+            cross,
+        );
+        let below = _mm256_srli_epi32::<4>(w1);
+        let side0_i = _mm256_and_si256(_mm256_castps_si256(side0), one);
+        let far_node = _mm256_add_epi32(below, _mm256_xor_si256(side0_i, one));
+        let go = _mm256_add_epi32(
+            below,
+            _mm256_xor_si256(
+                side0_i,
+                _mm256_and_si256(_mm256_castps_si256(take_far), one),
+            ),
+        );
+        let go_en = _mm256_blendv_ps(t_en, t, take_far);
+        let go_ex = _mm256_blendv_ps(t_ex, t, _mm256_andnot_ps(take_far, cross));
+        // The far part written above every lane's top, kept where the lane crosses.
+        let sp = _mm256_load_si256(l.sp.as_ptr().cast());
+        let dead_i = _mm256_andnot_si256(exits, _mm256_castps_si256(dead));
+        let mut far = [0u32; LANES];
+        let mut far_en = [0f32; LANES];
+        let mut far_ex = [0f32; LANES];
+        _mm256_storeu_si256(far.as_mut_ptr().cast(), far_node);
+        _mm256_storeu_ps(far_en.as_mut_ptr(), t);
+        _mm256_storeu_ps(far_ex.as_mut_ptr(), t_ex);
+        for k in 0..LANES {
+            stacks[k][l.sp[k] as usize & (STACK - 1)] = Pending {
+                node: far[k],
+                t_en: far_en[k],
+                t_ex: far_ex[k],
+            };
+        }
+        // Masks are all ones (−1): minus a push.
+        let push_i = _mm256_andnot_si256(exits, _mm256_castps_si256(push));
+        let sp = _mm256_sub_epi32(sp, push_i);
+        let dead_f = _mm256_castsi256_ps(dead_i);
+        let exits_f = _mm256_castsi256_ps(exits);
+        // The lanes that pop do it one by one after the step (`finish`): gathering the
+        // stack tops for all eight measured no faster.
+        let (cur_new, en_new, ex_new, popped_new) = (go, go_en, go_ex, zero);
+        let cur_new = _mm256_blendv_epi8(cur_new, cur, exits);
+        let en_new = _mm256_blendv_ps(en_new, t_en, exits_f);
+        let ex_new = _mm256_blendv_ps(ex_new, t_ex, exits_f);
+        let popped_new = _mm256_blendv_ps(popped_new, popped, exits_f);
+        _mm256_store_si256(l.cur.as_mut_ptr().cast(), cur_new);
+        _mm256_store_ps(l.t_en.as_mut_ptr(), en_new);
+        _mm256_store_ps(l.t_ex.as_mut_ptr(), ex_new);
+        _mm256_store_si256(l.sp.as_mut_ptr().cast(), sp);
+        _mm256_store_ps(l.popped.as_mut_ptr().cast(), popped_new);
+        let pops = _mm256_movemask_ps(dead_f) as u32;
+        (_mm256_movemask_ps(exits_f) as u32 & busy, pops)
+    }
+}
+
+/// The lanes of `exits` (at a leaf, or finished) and `pops` after a step: pops taken, leaves
+/// tested, finished rays answered and replaced by the chunk's next.
+///
+/// # Safety
+///
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+#[inline]
+unsafe fn finish<T: TriangleTest, const ANY_HIT: bool>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+    next: &mut usize,
+    g: &mut Group<T::RayData>,
+    exits: u32,
+    pops: u32,
+) {
+    let nodes = tree.nodes.as_slice();
+    let Group { l, stacks, busy } = g;
+    let mut pops = pops;
+    while pops != 0 {
+        let k = pops.trailing_zeros() as usize;
+        pops &= pops - 1;
+        pop(l, stacks, k);
+    }
+    let mut m = exits;
+    while m != 0 {
+        let k = m.trailing_zeros() as usize;
+        m &= m - 1;
+        let Some(&node) = nodes.get(l.cur[k] as usize) else {
+            // Finished: the answer out, the next ray in.
+            out[l.ray[k]] = l.best[k];
+            if !load::<T>(tree, rays, next, l, stacks, k, out) {
+                *busy &= !(1 << k);
+            }
+            continue;
+        };
+        let culled = l.popped[k] != 0 && !(l.t_en[k] <= l.t_best[k]);
+        let done = !culled && {
+            let (start, count) = (node.offset() as usize, node.count() as usize);
+            let ray = &rays[l.ray[k]];
+            // SAFETY: the CPU has AVX2, as this function's caller promises.
+            let finished = unsafe {
+                T::test_leaf_avx2::<ANY_HIT>(
+                    &l.pre[k],
+                    ray,
+                    tree,
+                    start,
+                    count,
+                    &mut l.best[k],
+                    &mut l.t_best[k],
+                )
+            };
+            // A hit up to this leaf's exit point is the closest: every later leaf
+            // starts there.
+            finished || (l.best[k].is_some() && l.t_best[k] <= l.t_ex[k])
+        };
+        if done {
+            l.cur[k] = DONE;
+        } else {
+            pop(l, stacks, k);
+        }
+    }
+}
