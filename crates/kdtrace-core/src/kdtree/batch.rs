@@ -7,11 +7,14 @@
 //! zero) goes through the tree as one eight-ray packet ([`KdTree::intersect8`]). What becomes
 //! of the other rays depends on how many there are ([`BatchOrder::Auto`]): in a chunk where at
 //! least half the runs are packets, they go as single rays; in a chunk of mostly incoherent
-//! rays they go through the tree together as one ray stream (`batch/stream.rs`: each inner
-//! node splits the list of rays that reach it in one SIMD pass, so its hard-to-predict branch
-//! becomes data, and rays finish alone once fewer than eight share a node). Callers that
-//! produce coherent rays side by side (camera rays of neighbouring pixels, shadow rays from
-//! them towards one light) get packets; diffuse rays get the stream.
+//! rays they go through the tree together, on a small tree as one ray stream
+//! (`batch/stream.rs`: each inner node splits the list of rays that reach it in one SIMD pass,
+//! so its hard-to-predict branch becomes data, and rays finish alone once fewer than eight
+//! share a node), on a tree of [`LANES_MIN_NODES`] nodes or more as lanes
+//! (`batch/interleave.rs`: sixteen rays walk at once, each in an AVX2 lane with its own node
+//! and stack, every step without a branch on the rays, so their node fetches overlap).
+//! Callers that produce coherent rays side by side (camera rays of neighbouring pixels, shadow
+//! rays from them towards one light) get packets; diffuse rays get the stream or the lanes.
 //!
 //! The rule was measured on the bunny's close-up files (`kdtrace bench --batch-order
 //! given,stream,hybrid`, one thread, quick build, loaded machine; ratios to single rays in the
@@ -52,8 +55,8 @@
 //! less the packet's setup (batch / single rays 0.95–0.97 on the four diffuse files, two
 //! runs).
 //!
-//! Packets and streams answer as single rays do, bit for bit (see [`packet`](super::packet)
-//! and `batch/stream.rs`), so a batch gives exactly the answers of one [`KdTree::intersect`] or
+//! Packets, streams and lanes answer as single rays do, bit for bit (see
+//! [`packet`](super::packet), `batch/stream.rs` and `batch/interleave.rs`), so a batch gives exactly the answers of one [`KdTree::intersect`] or
 //! [`KdTree::occluded`] per ray, whatever the order it traces them in.
 
 mod interleave;
@@ -108,18 +111,24 @@ pub enum BatchOrder {
     Lanes,
     /// Runs of eight whose signs agree as packets, the other rays as lanes.
     HybridLanes,
-    /// As `Lanes`, one group of eight lanes.
-    Lanes1,
-    /// As `Lanes`, three groups of eight lanes.
-    Lanes3,
     /// What the public calls do: `Given` for a chunk where at least half the runs of eight
-    /// can travel as packets, and on small trees; else `Hybrid`.
+    /// can travel as packets; else `HybridLanes` on trees of [`LANES_MIN_NODES`] nodes or
+    /// more, `Hybrid` on smaller ones.
     Auto,
 }
 
+/// The smallest tree whose incoherent rays go as lanes rather than as a stream (in
+/// [`BatchOrder::Auto`]). The lanes hide the node fetches' latency behind each other, the
+/// stream shares each node's fetch among the rays that reach it; on trees that fit in the
+/// caches the stream's fewer instructions win. Measured on the close-up diffuse files, lanes /
+/// stream in one process, quick build, one thread, two rounds, load about 10: teapot and spot
+/// (3,481 and 2,959 nodes with `sah-full`) 0.96–0.97, bunny (36,383) 1.01–1.03, Sibenik
+/// (38,705) 1.09–1.14. The bound lies between, a power of two, not fitted closer.
+pub const LANES_MIN_NODES: usize = 1 << 14;
+
 impl BatchOrder {
     /// Every order.
-    pub const ALL: [BatchOrder; 13] = [
+    pub const ALL: [BatchOrder; 11] = [
         BatchOrder::Singles,
         BatchOrder::Given,
         BatchOrder::Sorted,
@@ -130,8 +139,6 @@ impl BatchOrder {
         BatchOrder::Hybrid,
         BatchOrder::Lanes,
         BatchOrder::HybridLanes,
-        BatchOrder::Lanes1,
-        BatchOrder::Lanes3,
         BatchOrder::Auto,
     ];
 
@@ -148,8 +155,6 @@ impl BatchOrder {
             BatchOrder::Hybrid => "hybrid",
             BatchOrder::Lanes => "lanes",
             BatchOrder::HybridLanes => "hybrid-lanes",
-            BatchOrder::Lanes1 => "lanes1",
-            BatchOrder::Lanes3 => "lanes3",
             BatchOrder::Auto => "auto",
         }
     }
@@ -224,7 +229,7 @@ trait Query {
     /// The rays as one stream, their hits into `hits`.
     fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], s: &mut Scratch<Self>);
     /// The rays as lanes, their hits into `hits`; false, nothing traced, without AVX2.
-    fn lanes<const G: usize>(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>]) -> bool;
+    fn lanes(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>]) -> bool;
 }
 
 /// Closest hits with test `T`.
@@ -248,8 +253,8 @@ impl<T: TriangleTest> Query for Closest<T> {
     fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], s: &mut Scratch<Self>) {
         stream::trace::<T, false>(tree, rays, hits, s)
     }
-    fn lanes<const G: usize>(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>]) -> bool {
-        interleave::trace::<T, false, G>(tree, rays, hits)
+    fn lanes(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>]) -> bool {
+        interleave::trace::<T, false>(tree, rays, hits)
     }
 }
 
@@ -274,8 +279,8 @@ impl<T: TriangleTest> Query for AnyHit<T> {
     fn stream(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>], s: &mut Scratch<Self>) {
         stream::trace::<T, true>(tree, rays, hits, s)
     }
-    fn lanes<const G: usize>(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>]) -> bool {
-        interleave::trace::<T, true, G>(tree, rays, hits)
+    fn lanes(tree: &KdTree, rays: &[Ray], hits: &mut [Option<Hit>]) -> bool {
+        interleave::trace::<T, true>(tree, rays, hits)
     }
 }
 
@@ -310,8 +315,8 @@ fn with_scratch<R: 'static, X>(f: impl FnOnce(&mut stream::Scratch<R>) -> X) -> 
 enum Together {
     /// One ray stream.
     Stream,
-    /// As AVX2 lanes, in this many groups of eight (a stream where the CPU lacks AVX2).
-    Lanes(usize),
+    /// As AVX2 lanes (a stream where the CPU lacks AVX2).
+    Lanes,
 }
 
 /// The rays `rays[i]` for `i` in `rest` (or all of `rays`) together as `how` says, answers
@@ -338,13 +343,8 @@ fn stream_rays<Q: Query>(
     hits.resize(some.len(), None);
     match how {
         Together::Stream => Q::stream(tree, some, &mut hits, s),
-        Together::Lanes(groups) => {
-            let traced = match groups {
-                1 => Q::lanes::<1>(tree, some, &mut hits),
-                3 => Q::lanes::<3>(tree, some, &mut hits),
-                _ => Q::lanes::<2>(tree, some, &mut hits),
-            };
-            if !traced {
+        Together::Lanes => {
+            if !Q::lanes(tree, some, &mut hits) {
                 Q::stream(tree, some, &mut hits, s)
             }
         }
@@ -401,11 +401,14 @@ fn is_packet(runs: &Runs, k: usize) -> bool {
 
 /// The order [`BatchOrder::Auto`] picks for a chunk of `n` runs of eight (and a last shorter
 /// one): packets and single rays where at least half its runs can travel as packets, packets
-/// plus one stream for the rest otherwise.
-fn auto_order(runs: &Runs, n: usize) -> BatchOrder {
+/// plus lanes (on a tree of `nodes` ≥ [`LANES_MIN_NODES`]) or one stream for the rest
+/// otherwise.
+fn auto_order(runs: &Runs, n: usize, nodes: usize) -> BatchOrder {
     let packets: u32 = runs.iter().map(|w| w.count_ones()).sum();
     if 2 * packets as usize >= n {
         BatchOrder::Given
+    } else if nodes >= LANES_MIN_NODES {
+        BatchOrder::HybridLanes
     } else {
         BatchOrder::Hybrid
     }
@@ -430,7 +433,7 @@ fn chunk<Q: Query>(
         Runs::default()
     };
     let order = match order {
-        BatchOrder::Auto => auto_order(&runs, rays.len() / WIDE_LANES),
+        BatchOrder::Auto => auto_order(&runs, rays.len() / WIDE_LANES, tree.nodes.len()),
         order => order,
     };
     match order {
@@ -476,7 +479,7 @@ fn chunk<Q: Query>(
             );
             return;
         }
-        BatchOrder::Stream | BatchOrder::Lanes | BatchOrder::Lanes1 | BatchOrder::Lanes3 => {
+        BatchOrder::Stream | BatchOrder::Lanes => {
             stream_rays::<Q>(tree, rays, None, out, s, together(order));
             return;
         }
@@ -537,9 +540,7 @@ fn chunk<Q: Query>(
 /// How an order sends the rays that are not packets together.
 fn together(order: BatchOrder) -> Together {
     match order {
-        BatchOrder::Lanes | BatchOrder::HybridLanes => Together::Lanes(2),
-        BatchOrder::Lanes1 => Together::Lanes(1),
-        BatchOrder::Lanes3 => Together::Lanes(3),
+        BatchOrder::Lanes | BatchOrder::HybridLanes => Together::Lanes,
         _ => Together::Stream,
     }
 }
@@ -727,7 +728,7 @@ mod tests {
 
     #[test]
     fn auto_rule() {
-        let auto = |rays: &[Ray]| auto_order(&packet_runs(rays), rays.len() / WIDE_LANES);
+        let auto = |rays: &[Ray]| auto_order(&packet_runs(rays), rays.len() / WIDE_LANES, 1);
         let ray = |x: f32| Ray::new(Vec3::ZERO, Vec3::new(x, 0.5, 0.3));
         let coherent: Vec<Ray> = (0..64).map(|i| ray(1.0 + i as f32)).collect();
         // Every run of eight mixes the signs on x.
@@ -743,6 +744,10 @@ mod tests {
         assert!((0..4).all(|k| is_packet(&runs, k)) && !(4..8).any(|k| is_packet(&runs, k)));
         let less: Vec<Ray> = coherent[..24].iter().chain(&mixed[24..]).copied().collect();
         assert_eq!(auto(&less), BatchOrder::Hybrid);
+        // Large trees take the incoherent rays as lanes, never the coherent ones.
+        let big = |rays: &[Ray]| auto_order(&packet_runs(rays), rays.len() / WIDE_LANES, 1 << 14);
+        assert_eq!(big(&less), BatchOrder::HybridLanes);
+        assert_eq!(big(&half), BatchOrder::Given);
     }
 
     #[test]

@@ -1,31 +1,47 @@
-//! Rays as lanes: eight rays of a chunk walk the tree at once, each in its own AVX2 lane with
-//! its own node, segment and stack, one step of all eight per round, the step without a
-//! branch on the rays.
+//! Rays as lanes: rays of a chunk walk the tree at once, each in its own AVX2 lane with its
+//! own node, segment and stack, one step of every lane per round, the step without a branch
+//! on the rays.
 //!
 //! A single ray's walk is a chain of dependent steps, most ending in a branch the predictor
-//! cannot learn (below, above or both; an empty child or not). Here a round gathers the eight
-//! lanes' nodes, takes each lane's axis values by blend from its ray's constants (held per
-//! axis, so no gather), and decides all eight lanes' steps in vector masks: the child chosen
-//! by blend, the far child of a crossing written to the lane's stack always and the stack
-//! pointer raised by the crossing mask, and a lane that must pop (it went only into an empty
-//! child) taking its stack's top by gather and blend. The only branches left are per round:
-//! lanes that reached a leaf run their own single-ray leaf test (`TriangleTest::
-//! test_leaf_avx2`) and pop, lanes whose ray finished take the chunk's next ray, so the lanes
-//! stay full until the chunk runs out.
+//! cannot learn (below, above or both; an empty child or not). Here a group of eight lanes
+//! takes a step together: the eight nodes gathered, each lane's axis values taken by blend
+//! from its ray's constants (held per axis, so no gather), and all eight decisions made in
+//! vector masks: the child chosen by blend, the far child of a crossing written to the lane's
+//! stack always and the stack pointer raised by the crossing mask. What is left to branches,
+//! once a round, is rarer: lanes that must pop (they went only into an empty child) pop one
+//! by one, lanes that reached a leaf run their own single-ray leaf test (`TriangleTest::
+//! test_leaf_avx2`) and pop, and lanes whose ray finished take the chunk's next ray, so the
+//! lanes stay full until the chunk runs out. Two groups (sixteen rays) step side by side, so
+//! the out-of-order core overlaps one group's node fetch with the other's step.
 //!
 //! Each ray makes the single-ray walk's decisions (`traverse.rs`) in its arithmetic: the same
 //! end coordinates (a multiply, then an add, no fused multiply-add) against the same split and
 //! tolerance, the same clamped crossing, the same empty children skipped, the same far parts
 //! dropped at a pop when they start beyond the hit so far, and the same stopping rule after a
 //! leaf. It meets the same leaves in the same order with the same hit so far, so its answer
-//! is the single ray's bit for bit.
+//! is the single ray's bit for bit (`tests/stream.rs`, `tests/batch.rs`, and the close-up
+//! files in `crates/kdtrace/tests/stream_sets.rs`).
 //!
-//! Measured first and dropped: the same step in plain scalar code, four or eight rays'
-//! states in small arrays, one step of each per round. With every select forced
-//! (`select_unpredictable`) it was branch-free but took about three times the single step's
-//! instructions, and ran at 0.58–0.67× single rays on the bunny's close-up diffuse and shadow
-//! files (quick build, one thread, loaded machine), four and eight rays alike: bound by
-//! instructions, not by the chains' latency.
+//! Where it pays: on trees too large for the caches, where the fetches' latency is what a
+//! walk waits for. On the close-up diffuse files (lanes / stream, one process, quick build,
+//! one thread, two rounds, load about 10): Sibenik 1.09–1.14, bunny 1.01–1.03, teapot and
+//! spot (about 3,000 nodes) 0.96–0.97; on shadow files, whose runs mostly travel as packets,
+//! below the stream. Hence `LANES_MIN_NODES` in `batch.rs`.
+//!
+//! Measured and dropped (eighth sitting, same conditions, ratios to single rays):
+//! - the same step in plain scalar code, four or eight rays' states in small arrays, one
+//!   step of each per round: with every select forced (`select_unpredictable`; left alone
+//!   the compiler made branches of them again) it was branch-free but bound by its
+//!   instructions, 0.58–0.67 on the bunny's diffuse and shadow files, four and eight rays
+//!   alike. Reading the popped entry after writing the pushed one also cost a failed store
+//!   forward (one 8-byte load over two 4-byte stores) on every step;
+//! - one group of eight lanes instead of two: bunny diffuse 1.25 against 1.34, spot shadow
+//!   0.88 against 0.93, spot diffuse 1.00 against 1.07; three groups measured as two;
+//! - the pops in the vector step (the eight stack tops gathered, three gathers a round):
+//!   1.25 / 0.86 / 0.98 against 1.27 / 0.89 / 1.01 popping lane by lane (bunny diffuse, spot
+//!   shadow and diffuse);
+//! - each node fetched as one 64-bit element (two gathers of four rather than two of eight):
+//!   level on all four diffuse files (within ±0.03).
 
 #![cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 
@@ -37,8 +53,14 @@ use crate::{Hit, Ray};
 /// holds no ray: past every node.
 const DONE: u32 = u32::MAX;
 
-/// Lanes, rays walked at once.
+/// Lanes, rays walked at once in one group.
 const LANES: usize = 8;
+
+/// Groups walked side by side. Two against one: lanes / single rays 1.34 against 1.25 on the
+/// bunny's close-up diffuse file, 0.93 against 0.88 and 1.07 against 1.00 on the spot's
+/// shadow and diffuse files (one process, quick build, one thread, loaded machine); three
+/// measured as two.
+const GROUPS: usize = 2;
 
 /// A lane's stack: the bottom entry is the finishing sentinel, and every step writes one entry
 /// above the pointer (a crossing keeps it), so it holds the tree's depth plus two; a power of
@@ -87,7 +109,7 @@ struct Lanes<R> {
 /// Traces `rays` eight at a time as lanes: the closest hit (or with `ANY_HIT` the first hit
 /// found) of each into `out`, as [`KdTree::intersect_with`] / [`KdTree::occluded_with`] give
 /// it. False, with nothing traced, where the CPU lacks AVX2.
-pub(super) fn trace<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
+pub(super) fn trace<T: TriangleTest, const ANY_HIT: bool>(
     tree: &KdTree,
     rays: &[Ray],
     out: &mut [Option<Hit>],
@@ -96,7 +118,7 @@ pub(super) fn trace<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
     if crate::kdtree::Kernel::best() == crate::kdtree::Kernel::Avx2 {
         // SAFETY: `Kernel::best` is AVX2 only where the CPU has every feature `walk` is
         // compiled with.
-        unsafe { walk::<T, ANY_HIT, G>(tree, rays, out) };
+        unsafe { walk::<T, ANY_HIT, GROUPS>(tree, rays, out) };
         return true;
     }
     let _ = (tree, rays, out);
