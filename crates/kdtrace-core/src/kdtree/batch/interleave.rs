@@ -446,7 +446,9 @@ unsafe fn finish<T: TriangleTest, const ANY_HIT: bool>(
             }
             continue;
         };
-        let culled = l.popped[k] != 0 && !(l.t_en[k] <= l.t_best[k]);
+        // NaN entries are dropped too, as the single ray's `<=` drops them.
+        let pops_in = l.t_en[k] <= l.t_best[k];
+        let culled = l.popped[k] != 0 && !pops_in;
         let done = !culled && {
             let (start, count) = (node.offset() as usize, node.count() as usize);
             let ray = &rays[l.ray[k]];
