@@ -123,7 +123,9 @@ pub enum BatchOrder {
 /// caches the stream's fewer instructions win. Measured on the close-up diffuse files, lanes /
 /// stream in one process, quick build, one thread, two rounds, load about 10: teapot and spot
 /// (3,481 and 2,959 nodes with `sah-full`) 0.96–0.97, bunny (36,383) 1.01–1.03, Sibenik
-/// (38,705) 1.09–1.14. The bound lies between, a power of two, not fitted closer.
+/// (38,705) 1.09–1.14. The bound lies between, a power of two, not fitted closer. On generated
+/// meshes (release build, 30,000 rays from random vertices in random directions, lanes /
+/// stream): terrain of 200,000 triangles (108,583 nodes) 1.14, blobs of 10⁶ (425,001) 0.98–1.00.
 pub const LANES_MIN_NODES: usize = 1 << 14;
 
 impl BatchOrder {
