@@ -1,16 +1,16 @@
-//! Ray streams (`BatchOrder::Stream`, and `Hybrid` and `Auto`, which use them for the rays
-//! packets cannot take) and rays as lanes (`Lanes`, `HybridLanes`) answer exactly as single
-//! rays do: same triangle, bit-identical `t`,
-//! `u`, `v`, for closest and any hit. The rays are the ones streams exist for, diffuse-like
-//! rays from surface points in every direction (so every node sees crossings going up and
-//! going down the axis, whose far parts the stream orders differently), shadow segments that
-//! stop at their first hit (rays leaving the stream early, their waiting far parts dropped),
-//! and the hard cases: rays in split planes, zero direction components, NaN, empty segments,
-//! on meshes with flat, duplicated, overlapping and long thin triangles.
+//! Ray streams (`BatchOrder::Stream`, and `Hybrid` and `Auto`, which use them for the rays packets
+//! cannot take) and rays as lanes (`Lanes`, `HybridLanes`) answer exactly as single rays do: same
+//! triangle, bit-identical `t`, `u`, `v`, for closest and any hit. The rays are the ones streams
+//! exist for, diffuse-like rays from surface points in every direction (so every node sees
+//! crossings going up and going down the axis, whose far parts the stream orders differently),
+//! shadow segments that stop at their first hit (rays leaving the stream early, their waiting far
+//! parts dropped), and the hard cases: rays in split planes, zero direction components, NaN, empty
+//! segments, on meshes with flat, duplicated, overlapping and long thin triangles.
 
 mod common;
 
 use common::{Rng, all_options, closed_blob, flat_grid, rays_in_split_planes, soup};
+use kdtrace_core::kdtree::Kernel;
 use kdtrace_core::kdtree::batch::BatchOrder;
 use kdtrace_core::triangle::Watertight;
 use kdtrace_core::{Hit, KdTree, Ray, Triangle, Vec3};
@@ -37,6 +37,10 @@ fn same(a: Option<Hit>, b: Option<Hit>) -> bool {
 
 /// Checks every stream order against single rays; returns (closest hits, occluded rays).
 fn check(tree: &KdTree, rays: &[Ray], what: &str) -> (usize, usize) {
+    if Kernel::best() != Kernel::Avx2 {
+        // Not a skip: the lane orders still answer, by the stream they fall back to.
+        eprintln!("no AVX2 kernel here: the Lanes orders are tested as their stream fallback");
+    }
     let want: Vec<Option<Hit>> = rays.iter().map(|r| tree.intersect(r)).collect();
     let want_occ: Vec<bool> = rays.iter().map(|r| tree.occluded(r)).collect();
     for order in ORDERS {
@@ -106,6 +110,19 @@ fn streams_answer_as_single_rays_for_every_builder() {
             Vec3::new(0.0, 0.1, -1.0),
             2.0,
             1.0,
+        ));
+        // A zero direction, a NaN segment start and an infinite origin: the single ray's
+        // set-up takes its scalar path or rejects them, the lanes their own clip.
+        rays.push(Ray::new(Vec3::new(0.1, 0.2, 0.3), Vec3::ZERO));
+        rays.push(Ray::segment(
+            Vec3::new(0.1, 0.2, 3.0),
+            Vec3::new(0.0, 0.1, -1.0),
+            f32::NAN,
+            10.0,
+        ));
+        rays.push(Ray::new(
+            Vec3::new(f32::INFINITY, 0.2, 0.3),
+            Vec3::new(-1.0, 0.0, 0.0),
         ));
         let what = format!("{:?}", opts.split);
         let (hits, occluded) = check(&tree, &rays, &what);

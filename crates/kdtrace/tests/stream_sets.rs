@@ -1,11 +1,13 @@
-//! The batch API's ray streams on the shared close-up ray files: every ray of every file, as a
-//! stream (`BatchOrder::Stream`), as lanes (`BatchOrder::Lanes`) and in the public calls' order, gives exactly the single-ray
-//! answer (same triangle, bit-identical `t`, `u`, `v`; the same occlusion).
+//! The batch API's ray streams and lanes on the shared close-up ray files: every ray of every
+//! file, in the public calls' order (`BatchOrder::Auto`) and in the one of the stream
+//! (`BatchOrder::Stream`) and the lanes (`BatchOrder::Lanes`) that `Auto` does not take for the
+//! file's incoherent chunks, gives exactly the single-ray answer (same triangle, bit-identical
+//! `t`, `u`, `v`; the same occlusion).
 
 mod common;
 
 use kdtrace::rayfile;
-use kdtrace_core::kdtree::batch::BatchOrder;
+use kdtrace_core::kdtree::batch::{BatchOrder, LANES_MIN_NODES};
 use kdtrace_core::triangle::Watertight;
 use kdtrace_core::{BuildOptions, Hit, KdTree, SplitMethod};
 use rayon::prelude::*;
@@ -44,10 +46,17 @@ fn streams_answer_as_single_rays_on_the_close_up_files() {
         for set in sets {
             let rays = rayfile::read_rays(&set.rays).unwrap();
             let name = set.rays.display();
+            // `Auto` sends incoherent chunks as lanes on large trees and as a stream on small
+            // ones; the other walk is tested by name, so both run on every file.
+            let other = if tree.nodes().len() >= LANES_MIN_NODES {
+                BatchOrder::Stream
+            } else {
+                BatchOrder::Lanes
+            };
             // Single rays once a file; each order must give their answers.
             if set.occlusion {
                 let want: Vec<bool> = rays.par_iter().map(|r| tree.occluded(r)).collect();
-                for order in [BatchOrder::Stream, BatchOrder::Lanes, BatchOrder::Auto] {
+                for order in [other, BatchOrder::Auto] {
                     let mut got = vec![false; rays.len()];
                     tree.occluded_batch_ordered::<Watertight>(order, &rays, &mut got);
                     let bad = want.iter().zip(&got).filter(|(a, b)| a != b).count();
@@ -55,7 +64,7 @@ fn streams_answer_as_single_rays_on_the_close_up_files() {
                 }
             } else {
                 let want: Vec<Option<Hit>> = rays.par_iter().map(|r| tree.intersect(r)).collect();
-                for order in [BatchOrder::Stream, BatchOrder::Lanes, BatchOrder::Auto] {
+                for order in [other, BatchOrder::Auto] {
                     let mut got = vec![None; rays.len()];
                     tree.intersect_batch_ordered::<Watertight>(order, &rays, &mut got);
                     let bad = want.iter().zip(&got).filter(|(a, b)| !same(a, b)).count();

@@ -12,7 +12,8 @@
 //! so its hard-to-predict branch becomes data, and rays finish alone once fewer than eight
 //! share a node), on a tree of [`LANES_MIN_NODES`] nodes or more as lanes
 //! (`batch/interleave.rs`: sixteen rays walk at once, each in an AVX2 lane with its own node
-//! and stack, every step without a branch on the rays, so their node fetches overlap).
+//! and stack, every step without a branch on the rays, so their node fetches overlap; on a
+//! CPU without AVX2 those rays stream instead).
 //! Callers that produce coherent rays side by side (camera rays of neighbouring pixels, shadow
 //! rays from them towards one light) get packets; diffuse rays get the stream or the lanes.
 //!
@@ -26,7 +27,8 @@
 //! diffuse file the stream gave 1.17 (packets 0.98).
 //!
 //! Small trees stream too. Until the seventh sitting trees of fewer than 2¹⁴ nodes never
-//! streamed: the teapot's and spot's diffuse files (about 4,600 nodes) alone in a process had
+//! streamed: the teapot's and spot's diffuse files (about 4,600 nodes then, at the SAH
+//! traversal cost of that time) alone in a process had
 //! measured the stream slower than single rays, while traced after other files in one
 //! process it was faster. The buffers were the difference: they were made afresh for each
 //! batch call. With each thread's buffers kept from call to call (`with_scratch`), stream /
@@ -34,7 +36,8 @@
 //! alternated with the old buffers: teapot 1.27–1.33 (was 1.20–1.22), spot 1.29–1.31 (was
 //! 0.67–0.69), packets 0.96–0.97 both ways; on generated blobs of 64 and 1,000 triangles (13
 //! and 435 nodes) with random rays from inside their box, 1.10–1.14 and 1.30–1.33. So no
-//! bound remains.
+//! size bound remains for streaming itself; since the eighth sitting a tree of
+//! [`LANES_MIN_NODES`] nodes or more sends its incoherent rays as lanes instead.
 //!
 //! Reordering the incoherent rays first, so that rays from nearby origins in one direction
 //! octant meet in a packet, was measured and does not pay (so the batch keeps the caller's
@@ -56,8 +59,9 @@
 //! runs).
 //!
 //! Packets, streams and lanes answer as single rays do, bit for bit (see
-//! [`packet`](super::packet), `batch/stream.rs` and `batch/interleave.rs`), so a batch gives exactly the answers of one [`KdTree::intersect`] or
-//! [`KdTree::occluded`] per ray, whatever the order it traces them in.
+//! [`packet`](super::packet), `batch/stream.rs` and `batch/interleave.rs`), so a batch gives
+//! exactly the answers of one [`KdTree::intersect`] or [`KdTree::occluded`] per ray, whatever
+//! the order it traces them in.
 
 mod interleave;
 mod stream;
@@ -123,9 +127,10 @@ pub enum BatchOrder {
 /// caches the stream's fewer instructions win. Measured on the close-up diffuse files, lanes /
 /// stream in one process, quick build, one thread, two rounds, load about 10: teapot and spot
 /// (3,481 and 2,959 nodes with `sah-full`) 0.96–0.97, bunny (36,383) 1.01–1.03, Sibenik
-/// (38,705) 1.09–1.14. The bound lies between, a power of two, not fitted closer. On generated
-/// meshes (release build, 30,000 rays from random vertices in random directions, lanes /
-/// stream): terrain of 200,000 triangles (108,583 nodes) 1.14, blobs of 10⁶ (425,001) 0.98–1.00.
+/// (38,705) 1.09–1.14. The bound lies between, a power of two, not fitted closer. On
+/// generated meshes (release build, 30,000 rays from random vertices in random directions,
+/// lanes / stream): terrain of 200,000 triangles (108,583 nodes) 1.14, blobs of 10⁶
+/// (425,001) 0.98–1.00.
 pub const LANES_MIN_NODES: usize = 1 << 14;
 
 impl BatchOrder {
@@ -163,10 +168,9 @@ impl BatchOrder {
 }
 
 impl KdTree {
-    /// The closest hit of every ray, into `out` (`out[i]` for `rays[i]`), with the watertight
-    /// test: the answers of [`KdTree::intersect`] on each ray, computed in parallel on the
-    /// current rayon pool and in packets where the rays allow (see the [`batch`](crate::kdtree::batch)
-    /// module).
+    /// The closest hit of every ray, into `out` (`out[i]` for `rays[i]`), with the watertight test:
+    /// the answers of [`KdTree::intersect`] on each ray, computed in parallel on the current rayon
+    /// pool and in packets where the rays allow (see the [`batch`](crate::kdtree::batch) module).
     ///
     /// # Panics
     ///

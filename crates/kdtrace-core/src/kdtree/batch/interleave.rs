@@ -215,8 +215,11 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
     let Some(first) = rays.first() else {
         return;
     };
-    // Node indices are below 2²⁸ (`MAX_CHILD`), so `8·index` fits the gathers' signed offsets.
+    // Node indices are below 2²⁸ (`MAX_CHILD`), so they stay positive as the gathers' signed
+    // 32-bit indices (which the gathers scale by 8 in 64-bit addresses).
     debug_assert!(tree.nodes.len() <= 1 << 28);
+    // The root is node 0, and a tree has at least it.
+    debug_assert!(!tree.nodes.is_empty());
     let lanes = Lanes {
         cur: [DONE; LANES],
         t_en: [0.0; LANES],
@@ -281,7 +284,10 @@ unsafe fn step<R>(
     // SAFETY: every load and store below reads or writes one of `l`'s arrays of eight
     // (32-byte aligned) or, through the gathers, a node of the tree (only lanes whose
     // index is not `DONE`, which hold a node index) and an entry of a lane's stack (the
-    // index masked into it).
+    // index masked into it). A lane's node index is in bounds because it is the root, an
+    // index popped from the lane's stack (written only here, from `below` or `below + 1`),
+    // or `below + side` of an inner node just gathered: `flatten` writes every inner node's
+    // child pair inside the node array, and no public API builds nodes any other way.
     unsafe {
         let cur = _mm256_load_si256(l.cur.as_ptr().cast());
         let live = _mm256_xor_si256(

@@ -168,7 +168,7 @@ struct Scratch {
     /// The subtree's triangles, by their number there: events carry that number.
     numbers: Numbers,
     /// Their vertices, by the same number, for clipping the straddlers: a subtree's fit in
-    /// L2 (at most 147 KiB), where reading them from the mesh missed the cache at every
+    /// L2 (at most 144 KiB), where reading them from the mesh missed the cache at every
     /// level (10^6 terrain: ~3 % of the build's samples in `perf`, one load).
     tris: Vec<Triangle>,
     candidates: Candidates,
@@ -223,7 +223,8 @@ struct Node {
     budget: Budget,
 }
 
-/// Builds the `sah-full` tree, the Wald–Havran SAH tree below a binned top, over triangles `prims` of `tris` inside `root`.
+/// Builds the `sah-full` tree, the Wald–Havran SAH tree below a binned top, over triangles `prims`
+/// of `tris` inside `root`.
 ///
 /// Ends by cost (a leaf where no plane beats `intersection · N`), within
 /// `min(opts.max_depth, MAX_DEPTH)` levels; `opts.leaf_size` does not apply.

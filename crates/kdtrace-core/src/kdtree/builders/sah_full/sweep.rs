@@ -1,5 +1,5 @@
-//! The SAH sweep (Wald & Havran 2006): one pass over a node's sorted events counts the
-//! triangles on either side of every candidate plane on all three axes, and [`cheapest`](super::price::cheapest)
+//! The SAH sweep (Wald & Havran 2006): one pass over a node's sorted events counts the triangles on
+//! either side of every candidate plane on all three axes, and [`cheapest`](super::price::cheapest)
 //! prices them.
 //!
 //! # Which triangles a plane gets, and which planes are tried
