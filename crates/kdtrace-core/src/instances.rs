@@ -499,7 +499,7 @@ impl Instances {
         while top > 0 {
             top -= 1;
             let node = &self.nodes[stack[top] as usize];
-            if node.bounds.clip_ray_inv(&ray, inv).is_none() {
+            if node.bounds.clip_ray_widened(&ray, inv).is_none() {
                 continue;
             }
             if node.count > 0 {
@@ -515,7 +515,7 @@ impl Instances {
             let near = |n: u32| {
                 self.nodes[n as usize]
                     .bounds
-                    .clip_ray_inv(&ray, inv)
+                    .clip_ray_widened(&ray, inv)
                     .map_or(f32::INFINITY, |(t0, _)| t0)
             };
             // The far child goes on the stack first, so the near one is taken next.

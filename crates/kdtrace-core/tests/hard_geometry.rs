@@ -251,3 +251,76 @@ fn same_tree_whatever_the_thread_count() {
         );
     }
 }
+
+/// Rays from 10^3 to 10^5 scene sizes away aimed at the corners and edges of a closed box
+/// (with a blob inside, so that trees have more than one leaf): the box clip's slabs round
+/// by about 1e-7 of the distance, far more than the tree's box is enlarged, and before the
+/// clip widened its slabs the walk dropped hits there that brute force finds. Every builder,
+/// closest hit (its `t`; triangles meeting at a corner tie) and any hit.
+#[test]
+fn rays_from_far_away_at_the_box_corners_and_edges() {
+    let mut rng = Rng(41);
+    let corner = |i: u32| {
+        Vec3::new(
+            if i & 1 == 0 { -1.0 } else { 1.0 },
+            if i & 2 == 0 { 0.0 } else { 2.0 },
+            if i & 4 == 0 { -1.0 } else { 1.0 },
+        )
+    };
+    let mut tris: Vec<Triangle> = [
+        [0, 1, 3, 2],
+        [4, 6, 7, 5],
+        [0, 2, 6, 4],
+        [1, 5, 7, 3],
+        [0, 4, 5, 1],
+        [2, 3, 7, 6],
+    ]
+    .iter()
+    .flat_map(|q| {
+        let v = q.map(corner);
+        [
+            Triangle::new(v[0], v[1], v[2]),
+            Triangle::new(v[0], v[2], v[3]),
+        ]
+    })
+    .collect();
+    tris.extend(
+        closed_blob(&mut rng, 10, 14)
+            .into_iter()
+            .map(|t| Triangle::new(t.v[0] * 0.5, t.v[1] * 0.5, t.v[2] * 0.5)),
+    );
+    let mut targets: Vec<Vec3> = (0..8).map(corner).collect();
+    for i in 0..8 {
+        // Points on the edges from corner i.
+        for bit in [1, 2, 4] {
+            let (a, b) = (corner(i), corner(i ^ bit));
+            targets.push(a + (b - a) * rng.range(0.1, 0.9));
+        }
+    }
+    let mut rays = Vec::new();
+    for &target in &targets {
+        for dist in [1e3f32, 1e4, 1e5] {
+            for _ in 0..4 {
+                let o = target + rng.dir() * dist;
+                rays.push(Ray::new(o, target - o));
+            }
+        }
+    }
+    let mut hits = 0;
+    for &m in SplitMethod::ALL {
+        let tree = KdTree::build(&tris, &BuildOptions::new(m));
+        for (k, r) in rays.iter().enumerate() {
+            let want = kdtrace_core::brute::intersect(&tris, r);
+            let got = tree.intersect(r);
+            assert_eq!(
+                got.map(|h| h.t.to_bits()),
+                want.map(|h| h.t.to_bits()),
+                "{}: ray {k} {r:?}: brute force {want:?}, tree {got:?}",
+                m.name()
+            );
+            assert_eq!(tree.occluded(r), want.is_some(), "{}: ray {k}", m.name());
+            hits += usize::from(got.is_some());
+        }
+    }
+    assert!(hits > rays.len(), "{hits} hits");
+}

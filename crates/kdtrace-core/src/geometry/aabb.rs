@@ -109,6 +109,28 @@ impl Aabb {
     /// [`Aabb::clip_ray`] given the reciprocals `1 / ray.dir` (which a caller may need too).
     #[inline]
     pub fn clip_ray_inv(&self, ray: &Ray, inv_d: [f32; 3]) -> Option<(f32, f32)> {
+        self.clip_slabs(ray, inv_d, |t| t, |t| t)
+    }
+
+    /// [`Aabb::clip_ray_inv`] with each slab's entry and exit widened by [`CLIP_WIDEN`] of
+    /// their size, as the acceleration structures clip rays to their boxes. A slab's `t` is
+    /// rounded three times (`1/d`, the difference, the product), so without it a ray from far
+    /// away that meets the box at an edge or corner, where two slabs' intervals only just
+    /// overlap, could be clipped away with the hit it has there (a triangle's vertex at the
+    /// box's corner). The triangle tests keep the exact clip.
+    #[inline]
+    pub(crate) fn clip_ray_widened(&self, ray: &Ray, inv_d: [f32; 3]) -> Option<(f32, f32)> {
+        self.clip_slabs(ray, inv_d, widen_down, widen_up)
+    }
+
+    #[inline(always)]
+    fn clip_slabs(
+        &self,
+        ray: &Ray,
+        inv_d: [f32; 3],
+        down: impl Fn(f32) -> f32,
+        up: impl Fn(f32) -> f32,
+    ) -> Option<(f32, f32)> {
         let mut t0 = ray.t_min;
         let mut t1 = ray.t_max;
         for (a, &inv) in inv_d.iter().enumerate() {
@@ -118,13 +140,38 @@ impl Aabb {
                 std::mem::swap(&mut tn, &mut tf);
             }
             // f32::max/min ignore a NaN operand, keeping the other.
-            t0 = t0.max(tn);
-            t1 = t1.min(tf);
+            t0 = t0.max(down(tn));
+            t1 = t1.min(up(tf));
             if t0 > t1 {
                 return None;
             }
         }
         Some((t0, t1))
+    }
+}
+
+/// How much a box clip widens each slab's entry and exit, relative to their size: twice the
+/// three roundings of `(b − o)·(1/d)`.
+pub(crate) const CLIP_WIDEN: f32 = 8.0 * f32::EPSILON;
+
+/// `t` moved down by [`CLIP_WIDEN`] of its size, as a product (so `±∞` and NaN stay
+/// themselves, where `t − c·|t|` would make `∞ − ∞`).
+#[inline(always)]
+pub(crate) fn widen_down(t: f32) -> f32 {
+    t * if t > 0.0 {
+        1.0 - CLIP_WIDEN
+    } else {
+        1.0 + CLIP_WIDEN
+    }
+}
+
+/// `t` moved up by [`CLIP_WIDEN`] of its size (see [`widen_down`]).
+#[inline(always)]
+pub(crate) fn widen_up(t: f32) -> f32 {
+    t * if t > 0.0 {
+        1.0 + CLIP_WIDEN
+    } else {
+        1.0 - CLIP_WIDEN
     }
 }
 
@@ -141,6 +188,34 @@ mod tests {
         assert_eq!(b.clip_ray(&on_face), Some((1.0, 2.0)));
         let outside = Ray::new(Vec3::new(1.5, 0.5, -1.0), Vec3::new(0.0, 0.0, 1.0));
         assert_eq!(b.clip_ray(&outside), None);
+    }
+
+    /// The widened clip holds the exact one's interval, a little more, and the same misses;
+    /// and it keeps a ray from far away aimed at the box's corner, which rounding can cost
+    /// the exact clip.
+    #[test]
+    fn widened_clip_holds_the_exact_one() {
+        let b = Aabb::new(Vec3::new(-1.0, 0.0, -1.0), Vec3::new(1.0, 2.0, 1.0));
+        let wide = |r: &Ray| b.clip_ray_widened(r, [1.0 / r.dir.x, 1.0 / r.dir.y, 1.0 / r.dir.z]);
+        let inside = Ray::new(Vec3::new(0.5, 0.5, -3.0), Vec3::new(0.0, 0.0, 1.0));
+        let (t0, t1) = wide(&inside).unwrap();
+        assert!(t0 < 2.0 && t0 > 2.0 - 1e-5 && t1 > 4.0 && t1 < 4.0 + 1e-5);
+        let outside = Ray::new(Vec3::new(1.5, 0.5, -1.0), Vec3::new(0.0, 0.0, 1.0));
+        assert_eq!(wide(&outside), None);
+        let mut exact_lost = 0;
+        for k in 0..200 {
+            let f = k as f32;
+            let dir = Vec3::new((f * 0.91).cos(), (f * 0.37).sin(), (f * 0.59).cos());
+            let corner = Vec3::new(1.0, 2.0, 1.0);
+            let o = corner + dir * 1e4;
+            let r = Ray::new(o, corner - o);
+            // The corner is at t = 1 up to rounding: the widened clip must reach it.
+            let (t0, t1) = wide(&r).expect("the widened clip keeps the corner");
+            assert!(t0 <= 1.0 + 1e-6 && t1 >= 1.0 - 1e-6, "{t0} {t1}");
+            exact_lost += usize::from(b.clip_ray(&r).is_none());
+        }
+        // Not an assertion on rounding's luck beyond this: it is why the widening exists.
+        assert!(exact_lost > 0, "the exact clip kept every corner ray");
     }
 
     #[test]

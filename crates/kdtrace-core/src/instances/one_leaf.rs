@@ -4,12 +4,9 @@
 //! The walk from the root first clips the ray to the tree's box and makes the ray's traversal
 //! constants; for a tree that is one leaf neither decides anything the leaf test does not: the test
 //! reads the ray's own `[t_min, t_max]`, not the clipped segment, and a hit lies on a triangle,
-//! which lies inside the box. So the answers are the walk's, except for rays from far away
-//! (10^3 room sizes and more) grazing a wall that lies in the box's face: the walk's clip rounds
-//! by about 1e-7 of the origin's distance, more than the box's enlargement, and can drop such a
-//! hit, which the leaf test keeps as brute force does (`one_leaf_answers_as_the_walk` shows
-//! both). A ray that visits several instances pays the set-up only where a tree has steps to
-//! take. In the Cornell bunny scene the room is such a tree and
+//! which lies inside the box, and the clip widens its slabs beyond their rounding, so no hit
+//! near a face or corner is cut off, even from far away. So the answers are the walk's, and a
+//! ray that visits several instances pays the set-up only where a tree has steps to take. In the Cornell bunny scene the room is such a tree and
 //! every path ray meets it.
 
 use crate::kdtree::{Kernel, Node};
@@ -166,9 +163,9 @@ mod tests {
     }
 
     /// Rays from far away (10^3 to 10^5 room sizes) aimed at the room's corners and at points
-    /// on its edges, so that they graze walls lying in the box's faces: there the walk's clip
-    /// of the segment to the box rounds by about 1e-7 of the distance, more than the box's
-    /// enlargement, and can drop a hit that the leaf test (and brute force) find.
+    /// on its edges, so that they graze walls lying in the box's faces: there the box clip's
+    /// slabs round by about 1e-7 of the distance, more than the box's enlargement, which the
+    /// clip's widening (`Aabb::clip_ray_widened`) must cover.
     fn far_rays() -> Vec<Ray> {
         let mut out = Vec::new();
         let targets = [
@@ -192,9 +189,9 @@ mod tests {
     }
 
     /// The leaf test alone gives the walk's answers, bit for bit, on every kernel, and brute
-    /// force's triangle; from far away brute force's (12 of the 120 far rays, hits on the
-    /// room's corners and edges, are ones the walk's clip drops); trees of more than one leaf
-    /// still take the walk.
+    /// force's triangle, from near and from far away (where, before the box clip widened its
+    /// slabs, the walk dropped 12 of the 120 far rays' hits on the room's corners and edges);
+    /// trees of more than one leaf still take the walk.
     #[test]
     fn one_leaf_answers_as_the_walk() {
         let tris = room();
@@ -249,6 +246,13 @@ mod tests {
                 "far ray {k}"
             );
             far_hits += usize::from(got.is_some());
+            for &kernel in Kernel::ALL {
+                assert_eq!(
+                    leaf::<false>(&tree, ray, root, kernel),
+                    tree.intersect_on::<Watertight>(ray, kernel),
+                    "far ray {k} {kernel:?}"
+                );
+            }
         }
         assert!(far_hits > 20, "{far_hits} far hits");
         let split = KdTree::build(&tris, &BuildOptions::new(SplitMethod::SahFull));

@@ -439,7 +439,7 @@ impl<'a> RopeTree<'a> {
         let d = ray.dir;
         let Some((mut t_en, t_far)) = tree
             .bounds()
-            .clip_ray_inv(ray, [1.0 / d.x, 1.0 / d.y, 1.0 / d.z])
+            .clip_ray_widened(ray, [1.0 / d.x, 1.0 / d.y, 1.0 / d.z])
         else {
             return (None, LeafHint::NONE);
         };

@@ -193,7 +193,7 @@ pub(super) fn tolerance(o: f32, d: f32, t_far: f32) -> f32 {
 fn setup_scalar(ray: &Ray, bounds: &Aabb) -> Option<(f32, f32, RayConsts)> {
     let d = ray.dir;
     let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
-    let (t_en, t_ex) = bounds.clip_ray_inv(ray, inv_d)?;
+    let (t_en, t_ex) = bounds.clip_ray_widened(ray, inv_d)?;
     let rc = RayConsts::new(ray, inv_d, t_en.abs().max(t_ex.abs()));
     Some((t_en, t_ex, rc))
 }
@@ -224,13 +224,29 @@ fn setup_sse(ray: &Ray, bounds: &Aabb) -> Option<(f32, f32, RayConsts)> {
         let d = lanes(ray.dir);
         // The fourth lane: 1/0 = ∞, as `RayConsts::new` pads it.
         let inv = _mm_div_ps(_mm_set1_ps(1.0), d);
-        // The slabs as `Aabb::clip_ray_inv` orders them. Where `0·∞` gives NaN (an origin on
+        // The slabs as `Aabb::clip_ray_widened` orders them. Where `0·∞` gives NaN (an origin on
         // a slab plane, and the fourth lane), `min`/`max` below return their second operand,
         // so the NaN is dropped as `f32::max`/`min` drop it.
         let tn = _mm_mul_ps(_mm_sub_ps(lanes(bounds.min), o), inv);
         let tf = _mm_mul_ps(_mm_sub_ps(lanes(bounds.max), o), inv);
-        let lo = _mm_max_ps(_mm_min_ps(tf, tn), _mm_set1_ps(ray.t_min));
-        let hi = _mm_min_ps(_mm_max_ps(tn, tf), _mm_set1_ps(ray.t_max));
+        // Each slab widened as `clip_ray_widened` does: a factor chosen by the sign.
+        let (near, far) = (_mm_min_ps(tf, tn), _mm_max_ps(tn, tf));
+        let (shrink, grow) = (
+            _mm_set1_ps(1.0 - crate::geometry::CLIP_WIDEN),
+            _mm_set1_ps(1.0 + crate::geometry::CLIP_WIDEN),
+        );
+        let near_pos = _mm_cmpgt_ps(near, _mm_setzero_ps());
+        let far_pos = _mm_cmpgt_ps(far, _mm_setzero_ps());
+        let near = _mm_mul_ps(
+            near,
+            _mm_or_ps(_mm_and_ps(near_pos, shrink), _mm_andnot_ps(near_pos, grow)),
+        );
+        let far = _mm_mul_ps(
+            far,
+            _mm_or_ps(_mm_and_ps(far_pos, grow), _mm_andnot_ps(far_pos, shrink)),
+        );
+        let lo = _mm_max_ps(near, _mm_set1_ps(ray.t_min));
+        let hi = _mm_min_ps(far, _mm_set1_ps(ray.t_max));
         // The largest entry and the smallest exit of the three slabs.
         let lo = _mm_max_ps(lo, _mm_shuffle_ps::<0b01_00_11_10>(lo, lo));
         let lo = _mm_max_ps(lo, _mm_shuffle_ps::<0b10_11_00_01>(lo, lo));

@@ -144,7 +144,7 @@ fn load<T: TriangleTest>(
         let ray = &rays[i];
         let d = ray.dir;
         let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
-        let Some((t_en, t_ex)) = tree.bounds.clip_ray_inv(ray, inv_d) else {
+        let Some((t_en, t_ex)) = tree.bounds.clip_ray_widened(ray, inv_d) else {
             out[i] = None;
             continue;
         };

@@ -234,7 +234,7 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
         pre.push(T::prepare(ray));
         t_best[i] = ray.t_max.min(f32::MAX);
         cut[i] = t_best[i];
-        let Some((t_en, t_ex)) = tree.bounds.clip_ray_inv(ray, inv_d) else {
+        let Some((t_en, t_ex)) = tree.bounds.clip_ray_widened(ray, inv_d) else {
             continue;
         };
         let t_far = t_en.abs().max(t_ex.abs());

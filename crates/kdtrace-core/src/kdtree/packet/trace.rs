@@ -17,6 +17,7 @@
 //! occluded, 0.95–0.99 both ways: the single rays redo the walk down to where the packet was).
 
 use super::simd::{Lanes, MAX_LANES};
+use crate::geometry::CLIP_WIDEN;
 use crate::kdtree::{KdTree, MAX_DEPTH};
 use crate::triangle::WATERTIGHT_ILL_CONDITIONED as ILL_CONDITIONED;
 use crate::triangle::watertight4::{BLOCK, Tri4};
@@ -220,7 +221,7 @@ struct Setup<L: Lanes> {
 impl<L: Lanes> Setup<L> {
     /// The constants of `rays`, or `None` when they cannot travel together.
     ///
-    /// The box clip is `Aabb::clip_ray` in lanes. Its `f32::max`/`min` become the lanes'
+    /// The box clip is `Aabb::clip_ray_widened` in lanes. Its `f32::max`/`min` become the lanes'
     /// `max`/`min`, which differ from them only on NaN (refused here) and possibly in the sign
     /// of a zero result: that only reaches comparisons and `o + d·t`, where ±0 are equal.
     #[inline(always)]
@@ -267,8 +268,13 @@ impl<L: Lanes> Setup<L> {
             let tn = s.mul(s.sub(s.splat(lo[a]), o[a]), inv);
             let tf = s.mul(s.sub(s.splat(hi[a]), o[a]), inv);
             let swap = s.gt(tn, tf);
-            t0 = s.max(t0, s.select(swap, tf, tn));
-            t1 = s.min(t1, s.select(swap, tn, tf));
+            let (near, far) = (s.select(swap, tf, tn), s.select(swap, tn, tf));
+            // Widened as `Aabb::clip_ray_widened` widens each slab.
+            let (shrink, grow) = (s.splat(1.0 - CLIP_WIDEN), s.splat(1.0 + CLIP_WIDEN));
+            let near = s.mul(near, s.select(s.gt(near, zero), shrink, grow));
+            let far = s.mul(far, s.select(s.gt(far, zero), grow, shrink));
+            t0 = s.max(t0, near);
+            t1 = s.min(t1, far);
             inv_d[a] = inv;
         }
         let valid = s.bits(s.le(t0, t1)) & live_bits;
