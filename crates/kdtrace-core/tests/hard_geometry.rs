@@ -267,23 +267,7 @@ fn rays_from_far_away_at_the_box_corners_and_edges() {
             if i & 4 == 0 { -1.0 } else { 1.0 },
         )
     };
-    let mut tris: Vec<Triangle> = [
-        [0, 1, 3, 2],
-        [4, 6, 7, 5],
-        [0, 2, 6, 4],
-        [1, 5, 7, 3],
-        [0, 4, 5, 1],
-        [2, 3, 7, 6],
-    ]
-    .iter()
-    .flat_map(|q| {
-        let v = q.map(corner);
-        [
-            Triangle::new(v[0], v[1], v[2]),
-            Triangle::new(v[0], v[2], v[3]),
-        ]
-    })
-    .collect();
+    let mut tris = kdtrace_core::geometry::shapes::cuboid(corner(0), corner(7));
     tris.extend(
         closed_blob(&mut rng, 10, 14)
             .into_iter()

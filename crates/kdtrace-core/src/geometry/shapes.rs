@@ -3,6 +3,37 @@
 use super::Vec3;
 use std::collections::HashMap;
 
+/// The twelve triangles of the closed box `[lo, hi]`, two a face, wound outwards.
+///
+/// A mesh whose walls lie in its own bounding box's faces, and whose vertices are that box's
+/// corners: the hard case for a ray clipped to the box.
+pub fn cuboid(lo: Vec3, hi: Vec3) -> Vec<crate::Triangle> {
+    let corner = |i: u32| {
+        Vec3::new(
+            if i & 1 == 0 { lo.x } else { hi.x },
+            if i & 2 == 0 { lo.y } else { hi.y },
+            if i & 4 == 0 { lo.z } else { hi.z },
+        )
+    };
+    [
+        [0, 1, 3, 2],
+        [4, 6, 7, 5],
+        [0, 2, 6, 4],
+        [1, 5, 7, 3],
+        [0, 4, 5, 1],
+        [2, 3, 7, 6],
+    ]
+    .iter()
+    .flat_map(|q| {
+        let v = q.map(corner);
+        [
+            crate::Triangle::new(v[0], v[1], v[2]),
+            crate::Triangle::new(v[0], v[2], v[3]),
+        ]
+    })
+    .collect()
+}
+
 /// The unit-sphere vertices and triangles of an icosahedron subdivided `levels` times:
 /// 12 + 10·(4^levels − 1) vertices and 20·4^levels triangles, every edge shared by two.
 ///

@@ -83,30 +83,8 @@ mod tests {
     /// light just under its ceiling: thirteen triangles, so the leaf takes a full and a part
     /// eight-lane test.
     fn room() -> Vec<Triangle> {
-        let c = |i: u32| {
-            Vec3::new(
-                if i & 1 == 0 { -1.0 } else { 1.0 },
-                if i & 2 == 0 { 0.0 } else { 2.0 },
-                if i & 4 == 0 { -1.0 } else { 1.0 },
-            )
-        };
-        let quads = [
-            [0, 1, 3, 2],
-            [4, 6, 7, 5],
-            [0, 2, 6, 4],
-            [1, 5, 7, 3],
-            [0, 4, 5, 1],
-            [2, 3, 7, 6],
-        ];
-        let mut tris: Vec<Triangle> = quads
-            .iter()
-            .flat_map(|q| {
-                [
-                    Triangle::new(c(q[0]), c(q[1]), c(q[2])),
-                    Triangle::new(c(q[0]), c(q[2]), c(q[3])),
-                ]
-            })
-            .collect();
+        let mut tris =
+            crate::geometry::shapes::cuboid(Vec3::new(-1.0, 0.0, -1.0), Vec3::new(1.0, 2.0, 1.0));
         tris.push(Triangle::new(
             Vec3::new(-0.2, 1.99, -0.2),
             Vec3::new(0.2, 1.99, -0.2),
