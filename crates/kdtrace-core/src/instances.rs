@@ -459,9 +459,10 @@ impl Instances {
 
     /// Whether anything blocks `ray` (any hit, stopping at the first).
     ///
-    /// Up to [`FEW_INSTANCES`] are asked smallest world box first: a ray that a large
-    /// instance's box holds (a room around the objects in it, and the shadow rays crossing
-    /// it) is more often blocked by the small ones, and a blocked ray then skips the rest.
+    /// Up to four instances (`FEW_INSTANCES`) are asked smallest world box first: a ray that
+    /// a large instance's box holds (a room around the objects in it, and the shadow rays
+    /// crossing it) is more often blocked by the small ones, and a blocked ray then skips the
+    /// rest.
     pub fn occluded(&self, trees: &[KdTree], ray: &Ray) -> bool {
         if let Some(i) = self.lone {
             let tree = &trees[self.instances[i as usize].object as usize];
