@@ -19,7 +19,7 @@
 //! single-threaded ones and the scaling says nothing. The output gives how busy the CPU was
 //! just before the run, and the text output warns when it was.
 //!
-//! **Ray files** (`--rays FILE`, once or more; [`files`]): each file is traced by our single
+//! **Ray files** (`--rays FILE`, once or more; `files`): each file is traced by our single
 //! rays, our batch API and, with `--peers`, the peers, on one thread and on `--threads`, the
 //! passes interleaved as for the camera sets.
 //!
@@ -28,10 +28,10 @@
 //! the ratio kdtrace / peer (above 1: kdtrace is faster) and the number of rays on which its
 //! answers disagree with kdtrace's by FORMAT.md's rule.
 //!
-//! The parts: [`timing`] (passes and their interleaved measurement), [`sets`] (the camera,
-//! shadow and diffuse rays), [`framing`] (which framings, with which camera), [`camera`] and
-//! [`report`] (the camera-set form and its output), `builds` (with `--peers`: the build
-//! against Embree MEDIUM and HIGH, repeated), [`files`] (the ray-file form), [`ropes`]
+//! The parts: `timing` (passes and their interleaved measurement), `sets` (the camera,
+//! shadow and diffuse rays), `framing` (which framings, with which camera), `camera` and
+//! `report` (the camera-set form and its output), `builds` (with `--peers`: the build
+//! against Embree MEDIUM and HIGH, repeated), `files` (the ray-file form), `ropes`
 //! (the hidden `--ropes`: the rope walk against the stack traversal).
 
 #[cfg(feature = "peers")]

@@ -2,7 +2,7 @@
 //!
 //! For each scene (`--scenes`, [`crate::generate`]) and size (`--sizes`), the mesh is written
 //! as PLY to a work folder; then for each builder every measurement runs in a child process
-//! of `kdtrace` itself ([`child`]), so that each peak RSS is its own build's and a builder that
+//! of `kdtrace` itself (`child`), so that each peak RSS is its own build's and a builder that
 //! crashes, runs out of memory or hangs costs only its row:
 //!
 //! - `kdtrace stats --json` with `RAYON_NUM_THREADS=N` (`--threads`): the N-thread build time,
@@ -10,15 +10,15 @@
 //! - `kdtrace bench --frame closeup --threads 1 --json`: camera and diffuse Mrays/s on one
 //!   thread, and a one-thread build time;
 //! - more `stats` children on one thread, and both again, while builds are quick (under
-//!   [`QUICK_MS`]), for `--repeat` samples whose median is reported;
-//! - with `--peers`, `kdtrace embree-build` ([`embree`]) at HIGH and MEDIUM quality, on N
+//!   `QUICK_MS`), for `--repeat` samples whose median is reported;
+//! - with `--peers`, `kdtrace embree-build` (`embree`) at HIGH and MEDIUM quality, on N
 //!   threads and on one.
 //!
 //! A builder leaves the table for the bigger sizes when a build took over `--max-seconds`,
 //! failed or timed out, or when its last one-thread time scaled linearly to the next size
 //! would pass `--timeout` (the hard limit per child). The median rules stop at
 //! `--median-max` triangles: their trees take kilobytes per triangle. Progress goes to
-//! stderr; the Markdown tables ([`table`]) or one JSON object to stdout.
+//! stderr; the Markdown tables (`table`) or one JSON object to stdout.
 
 mod child;
 mod embree;
