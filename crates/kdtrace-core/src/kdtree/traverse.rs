@@ -187,6 +187,20 @@ pub(super) fn tolerance(o: f32, d: f32, t_far: f32) -> f32 {
     }
 }
 
+/// The ray's segment in `bounds` (`None` where it misses the box) and, axis by axis, the
+/// reciprocal of its direction and the side tests' tolerance, as [`setup`] computes them: what
+/// the streams and the lanes keep ray by ray, so that they decide every node as the single ray.
+#[inline(always)]
+pub(super) fn axis_setup(ray: &Ray, bounds: &Aabb) -> Option<(f32, f32, [f32; 3], [f32; 3])> {
+    let d = ray.dir;
+    let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
+    let (t_en, t_ex) = bounds.clip_ray_widened(ray, inv_d)?;
+    let t_far = t_en.abs().max(t_ex.abs());
+    let (o, d) = (ray.origin.to_array(), d.to_array());
+    let tol = std::array::from_fn(|a| tolerance(o[a], d[a], t_far));
+    Some((t_en, t_ex, inv_d, tol))
+}
+
 /// The ray's segment in `bounds` (`None` where it misses the box) and its constants: the
 /// reciprocals, the box clip and the tolerances axis by axis, as [`setup`] does in lanes.
 #[inline(always)]

@@ -45,6 +45,7 @@
 
 #![cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 
+use crate::kdtree::traverse::axis_setup;
 use crate::kdtree::{KdTree, MAX_DEPTH};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
@@ -142,21 +143,16 @@ fn load<T: TriangleTest>(
         let i = *next;
         *next += 1;
         let ray = &rays[i];
-        let d = ray.dir;
-        let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
-        let Some((t_en, t_ex)) = tree.bounds.clip_ray_widened(ray, inv_d) else {
+        let Some((t_en, t_ex, inv_d, tol)) = axis_setup(ray, &tree.bounds) else {
             out[i] = None;
             continue;
         };
-        let t_far = t_en.abs().max(t_ex.abs());
-        let o = [ray.origin.x, ray.origin.y, ray.origin.z];
-        let d = [d.x, d.y, d.z];
+        let (o, d) = (ray.origin.to_array(), ray.dir.to_array());
         for a in 0..3 {
             l.o[a][k] = o[a];
             l.d[a][k] = d[a];
             l.inv_d[a][k] = inv_d[a];
-            // The single ray's own tolerance, so that both walks decide alike.
-            l.tol[a][k] = crate::kdtree::traverse::tolerance(o[a], d[a], t_far);
+            l.tol[a][k] = tol[a];
         }
         l.cur[k] = 0;
         l.t_en[k] = t_en;

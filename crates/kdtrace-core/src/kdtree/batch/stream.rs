@@ -50,6 +50,7 @@
 //! as cheap a pair when its lanes are full, and a leaf's rays running their own tests keep
 //! the any-hit exit at each ray's first hit.
 
+use crate::kdtree::traverse::axis_setup;
 use crate::kdtree::{KdTree, Kernel};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
@@ -229,24 +230,19 @@ fn walk<T: TriangleTest, const ANY_HIT: bool, const AVX2: bool>(
     arena.reserve(4 * n + 4 * GROUP);
     let mut len = 0usize;
     for (i, ray) in rays.iter().enumerate() {
-        let d = ray.dir;
-        let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
         pre.push(T::prepare(ray));
         t_best[i] = ray.t_max.min(f32::MAX);
         cut[i] = t_best[i];
-        let Some((t_en, t_ex)) = tree.bounds.clip_ray_widened(ray, inv_d) else {
+        let Some((t_en, t_ex, inv_d, tol)) = axis_setup(ray, &tree.bounds) else {
             continue;
         };
-        let t_far = t_en.abs().max(t_ex.abs());
-        let (o, d) = ([ray.origin.x, ray.origin.y, ray.origin.z], [d.x, d.y, d.z]);
+        let (o, d) = (ray.origin.to_array(), ray.dir.to_array());
         for a in 0..3 {
-            // The single ray's own tolerance, so that both walks decide every node alike.
-            let tol = crate::kdtree::traverse::tolerance(o[a], d[a], t_far);
             axes[a][i] = Axis {
                 o: o[a],
                 d: d[a],
                 inv_d: inv_d[a],
-                tol,
+                tol: tol[a],
             };
         }
         arena.ray[len] = i as u32;
