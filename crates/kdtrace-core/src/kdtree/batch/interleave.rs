@@ -46,13 +46,17 @@
 #![cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 
 use crate::kdtree::traverse::axis_setup;
-use crate::kdtree::{KdTree, MAX_DEPTH};
+use crate::kdtree::{KdTree, MAX_DEPTH, Node};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
 
 /// A lane's node index once its ray has finished (it popped its stack's bottom) or when it
 /// holds no ray: past every node.
 const DONE: u32 = u32::MAX;
+
+/// The low bits of a leaf's second word (`node.rs`); an idle lane's second word holds it too,
+/// so a step leaves the lane alone.
+const LEAF_TAG: u32 = 3;
 
 /// Lanes, rays walked at once in one group.
 const LANES: usize = 8;
@@ -68,7 +72,7 @@ const GROUPS: usize = 2;
 /// two, so a masked index stays inside.
 const STACK: usize = (MAX_DEPTH as usize + 2).next_power_of_two();
 
-/// A far part waiting on a lane's stack (three words, gathered field by field).
+/// A far part waiting on a lane's stack.
 #[derive(Clone, Copy)]
 #[repr(C)]
 struct Pending {
@@ -77,7 +81,8 @@ struct Pending {
     t_ex: f32,
 }
 
-/// The sentinel at the bottom of every stack: popping it finishes the ray.
+/// The sentinel at the bottom of every stack: popping it finishes the ray (its entry, −∞, is
+/// never beyond the hit so far, so the pop never skips it).
 const BOTTOM: Pending = Pending {
     node: DONE,
     t_en: f32::NEG_INFINITY,
@@ -89,12 +94,14 @@ const BOTTOM: Pending = Pending {
 #[repr(C, align(32))]
 struct Lanes<R> {
     cur: [u32; LANES],
+    /// The two words of the lane's node, fetched by whatever gave the lane that node (the step
+    /// that reached it, a pop, a new ray): a step starts on them without waiting for a fetch,
+    /// and a leaf is seen in the round that reaches it.
+    w0: [u32; LANES],
+    w1: [u32; LANES],
     t_en: [f32; LANES],
     t_ex: [f32; LANES],
     sp: [u32; LANES],
-    /// All ones where the lane's segment was just popped: the single ray drops it if it starts
-    /// beyond the hit so far.
-    popped: [u32; LANES],
     t_best: [f32; LANES],
     /// The rays' origins, directions, reciprocals and tolerances, axis by axis.
     o: [[f32; LANES]; 3],
@@ -126,9 +133,18 @@ pub(super) fn trace<T: TriangleTest, const ANY_HIT: bool>(
     false
 }
 
-/// The next ray from `*next` on that enters the tree's box, set up in lane `k` with an empty
-/// stack (its sentinel at the bottom); false, the lane left empty, when the chunk has none
-/// left. Rays that miss the box get their answer here.
+/// Node `i`'s two words, as the step's gathers read them.
+#[inline(always)]
+fn words(tree: &KdTree, i: usize) -> [u32; 2] {
+    let node: Node = tree.nodes[i];
+    // SAFETY: `Node` is `repr(C)` of two `u32` words (8 bytes, no padding), and any two words
+    // are a valid `[u32; 2]`.
+    unsafe { std::mem::transmute::<Node, [u32; 2]>(node) }
+}
+
+/// The next ray from `*next` on that enters the tree's box, set up in lane `k` at the root with
+/// an empty stack (its sentinel at the bottom); false, the lane left idle, when the chunk has
+/// none left. Rays that miss the box get their answer here.
 #[inline(always)]
 fn load<T: TriangleTest>(
     tree: &KdTree,
@@ -155,12 +171,12 @@ fn load<T: TriangleTest>(
             l.tol[a][k] = tol[a];
         }
         l.cur[k] = 0;
+        [l.w0[k], l.w1[k]] = words(tree, 0);
         l.t_en[k] = t_en;
         l.t_ex[k] = t_ex;
         // The step writes above a lane's top even once it has finished, over the sentinel.
         stacks[k][0] = BOTTOM;
         l.sp[k] = 1;
-        l.popped[k] = 0;
         // f32::MAX, not ∞: a test must never report an infinite t as a hit.
         l.t_best[k] = ray.t_max.min(f32::MAX);
         l.best[k] = None;
@@ -169,19 +185,79 @@ fn load<T: TriangleTest>(
         return true;
     }
     l.cur[k] = DONE;
+    l.w1[k] = LEAF_TAG;
     l.ray[k] = usize::MAX;
     false
 }
 
-/// Lane `k`'s stack top taken off: its node and segment become the lane's.
+/// Lane `k` brought to an inner node, as its single ray would go on: the leaf it stands at
+/// tested (with `at_leaf`), its stack popped (far parts that start beyond the hit so far
+/// skipped), the leaves met on the way tested, a finished ray answered and the chunk's next
+/// ray taken in. False once the chunk has no ray left for the lane.
+///
+/// # Safety
+///
+/// The CPU must have AVX2.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn pop<R>(l: &mut Lanes<R>, stacks: &[[Pending; STACK]; LANES], k: usize) {
-    l.sp[k] -= 1;
-    let p = stacks[k][l.sp[k] as usize & (STACK - 1)];
-    l.cur[k] = p.node;
-    l.t_en[k] = p.t_en;
-    l.t_ex[k] = p.t_ex;
-    l.popped[k] = u32::MAX;
+unsafe fn settle<T: TriangleTest, const ANY_HIT: bool>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+    next: &mut usize,
+    l: &mut Lanes<T::RayData>,
+    stacks: &mut [[Pending; STACK]; LANES],
+    k: usize,
+    mut at_leaf: bool,
+) -> bool {
+    loop {
+        let finished = at_leaf && {
+            let node = tree.nodes[l.cur[k] as usize];
+            let (start, count) = (node.offset() as usize, node.count() as usize);
+            // SAFETY: the CPU has AVX2, as this function's caller promises.
+            let finished = unsafe {
+                T::test_leaf_avx2::<ANY_HIT>(
+                    &l.pre[k],
+                    &rays[l.ray[k]],
+                    tree,
+                    start,
+                    count,
+                    &mut l.best[k],
+                    &mut l.t_best[k],
+                )
+            };
+            // A hit up to this leaf's exit point is the closest: every later leaf starts
+            // there.
+            finished || (l.best[k].is_some() && l.t_best[k] <= l.t_ex[k])
+        };
+        let ended = finished || {
+            // NaN entries are skipped too, as the single ray's `<=` skips them.
+            let p = loop {
+                l.sp[k] -= 1;
+                let p = stacks[k][l.sp[k] as usize & (STACK - 1)];
+                if p.t_en <= l.t_best[k] {
+                    break p;
+                }
+            };
+            if p.node != DONE {
+                l.cur[k] = p.node;
+                l.t_en[k] = p.t_en;
+                l.t_ex[k] = p.t_ex;
+                [l.w0[k], l.w1[k]] = words(tree, p.node as usize);
+            }
+            p.node == DONE
+        };
+        if ended {
+            out[l.ray[k]] = l.best[k];
+            if !load::<T>(tree, rays, next, l, stacks, k, out) {
+                return false;
+            }
+        }
+        if l.w1[k] & 3 != LEAF_TAG {
+            return true;
+        }
+        at_leaf = true;
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -218,10 +294,11 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
     debug_assert!(!tree.nodes.is_empty());
     let lanes = Lanes {
         cur: [DONE; LANES],
+        w0: [0; LANES],
+        w1: [LEAF_TAG; LANES],
         t_en: [0.0; LANES],
         t_ex: [0.0; LANES],
         sp: [0; LANES],
-        popped: [0; LANES],
         t_best: [0.0; LANES],
         o: [[0.0; LANES]; 3],
         d: [[0.0; LANES]; 3],
@@ -239,7 +316,16 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
     let mut next = 0usize;
     for g in groups.iter_mut() {
         for k in 0..LANES {
-            if load::<T>(tree, rays, &mut next, &mut g.l, &mut g.stacks, k, out) {
+            if !load::<T>(tree, rays, &mut next, &mut g.l, &mut g.stacks, k, out) {
+                continue;
+            }
+            // A root that is a leaf (a tree of one leaf) is tested before any step.
+            // SAFETY: the CPU has AVX2, as this function's caller promises.
+            if g.l.w1[k] & 3 != LEAF_TAG
+                || unsafe {
+                    settle::<T, ANY_HIT>(tree, rays, out, &mut next, &mut g.l, &mut g.stacks, k, true)
+                }
+            {
                 g.busy |= 1 << k;
             }
         }
@@ -248,17 +334,28 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
     while groups.iter().any(|g| g.busy != 0) {
         for (g, m) in groups.iter_mut().zip(masks.iter_mut()) {
             // SAFETY: the CPU has AVX2, as this function's caller promises.
-            *m = unsafe { step::<T::RayData>(tree, &mut g.l, &mut g.stacks, g.busy) };
+            *m = unsafe { step::<T::RayData>(tree, &mut g.l, &mut g.stacks) };
         }
-        for (g, &(exits, pops)) in groups.iter_mut().zip(masks.iter()) {
-            // SAFETY: as above.
-            unsafe { finish::<T, ANY_HIT>(tree, rays, out, &mut next, g, exits, pops) };
+        for (g, &(leaves, pops)) in groups.iter_mut().zip(masks.iter()) {
+            let Group { l, stacks, busy } = g;
+            let mut m = leaves | pops;
+            while m != 0 {
+                let k = m.trailing_zeros() as usize;
+                m &= m - 1;
+                // SAFETY: as above.
+                let on = unsafe {
+                    settle::<T, ANY_HIT>(tree, rays, out, &mut next, l, stacks, k, leaves >> k & 1 != 0)
+                };
+                if !on {
+                    *busy &= !(1 << k);
+                }
+            }
         }
     }
 }
 
-/// One step of a group's eight lanes; the lanes that left it (at a leaf, or finished) and the
-/// lanes that must pop, as bits.
+/// One step of a group's eight lanes, each from the inner node it holds, and the fetch of the
+/// nodes they step to; the lanes that reached a leaf and the lanes that must pop, as bits.
 ///
 /// # Safety
 ///
@@ -270,31 +367,22 @@ unsafe fn step<R>(
     tree: &KdTree,
     l: &mut Lanes<R>,
     stacks: &mut [[Pending; STACK]; LANES],
-    busy: u32,
 ) -> (u32, u32) {
     let node_words = tree.nodes.as_ptr().cast::<i32>();
     let one = _mm256_set1_epi32(1);
-    let three = _mm256_set1_epi32(3);
+    let three = _mm256_set1_epi32(LEAF_TAG as i32);
     let zero = _mm256_setzero_ps();
-    let zero_int = _mm256_setzero_si256();
     // SAFETY: every load and store below reads or writes one of `l`'s arrays of eight
-    // (32-byte aligned) or, through the gathers, a node of the tree (only lanes whose
-    // index is not `DONE`, which hold a node index) and an entry of a lane's stack (the
-    // index masked into it). A lane's node index is in bounds because it is the root, an
-    // index popped from the lane's stack (written only here, from `below` or `below + 1`),
-    // or `below + side` of an inner node just gathered: `flatten` writes every inner node's
-    // child pair inside the node array, and no public API builds nodes any other way.
+    // (32-byte aligned) or an entry of a lane's stack (the index masked into it); the gathers
+    // read a child of a lane's inner node, `below + side`, and `flatten` writes every inner
+    // node's child pair inside the node array (no public API builds nodes any other way).
+    // Idle lanes (a leaf's tag in their word) gather nothing.
     unsafe {
         let cur = _mm256_load_si256(l.cur.as_ptr().cast());
-        let live = _mm256_xor_si256(
-            _mm256_cmpeq_epi32(cur, _mm256_set1_epi32(DONE as i32)),
-            _mm256_set1_epi32(-1),
-        );
-        let w0 = _mm256_mask_i32gather_epi32::<8>(zero_int, node_words, cur, live);
-        // Lanes without a node read as leaves (tag 3), so they leave the step alone.
-        let w1 = _mm256_mask_i32gather_epi32::<8>(three, node_words.add(1), cur, live);
+        let w0 = _mm256_load_si256(l.w0.as_ptr().cast());
+        let w1 = _mm256_load_si256(l.w1.as_ptr().cast());
         let tag = _mm256_and_si256(w1, three);
-        let exits = _mm256_cmpeq_epi32(tag, three);
+        let idle = _mm256_cmpeq_epi32(tag, three);
         let m0 = _mm256_castsi256_ps(_mm256_cmpeq_epi32(tag, _mm256_setzero_si256()));
         let m1 = _mm256_castsi256_ps(_mm256_cmpeq_epi32(tag, one));
         // A macro, not a closure: a closure's `_mm256_*` can become calls (traverse.rs).
@@ -315,8 +403,6 @@ unsafe fn step<R>(
         let split = _mm256_castsi256_ps(w0);
         let t_en = _mm256_load_ps(l.t_en.as_ptr());
         let t_ex = _mm256_load_ps(l.t_ex.as_ptr());
-        let t_best = _mm256_load_ps(l.t_best.as_ptr());
-        let popped = _mm256_load_ps(l.popped.as_ptr().cast());
         // The single ray's side test, lane by lane.
         let a = _mm256_add_ps(o, _mm256_mul_ps(d, t_en));
         let b = _mm256_add_ps(o, _mm256_mul_ps(d, t_ex));
@@ -348,18 +434,10 @@ unsafe fn step<R>(
             t_en,
             _mm256_cmp_ps::<_CMP_LT_OQ>(t, t_en),
         );
-        // The single ray's cull of a popped far part that starts beyond the hit so far.
-        let culled = _mm256_and_ps(popped, _mm256_cmp_ps::<_CMP_NLE_UQ>(t_en, t_best));
         // A crossing whose near child is empty goes on in the far one from the crossing.
         let take_far = _mm256_andnot_ps(empty_other, _mm256_and_ps(cross, empty_first));
-        let dead = _mm256_or_ps(
-            culled,
-            _mm256_and_ps(empty_first, _mm256_or_ps(one_side, empty_other)),
-        );
-        let push = _mm256_andnot_ps(
-            _mm256_or_ps(_mm256_or_ps(empty_first, empty_other), culled),
-            cross,
-        );
+        let dead = _mm256_and_ps(empty_first, _mm256_or_ps(one_side, empty_other));
+        let push = _mm256_andnot_ps(_mm256_or_ps(empty_first, empty_other), cross);
         let below = _mm256_srli_epi32::<4>(w1);
         let side0_i = _mm256_and_si256(_mm256_castps_si256(side0), one);
         let far_node = _mm256_add_epi32(below, _mm256_xor_si256(side0_i, one));
@@ -374,7 +452,6 @@ unsafe fn step<R>(
         let go_ex = _mm256_blendv_ps(t_ex, t, _mm256_andnot_ps(take_far, cross));
         // The far part written above every lane's top, kept where the lane crosses.
         let sp = _mm256_load_si256(l.sp.as_ptr().cast());
-        let dead_i = _mm256_andnot_si256(exits, _mm256_castps_si256(dead));
         let mut far = [0u32; LANES];
         let mut far_en = [0f32; LANES];
         let mut far_ex = [0f32; LANES];
@@ -389,91 +466,30 @@ unsafe fn step<R>(
             };
         }
         // Masks are all ones (−1): minus a push.
-        let push_i = _mm256_andnot_si256(exits, _mm256_castps_si256(push));
+        let push_i = _mm256_andnot_si256(idle, _mm256_castps_si256(push));
         let sp = _mm256_sub_epi32(sp, push_i);
-        let dead_f = _mm256_castsi256_ps(dead_i);
-        let exits_f = _mm256_castsi256_ps(exits);
-        // The lanes that pop do it one by one after the step (`finish`): gathering the
-        // stack tops for all eight measured no faster.
-        let (cur_new, en_new, ex_new, popped_new) = (go, go_en, go_ex, zero);
-        let cur_new = _mm256_blendv_epi8(cur_new, cur, exits);
-        let en_new = _mm256_blendv_ps(en_new, t_en, exits_f);
-        let ex_new = _mm256_blendv_ps(ex_new, t_ex, exits_f);
-        let popped_new = _mm256_blendv_ps(popped_new, popped, exits_f);
+        let dead_i = _mm256_andnot_si256(idle, _mm256_castps_si256(dead));
+        // The child's words fetched now, for the lanes that step into one (the lanes that
+        // pop get theirs from the pop).
+        let moving = _mm256_xor_si256(_mm256_or_si256(idle, dead_i), _mm256_set1_epi32(-1));
+        let nw0 = _mm256_mask_i32gather_epi32::<8>(w0, node_words, go, moving);
+        let nw1 = _mm256_mask_i32gather_epi32::<8>(w1, node_words.add(1), go, moving);
+        let leaves = _mm256_and_si256(
+            moving,
+            _mm256_cmpeq_epi32(_mm256_and_si256(nw1, three), three),
+        );
+        let idle_f = _mm256_castsi256_ps(idle);
+        let cur_new = _mm256_blendv_epi8(go, cur, idle);
+        let en_new = _mm256_blendv_ps(go_en, t_en, idle_f);
+        let ex_new = _mm256_blendv_ps(go_ex, t_ex, idle_f);
         _mm256_store_si256(l.cur.as_mut_ptr().cast(), cur_new);
+        _mm256_store_si256(l.w0.as_mut_ptr().cast(), nw0);
+        _mm256_store_si256(l.w1.as_mut_ptr().cast(), nw1);
         _mm256_store_ps(l.t_en.as_mut_ptr(), en_new);
         _mm256_store_ps(l.t_ex.as_mut_ptr(), ex_new);
         _mm256_store_si256(l.sp.as_mut_ptr().cast(), sp);
-        _mm256_store_ps(l.popped.as_mut_ptr().cast(), popped_new);
-        let pops = _mm256_movemask_ps(dead_f) as u32;
-        (_mm256_movemask_ps(exits_f) as u32 & busy, pops)
-    }
-}
-
-/// The lanes of `exits` (at a leaf, or finished) and `pops` after a step: pops taken, leaves
-/// tested, finished rays answered and replaced by the chunk's next.
-///
-/// # Safety
-///
-/// The CPU must have AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
-#[inline]
-unsafe fn finish<T: TriangleTest, const ANY_HIT: bool>(
-    tree: &KdTree,
-    rays: &[Ray],
-    out: &mut [Option<Hit>],
-    next: &mut usize,
-    g: &mut Group<T::RayData>,
-    exits: u32,
-    pops: u32,
-) {
-    let nodes = tree.nodes.as_slice();
-    let Group { l, stacks, busy } = g;
-    let mut pops = pops;
-    while pops != 0 {
-        let k = pops.trailing_zeros() as usize;
-        pops &= pops - 1;
-        pop(l, stacks, k);
-    }
-    let mut m = exits;
-    while m != 0 {
-        let k = m.trailing_zeros() as usize;
-        m &= m - 1;
-        let Some(&node) = nodes.get(l.cur[k] as usize) else {
-            // Finished: the answer out, the next ray in.
-            out[l.ray[k]] = l.best[k];
-            if !load::<T>(tree, rays, next, l, stacks, k, out) {
-                *busy &= !(1 << k);
-            }
-            continue;
-        };
-        // NaN entries are dropped too, as the single ray's `<=` drops them.
-        let pops_in = l.t_en[k] <= l.t_best[k];
-        let culled = l.popped[k] != 0 && !pops_in;
-        let done = !culled && {
-            let (start, count) = (node.offset() as usize, node.count() as usize);
-            let ray = &rays[l.ray[k]];
-            // SAFETY: the CPU has AVX2, as this function's caller promises.
-            let finished = unsafe {
-                T::test_leaf_avx2::<ANY_HIT>(
-                    &l.pre[k],
-                    ray,
-                    tree,
-                    start,
-                    count,
-                    &mut l.best[k],
-                    &mut l.t_best[k],
-                )
-            };
-            // A hit up to this leaf's exit point is the closest: every later leaf
-            // starts there.
-            finished || (l.best[k].is_some() && l.t_best[k] <= l.t_ex[k])
-        };
-        if done {
-            l.cur[k] = DONE;
-        } else {
-            pop(l, stacks, k);
-        }
+        let leaf_bits = _mm256_movemask_ps(_mm256_castsi256_ps(leaves)) as u32;
+        let pop_bits = _mm256_movemask_ps(_mm256_castsi256_ps(dead_i)) as u32;
+        (leaf_bits, pop_bits)
     }
 }
