@@ -72,13 +72,16 @@ const GROUPS: usize = 2;
 /// two, so a masked index stays inside.
 const STACK: usize = (MAX_DEPTH as usize + 2).next_power_of_two();
 
-/// A far part waiting on a lane's stack.
+/// A far part waiting on a lane's stack: 16 bytes, so the step writes each lane's entry with
+/// one store (the three fields transposed from its vectors).
 #[derive(Clone, Copy)]
-#[repr(C)]
+#[repr(C, align(16))]
 struct Pending {
     node: u32,
     t_en: f32,
     t_ex: f32,
+    /// Unused (whatever the step's transpose leaves there).
+    _pad: u32,
 }
 
 /// The sentinel at the bottom of every stack: popping it finishes the ray (its entry, −∞, is
@@ -87,6 +90,7 @@ const BOTTOM: Pending = Pending {
     node: DONE,
     t_en: f32::NEG_INFINITY,
     t_ex: f32::NEG_INFINITY,
+    _pad: 0,
 };
 
 /// The eight lanes' state, one array of eight a field, so a round loads each as a vector.
@@ -337,19 +341,38 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
             *m = unsafe { step::<T::RayData>(tree, &mut g.l, &mut g.stacks) };
         }
         for (g, &(leaves, pops)) in groups.iter_mut().zip(masks.iter()) {
-            let Group { l, stacks, busy } = g;
-            let mut m = leaves | pops;
-            while m != 0 {
-                let k = m.trailing_zeros() as usize;
-                m &= m - 1;
-                // SAFETY: as above.
-                let on = unsafe {
-                    settle::<T, ANY_HIT>(tree, rays, out, &mut next, l, stacks, k, leaves >> k & 1 != 0)
-                };
-                if !on {
-                    *busy &= !(1 << k);
-                }
-            }
+            // SAFETY: as above.
+            unsafe { finish::<T, ANY_HIT>(tree, rays, out, &mut next, g, leaves, pops) };
+        }
+    }
+}
+
+/// The lanes of `leaves` (at a leaf) and `pops` (to pop) after a step, settled one by one.
+///
+/// # Safety
+///
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+#[inline]
+unsafe fn finish<T: TriangleTest, const ANY_HIT: bool>(
+    tree: &KdTree,
+    rays: &[Ray],
+    out: &mut [Option<Hit>],
+    next: &mut usize,
+    g: &mut Group<T::RayData>,
+    leaves: u32,
+    pops: u32,
+) {
+    let Group { l, stacks, busy } = g;
+    let mut m = leaves | pops;
+    while m != 0 {
+        let k = m.trailing_zeros() as usize;
+        m &= m - 1;
+        let at_leaf = leaves >> k & 1 != 0;
+        // SAFETY: the CPU has AVX2, as this function's caller promises.
+        if !unsafe { settle::<T, ANY_HIT>(tree, rays, out, next, l, stacks, k, at_leaf) } {
+            *busy &= !(1 << k);
         }
     }
 }
@@ -373,7 +396,8 @@ unsafe fn step<R>(
     let three = _mm256_set1_epi32(LEAF_TAG as i32);
     let zero = _mm256_setzero_ps();
     // SAFETY: every load and store below reads or writes one of `l`'s arrays of eight
-    // (32-byte aligned) or an entry of a lane's stack (the index masked into it); the gathers
+    // (32-byte aligned) or an entry of a lane's stack (the index masked into it, the entry
+    // 16 bytes and 16-byte aligned, so one aligned store writes it whole); the gathers
     // read a child of a lane's inner node, `below + side`, and `flatten` writes every inner
     // node's child pair inside the node array (no public API builds nodes any other way).
     // Idle lanes (a leaf's tag in their word) gather nothing.
@@ -452,18 +476,24 @@ unsafe fn step<R>(
         let go_ex = _mm256_blendv_ps(t_ex, t, _mm256_andnot_ps(take_far, cross));
         // The far part written above every lane's top, kept where the lane crosses.
         let sp = _mm256_load_si256(l.sp.as_ptr().cast());
-        let mut far = [0u32; LANES];
-        let mut far_en = [0f32; LANES];
-        let mut far_ex = [0f32; LANES];
-        _mm256_storeu_si256(far.as_mut_ptr().cast(), far_node);
-        _mm256_storeu_ps(far_en.as_mut_ptr(), t);
-        _mm256_storeu_ps(far_ex.as_mut_ptr(), t_ex);
-        for k in 0..LANES {
-            stacks[k][l.sp[k] as usize & (STACK - 1)] = Pending {
-                node: far[k],
-                t_en: far_en[k],
-                t_ex: far_ex[k],
-            };
+        // Each lane's entry [node, t, t_ex, ·] by a 4×4 transpose in each 128-bit half:
+        // `r[j]` holds lane j's entry in its low half and lane j + 4's in its high half.
+        let far_f = _mm256_castsi256_ps(far_node);
+        let u0 = _mm256_unpacklo_ps(far_f, t);
+        let u1 = _mm256_unpacklo_ps(t_ex, t_ex);
+        let u2 = _mm256_unpackhi_ps(far_f, t);
+        let u3 = _mm256_unpackhi_ps(t_ex, t_ex);
+        let r = [
+            _mm256_shuffle_ps::<0x44>(u0, u1),
+            _mm256_shuffle_ps::<0xEE>(u0, u1),
+            _mm256_shuffle_ps::<0x44>(u2, u3),
+            _mm256_shuffle_ps::<0xEE>(u2, u3),
+        ];
+        for (j, &r) in r.iter().enumerate() {
+            let lo = &mut stacks[j][l.sp[j] as usize & (STACK - 1)];
+            _mm_store_ps((lo as *mut Pending).cast(), _mm256_castps256_ps128(r));
+            let hi = &mut stacks[j + 4][l.sp[j + 4] as usize & (STACK - 1)];
+            _mm_store_ps((hi as *mut Pending).cast(), _mm256_extractf128_ps::<1>(r));
         }
         // Masks are all ones (−1): minus a push.
         let push_i = _mm256_andnot_si256(idle, _mm256_castps_si256(push));
