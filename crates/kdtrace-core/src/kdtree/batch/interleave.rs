@@ -4,15 +4,19 @@
 //!
 //! A single ray's walk is a chain of dependent steps, most ending in a branch the predictor
 //! cannot learn (below, above or both; an empty child or not). Here a group of eight lanes
-//! takes a step together: the eight nodes gathered, each lane's axis values taken by blend
-//! from its ray's constants (held per axis, so no gather), and all eight decisions made in
-//! vector masks: the child chosen by blend, the far child of a crossing written to the lane's
-//! stack always and the stack pointer raised by the crossing mask. What is left to branches,
-//! once a round, is rarer: lanes that must pop (they went only into an empty child) pop one
-//! by one, lanes that reached a leaf run their own single-ray leaf test (`TriangleTest::
-//! test_leaf_avx2`) and pop, and lanes whose ray finished take the chunk's next ray, so the
-//! lanes stay full until the chunk runs out. Two groups (sixteen rays) step side by side, so
-//! the out-of-order core overlaps one group's node fetch with the other's step.
+//! takes a step together. Each lane holds its inner node's two words, fetched by whatever
+//! gave it the node, so the step starts on them at once: each lane's axis values taken by
+//! blend from its ray's constants (held per axis, so no gather), all eight decisions made in
+//! vector masks (the child chosen by blend, the far child of a crossing written to the lane's
+//! stack always, one 16-byte store a lane, and the stack pointer raised by the crossing
+//! mask), and last the eight children's words gathered, so a lane that reached a leaf is seen
+//! in the same round. What is left to branches, once a round, is rarer and done lane by lane
+//! (`settle`): a lane at a leaf runs its own single-ray leaf test (`TriangleTest::
+//! test_leaf_avx2`), a lane that went only into an empty child or past its leaf pops (each
+//! popped node's words read then, and a popped leaf tested at once), and a lane whose ray
+//! finished takes the chunk's next ray, so the lanes stay full until the chunk runs out. Two
+//! groups (sixteen rays) step side by side, so the out-of-order core overlaps one group's
+//! node fetch with the other's step and leaf tests.
 //!
 //! Each ray makes the single-ray walk's decisions (`traverse.rs`) in its arithmetic: the same
 //! end coordinates (a multiply, then an add, no fused multiply-add) against the same split and
@@ -26,7 +30,22 @@
 //! walk waits for. On the close-up diffuse files (lanes / stream, one process, quick build,
 //! one thread, two rounds, load about 10): Sibenik 1.09–1.14, bunny 1.01–1.03, teapot and
 //! spot (about 3,000 nodes) 0.96–0.97; on shadow files, whose runs mostly travel as packets,
-//! below the stream. Hence `LANES_MIN_NODES` in `batch.rs`.
+//! below the stream. Hence `LANES_MIN_NODES` in `batch.rs`. With the ninth sitting's step,
+//! teapot and spot still level (lanes / stream 0.99–1.05, three rounds), so the bound stays.
+//! The close-up shadow files never reach the lanes in `Auto`: every chunk of them has at
+//! least half its runs of eight as packets (all runs on the bunny, teapot and spot, 80 % on
+//! Sibenik), and on Sibenik's the other fifth as lanes measured below single rays
+//! (`hybrid-lanes` / `given` 1.13 / 1.33).
+//!
+//! Ninth sitting (callgrind, quick build, the close-up diffuse files, the lanes alone, per
+//! ray): a lane at a leaf used to wait a round (the step that reached the leaf, then a round
+//! whose gather found it); seeing it in the same round cut the group rounds by 8 % (bunny
+//! 4.10 → 3.76 a ray), and the 16-byte entries cut the step's stores from 27 to 8 a round.
+//! Instructions 2,028 → 2,041 a ray on the bunny, 2,353 → 2,398 on Sibenik; callgrind's
+//! mispredictions 9.9 → 9.7 and 13.8 → 12.7. Lanes / single rays (quick, one thread,
+//! three rounds alternated with the eighth sitting's lanes, load 9–14, medians): bunny 1.38
+//! → 1.42, Sibenik 1.36 → 1.41, generated terrain of 2·10⁵ triangles 1.19 → 1.32, blobs of
+//! 3·10⁵ 1.16 → 1.18 (30,000 rays from random vertices in random directions).
 //!
 //! Measured and dropped (eighth sitting, same conditions, ratios to single rays):
 //! - the same step in plain scalar code, four or eight rays' states in small arrays, one
@@ -327,7 +346,16 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
             // SAFETY: the CPU has AVX2, as this function's caller promises.
             if g.l.w1[k] & 3 != LEAF_TAG
                 || unsafe {
-                    settle::<T, ANY_HIT>(tree, rays, out, &mut next, &mut g.l, &mut g.stacks, k, true)
+                    settle::<T, ANY_HIT>(
+                        tree,
+                        rays,
+                        out,
+                        &mut next,
+                        &mut g.l,
+                        &mut g.stacks,
+                        k,
+                        true,
+                    )
                 }
             {
                 g.busy |= 1 << k;
