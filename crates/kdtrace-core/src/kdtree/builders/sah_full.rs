@@ -248,18 +248,22 @@ pub(crate) fn build(
         capped,
         scratch: Mutex::new(Vec::new()),
     };
-    // A subtree is built on one thread, with one scratch space and its arena.
-    let sweep = |n, item: &dyn Fn(usize) -> (u32, Aabb), bounds, depth, budget| {
+    // A subtree is built on one thread, with one scratch space and its arena. It reads its
+    // references from a slice, not through a callback, which took an indirect call per
+    // triangle and axis (2·10^5-triangle terrain, callgrind of the `stats` run on one
+    // thread: 627 k calls; 1,868 → 1,849 M instructions without them, the same tree).
+    let sweep = |refs: &[sah_binned::Ref], bounds, depth, budget| {
+        let n = refs.len();
         // The side table's mask relies on it (`side_of`): a larger subtree would alias.
         assert!(n <= FULL_SWEEP_BELOW, "sweep subtree of {n} triangles");
         let mut scratch = ctx.take_scratch();
         let mark = scratch.arena.top();
         // The events name each triangle by its number in the subtree (see `Scratch::sides`).
-        scratch.numbers.set((0..n).map(|i| item(i).0));
+        scratch.numbers.set(refs.iter().map(|r| r.prim));
         let globals = &scratch.numbers.globals;
         scratch.tris.clear();
         (scratch.tris).extend(globals.iter().map(|&g| ctx.tris[g as usize]));
-        let local = |i: usize| (i as u32, item(i).1);
+        let local = |i: usize| (i as u32, refs[i].b);
         let node = Node {
             bounds,
             events: scratch.arena.push_sorted(n, local),
@@ -274,13 +278,10 @@ pub(crate) fn build(
         tree
     };
     if prims.len() <= sweep_below {
-        let item = |i: usize| (prims[i], tris[prims[i] as usize].bounds());
-        return sweep(prims.len(), &item, root, 0, budget);
+        return sweep(&sah_binned::root_refs(tris, prims), root, 0, budget);
     }
-    let handoff = |refs: Vec<sah_binned::Ref>, bounds, depth, budget| {
-        let item = |i: usize| (refs[i].prim, refs[i].b);
-        sweep(refs.len(), &item, bounds, depth, budget)
-    };
+    let handoff =
+        |refs: Vec<sah_binned::Ref>, bounds, depth, budget| sweep(&refs, bounds, depth, budget);
     let top = sah_binned::Ctx {
         tris,
         costs: ctx.costs,
