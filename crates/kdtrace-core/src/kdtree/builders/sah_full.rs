@@ -60,6 +60,11 @@
 //! ([`price`]), and the subtree's vertices copied once for clipping its straddlers:
 //! 1,863 M, 5.56 M / 826.6 M, 3.16 M. Every tree as before.
 //!
+//! Then (`quick` builds; main 1,868 M, 5.85 M / 828.8 M, 3.25 M): a subtree's references
+//! read from a slice instead of a callback, and the split axis's list distributed in two
+//! halves, each event to its one child (see [`distribute`]): 1,826 M, 5.61 M / 813.3 M,
+//! 3.16 M. Every tree as before.
+//!
 //! A triangle goes below the plane when its box (in the node) has `min <= pos` and above
 //! when it has `max >= pos`: one touching the plane goes to both sides. That includes the
 //! other builders' rule (above only when `max > pos`), so a triangle lying in the plane is
@@ -608,11 +613,10 @@ fn distribute(
         let (new_a, after_a) = rest_a.split_at(lens_above[axis]);
         (rest_b, rest_a) = (after_b, after_a);
         let (start_b, start_a) = (n_b, n_a);
-        if let Some((k, p)) = split.filter(|&(k, _)| k == axis) {
+        if let Some((_, p)) = split.filter(|&(k, _)| k == axis) {
             let (lower, upper) = seg.split_at(seg.partition_point(|e| e.pos() < p));
             n_b = merge_side(lower, sides, BELOW, new_b, b_slots, n_b);
             n_a = merge_side(upper, sides, ABOVE, new_a, a_slots, n_a);
-            debug_assert_eq!(k, axis);
             (out_b[axis], out_a[axis]) = (n_b - start_b, n_a - start_a);
             continue;
         }
@@ -948,6 +952,33 @@ mod tests {
         }
     }
 
+    /// [`distribute`] on lists given by axis: each child's list lengths and lists.
+    fn distributed(
+        parents: &[Vec<Event>],
+        new_b: &[Vec<Event>],
+        new_a: &[Vec<Event>],
+        sides: &[u8; SIDES],
+        split: Option<(usize, f32)>,
+    ) -> ([usize; 3], [usize; 3], Vec<Event>, Vec<Event>) {
+        let all = parents.concat();
+        let lens = |v: &[Vec<Event>]| [v[0].len(), v[1].len(), v[2].len()];
+        let events = Events::from_parts(&all, lens(parents));
+        let (flat_b, flat_a) = (new_b.concat(), new_a.concat());
+        let none = Event::new(-1.0, 0, Kind::Planar);
+        let mut slots_b = vec![none; room(all.len(), flat_b.len())];
+        let mut slots_a = vec![none; room(all.len(), flat_a.len())];
+        let (lb, la) = distribute(
+            &events,
+            sides,
+            split,
+            (&flat_b, lens(new_b), &mut slots_b),
+            (&flat_a, lens(new_a), &mut slots_a),
+        );
+        slots_b.truncate(lb.iter().sum());
+        slots_a.truncate(la.iter().sum());
+        (lb, la, slots_b, slots_a)
+    }
+
     /// Random lists, with runs of several new events between two parent events and ties
     /// between new and parent positions: each child's list is its side's parent events in
     /// order with its new events merged in, each new one before the first parent event
@@ -993,20 +1024,8 @@ mod tests {
             let new_a: Vec<Vec<Event>> = (0..3)
                 .map(|a| axis((case * 3 + a) % 7, 16, &mut grid))
                 .collect();
-            let all = parents.concat();
-            let lens = |v: &[Vec<Event>]| [v[0].len(), v[1].len(), v[2].len()];
-            let events = Events::from_parts(&all, lens(&parents));
-            let (flat_b, flat_a) = (new_b.concat(), new_a.concat());
-            let none = Event::new(-1.0, 0, Kind::End);
-            let mut slots_b = vec![none; room(all.len(), flat_b.len())];
-            let mut slots_a = vec![none; room(all.len(), flat_a.len())];
-            let (lens_b, lens_a) = distribute(
-                &events,
-                &sides,
-                None,
-                (&flat_b, lens(&new_b), &mut slots_b),
-                (&flat_a, lens(&new_a), &mut slots_a),
-            );
+            let (lens_b, lens_a, slots_b, slots_a) =
+                distributed(&parents, &new_b, &new_a, &sides, None);
             for (slots, got_lens, new, keep) in [
                 (&slots_b, lens_b, &new_b, BELOW),
                 (&slots_a, lens_a, &new_a, ABOVE),
@@ -1023,7 +1042,7 @@ mod tests {
                     want.extend(list);
                 }
                 assert_eq!(got_lens, want_lens, "case {case}");
-                assert_eq!(&slots[..want.len()], &want[..], "case {case}");
+                assert_eq!(slots, &want, "case {case}");
             }
         }
     }
@@ -1042,7 +1061,7 @@ mod tests {
                 *side = [BELOW, ABOVE, BOTH][(t * 5 + case) % 3];
             }
             // Positions on a grid of 0.125 over 0..2, so that some lie on the plane.
-            let mut at = |t: usize, g: &mut dyn FnMut(u64) -> f32| match sides[t] {
+            let at = |t: usize, g: &mut dyn FnMut(u64) -> f32| match sides[t] {
                 BELOW => g(8),
                 ABOVE => p + 0.125 + g(8),
                 _ => g(17),
@@ -1069,24 +1088,7 @@ mod tests {
             let new_a: Vec<Vec<Event>> = (0..3)
                 .map(|a| news((case * 3 + a) % 7, if a == k { p } else { 0.0 }, &mut grid))
                 .collect();
-            let all = parents.concat();
-            let lens = |v: &[Vec<Event>]| [v[0].len(), v[1].len(), v[2].len()];
-            let events = Events::from_parts(&all, lens(&parents));
-            let (flat_b, flat_a) = (new_b.concat(), new_a.concat());
-            let run = |split| {
-                let none = Event::new(-1.0, 0, Kind::Planar);
-                let mut slots_b = vec![none; room(all.len(), flat_b.len())];
-                let mut slots_a = vec![none; room(all.len(), flat_a.len())];
-                let (lb, la) = distribute(
-                    &events,
-                    &sides,
-                    split,
-                    (&flat_b, lens(&new_b), &mut slots_b),
-                    (&flat_a, lens(&new_a), &mut slots_a),
-                );
-                let (nb, na) = (lb.iter().sum::<usize>(), la.iter().sum::<usize>());
-                (lb, la, slots_b[..nb].to_vec(), slots_a[..na].to_vec())
-            };
+            let run = |split| distributed(&parents, &new_b, &new_a, &sides, split);
             assert_eq!(run(Some((k, p))), run(None), "case {case}");
         }
     }
