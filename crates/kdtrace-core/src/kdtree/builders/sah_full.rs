@@ -60,6 +60,11 @@
 //! ([`price`]), and the subtree's vertices copied once for clipping its straddlers:
 //! 1,863 M, 5.56 M / 826.6 M, 3.16 M. Every tree as before.
 //!
+//! Then (`quick` builds; main 1,868 M, 5.85 M / 828.8 M, 3.25 M): a subtree's references
+//! read from a slice instead of a callback, and the split axis's list distributed in two
+//! halves, each event to its one child (see [`distribute`]): 1,826 M, 5.61 M / 813.3 M,
+//! 3.16 M. Every tree as before.
+//!
 //! A triangle goes below the plane when its box (in the node) has `min <= pos` and above
 //! when it has `max >= pos`: one touching the plane goes to both sides. That includes the
 //! other builders' rule (above only when `max > pos`), so a triangle lying in the plane is
@@ -248,18 +253,22 @@ pub(crate) fn build(
         capped,
         scratch: Mutex::new(Vec::new()),
     };
-    // A subtree is built on one thread, with one scratch space and its arena.
-    let sweep = |n, item: &dyn Fn(usize) -> (u32, Aabb), bounds, depth, budget| {
+    // A subtree is built on one thread, with one scratch space and its arena. It reads its
+    // references from a slice, not through a callback, which took an indirect call per
+    // triangle and axis (2·10^5-triangle terrain, callgrind of the `stats` run on one
+    // thread: 627 k calls; 1,868 → 1,849 M instructions without them, the same tree).
+    let sweep = |refs: &[sah_binned::Ref], bounds, depth, budget| {
+        let n = refs.len();
         // The side table's mask relies on it (`side_of`): a larger subtree would alias.
         assert!(n <= FULL_SWEEP_BELOW, "sweep subtree of {n} triangles");
         let mut scratch = ctx.take_scratch();
         let mark = scratch.arena.top();
         // The events name each triangle by its number in the subtree (see `Scratch::sides`).
-        scratch.numbers.set((0..n).map(|i| item(i).0));
+        scratch.numbers.set(refs.iter().map(|r| r.prim));
         let globals = &scratch.numbers.globals;
         scratch.tris.clear();
         (scratch.tris).extend(globals.iter().map(|&g| ctx.tris[g as usize]));
-        let local = |i: usize| (i as u32, item(i).1);
+        let local = |i: usize| (i as u32, refs[i].b);
         let node = Node {
             bounds,
             events: scratch.arena.push_sorted(n, local),
@@ -274,13 +283,10 @@ pub(crate) fn build(
         tree
     };
     if prims.len() <= sweep_below {
-        let item = |i: usize| (prims[i], tris[prims[i] as usize].bounds());
-        return sweep(prims.len(), &item, root, 0, budget);
+        return sweep(&sah_binned::root_refs(tris, prims), root, 0, budget);
     }
-    let handoff = |refs: Vec<sah_binned::Ref>, bounds, depth, budget| {
-        let item = |i: usize| (refs[i].prim, refs[i].b);
-        sweep(refs.len(), &item, bounds, depth, budget)
-    };
+    let handoff =
+        |refs: Vec<sah_binned::Ref>, bounds, depth, budget| sweep(&refs, bounds, depth, budget);
     let top = sah_binned::Ctx {
         tris,
         costs: ctx.costs,
@@ -546,6 +552,7 @@ fn split(ctx: &Ctx, node: Node, plane: &Plane, scratch: &mut Scratch) -> Step {
     let (lens_b, lens_a) = distribute(
         &node.events.within(live),
         sides,
+        Some((k, p)),
         (new_below, lens_below, free_b),
         (new_above, lens_above, free_a),
     );
@@ -580,9 +587,17 @@ fn room(parent: usize, new: usize) -> usize {
 /// length advanced by whether it belongs there, which spares a mispredicted branch per
 /// event. A new event goes before the first parent event that follows it, whichever side
 /// that one goes to, and after those at its position.
+///
+/// `split`, the plane's axis and position, lets that axis's list go in two halves, one a
+/// child: a triangle below only has its box's `max < pos` and one above only `min > pos`,
+/// so the events before the first at or past the plane are the only ones below's list
+/// takes, and the rest the only ones above's takes. Each event is then written once
+/// (2·10^5-triangle terrain, callgrind of the `stats` run on one thread: 1,849 → 1,826 M
+/// instructions, 5.49 → 5.61 M mispredictions; bunny 821.9 → 813.3 M).
 fn distribute(
     events: &Events,
     sides: &[u8; SIDES],
+    split: Option<(usize, f32)>,
     (new_below, lens_below, b_slots): (&[Event], [usize; 3], &mut [Event]),
     (new_above, lens_above, a_slots): (&[Event], [usize; 3], &mut [Event]),
 ) -> ([usize; 3], [usize; 3]) {
@@ -598,6 +613,13 @@ fn distribute(
         let (new_a, after_a) = rest_a.split_at(lens_above[axis]);
         (rest_b, rest_a) = (after_b, after_a);
         let (start_b, start_a) = (n_b, n_a);
+        if let Some((_, p)) = split.filter(|&(k, _)| k == axis) {
+            let (lower, upper) = seg.split_at(seg.partition_point(|e| e.pos() < p));
+            n_b = merge_side(lower, sides, BELOW, new_b, b_slots, n_b);
+            n_a = merge_side(upper, sides, ABOVE, new_a, a_slots, n_a);
+            (out_b[axis], out_a[axis]) = (n_b - start_b, n_a - start_a);
+            continue;
+        }
         let (mut i_b, mut i_a) = (0, 0);
         let head = |list: &[Event], i: usize| list.get(i).map_or(f32::INFINITY, |e| e.pos());
         let (mut next_b, mut next_a) = (head(new_b, 0), head(new_a, 0));
@@ -638,6 +660,37 @@ fn distribute(
         (out_b[axis], out_a[axis]) = (n_b - start_b, n_a - start_a);
     }
     (out_b, out_a)
+}
+
+/// One child's list of one axis, written into `slots` from `n`: the events of `parent` whose
+/// triangle's side is `keep`, in order, with the sorted `new` merged in as [`distribute`]
+/// does; returns the list's end. Each event is written and `n` advanced if it is kept.
+fn merge_side(
+    parent: &[Event],
+    sides: &[u8; SIDES],
+    keep: u8,
+    new: &[Event],
+    slots: &mut [Event],
+    mut n: usize,
+) -> usize {
+    // What makes the unchecked writes sound: `n` grows by at most one per event read.
+    assert!(slots.len() > n + parent.len() + new.len());
+    let head = |i: usize| new.get(i).map_or(f32::INFINITY, |e| e.pos());
+    let (mut i, mut next) = (0, head(0));
+    for &e in parent {
+        while next < e.pos() {
+            slots[n] = new[i];
+            (n, i) = (n + 1, i + 1);
+            next = head(i);
+        }
+        // SAFETY: `n` is under `slots.len()` (the assertion above);
+        // `distribute_on_the_split_axis_as_on_the_others` and every sah-full build run this.
+        unsafe { *slots.get_unchecked_mut(n) = e };
+        n += usize::from(sides[side_of(e.prim())] == keep);
+    }
+    let tail = &new[i..];
+    slots[n..n + tail.len()].copy_from_slice(tail);
+    n + tail.len()
 }
 
 #[cfg(test)]
@@ -814,6 +867,7 @@ mod tests {
         let (lens_b, lens_a) = distribute(
             &events,
             &sides,
+            None,
             (&new_below, [2, 1, 0], &mut slots_b),
             (&new_above, [2, 1, 0], &mut slots_a),
         );
@@ -898,6 +952,33 @@ mod tests {
         }
     }
 
+    /// [`distribute`] on lists given by axis: each child's list lengths and lists.
+    fn distributed(
+        parents: &[Vec<Event>],
+        new_b: &[Vec<Event>],
+        new_a: &[Vec<Event>],
+        sides: &[u8; SIDES],
+        split: Option<(usize, f32)>,
+    ) -> ([usize; 3], [usize; 3], Vec<Event>, Vec<Event>) {
+        let all = parents.concat();
+        let lens = |v: &[Vec<Event>]| [v[0].len(), v[1].len(), v[2].len()];
+        let events = Events::from_parts(&all, lens(parents));
+        let (flat_b, flat_a) = (new_b.concat(), new_a.concat());
+        let none = Event::new(-1.0, 0, Kind::Planar);
+        let mut slots_b = vec![none; room(all.len(), flat_b.len())];
+        let mut slots_a = vec![none; room(all.len(), flat_a.len())];
+        let (lb, la) = distribute(
+            &events,
+            sides,
+            split,
+            (&flat_b, lens(new_b), &mut slots_b),
+            (&flat_a, lens(new_a), &mut slots_a),
+        );
+        slots_b.truncate(lb.iter().sum());
+        slots_a.truncate(la.iter().sum());
+        (lb, la, slots_b, slots_a)
+    }
+
     /// Random lists, with runs of several new events between two parent events and ties
     /// between new and parent positions: each child's list is its side's parent events in
     /// order with its new events merged in, each new one before the first parent event
@@ -943,19 +1024,8 @@ mod tests {
             let new_a: Vec<Vec<Event>> = (0..3)
                 .map(|a| axis((case * 3 + a) % 7, 16, &mut grid))
                 .collect();
-            let all = parents.concat();
-            let lens = |v: &[Vec<Event>]| [v[0].len(), v[1].len(), v[2].len()];
-            let events = Events::from_parts(&all, lens(&parents));
-            let (flat_b, flat_a) = (new_b.concat(), new_a.concat());
-            let none = Event::new(-1.0, 0, Kind::End);
-            let mut slots_b = vec![none; room(all.len(), flat_b.len())];
-            let mut slots_a = vec![none; room(all.len(), flat_a.len())];
-            let (lens_b, lens_a) = distribute(
-                &events,
-                &sides,
-                (&flat_b, lens(&new_b), &mut slots_b),
-                (&flat_a, lens(&new_a), &mut slots_a),
-            );
+            let (lens_b, lens_a, slots_b, slots_a) =
+                distributed(&parents, &new_b, &new_a, &sides, None);
             for (slots, got_lens, new, keep) in [
                 (&slots_b, lens_b, &new_b, BELOW),
                 (&slots_a, lens_a, &new_a, ABOVE),
@@ -972,8 +1042,54 @@ mod tests {
                     want.extend(list);
                 }
                 assert_eq!(got_lens, want_lens, "case {case}");
-                assert_eq!(&slots[..want.len()], &want[..], "case {case}");
+                assert_eq!(slots, &want, "case {case}");
             }
+        }
+    }
+
+    /// On the split axis, where a triangle below only lies before the plane and one above
+    /// only past it, the two halves give the lists of the one pass over the whole list.
+    #[test]
+    fn distribute_on_the_split_axis_as_on_the_others() {
+        let mut rng = crate::splitmix::SplitMix64::new(11);
+        let mut grid = move |k: u64| (rng.next_u64() % k) as f32 * 0.125;
+        let p = 1.0;
+        let mut sides = [BELOW; SIDES];
+        for case in 0..300 {
+            let n = 1 + case % 40;
+            for (t, side) in sides.iter_mut().enumerate().take(n) {
+                *side = [BELOW, ABOVE, BOTH][(t * 5 + case) % 3];
+            }
+            // Positions on a grid of 0.125 over 0..2, so that some lie on the plane.
+            let at = |t: usize, g: &mut dyn FnMut(u64) -> f32| match sides[t] {
+                BELOW => g(8),
+                ABOVE => p + 0.125 + g(8),
+                _ => g(17),
+            };
+            let sorted = |mut v: Vec<Event>| {
+                v.sort_by(|a, b| a.pos().total_cmp(&b.pos()));
+                v
+            };
+            let parents: Vec<Vec<Event>> = (0..3)
+                .map(|a| {
+                    let v = (0..n * (a + 1) / 2)
+                        .map(|i| Event::new(at(i % n, &mut grid), (i % n) as u32, Kind::Start));
+                    sorted(v.collect())
+                })
+                .collect();
+            let news = |count: usize, lo: f32, g: &mut dyn FnMut(u64) -> f32| {
+                let v = (0..count).map(|i| Event::new(lo + g(9), (i % n) as u32, Kind::End));
+                sorted(v.collect())
+            };
+            let k = case % 3;
+            let new_b: Vec<Vec<Event>> = (0..3)
+                .map(|a| news((case + a) % 9, 0.0, &mut grid))
+                .collect();
+            let new_a: Vec<Vec<Event>> = (0..3)
+                .map(|a| news((case * 3 + a) % 7, if a == k { p } else { 0.0 }, &mut grid))
+                .collect();
+            let run = |split| distributed(&parents, &new_b, &new_a, &sides, split);
+            assert_eq!(run(Some((k, p))), run(None), "case {case}");
         }
     }
 
