@@ -17,6 +17,7 @@
 //! no node or leaf of it is allocated on its own, and flattening copies it whole.
 
 mod bins;
+mod scan32;
 mod serial;
 
 use self::bins::Bins;
@@ -393,6 +394,9 @@ pub(super) struct Pricer {
     perim: [f64; 3],
     /// The intersection cost over the node's area, times 2 for the areas.
     scale: f64,
+    /// 2 over the node's area: a child's share of it is `cross + length · perim` times this
+    /// (`scan32` prices with the shares).
+    inv_half_area: f64,
     traversal: f64,
     bonus: f64,
     costs: SahCosts,
@@ -416,6 +420,7 @@ impl Pricer {
             cross: std::array::from_fn(|a| e[(a + 1) % 3] * e[(a + 2) % 3]),
             perim: std::array::from_fn(|a| e[(a + 1) % 3] + e[(a + 2) % 3]),
             scale: 2.0 * f64::from(costs.intersection) / area,
+            inv_half_area: 2.0 / area,
             traversal: f64::from(costs.traversal),
             bonus: 1.0 - f64::from(costs.empty_bonus),
             costs: *costs,

@@ -19,7 +19,7 @@
 use std::cell::Cell;
 use std::ops::Range;
 
-use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for, cut_straddler};
+use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for, cut_straddler, scan32};
 use crate::kdtree::builders::budget::Budget;
 use crate::kdtree::builders::packed::Packed;
 use crate::kdtree::node::Node;
@@ -154,7 +154,7 @@ fn best_of_bins(
         if hi <= lo {
             continue;
         }
-        pricer.scan(axis, lo, hi, bins.rows(axis), nbins, n, &mut best);
+        scan32::scan(pricer, axis, (lo, hi), bins.rows(axis), nbins, n, &mut best);
     }
     best
 }
