@@ -374,7 +374,8 @@ pub(super) fn cut_straddler(
     p: Plane,
     m: &Margins,
 ) -> (Option<Aabb>, Option<Aabb>) {
-    if *b == tri.bounds() {
+    // The triangle's vertices are finite (every reference's are): the box by comparisons.
+    if *b == finite_bounds(tri) {
         split_pair(tri, b, p.axis, p.pos, m)
     } else {
         clipped_pair(tri, b, p.axis, p.pos, m)
