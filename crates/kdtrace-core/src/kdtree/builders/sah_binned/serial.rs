@@ -250,31 +250,149 @@ fn node(
 /// fewer instructions).
 fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -> (Aabb, Aabb) {
     let (mut lo, mut hi) = (Aabb::EMPTY, Aabb::EMPTY);
+    // Each side gets at most one part of each reference: room for all, so that the writes
+    // below need no capacity check, and the lengths stay in registers.
+    let n = range.len();
+    assert!(
+        range.end <= s.refs.len(),
+        "the node's references in the buffer"
+    );
+    s.refs.reserve(n);
+    s.above.reserve(n);
+    let (below0, above0) = (s.refs.len(), s.above.len());
+    let (mut nb, mut na) = (0usize, 0usize);
+    // One pointer for the reads and the below side's writes, which go past the length.
+    let (refs, above) = (s.refs.as_mut_ptr(), s.above.as_mut_ptr());
     for i in range {
-        let r = s.refs[i];
+        // SAFETY: `i < range.end <= s.refs.len()` (asserted): an initialised reference,
+        // before the slots being written (at `below0 + nb`, past the length).
+        let r = unsafe { *refs.add(i) };
         let (min, max) = (r.b.min[p.axis], r.b.max[p.axis]);
+        // SAFETY (the writes): `nb` and `na` grow by at most one per reference of `range`,
+        // so `below0 + nb` and `above0 + na` stay within the `n` slots reserved past each
+        // length; nothing here reallocates either buffer. `partition_writes_what_push_wrote`
+        // checks the outcome against pushes.
         match (min <= p.pos, max > p.pos) {
             (true, false) => {
                 lo = grow(&lo, &r.b);
-                s.refs.push(r);
+                unsafe { refs.add(below0 + nb).write(r) };
+                nb += 1;
             }
             (false, true) => {
                 hi = grow(&hi, &r.b);
-                s.above.push(r);
+                unsafe { above.add(above0 + na).write(r) };
+                na += 1;
             }
             _ => {
                 let tri = &ctx.tris[r.prim as usize];
                 let (b, a) = cut_straddler(tri, &r.b, p, &ctx.margins);
                 if let Some(b) = b {
                     lo = grow(&lo, &b);
-                    s.refs.push(Ref { prim: r.prim, b });
+                    unsafe { refs.add(below0 + nb).write(Ref { prim: r.prim, b }) };
+                    nb += 1;
                 }
                 if let Some(a) = a.filter(|a| a.max[p.axis] > p.pos) {
                     hi = grow(&hi, &a);
-                    s.above.push(Ref { prim: r.prim, b: a });
+                    unsafe { above.add(above0 + na).write(Ref { prim: r.prim, b: a }) };
+                    na += 1;
                 }
             }
         }
     }
+    // SAFETY: the slots up to these lengths were written above, within the capacity.
+    unsafe {
+        s.refs.set_len(below0 + nb);
+        s.above.set_len(above0 + na);
+    }
     (lo, hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::super::CapCounter;
+    use super::super::Margins;
+    use super::*;
+    use crate::kdtree::options::SahCosts;
+    use crate::{Triangle, Vec3};
+
+    /// The partition appends to both sides what pushing each part would: random triangles
+    /// (most whole in their box, some already clipped to a smaller one), planes on every
+    /// axis, on top of references already in the buffers.
+    #[test]
+    fn partition_writes_what_push_wrote() {
+        let mut rng = crate::splitmix::SplitMix64::new(21);
+        let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
+        let tris: Vec<Triangle> = (0..300)
+            .map(|_| {
+                let c = Vec3::new(next(), next(), next());
+                let d = |n: &mut dyn FnMut() -> f32| Vec3::new(n(), n(), n()) * 0.3;
+                Triangle::new(c, c + d(&mut next), c - d(&mut next))
+            })
+            .collect();
+        let root = Aabb::new(Vec3::splat(-1.0), Vec3::splat(2.0));
+        let capped = CapCounter::default();
+        let ctx = Ctx {
+            tris: &tris,
+            costs: SahCosts::default(),
+            depth_limit: 30,
+            margins: Margins::for_scene(&root),
+            capped: &capped,
+            handoff: None,
+        };
+        let shrink = Aabb::new(Vec3::splat(0.2), Vec3::splat(0.9));
+        let refs: Vec<Ref> = (0..tris.len())
+            .map(|i| {
+                let b = tris[i].bounds();
+                let b = if i % 4 == 0 {
+                    b.intersection(&shrink)
+                } else {
+                    b
+                };
+                Ref { prim: i as u32, b }
+            })
+            .filter(|r| !r.b.is_empty())
+            .collect();
+        for (k, axis) in [0, 1, 2, 0, 1, 2].into_iter().enumerate() {
+            let p = Plane {
+                cost: 0.0,
+                axis,
+                pos: 0.2 + 0.12 * k as f32,
+            };
+            let mut s = Scratch::default();
+            let extra = Ref {
+                prim: 7,
+                b: tris[7].bounds(),
+            };
+            s.refs.extend_from_slice(&refs);
+            s.refs.push(extra);
+            s.above.push(extra);
+            let (lo, hi) = partition_serial(&ctx, &mut s, 0..refs.len(), p);
+            let (mut want_b, mut want_a) = (vec![extra], vec![extra]);
+            let (mut box_b, mut box_a) = (Aabb::EMPTY, Aabb::EMPTY);
+            for r in &refs {
+                let (min, max) = (r.b.min[axis], r.b.max[axis]);
+                let (b, a) = if min <= p.pos && max > p.pos {
+                    cut_straddler(&tris[r.prim as usize], &r.b, p, &ctx.margins)
+                } else {
+                    ((min <= p.pos).then_some(r.b), (max > p.pos).then_some(r.b))
+                };
+                if let Some(b) = b {
+                    box_b = box_b.union(&b);
+                    want_b.push(Ref { prim: r.prim, b });
+                }
+                if let Some(a) = a.filter(|a| a.max[axis] > p.pos) {
+                    box_a = box_a.union(&a);
+                    want_a.push(Ref { prim: r.prim, b: a });
+                }
+            }
+            let key = |v: &[Ref]| v.iter().map(|r| (r.prim, r.b)).collect::<Vec<_>>();
+            assert_eq!(key(&s.refs[refs.len()..]), key(&want_b), "plane {k}");
+            assert_eq!(key(&s.above), key(&want_a), "plane {k}");
+            assert!(
+                want_b.len() > 20 && want_a.len() > 20,
+                "plane {k}: both sides used"
+            );
+            assert_eq!((lo, hi), (box_b, box_a), "plane {k}");
+        }
+    }
 }
