@@ -135,7 +135,7 @@ pub(super) fn scan(
 #[inline]
 fn cheapest(k: &Consts, starts: &[u32], ends: &[u32]) -> Option<(f32, f32)> {
     #[cfg(target_arch = "x86_64")]
-    if starts.len() % 4 == 0 {
+    if starts.len().is_multiple_of(4) {
         // SAFETY: SSE2 is part of x86-64's baseline, so every x86-64 CPU has it;
         // `sse2_equals_the_scalar_loop` exercises the function.
         return unsafe { cheapest_sse2(k, starts, ends) };
@@ -171,7 +171,7 @@ fn cheapest_scalar(k: &Consts, starts: &[u32], ends: &[u32]) -> Option<(f32, f32
 fn cheapest_sse2(k: &Consts, starts: &[u32], ends: &[u32]) -> Option<(f32, f32)> {
     use std::arch::x86_64::*;
     let nbins = starts.len();
-    assert!(nbins % 4 == 0 && ends.len() == nbins, "{nbins} bins");
+    assert!(nbins.is_multiple_of(4) && ends.len() == nbins, "{nbins} bins");
     let inf = _mm_set1_ps(f32::INFINITY);
     let prefix = |v: __m128i, carry: __m128i| {
         let v = _mm_add_epi32(v, _mm_slli_si128::<4>(v));
