@@ -616,7 +616,7 @@ mod tests {
     }
 
     /// Random small triangles in the unit cube.
-    fn soup(count: usize, seed: u64) -> Vec<Triangle> {
+    pub(super) fn soup(count: usize, seed: u64) -> Vec<Triangle> {
         let mut rng = crate::splitmix::SplitMix64::new(seed);
         let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
         (0..count)

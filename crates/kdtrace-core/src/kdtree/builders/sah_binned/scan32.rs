@@ -171,7 +171,10 @@ fn cheapest_scalar(k: &Consts, starts: &[u32], ends: &[u32]) -> Option<(f32, f32
 fn cheapest_sse2(k: &Consts, starts: &[u32], ends: &[u32]) -> Option<(f32, f32)> {
     use std::arch::x86_64::*;
     let nbins = starts.len();
-    assert!(nbins.is_multiple_of(4) && ends.len() == nbins, "{nbins} bins");
+    assert!(
+        nbins.is_multiple_of(4) && ends.len() == nbins,
+        "{nbins} bins"
+    );
     let inf = _mm_set1_ps(f32::INFINITY);
     let prefix = |v: __m128i, carry: __m128i| {
         let v = _mm_add_epi32(v, _mm_slli_si128::<4>(v));

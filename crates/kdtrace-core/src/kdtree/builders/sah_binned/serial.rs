@@ -312,23 +312,15 @@ mod tests {
     use super::super::super::CapCounter;
     use super::super::Margins;
     use super::*;
+    use crate::Vec3;
     use crate::kdtree::options::SahCosts;
-    use crate::{Triangle, Vec3};
 
     /// The partition appends to both sides what pushing each part would: random triangles
     /// (most whole in their box, some already clipped to a smaller one), planes on every
     /// axis, on top of references already in the buffers.
     #[test]
     fn partition_writes_what_push_wrote() {
-        let mut rng = crate::splitmix::SplitMix64::new(21);
-        let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
-        let tris: Vec<Triangle> = (0..300)
-            .map(|_| {
-                let c = Vec3::new(next(), next(), next());
-                let d = |n: &mut dyn FnMut() -> f32| Vec3::new(n(), n(), n()) * 0.3;
-                Triangle::new(c, c + d(&mut next), c - d(&mut next))
-            })
-            .collect();
+        let tris = super::super::tests::soup(300, 21);
         let root = Aabb::new(Vec3::splat(-1.0), Vec3::splat(2.0));
         let capped = CapCounter::default();
         let ctx = Ctx {
