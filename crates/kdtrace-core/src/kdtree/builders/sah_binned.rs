@@ -17,6 +17,7 @@
 //! no node or leaf of it is allocated on its own, and flattening copies it whole.
 
 mod bins;
+mod scan32;
 mod serial;
 
 use self::bins::Bins;
@@ -373,7 +374,8 @@ pub(super) fn cut_straddler(
     p: Plane,
     m: &Margins,
 ) -> (Option<Aabb>, Option<Aabb>) {
-    if *b == tri.bounds() {
+    // The triangle's vertices are finite (every reference's are): the box by comparisons.
+    if *b == finite_bounds(tri) {
         split_pair(tri, b, p.axis, p.pos, m)
     } else {
         clipped_pair(tri, b, p.axis, p.pos, m)
@@ -393,6 +395,9 @@ pub(super) struct Pricer {
     perim: [f64; 3],
     /// The intersection cost over the node's area, times 2 for the areas.
     scale: f64,
+    /// 2 over the node's area: a child's share of it is `cross + length · perim` times this
+    /// (`scan32` prices with the shares).
+    inv_half_area: f64,
     traversal: f64,
     bonus: f64,
     costs: SahCosts,
@@ -416,6 +421,7 @@ impl Pricer {
             cross: std::array::from_fn(|a| e[(a + 1) % 3] * e[(a + 2) % 3]),
             perim: std::array::from_fn(|a| e[(a + 1) % 3] + e[(a + 2) % 3]),
             scale: 2.0 * f64::from(costs.intersection) / area,
+            inv_half_area: 2.0 / area,
             traversal: f64::from(costs.traversal),
             bonus: 1.0 - f64::from(costs.empty_bonus),
             costs: *costs,
@@ -610,7 +616,7 @@ mod tests {
     }
 
     /// Random small triangles in the unit cube.
-    fn soup(count: usize, seed: u64) -> Vec<Triangle> {
+    pub(super) fn soup(count: usize, seed: u64) -> Vec<Triangle> {
         let mut rng = crate::splitmix::SplitMix64::new(seed);
         let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
         (0..count)

@@ -19,11 +19,11 @@
 use std::cell::Cell;
 use std::ops::Range;
 
-use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for, cut_straddler};
+use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for, cut_straddler, scan32};
 use crate::kdtree::builders::budget::Budget;
 use crate::kdtree::builders::packed::Packed;
 use crate::kdtree::node::Node;
-use crate::{Aabb, Axis};
+use crate::{Aabb, Axis, Vec3};
 
 /// The working memory of one subtree.
 #[derive(Default)]
@@ -85,7 +85,22 @@ struct Known {
 
 /// The box of `refs`.
 fn tight(refs: &[Ref]) -> Aabb {
-    refs.iter().fold(Aabb::EMPTY, |b, r| b.union(&r.b))
+    refs.iter().fold(Aabb::EMPTY, |b, r| grow(&b, &r.b))
+}
+
+/// `b.union(o)` for boxes without a NaN, as every reference's box is (finite vertices,
+/// clipped in range), by plain comparisons: `f32::min` and `max` spend six instructions
+/// each on a NaN case (the bunny's partitions: about a third of their instructions). The
+/// same box but for which of two equal zeros' signs it keeps.
+#[inline]
+fn grow(b: &Aabb, o: &Aabb) -> Aabb {
+    let lo = |x: f32, y: f32| if y < x { y } else { x };
+    let hi = |x: f32, y: f32| if y > x { y } else { x };
+    let (bn, bx, on, ox) = (b.min, b.max, o.min, o.max);
+    Aabb::new(
+        Vec3::new(lo(bn.x, on.x), lo(bn.y, on.y), lo(bn.z, on.z)),
+        Vec3::new(hi(bx.x, ox.x), hi(bx.y, ox.y), hi(bx.z, ox.z)),
+    )
 }
 
 /// The cheapest plane of the node, if it beats a leaf; `known.binned` is set when the node
@@ -154,7 +169,7 @@ fn best_of_bins(
         if hi <= lo {
             continue;
         }
-        pricer.scan(axis, lo, hi, bins.rows(axis), nbins, n, &mut best);
+        scan32::scan(pricer, axis, (lo, hi), bins.rows(axis), nbins, n, &mut best);
     }
     best
 }
@@ -235,31 +250,141 @@ fn node(
 /// fewer instructions).
 fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -> (Aabb, Aabb) {
     let (mut lo, mut hi) = (Aabb::EMPTY, Aabb::EMPTY);
+    // Each side gets at most one part of each reference: room for all, so that the writes
+    // below need no capacity check, and the lengths stay in registers.
+    let n = range.len();
+    assert!(
+        range.end <= s.refs.len(),
+        "the node's references in the buffer"
+    );
+    s.refs.reserve(n);
+    s.above.reserve(n);
+    let (below0, above0) = (s.refs.len(), s.above.len());
+    let (mut nb, mut na) = (0usize, 0usize);
+    // One pointer for the reads and the below side's writes, which go past the length.
+    let (refs, above) = (s.refs.as_mut_ptr(), s.above.as_mut_ptr());
     for i in range {
-        let r = s.refs[i];
+        // SAFETY: `i < range.end <= s.refs.len()` (asserted): an initialised reference,
+        // before the slots being written (at `below0 + nb`, past the length).
+        let r = unsafe { *refs.add(i) };
         let (min, max) = (r.b.min[p.axis], r.b.max[p.axis]);
+        // SAFETY (the writes): `nb` and `na` grow by at most one per reference of `range`,
+        // so `below0 + nb` and `above0 + na` stay within the `n` slots reserved past each
+        // length; nothing here reallocates either buffer. `partition_writes_what_push_wrote`
+        // checks the outcome against pushes.
         match (min <= p.pos, max > p.pos) {
             (true, false) => {
-                lo = lo.union(&r.b);
-                s.refs.push(r);
+                lo = grow(&lo, &r.b);
+                unsafe { refs.add(below0 + nb).write(r) };
+                nb += 1;
             }
             (false, true) => {
-                hi = hi.union(&r.b);
-                s.above.push(r);
+                hi = grow(&hi, &r.b);
+                unsafe { above.add(above0 + na).write(r) };
+                na += 1;
             }
             _ => {
                 let tri = &ctx.tris[r.prim as usize];
                 let (b, a) = cut_straddler(tri, &r.b, p, &ctx.margins);
                 if let Some(b) = b {
-                    lo = lo.union(&b);
-                    s.refs.push(Ref { prim: r.prim, b });
+                    lo = grow(&lo, &b);
+                    unsafe { refs.add(below0 + nb).write(Ref { prim: r.prim, b }) };
+                    nb += 1;
                 }
                 if let Some(a) = a.filter(|a| a.max[p.axis] > p.pos) {
-                    hi = hi.union(&a);
-                    s.above.push(Ref { prim: r.prim, b: a });
+                    hi = grow(&hi, &a);
+                    unsafe { above.add(above0 + na).write(Ref { prim: r.prim, b: a }) };
+                    na += 1;
                 }
             }
         }
     }
+    // SAFETY: the slots up to these lengths were written above, within the capacity.
+    unsafe {
+        s.refs.set_len(below0 + nb);
+        s.above.set_len(above0 + na);
+    }
     (lo, hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::super::CapCounter;
+    use super::super::Margins;
+    use super::*;
+    use crate::Vec3;
+    use crate::kdtree::options::SahCosts;
+
+    /// The partition appends to both sides what pushing each part would: random triangles
+    /// (most whole in their box, some already clipped to a smaller one), planes on every
+    /// axis, on top of references already in the buffers.
+    #[test]
+    fn partition_writes_what_push_wrote() {
+        let tris = super::super::tests::soup(300, 21);
+        let root = Aabb::new(Vec3::splat(-1.0), Vec3::splat(2.0));
+        let capped = CapCounter::default();
+        let ctx = Ctx {
+            tris: &tris,
+            costs: SahCosts::default(),
+            depth_limit: 30,
+            margins: Margins::for_scene(&root),
+            capped: &capped,
+            handoff: None,
+        };
+        let shrink = Aabb::new(Vec3::splat(0.2), Vec3::splat(0.9));
+        let refs: Vec<Ref> = (0..tris.len())
+            .map(|i| {
+                let b = tris[i].bounds();
+                let b = if i % 4 == 0 {
+                    b.intersection(&shrink)
+                } else {
+                    b
+                };
+                Ref { prim: i as u32, b }
+            })
+            .filter(|r| !r.b.is_empty())
+            .collect();
+        for (k, axis) in [0, 1, 2, 0, 1, 2].into_iter().enumerate() {
+            let p = Plane {
+                cost: 0.0,
+                axis,
+                pos: 0.2 + 0.12 * k as f32,
+            };
+            let mut s = Scratch::default();
+            let extra = Ref {
+                prim: 7,
+                b: tris[7].bounds(),
+            };
+            s.refs.extend_from_slice(&refs);
+            s.refs.push(extra);
+            s.above.push(extra);
+            let (lo, hi) = partition_serial(&ctx, &mut s, 0..refs.len(), p);
+            let (mut want_b, mut want_a) = (vec![extra], vec![extra]);
+            let (mut box_b, mut box_a) = (Aabb::EMPTY, Aabb::EMPTY);
+            for r in &refs {
+                let (min, max) = (r.b.min[axis], r.b.max[axis]);
+                let (b, a) = if min <= p.pos && max > p.pos {
+                    cut_straddler(&tris[r.prim as usize], &r.b, p, &ctx.margins)
+                } else {
+                    ((min <= p.pos).then_some(r.b), (max > p.pos).then_some(r.b))
+                };
+                if let Some(b) = b {
+                    box_b = box_b.union(&b);
+                    want_b.push(Ref { prim: r.prim, b });
+                }
+                if let Some(a) = a.filter(|a| a.max[axis] > p.pos) {
+                    box_a = box_a.union(&a);
+                    want_a.push(Ref { prim: r.prim, b: a });
+                }
+            }
+            let key = |v: &[Ref]| v.iter().map(|r| (r.prim, r.b)).collect::<Vec<_>>();
+            assert_eq!(key(&s.refs[refs.len()..]), key(&want_b), "plane {k}");
+            assert_eq!(key(&s.above), key(&want_a), "plane {k}");
+            assert!(
+                want_b.len() > 20 && want_a.len() > 20,
+                "plane {k}: both sides used"
+            );
+            assert_eq!((lo, hi), (box_b, box_a), "plane {k}");
+        }
+    }
 }
