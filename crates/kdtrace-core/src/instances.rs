@@ -9,6 +9,7 @@
 //! The ray is transformed without normalizing its direction, so a hit's `t` means the same
 //! point in both spaces and hits from different instances compare directly.
 
+mod batch;
 mod one_leaf;
 
 use crate::{Aabb, Hit, KdTree, Ray, Vec3};

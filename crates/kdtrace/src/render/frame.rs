@@ -6,7 +6,8 @@
 //! together equal the whole frame bit for bit, whatever the thread count.
 
 use super::camera::Camera;
-use super::integrators::{self, Params};
+use super::integrators::{self, Integrator, Params};
+use super::path::Paths;
 use super::sampling::{Pcg32, Sampler};
 use super::world::World;
 use kdtrace_core::{Ray, Vec3};
@@ -66,6 +67,18 @@ pub fn render_frame(world: &World, camera: &Camera, s: &FrameSettings) -> (Film,
     let mut pixels = vec![Vec3::ZERO; cw as usize * ch as usize];
     let bar = super::progress_bar(s.progress, u64::from(ch));
     let spp = s.spp as usize;
+    if s.params.integrator == Integrator::Path {
+        let rays = render_paths(world, camera, s, c, &mut pixels, &bar);
+        bar.finish_and_clear();
+        return (
+            Film {
+                width: cw,
+                height: ch,
+                pixels,
+            },
+            rays,
+        );
+    }
     let rays: u64 = pixels
         .par_chunks_mut(cw.max(1) as usize)
         .enumerate()
@@ -119,6 +132,62 @@ pub fn render_frame(world: &World, camera: &Camera, s: &FrameSettings) -> (Film,
         },
         rays,
     )
+}
+
+/// Paths traced together, at most: enough for a batch to fill its lanes at every bounce, few
+/// enough that their states stay in the caches.
+const WAVEFRONT_PATHS: usize = 4096;
+
+/// [`render_frame`]'s rows for the path integrator: each row's pixels in groups whose paths
+/// (all samples of each pixel) trace as one wavefront ([`Paths`]). Each path draws from a
+/// generator split off its pixel's, so a pixel's value still depends on nothing else.
+fn render_paths(
+    world: &World,
+    camera: &Camera,
+    s: &FrameSettings,
+    c: Crop,
+    pixels: &mut [Vec3],
+    bar: &indicatif::ProgressBar,
+) -> u64 {
+    let cw = (c.x1 - c.x0).max(1) as usize;
+    let spp = s.spp as usize;
+    let group = (WAVEFRONT_PATHS / spp.max(1)).max(1);
+    pixels
+        .par_chunks_mut(cw)
+        .enumerate()
+        .map_init(
+            || (Sampler::new(s.spp), vec![(0.0f32, 0.0f32); spp], Paths::new()),
+            |(sampler, offsets, paths), (row, out)| {
+                let y = c.y0 + row as u32;
+                let mut rays = 0u64;
+                for (g, group_out) in out.chunks_mut(group).enumerate() {
+                    paths.clear();
+                    for i in 0..group_out.len() {
+                        let x = c.x0 + (g * group + i) as u32;
+                        let mut rng = Pcg32::for_pixel_seeded(x, y, s.seed);
+                        sampler.fill(&mut rng, offsets);
+                        for &(dx, dy) in offsets.iter() {
+                            let ray = camera.ray(x as f32 + dx, y as f32 + dy);
+                            paths.push(ray, rng.split());
+                        }
+                    }
+                    let l = paths.trace(world, &s.params, &mut rays);
+                    for (px, samples) in group_out.iter_mut().zip(l.chunks_exact(spp)) {
+                        let mut sum = Vec3::ZERO;
+                        for &v in samples {
+                            // A rare NaN (a degenerate triangle's normal) would spoil the pixel.
+                            if v.is_finite() {
+                                sum = sum + v;
+                            }
+                        }
+                        *px = sum / s.spp as f32;
+                    }
+                }
+                bar.inc(1);
+                rays
+            },
+        )
+        .sum()
 }
 
 /// How linear radiance becomes display values in a PNG.

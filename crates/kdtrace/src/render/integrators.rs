@@ -9,9 +9,10 @@
 //! - [`Integrator::Ao`]: ambient occlusion, the unoccluded fraction of the cosine-weighted
 //!   hemisphere within `ao_distance`.
 
-use super::material::{Bsdf, Material, cosine_hemisphere, fresnel_dielectric, reflect, refract};
+use super::material::{Bsdf, cosine_hemisphere, fresnel_dielectric, reflect, refract};
+use super::path::{Paths, shadow_ray};
 use super::sampling::Pcg32;
-use super::world::{SurfaceHit, World, shadow_to, spawn};
+use super::world::{SurfaceHit, World, spawn};
 use kdtrace_core::{InstanceHit, Ray, Vec3};
 
 /// Which integrator.
@@ -62,7 +63,14 @@ pub fn radiance_from(
     rays: &mut u64,
 ) -> Vec3 {
     match p.integrator {
-        Integrator::Path => path(world, p, *ray, hit, rng, rays),
+        Integrator::Path => {
+            // A wavefront of one path, drawing from a generator split off `rng`, as the frame's
+            // paths draw; it traces its camera ray itself, so `hit` is not needed.
+            let _ = hit;
+            let mut paths = Paths::new();
+            paths.push(*ray, rng.split());
+            paths.trace(world, p, rays)[0]
+        }
         Integrator::Whitted => whitted_from(world, p, ray, hit, rng, 1, rays),
         Integrator::Ao => ao(world, p, ray, hit, rng, rays),
     }
@@ -70,7 +78,7 @@ pub fn radiance_from(
 
 /// The shading frame of a hit, turned to face the outgoing direction: the shading and the
 /// geometric normal on `wo`'s side.
-fn facing(s: &SurfaceHit) -> (Vec3, Vec3) {
+pub(super) fn facing(s: &SurfaceHit) -> (Vec3, Vec3) {
     if s.front {
         (s.ns, s.ng)
     } else {
@@ -78,128 +86,10 @@ fn facing(s: &SurfaceHit) -> (Vec3, Vec3) {
     }
 }
 
-fn power_heuristic(a: f32, b: f32) -> f32 {
+/// The power heuristic's weight of a sample of density `a` against one of density `b`.
+pub(super) fn power_heuristic(a: f32, b: f32) -> f32 {
     let (a2, b2) = (a * a, b * b);
     if a2 + b2 > 0.0 { a2 / (a2 + b2) } else { 0.0 }
-}
-
-fn path(
-    world: &World,
-    p: &Params,
-    mut ray: Ray,
-    first: Option<InstanceHit>,
-    rng: &mut Pcg32,
-    rays: &mut u64,
-) -> Vec3 {
-    let mut l = Vec3::ZERO;
-    let mut beta = Vec3::splat(1.0);
-    // The previous scattering point and its BSDF density, for the MIS weight of emission found
-    // by chance; `None` after the camera and after a specular bounce.
-    let mut prev: Option<(Vec3, f32)> = None;
-    for depth in 1..=p.max_depth {
-        *rays += 1;
-        let found = if depth == 1 {
-            first
-        } else {
-            world.intersect(&ray)
-        };
-        let Some(hit) = found else {
-            l = l + beta.mul_elem(world.background.radiance(ray.dir.normalized()));
-            break;
-        };
-        let s = world.surface(&ray, &hit);
-        let m = &world.materials[s.material as usize];
-        let visible = s.front || world.two_sided(&s);
-        if visible && m.emission.max_elem() > 0.0 {
-            let w = match prev {
-                None => 1.0,
-                Some((from, pdf_bsdf)) => power_heuristic(
-                    pdf_bsdf,
-                    world.lights.pdf_hit(s.instance, s.prim, from, s.p),
-                ),
-            };
-            l = l + beta.mul_elem(m.emission) * w;
-        }
-        if depth == p.max_depth || !(visible || m.transmits()) {
-            break;
-        }
-        let wo = -ray.dir.normalized();
-        let (n, ng) = facing(&s);
-        if !m.is_delta() {
-            l = l + beta.mul_elem(next_event(world, m, &s, n, ng, wo, rng, rays));
-        }
-        let u = (rng.next_f32(), rng.next_f32());
-        let Some(bs) = m.sample(n, wo, s.front, u, rng.next_f32(), s.uv) else {
-            break;
-        };
-        // A shading normal can send a reflected ray below the true surface: it is absorbed.
-        if !m.transmits() && bs.wi.dot(ng) <= 0.0 {
-            break;
-        }
-        beta = beta.mul_elem(bs.weight);
-        prev = (bs.pdf > 0.0).then_some((s.p, bs.pdf));
-        ray = spawn(s.p, s.ng, bs.wi);
-        if depth >= p.rr_depth {
-            let q = beta.max_elem().min(0.95);
-            if rng.next_f32() >= q {
-                break;
-            }
-            beta = beta / q;
-        }
-    }
-    l
-}
-
-/// One light sample at a non-specular hit, weighted against the BSDF's density.
-#[allow(clippy::too_many_arguments)]
-fn next_event(
-    world: &World,
-    m: &Material,
-    s: &SurfaceHit,
-    n: Vec3,
-    ng: Vec3,
-    wo: Vec3,
-    rng: &mut Pcg32,
-    rays: &mut u64,
-) -> Vec3 {
-    let pick = rng.next_f32();
-    let u = (rng.next_f32(), rng.next_f32());
-    let Some(ls) = world.lights.sample(s.p, pick, u) else {
-        return Vec3::ZERO;
-    };
-    let cos = ls.wi.dot(n);
-    if cos <= 0.0 || ls.wi.dot(ng) <= 0.0 {
-        return Vec3::ZERO;
-    }
-    let f = m.eval(n, wo, ls.wi, s.uv);
-    if f.max_elem() <= 0.0 {
-        return Vec3::ZERO;
-    }
-    *rays += 1;
-    if world.occluded(&shadow_ray(s, &ls)) {
-        return Vec3::ZERO;
-    }
-    if ls.pdf == 0.0 {
-        f.mul_elem(ls.radiance) * cos
-    } else {
-        // The power heuristic's weight over the light's density, a² / (a² + b²) / a, in one
-        // division rather than two; densities so small that both squares underflow give no
-        // weight rather than an infinite sample.
-        let (a, b) = (ls.pdf, m.pdf(n, wo, ls.wi));
-        let den = a * a + b * b;
-        if den > 0.0 {
-            f.mul_elem(ls.radiance) * (cos * a / den)
-        } else {
-            Vec3::ZERO
-        }
-    }
-}
-
-fn shadow_ray(s: &SurfaceHit, ls: &super::lights::LightSample) -> Ray {
-    match ls.point {
-        Some(q) => shadow_to(s.p, s.ng, q),
-        None => spawn(s.p, s.ng, ls.wi),
-    }
 }
 
 /// Up to this many lights Whitted samples each one at every hit; beyond it, one picked by

@@ -13,6 +13,7 @@ pub mod image;
 pub mod integrators;
 pub mod lights;
 pub mod material;
+pub mod path;
 pub mod sampling;
 pub mod scene;
 pub mod shading;

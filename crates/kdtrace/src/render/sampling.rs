@@ -48,6 +48,18 @@ impl Pcg32 {
         xorshifted.rotate_right((old >> 59) as u32)
     }
 
+    /// A new generator, seeded from this one's next two draws: one path's own stream, so
+    /// that paths traced side by side draw the same numbers as traced one after another.
+    pub fn split(&mut self) -> Pcg32 {
+        let mut z = u64::from(self.next_u32()) << 32 | u64::from(self.next_u32());
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
+        z ^= z >> 31;
+        let mut rng = Pcg32 { state: z };
+        rng.next_u32();
+        rng
+    }
+
     /// A uniform number in `[0, 1)`.
     pub fn next_f32(&mut self) -> f32 {
         // 24 bits: every value is exactly representable and below 1.

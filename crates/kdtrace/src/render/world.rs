@@ -248,6 +248,18 @@ impl World {
         self.instances.occluded(&self.trees, ray)
     }
 
+    /// The closest hits of many rays ([`Instances::intersect_batch`]): [`World::intersect`]'s
+    /// answers, each instance's tree taking the rays together.
+    pub fn intersect_batch(&self, rays: &[Ray], out: &mut [Option<InstanceHit>]) {
+        self.instances.intersect_batch(&self.trees, rays, out)
+    }
+
+    /// Whether anything blocks each ray ([`Instances::occluded_batch`]): [`World::occluded`]'s
+    /// answers.
+    pub fn occluded_batch(&self, rays: &[Ray], out: &mut [bool]) {
+        self.instances.occluded_batch(&self.trees, rays, out)
+    }
+
     /// The closest hits of eight rays, as one packet where the world allows
     /// ([`Instances::intersect8`]).
     pub fn intersect8(&self, rays: &[Ray; 8]) -> [Option<InstanceHit>; 8] {

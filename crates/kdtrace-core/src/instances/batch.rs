@@ -1,0 +1,200 @@
+//! Many rays through the instances at once: each instance's tree takes the rays as one
+//! [`KdTree::intersect_batch`] or [`KdTree::occluded_batch`] call, so that a large tree (the
+//! bunny's) walks incoherent rays as lanes rather than one by one.
+//!
+//! The answers are those of [`Instances::intersect`] and [`Instances::occluded`] on each ray,
+//! bit for bit: the instances are visited in the same order, each ray cut short at its hit so
+//! far before the next instance, and a batch answers as single rays do.
+
+use super::{FEW_INSTANCES, InstanceHit, Instances, one_leaf};
+use crate::{Hit, KdTree, Ray};
+
+impl Instances {
+    /// The closest hit of every ray among all instances, into `out` (`out[i]` for
+    /// `rays[i]`): the answers of [`Instances::intersect`]. Up to four instances each take the
+    /// rays in one batch (a tree that is one leaf takes them one by one, its test being all
+    /// the work); more instances walk the top level per ray.
+    ///
+    /// # Panics
+    ///
+    /// If `out` is not as long as `rays`.
+    pub fn intersect_batch(&self, trees: &[KdTree], rays: &[Ray], out: &mut [Option<InstanceHit>]) {
+        assert_eq!(rays.len(), out.len(), "one answer per ray");
+        if self.order.len() > FEW_INSTANCES {
+            for (ray, o) in rays.iter().zip(out.iter_mut()) {
+                *o = self.intersect(trees, ray);
+            }
+            return;
+        }
+        out.fill(None);
+        let mut world = rays.to_vec();
+        let mut local = Vec::new();
+        let mut hits = Vec::new();
+        for &i in &self.order {
+            let tree = &trees[self.instances[i as usize].object as usize];
+            let mut take = |k: usize, hit: Option<Hit>, world: &mut [Ray]| {
+                if let Some(hit) = hit {
+                    world[k].t_max = hit.t;
+                    out[k] = Some(InstanceHit { instance: i, hit });
+                }
+            };
+            if one_leaf::is_one_leaf(tree) {
+                for k in 0..world.len() {
+                    let hit = one_leaf::intersect(tree, &self.local_ray(i, &world[k]));
+                    take(k, hit, &mut world);
+                }
+                continue;
+            }
+            local.clear();
+            local.extend(world.iter().map(|r| self.local_ray(i, r)));
+            hits.clear();
+            hits.resize(local.len(), None);
+            tree.intersect_batch(&local, &mut hits);
+            for (k, &hit) in hits.iter().enumerate() {
+                take(k, hit, &mut world);
+            }
+        }
+    }
+
+    /// Whether each ray is blocked, into `out`: the answers of [`Instances::occluded`], the
+    /// instances asked in the same order, each only about the rays none before it blocked.
+    ///
+    /// # Panics
+    ///
+    /// If `out` is not as long as `rays`.
+    pub fn occluded_batch(&self, trees: &[KdTree], rays: &[Ray], out: &mut [bool]) {
+        assert_eq!(rays.len(), out.len(), "one answer per ray");
+        if self.order.len() > FEW_INSTANCES {
+            for (ray, o) in rays.iter().zip(out.iter_mut()) {
+                *o = self.occluded(trees, ray);
+            }
+            return;
+        }
+        out.fill(false);
+        let mut open: Vec<u32> = (0..rays.len() as u32).collect();
+        let mut local = Vec::new();
+        let mut got = Vec::new();
+        for &i in &self.blockers_first {
+            if open.is_empty() {
+                break;
+            }
+            let tree = &trees[self.instances[i as usize].object as usize];
+            local.clear();
+            local.extend(open.iter().map(|&k| self.local_ray(i, &rays[k as usize])));
+            got.clear();
+            got.resize(local.len(), false);
+            if one_leaf::is_one_leaf(tree) {
+                for (g, r) in got.iter_mut().zip(&local) {
+                    *g = one_leaf::occluded(tree, r);
+                }
+            } else {
+                tree.occluded_batch(&local, &mut got);
+            }
+            let mut g = got.iter();
+            open.retain(|&k| {
+                let blocked = *g.next().expect("one answer per open ray");
+                out[k as usize] = blocked;
+                !blocked
+            });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Affine, BuildOptions, Triangle, Vec3};
+
+    /// A small deterministic generator for the test's numbers, in `[-1, 1)`.
+    fn numbers(seed: u64) -> impl FnMut() -> f32 {
+        let mut s = seed;
+        move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+        }
+    }
+
+    /// A room-like one-leaf mesh (a tetrahedron) and a soup of 600 small triangles (a tree
+    /// of many leaves).
+    fn meshes() -> Vec<KdTree> {
+        let p = [
+            Vec3::new(-3.0, -3.0, -3.0),
+            Vec3::new(3.0, -3.0, -3.0),
+            Vec3::new(0.0, 3.0, -3.0),
+            Vec3::new(0.0, 0.0, 3.0),
+        ];
+        let tetra = vec![
+            Triangle::new(p[0], p[2], p[1]),
+            Triangle::new(p[0], p[1], p[3]),
+            Triangle::new(p[0], p[3], p[2]),
+            Triangle::new(p[1], p[2], p[3]),
+        ];
+        let mut r = numbers(7);
+        let soup: Vec<Triangle> = (0..600)
+            .map(|_| {
+                let c = Vec3::new(r(), r(), r());
+                let mut corner = || c + Vec3::new(r(), r(), r()) * 0.15;
+                Triangle::new(corner(), corner(), corner())
+            })
+            .collect();
+        let opts = BuildOptions::default();
+        let trees = vec![KdTree::build(&tetra, &opts), KdTree::build(&soup, &opts)];
+        assert!(one_leaf::is_one_leaf(&trees[0]) && !one_leaf::is_one_leaf(&trees[1]));
+        trees
+    }
+
+    /// Batches give the single rays' answers bit for bit, for one, a few (in turn) and many
+    /// (top-level walk) instances, moved and unmoved, with rays cut short and rays from
+    /// inside the room.
+    #[test]
+    fn batches_answer_as_single_rays() {
+        let trees = meshes();
+        let mut r = numbers(11);
+        let mut place = |object: u32, moved: bool| {
+            let a = if moved {
+                Affine::translate(Vec3::new(r(), r(), r()) * 0.5)
+                    .then_after(&Affine::rotate(Vec3::new(r(), r(), 1.0), r() * 180.0))
+                    .then_after(&Affine::scale(Vec3::splat(0.6 + 0.3 * r())))
+            } else {
+                Affine::IDENTITY
+            };
+            (object, a)
+        };
+        let sets: Vec<Vec<(u32, Affine)>> = vec![
+            vec![place(1, false)],
+            vec![place(0, false)],
+            vec![place(0, false), place(1, false)],
+            vec![place(0, false), place(1, true), place(1, true)],
+            (0..12)
+                .map(|k| place(if k % 5 == 0 { 0 } else { 1 }, true))
+                .collect(),
+        ];
+        let rays: Vec<Ray> = (0..3000)
+            .map(|k| {
+                let o = Vec3::new(r(), r(), r()) * 2.0;
+                let mut ray = Ray::new(o, Vec3::new(r(), r(), r()));
+                if k % 4 == 0 {
+                    ray.t_max = 0.5 + r().abs();
+                }
+                ray
+            })
+            .collect();
+        for (n, placed) in sets.iter().enumerate() {
+            let set = Instances::build(&trees, placed).unwrap();
+            let mut hits = vec![None; rays.len()];
+            set.intersect_batch(&trees, &rays, &mut hits);
+            let mut blocked = vec![false; rays.len()];
+            set.occluded_batch(&trees, &rays, &mut blocked);
+            let mut found = 0;
+            for (k, ray) in rays.iter().enumerate() {
+                let one = set.intersect(&trees, ray);
+                assert_eq!(hits[k], one, "set {n}, ray {k}");
+                assert_eq!(blocked[k], set.occluded(&trees, ray), "set {n}, ray {k}");
+                found += usize::from(one.is_some());
+            }
+            assert!(n == 1 || (found > 300 && found < 3000), "set {n}: {found} of 3000 hit");
+        }
+    }
+}

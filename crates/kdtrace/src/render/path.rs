@@ -1,0 +1,221 @@
+//! The path integrator, traced as a wavefront: many paths advance one bounce at a time, and
+//! each bounce's rays go through the world together, the continuation rays as one
+//! [`World::intersect_batch`] and the next-event shadow rays as one [`World::occluded_batch`].
+//! A batch lets a large tree (the bunny's) walk incoherent rays as lanes, whose node fetches
+//! overlap, rather than one ray after another.
+//!
+//! Each path draws from its own generator, so a path's value does not depend on the others
+//! traced with it; a light sample's contribution waits for its shadow ray's answer and is added
+//! before the path's next hit, in the order a path traced alone adds it.
+
+use super::integrators::{Params, facing, power_heuristic};
+use super::lights::LightSample;
+use super::material::Material;
+use super::sampling::Pcg32;
+use super::world::{SurfaceHit, World, shadow_to, spawn};
+use kdtrace_core::{InstanceHit, Ray, Vec3};
+
+/// One path between bounces.
+#[derive(Clone, Debug)]
+struct Path {
+    /// The ray to trace next.
+    ray: Ray,
+    /// The path's throughput so far.
+    beta: Vec3,
+    /// The previous scattering point and its BSDF density, for the MIS weight of emission
+    /// found by chance; `None` after the camera and after a specular bounce.
+    prev: Option<(Vec3, f32)>,
+    rng: Pcg32,
+    /// Which of the traced paths this is (its radiance's index).
+    slot: u32,
+}
+
+/// Paths traced together, and the buffers of their bounces (kept from one set of paths to the
+/// next, so that a thread allocates them once).
+#[derive(Debug, Default)]
+pub struct Paths {
+    paths: Vec<Path>,
+    rays: Vec<Ray>,
+    hits: Vec<Option<InstanceHit>>,
+    shadow: Vec<Ray>,
+    /// Per shadow ray, its path's slot and what the light adds if the ray is not blocked.
+    gains: Vec<(u32, Vec3)>,
+    blocked: Vec<bool>,
+    radiance: Vec<Vec3>,
+}
+
+impl Paths {
+    /// No paths.
+    pub fn new() -> Self {
+        Paths::default()
+    }
+
+    /// Forgets the paths added so far.
+    pub fn clear(&mut self) {
+        self.paths.clear();
+    }
+
+    /// Adds a path starting with camera ray `ray`, drawing from `rng`.
+    pub fn push(&mut self, ray: Ray, rng: Pcg32) {
+        let slot = self.paths.len() as u32;
+        self.paths.push(Path {
+            ray,
+            beta: Vec3::splat(1.0),
+            prev: None,
+            rng,
+            slot,
+        });
+    }
+
+    /// Traces every path added since the last [`Paths::clear`] to its end; returns their
+    /// radiance in the order they were added. `rays` counts the rays traced.
+    pub fn trace(&mut self, world: &World, p: &Params, rays: &mut u64) -> &[Vec3] {
+        self.radiance.clear();
+        self.radiance.resize(self.paths.len(), Vec3::ZERO);
+        for depth in 1..=p.max_depth {
+            if self.paths.is_empty() {
+                break;
+            }
+            self.rays.clear();
+            self.rays.extend(self.paths.iter().map(|q| q.ray));
+            self.hits.clear();
+            self.hits.resize(self.rays.len(), None);
+            world.intersect_batch(&self.rays, &mut self.hits);
+            self.shadow.clear();
+            self.gains.clear();
+            let mut kept = 0;
+            for k in 0..self.paths.len() {
+                let hit = self.hits[k];
+                let mut q = self.paths[k].clone();
+                let l = &mut self.radiance[q.slot as usize];
+                if bounce(world, p, depth, &mut q, hit, l, &mut self.shadow, &mut self.gains) {
+                    self.paths[kept] = q;
+                    kept += 1;
+                }
+            }
+            *rays += self.paths.len() as u64 + self.shadow.len() as u64;
+            self.paths.truncate(kept);
+            self.blocked.clear();
+            self.blocked.resize(self.shadow.len(), false);
+            world.occluded_batch(&self.shadow, &mut self.blocked);
+            for (&(slot, gain), &blocked) in self.gains.iter().zip(&self.blocked) {
+                if !blocked {
+                    let l = &mut self.radiance[slot as usize];
+                    *l = *l + gain;
+                }
+            }
+        }
+        &self.radiance
+    }
+}
+
+/// One bounce of path `q` at depth `depth`, whose ray found `found`: adds what it sees to
+/// `l`, queues its light sample's shadow ray (and its gain) and makes its next ray; false when
+/// the path ends here.
+#[allow(clippy::too_many_arguments)]
+fn bounce(
+    world: &World,
+    p: &Params,
+    depth: u32,
+    q: &mut Path,
+    found: Option<InstanceHit>,
+    l: &mut Vec3,
+    shadow: &mut Vec<Ray>,
+    gains: &mut Vec<(u32, Vec3)>,
+) -> bool {
+    let ray = q.ray;
+    let Some(hit) = found else {
+        *l = *l + q.beta.mul_elem(world.background.radiance(ray.dir.normalized()));
+        return false;
+    };
+    let s = world.surface(&ray, &hit);
+    let m = &world.materials[s.material as usize];
+    let visible = s.front || world.two_sided(&s);
+    if visible && m.emission.max_elem() > 0.0 {
+        let w = match q.prev {
+            None => 1.0,
+            Some((from, pdf_bsdf)) => {
+                power_heuristic(pdf_bsdf, world.lights.pdf_hit(s.instance, s.prim, from, s.p))
+            }
+        };
+        *l = *l + q.beta.mul_elem(m.emission) * w;
+    }
+    if depth == p.max_depth || !(visible || m.transmits()) {
+        return false;
+    }
+    let wo = -ray.dir.normalized();
+    let (n, ng) = facing(&s);
+    if !m.is_delta()
+        && let Some((r, gain)) = light_sample(world, m, &s, n, ng, wo, &mut q.rng)
+    {
+        shadow.push(r);
+        gains.push((q.slot, q.beta.mul_elem(gain)));
+    }
+    let rng = &mut q.rng;
+    let u = (rng.next_f32(), rng.next_f32());
+    let Some(bs) = m.sample(n, wo, s.front, u, rng.next_f32(), s.uv) else {
+        return false;
+    };
+    // A shading normal can send a reflected ray below the true surface: it is absorbed.
+    if !m.transmits() && bs.wi.dot(ng) <= 0.0 {
+        return false;
+    }
+    q.beta = q.beta.mul_elem(bs.weight);
+    q.prev = (bs.pdf > 0.0).then_some((s.p, bs.pdf));
+    q.ray = spawn(s.p, s.ng, bs.wi);
+    if depth >= p.rr_depth {
+        let survive = q.beta.max_elem().min(0.95);
+        if rng.next_f32() >= survive {
+            return false;
+        }
+        q.beta = q.beta / survive;
+    }
+    true
+}
+
+/// One light sample at a non-specular hit: the shadow ray and what the light adds, weighted
+/// against the BSDF's density, if the ray is not blocked; `None` where it adds nothing anyway.
+fn light_sample(
+    world: &World,
+    m: &Material,
+    s: &SurfaceHit,
+    n: Vec3,
+    ng: Vec3,
+    wo: Vec3,
+    rng: &mut Pcg32,
+) -> Option<(Ray, Vec3)> {
+    let pick = rng.next_f32();
+    let u = (rng.next_f32(), rng.next_f32());
+    let ls = world.lights.sample(s.p, pick, u)?;
+    let cos = ls.wi.dot(n);
+    if cos <= 0.0 || ls.wi.dot(ng) <= 0.0 {
+        return None;
+    }
+    let f = m.eval(n, wo, ls.wi, s.uv);
+    if f.max_elem() <= 0.0 {
+        return None;
+    }
+    let gain = if ls.pdf == 0.0 {
+        f.mul_elem(ls.radiance) * cos
+    } else {
+        // The power heuristic's weight over the light's density, a² / (a² + b²) / a, in one
+        // division rather than two; densities so small that both squares underflow give no
+        // weight rather than an infinite sample.
+        let (a, b) = (ls.pdf, m.pdf(n, wo, ls.wi));
+        let den = a * a + b * b;
+        if den > 0.0 {
+            f.mul_elem(ls.radiance) * (cos * a / den)
+        } else {
+            return None;
+        }
+    };
+    Some((shadow_ray(s, &ls), gain))
+}
+
+/// The shadow ray from hit `s` towards light sample `ls`.
+pub(super) fn shadow_ray(s: &SurfaceHit, ls: &LightSample) -> Ray {
+    match ls.point {
+        Some(q) => shadow_to(s.p, s.ng, q),
+        None => spawn(s.p, s.ng, ls.wi),
+    }
+}
