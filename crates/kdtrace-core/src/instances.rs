@@ -278,6 +278,9 @@ pub struct Instances {
     /// `order` by world box surface area, smallest first: the order in which up to
     /// [`FEW_INSTANCES`] are asked whether they block a ray (see [`Instances::occluded`]).
     blockers_first: Vec<u32>,
+    /// Per mesh, the planes of a one-leaf tree's triangles ([`one_leaf::Planes`]), which
+    /// answer most shadow rays inside a room without its leaf test.
+    planes: Vec<Option<one_leaf::Planes>>,
 }
 
 /// Up to this many instances the top level visits every instance in turn instead of walking
@@ -346,6 +349,7 @@ impl Instances {
             lone_leaf,
             moved,
             blockers_first,
+            planes: trees.iter().map(one_leaf::Planes::new).collect(),
         })
     }
 
@@ -468,23 +472,21 @@ impl Instances {
         if let Some(i) = self.lone {
             let tree = &trees[self.instances[i as usize].object as usize];
             return if self.lone_leaf {
-                one_leaf::occluded(tree, ray)
+                self.leaf_occluded(self.instances[i as usize].object, ray, trees)
             } else {
                 tree.occluded(ray)
             };
         }
         if self.order.len() <= FEW_INSTANCES {
             return self.blockers_first.iter().any(|&i| {
-                one_leaf::occluded(
-                    &trees[self.instances[i as usize].object as usize],
-                    &self.local_ray(i, ray),
-                )
+                let object = self.instances[i as usize].object;
+                self.leaf_occluded(object, &self.local_ray(i, ray), trees)
             });
         }
         let mut blocked = false;
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
-            blocked = one_leaf::occluded(&trees[inst.object as usize], &self.local_ray(i, world));
+            blocked = self.leaf_occluded(inst.object, &self.local_ray(i, world), trees);
             blocked
         });
         blocked
@@ -532,6 +534,19 @@ impl Instances {
 }
 
 impl Instances {
+    /// Whether anything in mesh `object` blocks `local` (in its space): no, without a test,
+    /// where the segment keeps clear of the planes of a one-leaf tree; else the leaf test or
+    /// the walk ([`one_leaf::occluded`]).
+    #[inline(always)]
+    fn leaf_occluded(&self, object: u32, local: &Ray, trees: &[KdTree]) -> bool {
+        if let Some(p) = &self.planes[object as usize]
+            && p.clear_of(local)
+        {
+            return false;
+        }
+        one_leaf::occluded(&trees[object as usize], local)
+    }
+
     /// `world` carried into instance `i`'s object space (as it is, for an unmoved instance).
     // Always: release builds kept it a call (1.5 % of the Cornell bunny's render in perf).
     #[inline(always)]

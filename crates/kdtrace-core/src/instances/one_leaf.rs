@@ -38,6 +38,83 @@ pub(super) fn occluded(tree: &KdTree, ray: &Ray) -> bool {
     }
 }
 
+/// The planes of a one-leaf tree's triangles, to answer [`occluded`] without the leaf test for
+/// a segment that lies wholly on one side of every plane, as most shadow rays inside a room do
+/// (they start off one wall and end short of the light, inside the room).
+///
+/// Sound by a margin: a hit the test reports lies on its triangle to within rounding, about
+/// 10⁻⁶ of the coordinates' size, so a segment whose two ends (and so every point between, the
+/// distance to a plane being linear along it) are farther than [`PLANE_MARGIN`] times that size
+/// from a triangle's plane, on one side, meets no triangle of that plane. Rays leave surfaces
+/// 10⁻⁴ of the size away (the renderer's `offset_scale`), ten times the margin.
+#[derive(Clone, Debug)]
+pub(super) struct Planes {
+    /// Unit normal and offset `(n, c)` of each distinct plane: `n · p = c` on it.
+    planes: Vec<([f32; 3], f32)>,
+    /// The largest coordinate magnitude of the tree's box.
+    size: f32,
+}
+
+/// The margin of [`Planes::clear_of`], relative to the coordinates' size (one plus the
+/// largest magnitude of the box's and the segment's ends).
+const PLANE_MARGIN: f32 = 1e-5;
+
+/// Trees of more triangles than this get no planes: the test of every plane would cost more
+/// than the blocks it saves.
+const MAX_PLANES: usize = 16;
+
+impl Planes {
+    /// The planes of `tree`'s triangles, or `None` if the tree is not one leaf, holds more
+    /// than [`MAX_PLANES`] triangles, or a triangle has no plane (degenerate or not finite).
+    pub(super) fn new(tree: &KdTree) -> Option<Planes> {
+        if !is_one_leaf(tree) || tree.triangle_count() > MAX_PLANES {
+            return None;
+        }
+        let b = tree.bounds();
+        let size = b.min.abs().max(b.max.abs()).max_elem();
+        let mut planes: Vec<([f32; 3], f32)> = Vec::new();
+        // The blocks' padding (NaN corners) is never hit.
+        let real = |t: &&crate::Triangle| t.v.iter().all(|v| v.is_finite());
+        for t in tree.leaf_triangles().iter().filter(real) {
+            let n = t.normal().normalized();
+            let c = n.dot(t.v[0]);
+            if !(n.is_finite() && c.is_finite() && size.is_finite()) {
+                return None;
+            }
+            // The two triangles of a quad give one plane, up to rounding far below the margin.
+            let tol = 1e-6 * (1.0 + size);
+            let same = |&(m, d): &([f32; 3], f32)| {
+                (m[0] - n.x).abs() < 1e-6
+                    && (m[1] - n.y).abs() < 1e-6
+                    && (m[2] - n.z).abs() < 1e-6
+                    && (d - c).abs() < tol
+            };
+            if !planes.iter().any(same) {
+                planes.push(([n.x, n.y, n.z], c));
+            }
+        }
+        Some(Planes { planes, size })
+    }
+
+    /// Whether `ray`'s segment `[t_min, t_max]` keeps clear of every plane by the margin, so
+    /// that nothing in the tree can block it. False for an unbounded or NaN segment.
+    #[inline]
+    pub(super) fn clear_of(&self, ray: &Ray) -> bool {
+        let (p0, p1) = (ray.at(ray.t_min), ray.at(ray.t_max));
+        let size = p0.abs().max(p1.abs()).max_elem().max(self.size);
+        // NaN or infinite ends make `m` NaN or infinite, and no comparison below passes.
+        let m = PLANE_MARGIN * (1.0 + size);
+        if !m.is_finite() {
+            return false;
+        }
+        self.planes.iter().all(|&(n, c)| {
+            let s0 = n[0] * p0.x + n[1] * p0.y + n[2] * p0.z - c;
+            let s1 = n[0] * p1.x + n[1] * p1.y + n[2] * p1.z - c;
+            (s0 > m && s1 > m) || (s0 < -m && s1 < -m)
+        })
+    }
+}
+
 /// The test of leaf `root` on `kernel`, the one the walk would take ([`Kernel::best`]: eight
 /// triangles a test with AVX2), or the portable one where the CPU cannot run it.
 #[inline]
@@ -236,5 +313,47 @@ mod tests {
         let split = KdTree::build(&tris, &BuildOptions::new(SplitMethod::SahFull));
         let ray = Ray::new(Vec3::new(0.5, 1.0, 0.5), Vec3::new(0.0, -1.0, 0.0));
         assert_eq!(intersect(&split, &ray), split.intersect(&ray));
+    }
+
+    /// The planes never call a segment clear that the leaf test finds blocked: on the rays
+    /// above, on shadow segments between the room's walls and its light (started and ended
+    /// 10⁻⁴ off, as the renderer spawns them, and some much closer), and on segments that
+    /// cross a wall; and they do clear most of the shadow segments.
+    #[test]
+    fn planes_clear_only_segments_that_nothing_blocks() {
+        let tris = room();
+        let mut opts = BuildOptions::new(SplitMethod::SahFull);
+        opts.max_depth = Some(0);
+        let tree = KdTree::build(&tris, &opts);
+        let planes = Planes::new(&tree).expect("a one-leaf room has planes");
+        // Six walls and the light, one plane each.
+        assert_eq!(planes.planes.len(), 7);
+        let mut segments = rays();
+        for k in 0..4000 {
+            let f = k as f32;
+            let off = [1e-4, 1e-4, 1e-5, 1e-7][k % 4];
+            let (a, b) = ((f * 0.37).sin(), (f * 0.91).cos());
+            let from = match k % 3 {
+                0 => Vec3::new(a, off, b),
+                1 => Vec3::new(1.0 - off, 1.0 + a, b),
+                _ => Vec3::new(a * 0.5, 1.0 + b * 0.9, (f * 0.13).sin() * 0.9),
+            };
+            let to = Vec3::new(0.15 * (f * 0.7).sin(), 1.99 - off, 0.1 * (f * 0.3).cos());
+            segments.push(Ray::segment(from, to - from, 0.0, 1.0 - 1e-4));
+            // Through a wall, out of the room.
+            segments.push(Ray::segment(from, Vec3::new(3.0, a, b) - from, 0.0, 1.0));
+        }
+        let mut cleared = 0;
+        for (k, r) in segments.iter().enumerate() {
+            let blocked = leaf::<true>(&tree, r, tree.nodes()[0], Kernel::best()).is_some();
+            let clear = planes.clear_of(r);
+            assert!(!(clear && blocked), "segment {k} cleared but blocked: {r:?}");
+            assert_eq!(occluded(&tree, r), blocked, "segment {k}");
+            cleared += usize::from(clear);
+        }
+        assert!(cleared > 2000, "only {cleared} segments cleared");
+        // Not for a degenerate triangle.
+        let flat = [Triangle::new(Vec3::ZERO, Vec3::splat(1.0), Vec3::splat(2.0))];
+        assert!(Planes::new(&KdTree::build(&flat, &opts)).is_none());
     }
 }

@@ -151,7 +151,11 @@ fn render_paths(
 ) -> u64 {
     let cw = (c.x1 - c.x0).max(1) as usize;
     let spp = s.spp as usize;
-    let group = (WAVEFRONT_PATHS / spp.max(1)).max(1);
+    let paths_at_once = std::env::var("KDTRACE_WAVEFRONT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(WAVEFRONT_PATHS);
+    let group = (paths_at_once / spp.max(1)).max(1);
     pixels
         .par_chunks_mut(cw)
         .enumerate()
@@ -166,9 +170,20 @@ fn render_paths(
                         let x = c.x0 + (g * group + i) as u32;
                         let mut rng = Pcg32::for_pixel_seeded(x, y, s.seed);
                         sampler.fill(&mut rng, offsets);
-                        for &(dx, dy) in offsets.iter() {
-                            let ray = camera.ray(x as f32 + dx, y as f32 + dy);
-                            paths.push(ray, rng.split());
+                        let ray_at =
+                            |&(dx, dy): &(f32, f32)| camera.ray(x as f32 + dx, y as f32 + dy);
+                        // A pixel's camera rays go eight at a time through one packet.
+                        let mut eights = offsets.chunks_exact(8);
+                        for chunk in &mut eights {
+                            let cam: [Ray; 8] = std::array::from_fn(|k| ray_at(&chunk[k]));
+                            let hits = world.intersect8(&cam);
+                            for (ray, hit) in cam.into_iter().zip(hits) {
+                                paths.push(ray, hit, rng.split());
+                            }
+                        }
+                        for o in eights.remainder() {
+                            let ray = ray_at(o);
+                            paths.push(ray, world.intersect(&ray), rng.split());
                         }
                     }
                     let l = paths.trace(world, &s.params, &mut rays);

@@ -65,10 +65,9 @@ pub fn radiance_from(
     match p.integrator {
         Integrator::Path => {
             // A wavefront of one path, drawing from a generator split off `rng`, as the frame's
-            // paths draw; it traces its camera ray itself, so `hit` is not needed.
-            let _ = hit;
+            // paths draw.
             let mut paths = Paths::new();
-            paths.push(*ray, rng.split());
+            paths.push(*ray, hit, rng.split());
             paths.trace(world, p, rays)[0]
         }
         Integrator::Whitted => whitted_from(world, p, ray, hit, rng, 1, rays),

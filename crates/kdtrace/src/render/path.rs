@@ -35,6 +35,8 @@ struct Path {
 #[derive(Debug, Default)]
 pub struct Paths {
     paths: Vec<Path>,
+    /// The camera rays' hits, in the order the paths were added.
+    first: Vec<Option<InstanceHit>>,
     rays: Vec<Ray>,
     hits: Vec<Option<InstanceHit>>,
     shadow: Vec<Ray>,
@@ -53,11 +55,14 @@ impl Paths {
     /// Forgets the paths added so far.
     pub fn clear(&mut self) {
         self.paths.clear();
+        self.first.clear();
     }
 
-    /// Adds a path starting with camera ray `ray`, drawing from `rng`.
-    pub fn push(&mut self, ray: Ray, rng: Pcg32) {
+    /// Adds a path starting with camera ray `ray`, whose closest hit is `hit` (traced by the
+    /// caller, in a packet with its neighbours), drawing from `rng`.
+    pub fn push(&mut self, ray: Ray, hit: Option<InstanceHit>, rng: Pcg32) {
         let slot = self.paths.len() as u32;
+        self.first.push(hit);
         self.paths.push(Path {
             ray,
             beta: Vec3::splat(1.0),
@@ -67,8 +72,8 @@ impl Paths {
         });
     }
 
-    /// Traces every path added since the last [`Paths::clear`] to its end; returns their
-    /// radiance in the order they were added. `rays` counts the rays traced.
+    /// Traces every path added since the last [`Paths::clear`] (or trace) to its end; returns
+    /// their radiance in the order they were added. `rays` counts the rays traced.
     pub fn trace(&mut self, world: &World, p: &Params, rays: &mut u64) -> &[Vec3] {
         self.radiance.clear();
         self.radiance.resize(self.paths.len(), Vec3::ZERO);
@@ -76,11 +81,15 @@ impl Paths {
             if self.paths.is_empty() {
                 break;
             }
-            self.rays.clear();
-            self.rays.extend(self.paths.iter().map(|q| q.ray));
-            self.hits.clear();
-            self.hits.resize(self.rays.len(), None);
-            world.intersect_batch(&self.rays, &mut self.hits);
+            if depth == 1 {
+                std::mem::swap(&mut self.hits, &mut self.first);
+            } else {
+                self.rays.clear();
+                self.rays.extend(self.paths.iter().map(|q| q.ray));
+                self.hits.clear();
+                self.hits.resize(self.rays.len(), None);
+                world.intersect_batch(&self.rays, &mut self.hits);
+            }
             self.shadow.clear();
             self.gains.clear();
             let mut kept = 0;
@@ -105,6 +114,10 @@ impl Paths {
                 }
             }
         }
+        // Every path ends by `max_depth`; the camera hits' buffer holds stale hits after the
+        // swap above.
+        self.paths.clear();
+        self.first.clear();
         &self.radiance
     }
 }
