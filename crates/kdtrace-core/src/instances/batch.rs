@@ -7,13 +7,23 @@
 //! far before the next instance, and a batch answers as single rays do.
 
 use super::{FEW_INSTANCES, InstanceHit, Instances, one_leaf};
+use crate::kdtree::batch::LANES_MIN_NODES;
 use crate::{Hit, KdTree, Ray};
+
+/// Whether `tree` takes a batch's rays together: only a tree large enough for lanes
+/// ([`LANES_MIN_NODES`]). A smaller one takes them one by one (a one-leaf tree by its leaf test
+/// alone): on the Cornell box (a lone tree of a few hundred nodes, whose batches would stream)
+/// the path tracer ran 8 % more instructions through batches (callgrind, 48² at 64 spp), and
+/// no faster.
+fn batches(tree: &KdTree) -> bool {
+    tree.nodes().len() >= LANES_MIN_NODES
+}
 
 impl Instances {
     /// The closest hit of every ray among all instances, into `out` (`out[i]` for
     /// `rays[i]`): the answers of [`Instances::intersect`]. Up to four instances each take the
-    /// rays in one batch (a tree that is one leaf takes them one by one, its test being all
-    /// the work); more instances walk the top level per ray.
+    /// rays in one batch where the tree is large enough for lanes (smaller trees take them one
+    /// by one); more instances walk the top level per ray.
     ///
     /// # Panics
     ///
@@ -38,7 +48,7 @@ impl Instances {
                     out[k] = Some(InstanceHit { instance: i, hit });
                 }
             };
-            if one_leaf::is_one_leaf(tree) {
+            if !batches(tree) {
                 for k in 0..world.len() {
                     let hit = one_leaf::intersect(tree, &self.local_ray(i, &world[k]));
                     take(k, hit, &mut world);
@@ -84,7 +94,7 @@ impl Instances {
             local.extend(open.iter().map(|&k| self.local_ray(i, &rays[k as usize])));
             got.clear();
             got.resize(local.len(), false);
-            if one_leaf::is_one_leaf(tree) {
+            if !batches(tree) {
                 for (g, r) in got.iter_mut().zip(&local) {
                     *g = self.leaf_occluded(object, r, trees);
                 }
@@ -117,8 +127,8 @@ mod tests {
         }
     }
 
-    /// A room-like one-leaf mesh (a tetrahedron) and a soup of 600 small triangles (a tree
-    /// of many leaves).
+    /// A room-like one-leaf mesh (a tetrahedron) and a soup of small triangles whose tree is
+    /// large enough to take batches together.
     fn meshes() -> Vec<KdTree> {
         let p = [
             Vec3::new(-3.0, -3.0, -3.0),
@@ -133,16 +143,17 @@ mod tests {
             Triangle::new(p[1], p[2], p[3]),
         ];
         let mut r = numbers(7);
-        let soup: Vec<Triangle> = (0..600)
+        let soup: Vec<Triangle> = (0..120_000)
             .map(|_| {
                 let c = Vec3::new(r(), r(), r());
-                let mut corner = || c + Vec3::new(r(), r(), r()) * 0.15;
+                let mut corner = || c + Vec3::new(r(), r(), r()) * 0.01;
                 Triangle::new(corner(), corner(), corner())
             })
             .collect();
         let opts = BuildOptions::default();
         let trees = vec![KdTree::build(&tetra, &opts), KdTree::build(&soup, &opts)];
-        assert!(one_leaf::is_one_leaf(&trees[0]) && !one_leaf::is_one_leaf(&trees[1]));
+        assert!(one_leaf::is_one_leaf(&trees[0]) && !batches(&trees[0]));
+        assert!(batches(&trees[1]), "{} nodes", trees[1].nodes().len());
         trees
     }
 
@@ -195,7 +206,10 @@ mod tests {
                 assert_eq!(blocked[k], set.occluded(&trees, ray), "set {n}, ray {k}");
                 found += usize::from(one.is_some());
             }
-            assert!(n == 1 || (found > 100 && found < 3000), "set {n}: {found} of 3000 hit");
+            assert!(
+                n == 1 || (found > 100 && found < 3000),
+                "set {n}: {found} of 3000 hit"
+            );
         }
     }
 }

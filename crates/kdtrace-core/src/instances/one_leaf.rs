@@ -347,13 +347,20 @@ mod tests {
         for (k, r) in segments.iter().enumerate() {
             let blocked = leaf::<true>(&tree, r, tree.nodes()[0], Kernel::best()).is_some();
             let clear = planes.clear_of(r);
-            assert!(!(clear && blocked), "segment {k} cleared but blocked: {r:?}");
+            assert!(
+                !(clear && blocked),
+                "segment {k} cleared but blocked: {r:?}"
+            );
             assert_eq!(occluded(&tree, r), blocked, "segment {k}");
             cleared += usize::from(clear);
         }
         assert!(cleared > 2000, "only {cleared} segments cleared");
         // Not for a degenerate triangle.
-        let flat = [Triangle::new(Vec3::ZERO, Vec3::splat(1.0), Vec3::splat(2.0))];
+        let flat = [Triangle::new(
+            Vec3::ZERO,
+            Vec3::splat(1.0),
+            Vec3::splat(2.0),
+        )];
         assert!(Planes::new(&KdTree::build(&flat, &opts)).is_none());
     }
 }

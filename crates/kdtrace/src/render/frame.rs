@@ -135,7 +135,8 @@ pub fn render_frame(world: &World, camera: &Camera, s: &FrameSettings) -> (Film,
 }
 
 /// Paths traced together, at most: enough for a batch to fill its lanes at every bounce, few
-/// enough that their states stay in the caches.
+/// enough that their states stay in the caches. 1,024 and 16,384 measured the same as 4,096
+/// within the noise (bunny scene, 192² at 64 spp, quick build, three rounds, load 12).
 const WAVEFRONT_PATHS: usize = 4096;
 
 /// [`render_frame`]'s rows for the path integrator: each row's pixels in groups whose paths
@@ -151,16 +152,18 @@ fn render_paths(
 ) -> u64 {
     let cw = (c.x1 - c.x0).max(1) as usize;
     let spp = s.spp as usize;
-    let paths_at_once = std::env::var("KDTRACE_WAVEFRONT")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(WAVEFRONT_PATHS);
-    let group = (paths_at_once / spp.max(1)).max(1);
+    let group = (WAVEFRONT_PATHS / spp.max(1)).max(1);
     pixels
         .par_chunks_mut(cw)
         .enumerate()
         .map_init(
-            || (Sampler::new(s.spp), vec![(0.0f32, 0.0f32); spp], Paths::new()),
+            || {
+                (
+                    Sampler::new(s.spp),
+                    vec![(0.0f32, 0.0f32); spp],
+                    Paths::new(),
+                )
+            },
             |(sampler, offsets, paths), (row, out)| {
                 let y = c.y0 + row as u32;
                 let mut rays = 0u64;

@@ -97,7 +97,16 @@ impl Paths {
                 let hit = self.hits[k];
                 let mut q = self.paths[k].clone();
                 let l = &mut self.radiance[q.slot as usize];
-                if bounce(world, p, depth, &mut q, hit, l, &mut self.shadow, &mut self.gains) {
+                if bounce(
+                    world,
+                    p,
+                    depth,
+                    &mut q,
+                    hit,
+                    l,
+                    &mut self.shadow,
+                    &mut self.gains,
+                ) {
                     self.paths[kept] = q;
                     kept += 1;
                 }
@@ -138,7 +147,9 @@ fn bounce(
 ) -> bool {
     let ray = q.ray;
     let Some(hit) = found else {
-        *l = *l + q.beta.mul_elem(world.background.radiance(ray.dir.normalized()));
+        *l = *l
+            + q.beta
+                .mul_elem(world.background.radiance(ray.dir.normalized()));
         return false;
     };
     let s = world.surface(&ray, &hit);
@@ -147,9 +158,10 @@ fn bounce(
     if visible && m.emission.max_elem() > 0.0 {
         let w = match q.prev {
             None => 1.0,
-            Some((from, pdf_bsdf)) => {
-                power_heuristic(pdf_bsdf, world.lights.pdf_hit(s.instance, s.prim, from, s.p))
-            }
+            Some((from, pdf_bsdf)) => power_heuristic(
+                pdf_bsdf,
+                world.lights.pdf_hit(s.instance, s.prim, from, s.p),
+            ),
         };
         *l = *l + q.beta.mul_elem(m.emission) * w;
     }
