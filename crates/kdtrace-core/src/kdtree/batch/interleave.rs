@@ -68,6 +68,8 @@ use crate::kdtree::traverse::axis_setup;
 use crate::kdtree::{KdTree, MAX_DEPTH, Node};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
+#[cfg(target_arch = "x86_64")]
+use std::cell::Cell;
 
 /// A lane's node index once its ray has finished (it popped its stack's bottom) or when it
 /// holds no ray: past every node.
@@ -289,8 +291,44 @@ use std::arch::x86_64::*;
 /// One lane group: eight rays' states and stacks, and which lanes hold a ray (a bit each).
 struct Group<R> {
     l: Lanes<R>,
-    stacks: [[Pending; STACK]; LANES],
+    stacks: Box<Stacks>,
     busy: u32,
+}
+
+/// A group's eight stacks (16 KiB).
+type Stacks = [[Pending; STACK]; LANES];
+
+#[cfg(target_arch = "x86_64")]
+thread_local! {
+    /// Stacks kept from one walk to the next on this thread. Made afresh, the groups' 32 KiB
+    /// were written on every call: 8 % of the path tracer's instructions on the Cornell
+    /// bunny scene, whose wavefront calls the lanes once a bounce and instance with a few
+    /// hundred rays (callgrind, ninth sitting). Stale entries are never read: a lane's pops
+    /// read only what its steps wrote above the sentinel `load` puts at the bottom.
+    static SPARE_STACKS: Cell<Vec<Box<Stacks>>> = const { Cell::new(Vec::new()) };
+}
+
+/// A spare group's stacks of this thread, or new ones.
+#[cfg(target_arch = "x86_64")]
+fn take_stacks() -> Box<Stacks> {
+    SPARE_STACKS
+        .with(|s| {
+            let mut spare = s.take();
+            let got = spare.pop();
+            s.set(spare);
+            got
+        })
+        .unwrap_or_else(|| Box::new([[BOTTOM; STACK]; LANES]))
+}
+
+/// Gives a group's stacks back for the thread's next walk.
+#[cfg(target_arch = "x86_64")]
+fn give_stacks(stacks: Box<Stacks>) {
+    SPARE_STACKS.with(|s| {
+        let mut spare = s.take();
+        spare.push(stacks);
+        s.set(spare);
+    });
 }
 
 /// The walk, `G` groups of eight lanes at a time: the groups' steps are independent, so the
@@ -333,7 +371,7 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
     };
     let mut groups: [Group<T::RayData>; G] = std::array::from_fn(|_| Group {
         l: lanes,
-        stacks: [[BOTTOM; STACK]; LANES],
+        stacks: take_stacks(),
         busy: 0,
     });
     let mut next = 0usize;
@@ -372,6 +410,9 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
             // SAFETY: as above.
             unsafe { finish::<T, ANY_HIT>(tree, rays, out, &mut next, g, leaves, pops) };
         }
+    }
+    for g in groups {
+        give_stacks(g.stacks);
     }
 }
 
