@@ -55,6 +55,9 @@ pub(crate) trait Lanes: Copy {
     fn mask(self, bits: u32) -> Self::M;
     /// `m ? a : b`, lane by lane.
     fn select(self, m: Self::M, a: Self::F, b: Self::F) -> Self::F;
+    /// The lanes where the sign bits of `a`, `b` and `c` are not all the same: some set, not
+    /// all. Three bitwise operations on the vectors instead of six comparisons.
+    fn signs_differ(self, a: Self::F, b: Self::F, c: Self::F) -> Self::M;
 
     /// One ray's leaf test, the one its single-ray traversal would run on this CPU (the
     /// AVX2 one where the token proves AVX2): for leaves that few lanes visit, where testing
@@ -182,6 +185,13 @@ impl Lanes for Portable4 {
     fn select(self, m: [bool; 4], a: [f32; 4], b: [f32; 4]) -> [f32; 4] {
         std::array::from_fn(|i| if m[i] { a[i] } else { b[i] })
     }
+    #[inline(always)]
+    fn signs_differ(self, a: [f32; 4], b: [f32; 4], c: [f32; 4]) -> [bool; 4] {
+        std::array::from_fn(|i| {
+            let n = [a[i], b[i], c[i]].map(f32::is_sign_negative);
+            n != [false; 3] && n != [true; 3]
+        })
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -303,6 +313,17 @@ mod x86 {
         #[inline(always)]
         fn select(self, m: __m128, a: __m128, b: __m128) -> __m128 {
             sse!(_mm_or_ps(_mm_and_ps(m, a), _mm_andnot_ps(m, b)))
+        }
+        #[inline(always)]
+        fn signs_differ(self, a: __m128, b: __m128, c: __m128) -> __m128 {
+            sse!({
+                let some = _mm_or_ps(_mm_or_ps(a, b), c);
+                let all = _mm_and_ps(_mm_and_ps(a, b), c);
+                // The sign bit spread over the lane: a whole-lane mask, as comparisons give.
+                _mm_castsi128_ps(_mm_srai_epi32::<31>(_mm_castps_si128(_mm_andnot_ps(
+                    all, some,
+                ))))
+            })
         }
     }
 
@@ -432,6 +453,17 @@ mod x86 {
         fn select(self, m: __m256, a: __m256, b: __m256) -> __m256 {
             avx!(_mm256_blendv_ps(b, a, m))
         }
+        #[inline(always)]
+        fn signs_differ(self, a: __m256, b: __m256, c: __m256) -> __m256 {
+            avx!({
+                let some = _mm256_or_ps(_mm256_or_ps(a, b), c);
+                let all = _mm256_and_ps(_mm256_and_ps(a, b), c);
+                // The sign bit spread over the lane: a whole-lane mask, as comparisons give.
+                _mm256_castsi256_ps(_mm256_srai_epi32::<31>(_mm256_castps_si256(
+                    _mm256_andnot_ps(all, some),
+                )))
+            })
+        }
 
         #[inline(always)]
         fn test_leaf<T: TriangleTest, const ANY_HIT: bool>(
@@ -518,6 +550,20 @@ mod tests {
                 assert_eq!(lanes(s.gt(va, vb)), want(&|x, y| x > y), "gt");
                 assert_eq!(lanes(s.ge(va, vb)), want(&|x, y| x >= y), "ge");
                 assert_eq!(lanes(s.eq(va, vb)), want(&|x, y| x == y), "eq");
+                // The third operand: b shifted by one more place, so the signs mix.
+                let mut c = [0.0f32; MAX_LANES];
+                for i in 0..n {
+                    c[i] = VALUES[(k + i + shift + 1) % VALUES.len()];
+                }
+                let neg = |x: f32| x.is_sign_negative();
+                assert_eq!(
+                    lanes(s.signs_differ(va, vb, s.load(&c))),
+                    (0..n).fold(0u32, |acc, i| {
+                        let d = !(neg(a[i]) == neg(b[i]) && neg(b[i]) == neg(c[i]));
+                        acc | (d as u32) << i
+                    }),
+                    "signs_differ"
+                );
                 cases += 1;
             }
         }

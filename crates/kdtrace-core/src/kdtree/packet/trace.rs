@@ -76,17 +76,6 @@ impl<L: Lanes> Best<L> {
         s.store(self.t)[i]
     }
 
-    /// Lane `i`'s hit so far.
-    #[inline(always)]
-    fn hit(&self, s: L, i: usize) -> Option<Hit> {
-        (s.bits(self.has) >> i & 1 != 0).then(|| Hit {
-            t: s.store(self.t)[i],
-            prim: self.prim[i],
-            u: s.store(self.u)[i],
-            v: s.store(self.v)[i],
-        })
-    }
-
     /// Makes `h` lane `i`'s hit.
     #[inline(always)]
     fn set(&mut self, s: L, i: usize, h: Hit) {
@@ -590,16 +579,41 @@ fn leaf_lanes<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
     count: usize,
     best: &mut Best<L>,
 ) {
+    // The hits so far read out of the vectors once for the leaf, not once a lane, and written
+    // back only for a lane whose hit changed (in camera packets most lanes leave a leaf as
+    // they came).
+    let (t, u, v, has) = (
+        s.store(best.t),
+        s.store(best.u),
+        s.store(best.v),
+        s.bits(best.has),
+    );
     for i in SetBits(lanes) {
         let r = &rays[i];
         let pre = *pre[i].get_or_insert_with(|| T::prepare(r));
-        let mut t_best = best.t_of(s, i);
-        let mut hit = best.hit(s, i);
+        let mut t_best = t[i];
+        let old = (has >> i & 1 != 0).then(|| Hit {
+            t: t[i],
+            prim: best.prim[i],
+            u: u[i],
+            v: v[i],
+        });
+        let mut hit = old;
         s.test_leaf::<T, ANY_HIT>(&pre, r, tree, start, count, &mut hit, &mut t_best);
-        if let Some(h) = hit {
+        if let Some(h) = hit
+            && !same_hit(old, h)
+        {
             best.set(s, i, h);
         }
     }
+}
+
+/// Whether `h` is `old` bit for bit.
+#[inline(always)]
+fn same_hit(old: Option<Hit>, h: Hit) -> bool {
+    old.is_some_and(|o| {
+        o.prim == h.prim && [o.t, o.u, o.v].map(f32::to_bits) == [h.t, h.u, h.v].map(f32::to_bits)
+    })
 }
 
 /// What a watertight leaf test reads.
@@ -647,7 +661,7 @@ fn leaf_watertight<
     let one = s.splat(1.0);
     let mut live = mask;
     for (j, &prim) in prims.iter().enumerate() {
-        let tri = &blocks[j / BLOCK].lane(j % BLOCK);
+        let tri = blocks[j / BLOCK].lane(j % BLOCK);
         let (ax, ay, a) = shear::<L, KX, KY, KZ>(s, sh, o, tri.v[0]);
         let (bx, by, b) = shear::<L, KX, KY, KZ>(s, sh, o, tri.v[1]);
         let (cx, cy, c) = shear::<L, KX, KY, KZ>(s, sh, o, tri.v[2]);
@@ -655,17 +669,18 @@ fn leaf_watertight<
         let v = s.sub(s.mul(ax, cy), s.mul(ay, cx));
         let w = s.sub(s.mul(bx, ay), s.mul(by, ax));
         let on_edge = s.or(s.or(s.eq(u, zero), s.eq(v, zero)), s.eq(w, zero));
-        let neg = s.or(s.or(s.lt(u, zero), s.lt(v, zero)), s.lt(w, zero));
-        let pos = s.or(s.or(s.gt(u, zero), s.gt(v, zero)), s.gt(w, zero));
-        let det = s.add(s.add(u, v), w);
-        let inside = s.and_not(
-            s.and_not(s.and_not(live, on_edge), s.and(neg, pos)),
-            s.eq(det, zero),
-        );
+        // The scalar test's "some edge function negative and some positive": lanes with a
+        // zero one are out of `inside` here (they go to the scalar test), and in the others a
+        // function is negative exactly where its sign bit is set. Nor does `inside` test the
+        // scalar's `det == 0`: three nonzero functions of one sign add up to a nonzero det.
+        // A NaN lane may count either way; its t is NaN then, so it hits neither way, and
+        // `ill` is false for it.
+        let inside = s.and_not(s.and_not(live, on_edge), s.signs_differ(u, v, w));
         let on_edge = s.and(live, on_edge);
         if s.bits(s.or(inside, on_edge)) == 0 {
             continue;
         }
+        let det = s.add(s.add(u, v), w);
         let magnitude = s.add(
             s.add(
                 s.add(
@@ -701,14 +716,8 @@ fn leaf_watertight<
                 ills + s.bits(ill).count_ones() as usize,
             ));
         });
-        let mut took_scalar = false;
-        for i in SetBits(scalar) {
-            let r = &rays[i];
-            let pre = Watertight::prepare(r);
-            if let Some((t, u, v)) = Watertight::intersect(&pre, r, tri, r.t_min, best.t_of(s, i)) {
-                took_scalar |= best.offer(s, i, t, prim, u, v);
-            }
-        }
+        let took_scalar =
+            scalar != 0 && scalar_lanes(s, scalar, rays, &blocks[j / BLOCK], j % BLOCK, prim, best);
         if ANY_HIT && (took || took_scalar) {
             // A lane stops at its first hit, as the single ray returns there.
             live = s.and_not(live, best.has);
@@ -717,4 +726,32 @@ fn leaf_watertight<
             }
         }
     }
+}
+
+/// The lanes `lanes` of a watertight leaf test through the scalar test itself, on lane `lane`
+/// of `block` (triangle `prim`); true if one took a hit. Out of line and cold, and the triangle
+/// read here again: with the scalar test in the leaf loop, the compiler built every triangle
+/// for it and kept its nine coordinates on the stack, about 18 instructions a triangle, for a
+/// path that few triangles take.
+#[cold]
+#[inline(never)]
+fn scalar_lanes<L: Lanes>(
+    s: L,
+    lanes: u32,
+    rays: &[Ray],
+    block: &Tri4,
+    lane: usize,
+    prim: u32,
+    best: &mut Best<L>,
+) -> bool {
+    let tri = block.lane(lane);
+    let mut took = false;
+    for i in SetBits(lanes) {
+        let r = &rays[i];
+        let pre = Watertight::prepare(r);
+        if let Some((t, u, v)) = Watertight::intersect(&pre, r, &tri, r.t_min, best.t_of(s, i)) {
+            took |= best.offer(s, i, t, prim, u, v);
+        }
+    }
+    took
 }
