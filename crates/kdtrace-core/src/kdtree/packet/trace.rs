@@ -9,6 +9,15 @@
 //! meets the same triangles in the same order with the same `t_max`, and its answer is the
 //! single ray's bit for bit; the tests check that, not approximately.
 //!
+//! Where a packet's instructions go (callgrind, `--dump-instr`, bunny close-up files, `--batch-order
+//! given`, ninth sitting): on camera rays, 8-triangle block tests run lane by lane (`leaf_lanes`,
+//! 16 blocks a packet) take about 43 %, the inner steps (26 a packet, about 45 instructions
+//! each, 42 % of them at a node with an empty child) 22 %, the lane-by-lane leaves' own
+//! bookkeeping and the lanes' ray set-up 12 %, the packet's set-up 6 %; the packet leaf
+//! (`leaf_watertight`) ran for 9,603 triangles in all, almost nothing. Shadow rays alike: 47 %,
+//! 24 %, 14 %, 3 %. So a packet shares the walk but not the leaves: at one triangle a pixel a
+//! leaf is seen by two or three lanes of a scanline packet, fewer than pay for the packet leaf.
+//!
 //! Measured and not kept: prefetching, when a packet pushes a far child, that child's leaf
 //! blocks or its children's nodes (far / not, batch over single rays, two rounds of the four
 //! close-up camera and shadow files on thread CPU time: 0.98–1.10, median 1.01); an any-hit
@@ -60,7 +69,7 @@ struct Pending<L: Lanes> {
 /// ray's own limit until the first hit, then that hit's distance. Kept in vectors, not
 /// arrays, because the traversal compares `t` at every leaf and pop: a vector reloaded from
 /// lanes just written one by one would wait for the stores each time.
-struct Best<L: Lanes> {
+pub(super) struct Best<L: Lanes> {
     t: L::F,
     u: L::F,
     v: L::F,
@@ -466,8 +475,7 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
                             _ => leaf_watertight::<L, 1, 0, 2, ANY_HIT>(leaf, &mut best),
                         }
                     }
-                    _ => leaf_lanes::<L, T, ANY_HIT>(
-                        s,
+                    _ => s.leaf_lanes::<T, ANY_HIT>(
                         lanes,
                         &mut pre,
                         rays,
@@ -569,7 +577,7 @@ fn few_lanes(lanes: u32, count: usize) -> bool {
 /// ray's by construction.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn leaf_lanes<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
+pub(super) fn leaf_lanes<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
     s: L,
     lanes: u32,
     pre: &mut [Option<T::RayData>; MAX_LANES],
