@@ -11,7 +11,7 @@
 //! that the CPU has AVX2, because the only way to get one is [`Avx8::detect`]. That keeps the
 //! AVX2 instructions sound to call from safe code, and the traversal generic over the width.
 
-use super::trace::{Best, leaf_lanes};
+use super::trace::{Best, LaneLeaf, leaf_lanes};
 use crate::triangle::TriangleTest;
 use crate::{Hit, KdTree, Ray};
 
@@ -80,19 +80,13 @@ pub(crate) trait Lanes: Copy {
 
     /// The packet's leaf lane by lane (`trace::leaf_lanes`): inline here, out of line with
     /// AVX2 for [`Avx8`].
-    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn leaf_lanes<T: TriangleTest, const ANY_HIT: bool>(
         self,
-        lanes: u32,
-        pre: &mut [Option<T::RayData>; MAX_LANES],
-        rays: &[Ray],
-        tree: &KdTree,
-        start: usize,
-        count: usize,
+        leaf: LaneLeaf<'_, T>,
         best: &mut Best<Self>,
     ) {
-        leaf_lanes::<Self, T, ANY_HIT>(self, lanes, pre, rays, tree, start, count, best)
+        leaf_lanes::<Self, T, ANY_HIT>(self, leaf, best)
     }
 }
 
@@ -217,7 +211,7 @@ pub(crate) use x86::{Avx8, Sse4};
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Best, Lanes, MAX_LANES, leaf_lanes};
+    use super::{Best, LaneLeaf, Lanes, MAX_LANES, leaf_lanes};
     use crate::triangle::TriangleTest;
     use crate::{Hit, KdTree, Ray};
     use std::arch::x86_64::*;
@@ -366,18 +360,12 @@ mod x86 {
     /// tests' registers made the loop keep its own lane mask and segment on the stack.
     #[target_feature(enable = "avx2")]
     #[inline(never)]
-    #[allow(clippy::too_many_arguments)]
     fn leaf_lanes_avx2<T: TriangleTest, const ANY_HIT: bool>(
         s: Avx8,
-        lanes: u32,
-        pre: &mut [Option<T::RayData>; MAX_LANES],
-        rays: &[Ray],
-        tree: &KdTree,
-        start: usize,
-        count: usize,
+        leaf: LaneLeaf<'_, T>,
         best: &mut Best<Avx8>,
     ) {
-        leaf_lanes::<Avx8, T, ANY_HIT>(s, lanes, pre, rays, tree, start, count, best)
+        leaf_lanes::<Avx8, T, ANY_HIT>(s, leaf, best)
     }
 
     /// Each body calls AVX intrinsics, which are `unsafe` outside AVX code.
@@ -519,18 +507,11 @@ mod x86 {
         #[inline(always)]
         fn leaf_lanes<T: TriangleTest, const ANY_HIT: bool>(
             self,
-            lanes: u32,
-            pre: &mut [Option<T::RayData>; MAX_LANES],
-            rays: &[Ray],
-            tree: &KdTree,
-            start: usize,
-            count: usize,
+            leaf: LaneLeaf<'_, T>,
             best: &mut Best<Self>,
         ) {
             // SAFETY: `self` is an `Avx8`, so the CPU has AVX2, all `leaf_lanes_avx2` needs.
-            unsafe {
-                leaf_lanes_avx2::<T, ANY_HIT>(self, lanes, pre, rays, tree, start, count, best)
-            }
+            unsafe { leaf_lanes_avx2::<T, ANY_HIT>(self, leaf, best) }
         }
     }
 }

@@ -476,12 +476,14 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
                         }
                     }
                     _ => s.leaf_lanes::<T, ANY_HIT>(
-                        lanes,
-                        &mut pre,
-                        rays,
-                        tree,
-                        start,
-                        end - start,
+                        LaneLeaf {
+                            lanes,
+                            pre: &mut pre,
+                            rays,
+                            tree,
+                            start,
+                            count: end - start,
+                        },
                         &mut best,
                     ),
                 }
@@ -572,21 +574,34 @@ fn few_lanes(lanes: u32, count: usize) -> bool {
     lanes.count_ones() as usize * TRIANGLES_PER_LANE <= count
 }
 
+/// What a leaf tested lane by lane reads: the lanes that visit it, their rays and prepared
+/// test data (made on a lane's first such leaf), and the leaf's triangles in the tree.
+pub(super) struct LaneLeaf<'a, T: TriangleTest> {
+    pub(super) lanes: u32,
+    pub(super) pre: &'a mut [Option<T::RayData>; MAX_LANES],
+    pub(super) rays: &'a [Ray],
+    pub(super) tree: &'a KdTree,
+    pub(super) start: usize,
+    pub(super) count: usize,
+}
+
 /// A leaf lane by lane: each lane in `lanes` runs its single ray's own leaf test (for the
 /// watertight test, several triangles of the `Tri4` blocks at once), so its answer is that
 /// ray's by construction.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(super) fn leaf_lanes<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
     s: L,
-    lanes: u32,
-    pre: &mut [Option<T::RayData>; MAX_LANES],
-    rays: &[Ray],
-    tree: &KdTree,
-    start: usize,
-    count: usize,
+    leaf: LaneLeaf<'_, T>,
     best: &mut Best<L>,
 ) {
+    let LaneLeaf {
+        lanes,
+        pre,
+        rays,
+        tree,
+        start,
+        count,
+    } = leaf;
     // The hits so far read out of the vectors once for the leaf, not once a lane, and written
     // back only for a lane whose hit changed (in camera packets most lanes leave a leaf as
     // they came).
