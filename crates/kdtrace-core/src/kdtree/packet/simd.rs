@@ -357,7 +357,12 @@ mod x86 {
     }
 
     /// The packet's leaf lane by lane, out of the packet loop: inlined there, its single-ray
-    /// tests' registers made the loop keep its own lane mask and segment on the stack.
+    /// tests' registers made the loop keep its own lane mask and segment on the stack, a store
+    /// and a reload in every step's dependency chain. Out of line, the instructions are about
+    /// the same (callgrind, bunny close-up camera and shadow files: −0.8 % and −0.9 %), and the
+    /// clock gains: with the ninth sitting's leaf changes, batch / Embree on the four close-up
+    /// camera files (quick builds, three rounds alternated with main's, loaded machine) went
+    /// from a median of 0.985 to 1.12 (each file 10–16 %), the shadow files 0.79 → 0.825.
     #[target_feature(enable = "avx2")]
     #[inline(never)]
     fn leaf_lanes_avx2<T: TriangleTest, const ANY_HIT: bool>(
