@@ -11,6 +11,7 @@
 //! that the CPU has AVX2, because the only way to get one is [`Avx8::detect`]. That keeps the
 //! AVX2 instructions sound to call from safe code, and the traversal generic over the width.
 
+use super::trace::{Best, LaneLeaf, leaf_lanes};
 use crate::triangle::TriangleTest;
 use crate::{Hit, KdTree, Ray};
 
@@ -55,6 +56,9 @@ pub(crate) trait Lanes: Copy {
     fn mask(self, bits: u32) -> Self::M;
     /// `m ? a : b`, lane by lane.
     fn select(self, m: Self::M, a: Self::F, b: Self::F) -> Self::F;
+    /// The lanes where the sign bits of `a`, `b` and `c` are not all the same: some set, not
+    /// all. Three bitwise operations on the vectors instead of six comparisons.
+    fn signs_differ(self, a: Self::F, b: Self::F, c: Self::F) -> Self::M;
 
     /// One ray's leaf test, the one its single-ray traversal would run on this CPU (the
     /// AVX2 one where the token proves AVX2): for leaves that few lanes visit, where testing
@@ -72,6 +76,17 @@ pub(crate) trait Lanes: Copy {
         t_best: &mut f32,
     ) -> bool {
         T::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
+    }
+
+    /// The packet's leaf lane by lane (`trace::leaf_lanes`): inline here, out of line with
+    /// AVX2 for [`Avx8`].
+    #[inline(always)]
+    fn leaf_lanes<T: TriangleTest, const ANY_HIT: bool>(
+        self,
+        leaf: LaneLeaf<'_, T>,
+        best: &mut Best<Self>,
+    ) {
+        leaf_lanes::<Self, T, ANY_HIT>(self, leaf, best)
     }
 }
 
@@ -182,6 +197,13 @@ impl Lanes for Portable4 {
     fn select(self, m: [bool; 4], a: [f32; 4], b: [f32; 4]) -> [f32; 4] {
         std::array::from_fn(|i| if m[i] { a[i] } else { b[i] })
     }
+    #[inline(always)]
+    fn signs_differ(self, a: [f32; 4], b: [f32; 4], c: [f32; 4]) -> [bool; 4] {
+        std::array::from_fn(|i| {
+            let n = [a[i], b[i], c[i]].map(f32::is_sign_negative);
+            n != [false; 3] && n != [true; 3]
+        })
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -189,7 +211,7 @@ pub(crate) use x86::{Avx8, Sse4};
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Lanes, MAX_LANES};
+    use super::{Best, LaneLeaf, Lanes, MAX_LANES, leaf_lanes};
     use crate::triangle::TriangleTest;
     use crate::{Hit, KdTree, Ray};
     use std::arch::x86_64::*;
@@ -304,6 +326,17 @@ mod x86 {
         fn select(self, m: __m128, a: __m128, b: __m128) -> __m128 {
             sse!(_mm_or_ps(_mm_and_ps(m, a), _mm_andnot_ps(m, b)))
         }
+        #[inline(always)]
+        fn signs_differ(self, a: __m128, b: __m128, c: __m128) -> __m128 {
+            sse!({
+                let some = _mm_or_ps(_mm_or_ps(a, b), c);
+                let all = _mm_and_ps(_mm_and_ps(a, b), c);
+                // The sign bit spread over the lane: a whole-lane mask, as comparisons give.
+                _mm_castsi128_ps(_mm_srai_epi32::<31>(_mm_castps_si128(_mm_andnot_ps(
+                    all, some,
+                ))))
+            })
+        }
     }
 
     /// Eight lanes in AVX registers, for CPUs with AVX2.
@@ -321,6 +354,23 @@ mod x86 {
         pub(crate) fn detect() -> Option<Avx8> {
             is_x86_feature_detected!("avx2").then_some(Avx8(()))
         }
+    }
+
+    /// The packet's leaf lane by lane, out of the packet loop: inlined there, its single-ray
+    /// tests' registers made the loop keep its own lane mask and segment on the stack, a store
+    /// and a reload in every step's dependency chain. Out of line, the instructions are about
+    /// the same (callgrind, bunny close-up camera and shadow files: −0.8 % and −0.9 %), and the
+    /// clock gains: with the ninth sitting's leaf changes, batch / Embree on the four close-up
+    /// camera files (quick builds, three rounds alternated with main's, loaded machine) went
+    /// from a median of 0.985 to 1.12 (each file 10–16 %), the shadow files 0.79 → 0.825.
+    #[target_feature(enable = "avx2")]
+    #[inline(never)]
+    fn leaf_lanes_avx2<T: TriangleTest, const ANY_HIT: bool>(
+        s: Avx8,
+        leaf: LaneLeaf<'_, T>,
+        best: &mut Best<Avx8>,
+    ) {
+        leaf_lanes::<Avx8, T, ANY_HIT>(s, leaf, best)
     }
 
     /// Each body calls AVX intrinsics, which are `unsafe` outside AVX code.
@@ -432,6 +482,17 @@ mod x86 {
         fn select(self, m: __m256, a: __m256, b: __m256) -> __m256 {
             avx!(_mm256_blendv_ps(b, a, m))
         }
+        #[inline(always)]
+        fn signs_differ(self, a: __m256, b: __m256, c: __m256) -> __m256 {
+            avx!({
+                let some = _mm256_or_ps(_mm256_or_ps(a, b), c);
+                let all = _mm256_and_ps(_mm256_and_ps(a, b), c);
+                // The sign bit spread over the lane: a whole-lane mask, as comparisons give.
+                _mm256_castsi256_ps(_mm256_srai_epi32::<31>(_mm256_castps_si256(
+                    _mm256_andnot_ps(all, some),
+                )))
+            })
+        }
 
         #[inline(always)]
         fn test_leaf<T: TriangleTest, const ANY_HIT: bool>(
@@ -446,6 +507,16 @@ mod x86 {
         ) -> bool {
             // SAFETY: `self` is an `Avx8`, so the CPU has AVX2, all the test needs.
             unsafe { T::test_leaf_avx2::<ANY_HIT>(pre, ray, tree, start, count, best, t_best) }
+        }
+
+        #[inline(always)]
+        fn leaf_lanes<T: TriangleTest, const ANY_HIT: bool>(
+            self,
+            leaf: LaneLeaf<'_, T>,
+            best: &mut Best<Self>,
+        ) {
+            // SAFETY: `self` is an `Avx8`, so the CPU has AVX2, all `leaf_lanes_avx2` needs.
+            unsafe { leaf_lanes_avx2::<T, ANY_HIT>(self, leaf, best) }
         }
     }
 }
@@ -518,6 +589,20 @@ mod tests {
                 assert_eq!(lanes(s.gt(va, vb)), want(&|x, y| x > y), "gt");
                 assert_eq!(lanes(s.ge(va, vb)), want(&|x, y| x >= y), "ge");
                 assert_eq!(lanes(s.eq(va, vb)), want(&|x, y| x == y), "eq");
+                // The third operand: b shifted by one more place, so the signs mix.
+                let mut c = [0.0f32; MAX_LANES];
+                for i in 0..n {
+                    c[i] = VALUES[(k + i + shift + 1) % VALUES.len()];
+                }
+                let neg = |x: f32| x.is_sign_negative();
+                assert_eq!(
+                    lanes(s.signs_differ(va, vb, s.load(&c))),
+                    (0..n).fold(0u32, |acc, i| {
+                        let d = !(neg(a[i]) == neg(b[i]) && neg(b[i]) == neg(c[i]));
+                        acc | (d as u32) << i
+                    }),
+                    "signs_differ"
+                );
                 cases += 1;
             }
         }
