@@ -363,11 +363,17 @@ impl Instances {
         self.nodes[0].bounds
     }
 
-    /// Bytes held by the top level: instance records, nodes and the leaf order.
+    /// Bytes held by the top level: instance records, nodes, the leaf order and the one-leaf
+    /// meshes' planes.
     pub fn bytes(&self) -> usize {
         self.instances.len() * std::mem::size_of::<Instance>()
             + self.nodes.len() * std::mem::size_of::<Node>()
             + (self.order.len() + self.blockers_first.len()) * std::mem::size_of::<u32>()
+            + self
+                .planes
+                .iter()
+                .map(one_leaf::Planes::bytes)
+                .sum::<usize>()
     }
 
     /// The closest hit of `ray` among all instances; `trees` are the meshes' trees, as given

@@ -42,11 +42,15 @@ pub(super) fn occluded(tree: &KdTree, ray: &Ray) -> bool {
 /// a segment that lies wholly on one side of every plane, as most shadow rays inside a room do
 /// (they start off one wall and end short of the light, inside the room).
 ///
-/// Sound by a margin: a hit the test reports lies on its triangle to within rounding, about
-/// 10⁻⁶ of the coordinates' size, so a segment whose two ends (and so every point between, the
-/// distance to a plane being linear along it) are farther than [`PLANE_MARGIN`] times that size
-/// from a triangle's plane, on one side, meets no triangle of that plane. Rays leave surfaces
-/// 10⁻⁴ of the size away (the renderer's `offset_scale`), ten times the margin.
+/// Sound by a margin: a hit the test reports lies on its triangle to within rounding, a few
+/// f32 ulps of the coordinates' size (the test works on `v − origin`, the segment's ends are
+/// `origin + t · dir`, so the size counts the ray's origin, the segment's ends and the tree's
+/// box), so a segment whose two ends (and so every point between, the distance to a plane
+/// being linear along it) are farther than [`PLANE_MARGIN`] times that size from a triangle's
+/// plane, on one side, meets no triangle of that plane. Each stored plane passes within
+/// [`PLANE_FIT`] times the size of every vertex of its triangles (checked in f64), so slivers,
+/// whose f32 normals tilt, and merged near-coplanar triangles keep that bound. Rays leave
+/// surfaces 10⁻⁴ of the size away (the renderer's `offset_scale`), ten times the margin.
 #[derive(Clone, Debug)]
 pub(super) struct Planes {
     /// Unit normal and offset `(n, c)` of each distinct plane: `n · p = c` on it.
@@ -55,9 +59,18 @@ pub(super) struct Planes {
     size: f32,
 }
 
-/// The margin of [`Planes::clear_of`], relative to the coordinates' size (one plus the
-/// largest magnitude of the box's and the segment's ends).
+/// The margin of [`Planes::clear_of`], relative to the coordinates' size (the largest
+/// magnitude of the box's corners, the ray's origin and the segment's ends).
 const PLANE_MARGIN: f32 = 1e-5;
+
+/// The sizes within which the margin's bound holds: products of two coordinates, which the
+/// leaf test forms, stay normal f32 numbers (no underflow to zero, no overflow), so its
+/// rounding is relative. Outside, every segment goes to the leaf test.
+const SIZES: std::ops::RangeInclusive<f32> = 1e-15..=1e15;
+
+/// How far, relative to the box's size, a stored plane may pass from a vertex of a triangle it
+/// stands for: a tenth of the margin, the rest left for the test's and the ends' rounding.
+const PLANE_FIT: f64 = 1e-6;
 
 /// Trees of more triangles than this get no planes: the test of every plane would cost more
 /// than the blocks it saves.
@@ -72,28 +85,55 @@ impl Planes {
         }
         let b = tree.bounds();
         let size = b.min.abs().max(b.max.abs()).max_elem();
+        if !SIZES.contains(&size) {
+            return None;
+        }
+        let fit = PLANE_FIT * f64::from(size);
         let mut planes: Vec<([f32; 3], f32)> = Vec::new();
         // The blocks' padding (NaN corners) is never hit.
         let real = |t: &&crate::Triangle| t.v.iter().all(|v| v.is_finite());
         for t in tree.leaf_triangles().iter().filter(real) {
-            let n = t.normal().normalized();
-            let c = n.dot(t.v[0]);
-            if !(n.is_finite() && c.is_finite() && size.is_finite()) {
+            let v = t.v.map(|p| [p.x, p.y, p.z].map(f64::from));
+            // How far the f32 plane `(n, c)` passes from this triangle's farthest vertex.
+            let off = |&(n, c): &([f32; 3], f32)| {
+                v.iter()
+                    .map(|p| {
+                        let d: f64 = (0..3).map(|a| f64::from(n[a]) * p[a]).sum();
+                        (d - f64::from(c)).abs()
+                    })
+                    .fold(0.0, f64::max)
+            };
+            if planes.iter().any(|q| off(q) <= fit) {
+                continue;
+            }
+            let (e1, e2) = (sub(v[1], v[0]), sub(v[2], v[0]));
+            let n = [
+                e1[1] * e2[2] - e1[2] * e2[1],
+                e1[2] * e2[0] - e1[0] * e2[2],
+                e1[0] * e2[1] - e1[1] * e2[0],
+            ];
+            let len = n.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if !(len > 0.0 && len.is_finite()) {
                 return None;
             }
-            // The two triangles of a quad give one plane, up to rounding far below the margin.
-            let tol = 1e-6 * (1.0 + size);
-            let same = |&(m, d): &([f32; 3], f32)| {
-                (m[0] - n.x).abs() < 1e-6
-                    && (m[1] - n.y).abs() < 1e-6
-                    && (m[2] - n.z).abs() < 1e-6
-                    && (d - c).abs() < tol
-            };
-            if !planes.iter().any(same) {
-                planes.push(([n.x, n.y, n.z], c));
+            let n = n.map(|x| x / len);
+            let c: f64 = (0..3).map(|a| n[a] * v[0][a]).sum();
+            let plane = (n.map(|x| x as f32), c as f32);
+            // Rounded to f32, the plane must still fit its own triangle.
+            if !(plane.1.is_finite() && off(&plane) <= fit) {
+                return None;
             }
+            planes.push(plane);
         }
         Some(Planes { planes, size })
+    }
+
+    /// Bytes held by `planes` (none for a mesh without them).
+    pub(super) fn bytes(planes: &Option<Planes>) -> usize {
+        std::mem::size_of::<Option<Planes>>()
+            + planes.as_ref().map_or(0, |p| {
+                p.planes.capacity() * std::mem::size_of::<([f32; 3], f32)>()
+            })
     }
 
     /// Whether `ray`'s segment `[t_min, t_max]` keeps clear of every plane by the margin, so
@@ -101,18 +141,32 @@ impl Planes {
     #[inline]
     pub(super) fn clear_of(&self, ray: &Ray) -> bool {
         let (p0, p1) = (ray.at(ray.t_min), ray.at(ray.t_max));
-        let size = p0.abs().max(p1.abs()).max_elem().max(self.size);
-        // NaN or infinite ends make `m` NaN or infinite, and no comparison below passes.
-        let m = PLANE_MARGIN * (1.0 + size);
-        if !m.is_finite() {
+        // The origin counts: far from the segment, it sets the rounding of both the ends and
+        // the leaf test (|t · dir| is at most |end| + |origin|).
+        let size = ray
+            .origin
+            .abs()
+            .max(p0.abs())
+            .max(p1.abs())
+            .max_elem()
+            .max(self.size);
+        // An infinite end makes `size` infinite, and nothing is cleared; a NaN end may vanish
+        // from `size` (`f32::max` drops NaN), but every comparison of a NaN below is false.
+        if !SIZES.contains(&size) {
             return false;
         }
+        let m = PLANE_MARGIN * size;
         self.planes.iter().all(|&(n, c)| {
             let s0 = n[0] * p0.x + n[1] * p0.y + n[2] * p0.z - c;
             let s1 = n[0] * p1.x + n[1] * p1.y + n[2] * p1.z - c;
             (s0 > m && s1 > m) || (s0 < -m && s1 < -m)
         })
     }
+}
+
+/// `a − b`, coordinate by coordinate.
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
 /// The test of leaf `root` on `kernel`, the one the walk would take ([`Kernel::best`]: eight
@@ -318,49 +372,160 @@ mod tests {
     /// The planes never call a segment clear that the leaf test finds blocked: on the rays
     /// above, on shadow segments between the room's walls and its light (started and ended
     /// 10⁻⁴ off, as the renderer spawns them, and some much closer), and on segments that
-    /// cross a wall; and they do clear most of the shadow segments.
+    /// cross a wall; and they do clear most of the shadow segments. The same at other scales,
+    /// since the margin is relative to the coordinates.
     #[test]
     fn planes_clear_only_segments_that_nothing_blocks() {
-        let tris = room();
-        let mut opts = BuildOptions::new(SplitMethod::SahFull);
-        opts.max_depth = Some(0);
-        let tree = KdTree::build(&tris, &opts);
-        let planes = Planes::new(&tree).expect("a one-leaf room has planes");
-        // Six walls and the light, one plane each.
-        assert_eq!(planes.planes.len(), 7);
-        let mut segments = rays();
-        for k in 0..4000 {
-            let f = k as f32;
-            let off = [1e-4, 1e-4, 1e-5, 1e-7][k % 4];
-            let (a, b) = ((f * 0.37).sin(), (f * 0.91).cos());
-            let from = match k % 3 {
-                0 => Vec3::new(a, off, b),
-                1 => Vec3::new(1.0 - off, 1.0 + a, b),
-                _ => Vec3::new(a * 0.5, 1.0 + b * 0.9, (f * 0.13).sin() * 0.9),
-            };
-            let to = Vec3::new(0.15 * (f * 0.7).sin(), 1.99 - off, 0.1 * (f * 0.3).cos());
-            segments.push(Ray::segment(from, to - from, 0.0, 1.0 - 1e-4));
-            // Through a wall, out of the room.
-            segments.push(Ray::segment(from, Vec3::new(3.0, a, b) - from, 0.0, 1.0));
-        }
-        let mut cleared = 0;
-        for (k, r) in segments.iter().enumerate() {
-            let blocked = leaf::<true>(&tree, r, tree.nodes()[0], Kernel::best()).is_some();
-            let clear = planes.clear_of(r);
+        for scale in [1.0f32, 1e6, 1e-6, 3.7e3] {
+            let at = |v: Vec3| v * scale;
+            let tris: Vec<Triangle> = room()
+                .iter()
+                .map(|t| Triangle::new(at(t.v[0]), at(t.v[1]), at(t.v[2])))
+                .collect();
+            let tree = one_leaf_tree(&tris);
+            let planes = Planes::new(&tree).expect("a one-leaf room has planes");
+            // Six walls and the light, one plane each.
+            assert_eq!(planes.planes.len(), 7, "scale {scale}");
+            let mut segments: Vec<Ray> = rays()
+                .iter()
+                .map(|r| Ray::segment(at(r.origin), at(r.dir), r.t_min, r.t_max))
+                .collect();
+            for k in 0..4000 {
+                let f = k as f32;
+                let off = [1e-4, 1e-4, 1e-5, 1e-7][k % 4];
+                let (a, b) = ((f * 0.37).sin(), (f * 0.91).cos());
+                let from = match k % 3 {
+                    0 => Vec3::new(a, off, b),
+                    1 => Vec3::new(1.0 - off, 1.0 + a, b),
+                    _ => Vec3::new(a * 0.5, 1.0 + b * 0.9, (f * 0.13).sin() * 0.9),
+                };
+                let to = Vec3::new(0.15 * (f * 0.7).sin(), 1.99 - off, 0.1 * (f * 0.3).cos());
+                segments.push(Ray::segment(at(from), at(to - from), 0.0, 1.0 - 1e-4));
+                // Through a wall, out of the room.
+                segments.push(Ray::segment(
+                    at(from),
+                    at(Vec3::new(3.0, a, b) - from),
+                    0.0,
+                    1.0,
+                ));
+            }
+            let cleared = check_planes(&tree, &planes, &segments);
             assert!(
-                !(clear && blocked),
-                "segment {k} cleared but blocked: {r:?}"
+                cleared > 2000,
+                "scale {scale}: only {cleared} segments cleared"
             );
-            assert_eq!(occluded(&tree, r), blocked, "segment {k}");
-            cleared += usize::from(clear);
         }
-        assert!(cleared > 2000, "only {cleared} segments cleared");
         // Not for a degenerate triangle.
         let flat = [Triangle::new(
             Vec3::ZERO,
             Vec3::splat(1.0),
             Vec3::splat(2.0),
         )];
-        assert!(Planes::new(&KdTree::build(&flat, &opts)).is_none());
+        assert!(Planes::new(&one_leaf_tree(&flat)).is_none());
+    }
+
+    /// A segment far along its ray: its ends are rounded by the origin's size, not the
+    /// segment's, so the margin must count the origin. The review's case: a floor at
+    /// y = −1.1 and a segment from y ≈ 1.8 to −1.2 that starts 10⁷ from its origin (computed
+    /// ends 2 and −1, both 0.1 above the floor) is blocked, and must not be cleared.
+    #[test]
+    fn planes_count_a_far_origin() {
+        let floor = [Triangle::new(
+            Vec3::new(-1.0, -1.1, -1.0),
+            Vec3::new(3.0, -1.1, -1.0),
+            Vec3::new(-1.0, -1.1, 3.0),
+        )];
+        let tree = one_leaf_tree(&floor);
+        let planes = Planes::new(&tree).expect("a floor has a plane");
+        let down = Vec3::new(0.0, -(1.0 + f32::EPSILON), 0.0);
+        let ray = Ray::segment(Vec3::new(0.5, 1e7, 0.5), down, 1e7 - 3.0, 1e7);
+        assert!(leaf::<true>(&tree, &ray, tree.nodes()[0], Kernel::best()).is_some());
+        assert!(!planes.clear_of(&ray));
+        // Segments at many distances from their origins, across the floor and short of it.
+        let mut segments = Vec::new();
+        for k in 0..3000 {
+            let f = k as f32;
+            let far = 10f32.powf(1.0 + (k % 8) as f32);
+            let o = Vec3::new(
+                0.5 + 0.3 * (f * 0.3).sin(),
+                far,
+                0.5 + 0.3 * (f * 0.7).cos(),
+            );
+            let d = Vec3::new(
+                1e-3 * (f * 0.11).sin(),
+                -1.0 - 1e-7 * f,
+                1e-3 * (f * 0.5).cos(),
+            );
+            let end = far + [0.0, 1.0, 1.05, 1.2, -0.5][k % 5];
+            segments.push(Ray::segment(o, d, end - 3.0, end));
+        }
+        check_planes(&tree, &planes, &segments);
+    }
+
+    /// A sliver (a vertex angle far under a degree), whose f32 normal tilts, and two nearly
+    /// coplanar triangles: each stored plane passes near every vertex it stands for, so
+    /// segments just off the triangles are never cleared when they are blocked.
+    #[test]
+    fn planes_fit_slivers_and_near_coplanar_triangles() {
+        let tris = [
+            Triangle::new(
+                Vec3::new(0.0, 0.0, 0.0),
+                Vec3::new(1.0, 1e-4, 0.3),
+                Vec3::new(1.0, 1.3e-4, 0.3),
+            ),
+            Triangle::new(
+                Vec3::new(0.0, 1.0, 0.0),
+                Vec3::new(1.0, 1.0, 0.0),
+                Vec3::new(0.0, 1.0, 1.0),
+            ),
+            Triangle::new(
+                Vec3::new(1.0, 1.0, 0.0),
+                Vec3::new(1.0, 1.0 + 5e-6, 1.0),
+                Vec3::new(0.0, 1.0, 1.0),
+            ),
+        ];
+        let tree = one_leaf_tree(&tris);
+        let planes = Planes::new(&tree).expect("finite triangles have planes");
+        let mut segments = Vec::new();
+        for k in 0..4000 {
+            let f = k as f32;
+            let (a, b) = ((f * 0.37).sin().abs(), (f * 0.91).cos().abs());
+            let side = [2e-5, 1e-4, 5e-4, -2e-5, -1e-4][k % 5];
+            // Towards the sliver and the near-coplanar pair, from just off their planes.
+            let (o, t) = if k % 2 == 0 {
+                (
+                    Vec3::new(a, a * 1.15e-4 + side, 0.3 * a),
+                    Vec3::new(b, b * 1.15e-4, 0.3 * b),
+                )
+            } else {
+                (Vec3::new(a, 1.0 + side, b), Vec3::new(b, 1.0 - side, a))
+            };
+            segments.push(Ray::segment(o, t - o, 0.0, 1.0));
+        }
+        check_planes(&tree, &planes, &segments);
+    }
+
+    /// A tree of `tris` as one leaf.
+    fn one_leaf_tree(tris: &[Triangle]) -> KdTree {
+        let mut opts = BuildOptions::new(SplitMethod::SahFull);
+        opts.max_depth = Some(0);
+        KdTree::build(tris, &opts)
+    }
+
+    /// Asserts that the planes clear no segment the leaf test finds blocked, and that
+    /// [`occluded`] answers as the leaf test; returns how many segments the planes cleared.
+    fn check_planes(tree: &KdTree, planes: &Planes, segments: &[Ray]) -> usize {
+        let mut cleared = 0;
+        for (k, r) in segments.iter().enumerate() {
+            let blocked = leaf::<true>(tree, r, tree.nodes()[0], Kernel::best()).is_some();
+            let clear = planes.clear_of(r);
+            assert!(
+                !(clear && blocked),
+                "segment {k} cleared but blocked: {r:?}"
+            );
+            assert_eq!(occluded(tree, r), blocked, "segment {k}");
+            cleared += usize::from(clear);
+        }
+        cleared
     }
 }
