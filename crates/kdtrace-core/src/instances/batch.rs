@@ -20,6 +20,17 @@ fn batches(tree: &KdTree) -> bool {
 }
 
 impl Instances {
+    /// Whether [`Instances::intersect_batch`] takes rays together anywhere (a tree large
+    /// enough for lanes among few instances): where it does not, a batch costs its callers a
+    /// wavefront's bookkeeping for the answers of one ray after another.
+    pub fn batches(&self, trees: &[KdTree]) -> bool {
+        self.order.len() <= FEW_INSTANCES
+            && self
+                .order
+                .iter()
+                .any(|&i| batches(&trees[self.instances[i as usize].object as usize]))
+    }
+
     /// The closest hit of every ray among all instances, into `out` (`out[i]` for
     /// `rays[i]`): the answers of [`Instances::intersect`]. Up to four instances each take the
     /// rays in one batch where the tree is large enough for lanes (smaller trees take them one

@@ -77,6 +77,60 @@ impl Paths {
     pub fn trace(&mut self, world: &World, p: &Params, rays: &mut u64) -> &[Vec3] {
         self.radiance.clear();
         self.radiance.resize(self.paths.len(), Vec3::ZERO);
+        if world.batches() {
+            self.wavefront(world, p, rays);
+        } else {
+            self.one_by_one(world, p, rays);
+        }
+        // Every path ends by `max_depth`; the camera hits' buffer holds stale hits after the
+        // wavefront's swap.
+        self.paths.clear();
+        self.first.clear();
+        &self.radiance
+    }
+
+    /// Each path to its end before the next, for a world whose trees take no rays together
+    /// (the Cornell box): the same values as [`Paths::wavefront`], bit for bit (a path's
+    /// contributions come in the same order, and batches answer as single rays), without its
+    /// passes over every path's state. The wavefront cost the box 5–8 % of its CPU time (256²
+    /// at 32 spp, release, six alternated runs, ninth sitting).
+    fn one_by_one(&mut self, world: &World, p: &Params, rays: &mut u64) {
+        for k in 0..self.paths.len() {
+            let mut q = self.paths[k].clone();
+            let mut hit = self.first[k];
+            for depth in 1..=p.max_depth {
+                if depth > 1 {
+                    hit = world.intersect(&q.ray);
+                }
+                self.shadow.clear();
+                self.gains.clear();
+                let l = &mut self.radiance[q.slot as usize];
+                let more = bounce(
+                    world,
+                    p,
+                    depth,
+                    &mut q,
+                    hit,
+                    l,
+                    &mut self.shadow,
+                    &mut self.gains,
+                );
+                *rays += 1 + self.shadow.len() as u64;
+                for (r, &(slot, gain)) in self.shadow.iter().zip(&self.gains) {
+                    if !world.occluded(r) {
+                        let l = &mut self.radiance[slot as usize];
+                        *l = *l + gain;
+                    }
+                }
+                if !more {
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Every path one bounce at a time, each bounce's rays as batches.
+    fn wavefront(&mut self, world: &World, p: &Params, rays: &mut u64) {
         for depth in 1..=p.max_depth {
             if self.paths.is_empty() {
                 break;
@@ -123,11 +177,6 @@ impl Paths {
                 }
             }
         }
-        // Every path ends by `max_depth`; the camera hits' buffer holds stale hits after the
-        // swap above.
-        self.paths.clear();
-        self.first.clear();
-        &self.radiance
     }
 }
 
@@ -242,5 +291,101 @@ pub(super) fn shadow_ray(s: &SurfaceHit, ls: &LightSample) -> Ray {
     match ls.point {
         Some(q) => shadow_to(s.p, s.ng, q),
         None => spawn(s.p, s.ng, ls.wi),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::integrators::Integrator;
+    use crate::render::lights::Lights;
+    use crate::render::material::Bsdf;
+    use crate::render::world::{Background, Geometry, Placement};
+    use kdtrace_core::{Affine, Triangle};
+
+    /// The two ways of tracing paths give the same values bit for bit, on a world whose tree
+    /// is large enough to take rays together (a soup of small triangles under an area light),
+    /// so that the wavefront's batches go through the lanes.
+    #[test]
+    fn one_by_one_equals_the_wavefront() {
+        let mut r = Pcg32::for_pixel_seeded(1, 2, 3);
+        let mut f = || r.next_f32();
+        let mut triangles = Vec::new();
+        for _ in 0..60_000 {
+            let c = Vec3::new(f() * 4.0 - 2.0, f() * 2.0, f() * 4.0 - 2.0);
+            let mut corner = || c + Vec3::new(f() - 0.5, f() - 0.5, f() - 0.5) * 0.15;
+            triangles.push(Triangle::new(corner(), corner(), corner()));
+        }
+        let mut material = vec![0; triangles.len()];
+        let (a, b, c, d) = (
+            Vec3::new(-1.0, 3.0, -1.0),
+            Vec3::new(1.0, 3.0, -1.0),
+            Vec3::new(1.0, 3.0, 1.0),
+            Vec3::new(-1.0, 3.0, 1.0),
+        );
+        // Facing down, onto the soup.
+        triangles.extend([Triangle::new(a, c, b), Triangle::new(a, d, c)]);
+        material.extend([1, 1]);
+        let geometry = vec![Geometry {
+            triangles,
+            normals: None,
+            uvs: None,
+            material,
+        }];
+        let diffuse = |name: &str, kd: f32, emission: f32| Material {
+            name: name.into(),
+            bsdf: Bsdf::Diffuse {
+                kd: Vec3::splat(kd),
+                texture: None,
+            },
+            emission: Vec3::splat(emission),
+        };
+        // Two-sided, so the soup's randomly turned triangles all scatter.
+        let placement = Placement {
+            material: None,
+            two_sided: true,
+        };
+        let world = World::build(
+            geometry,
+            &[(0, Affine::IDENTITY, placement)],
+            vec![diffuse("white", 0.7, 0.0), diffuse("light", 0.0, 5.0)],
+            Lights::default(),
+            Background::Uniform(Vec3::splat(0.1)),
+            &kdtrace_core::BuildOptions::default(),
+        )
+        .unwrap();
+        assert!(world.batches(), "the soup's tree must take rays together");
+        let p = Params {
+            integrator: Integrator::Path,
+            max_depth: 8,
+            rr_depth: 3,
+            ao_distance: 1.0,
+            ambient: Vec3::ZERO,
+        };
+        let (mut wave, mut each) = (Paths::new(), Paths::new());
+        for k in 0..2000u32 {
+            let to = Vec3::new(f() * 4.0 - 2.0, f() * 2.0, f() * 4.0 - 2.0);
+            let ray = Ray::new(Vec3::new(0.3, 1.0, 6.0), to - Vec3::new(0.3, 1.0, 6.0));
+            let hit = world.intersect(&ray);
+            let rng = Pcg32::for_pixel_seeded(k, 0, 7);
+            wave.push(ray, hit, rng.clone());
+            each.push(ray, hit, rng);
+        }
+        let (mut wave_rays, mut each_rays) = (0, 0);
+        for paths in [&mut wave, &mut each] {
+            paths.radiance.clear();
+            paths.radiance.resize(paths.paths.len(), Vec3::ZERO);
+        }
+        wave.wavefront(&world, &p, &mut wave_rays);
+        each.one_by_one(&world, &p, &mut each_rays);
+        assert_eq!(wave_rays, each_rays);
+        assert!(wave_rays > 6000, "{wave_rays} rays: the paths must bounce");
+        // The soup is dense, so few paths reach the light; some must, or the shadow rays'
+        // gains go untested.
+        let lit = wave.radiance.iter().filter(|l| l.max_elem() > 0.2).count();
+        assert!(lit > 10, "only {lit} paths see the light");
+        for (k, (w, e)) in wave.radiance.iter().zip(&each.radiance).enumerate() {
+            assert_eq!(w.to_array(), e.to_array(), "path {k}");
+        }
     }
 }

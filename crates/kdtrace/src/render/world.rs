@@ -248,6 +248,11 @@ impl World {
         self.instances.occluded(&self.trees, ray)
     }
 
+    /// Whether batches of rays go through any tree together ([`Instances::batches`]).
+    pub fn batches(&self) -> bool {
+        self.instances.batches(&self.trees)
+    }
+
     /// The closest hits of many rays ([`Instances::intersect_batch`]): [`World::intersect`]'s
     /// answers, each instance's tree taking the rays together.
     pub fn intersect_batch(&self, rays: &[Ray], out: &mut [Option<InstanceHit>]) {
