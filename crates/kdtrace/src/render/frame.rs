@@ -134,7 +134,7 @@ pub fn render_frame(world: &World, camera: &Camera, s: &FrameSettings) -> (Film,
     )
 }
 
-/// Paths traced together, at most: enough for a batch to fill its lanes at every bounce, few
+/// Paths traced together (at most, unless one pixel's samples are more): enough for a batch to fill its lanes at every bounce, few
 /// enough that their states stay in the caches. 1,024 and 16,384 measured the same as 4,096
 /// within the noise (bunny scene, 192² at 64 spp, quick build, three rounds, load 12).
 const WAVEFRONT_PATHS: usize = 4096;

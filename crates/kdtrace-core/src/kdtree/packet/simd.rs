@@ -57,7 +57,8 @@ pub(crate) trait Lanes: Copy {
     /// `m ? a : b`, lane by lane.
     fn select(self, m: Self::M, a: Self::F, b: Self::F) -> Self::F;
     /// The lanes where the sign bits of `a`, `b` and `c` are not all the same: some set, not
-    /// all. Three bitwise operations on the vectors instead of six comparisons.
+    /// all. A few bitwise operations and a shift on the vectors instead of six comparisons and
+    /// the masks' five combinations.
     fn signs_differ(self, a: Self::F, b: Self::F, c: Self::F) -> Self::M;
 
     /// One ray's leaf test, the one its single-ray traversal would run on this CPU (the
