@@ -49,25 +49,38 @@ impl Consts {
         n: usize,
     ) -> Option<Consts> {
         let block = pricer.costs.block.max(1);
-        if !block.is_power_of_two() || !nbins.is_power_of_two() || i32::try_from(n).is_err() {
+        // `nb + round` must not wrap in i32.
+        let counts_fit = n
+            .checked_add(block as usize)
+            .is_some_and(|m| i32::try_from(m).is_ok());
+        if !block.is_power_of_two() || !nbins.is_power_of_two() || !counts_fit {
             return None;
         }
         // `cross + length · perim` is half the node's area for the whole length.
         let (c, perim, inv) = (pricer.cross[axis], pricer.perim[axis], pricer.inv_half_area);
         let (alpha, gamma) = ((c * inv) as f32, (perim * inv) as f32);
-        if !(alpha.is_finite() && gamma.is_finite()) {
+        let (lo, hi) = span;
+        let (node_lo, node_hi) = (pricer.lo32[axis], pricer.hi32[axis]);
+        // Lengths that overflow f32 (spans near 10³⁸) would drop every candidate, and a
+        // subnormal `gamma` (lengths near 10⁻³⁸ or 10³⁸ against the area) would price by
+        // another rounding than the scene's scale allows: those axes go to the f64 scan.
+        let lengths_fit = (hi - lo).is_finite() && (node_hi - node_lo).is_finite();
+        if !(alpha.is_finite()
+            && gamma.is_finite()
+            && (gamma == 0.0 || gamma >= f32::MIN_POSITIVE)
+            && lengths_fit)
+        {
             return None;
         }
-        let (lo, hi) = span;
         Some(Consts {
             lo,
             ext: hi - lo,
             // Exact for a power of two, so `j · step` is `j / nbins`.
             step: 1.0 / nbins as f32,
-            inside_lo: lo.max(pricer.lo32[axis]),
-            inside_hi: hi.min(pricer.hi32[axis]),
-            node_lo: pricer.lo32[axis],
-            node_hi: pricer.hi32[axis],
+            inside_lo: lo.max(node_lo),
+            inside_hi: hi.min(node_hi),
+            node_lo,
+            node_hi,
             alpha,
             gamma,
             traversal: pricer.costs.traversal,
@@ -301,8 +314,9 @@ mod tests {
         assert!(same_plane * 100 > rounds * 95, "{same_plane} of {rounds}");
     }
 
-    /// A block size that is not a power of two, or an axis so thin that its share per unit
-    /// length overflows `f32`, goes to the `f64` scan, whose choice `scan` gives unchanged.
+    /// A block size that is not a power of two, an axis so thin that its share per unit
+    /// length overflows `f32`, or a node so large that its lengths overflow `f32`, goes to the
+    /// `f64` scan, whose choice `scan` gives unchanged.
     #[test]
     fn falls_back_to_the_f64_scan() {
         let starts = [2u32, 0, 1, 0, 0, 3, 0, 1];
@@ -313,16 +327,24 @@ mod tests {
         };
         let cube = Aabb::new(Vec3::ZERO, Vec3::splat(1.0));
         let thin = Aabb::new(Vec3::ZERO, Vec3::new(1.0, 1e-40, 1e-40));
-        for (costs, bounds, axis) in [(odd, cube, 0), (SahCosts::default(), thin, 1)] {
+        // A node of finite lengths whose bins' span is not.
+        let huge = Aabb::new(Vec3::splat(-1.5e38), Vec3::splat(1.5e38));
+        let default = SahCosts::default();
+        for (costs, bounds, axis) in [(odd, cube, 0), (default, thin, 1), (default, huge, 2)] {
             let p = Pricer::new(&costs, &bounds).expect("area");
-            let span = (p.lo32[axis], p.hi32[axis]);
+            let span = if axis == 2 {
+                (-3e38, 3e38)
+            } else {
+                (p.lo32[axis], p.hi32[axis])
+            };
             assert!(Consts::new(&p, axis, span, 8, 7).is_none(), "axis {axis}");
             let mut got = None;
             scan(&p, axis, span, (&starts, &ends), 8, 7, &mut got);
             let mut want = None;
             p.scan(axis, span.0, span.1, (&starts, &ends), 8, 7, &mut want);
             let key = |b: Option<Plane>| b.map(|b| (b.cost.to_bits(), b.pos.to_bits()));
-            assert!(want.is_some(), "axis {axis}");
+            // (The overflowing span has no candidate the f64 scan can place either.)
+            assert!(want.is_some() || axis == 2, "axis {axis}");
             assert_eq!(key(got), key(want), "axis {axis}");
         }
     }
