@@ -104,17 +104,7 @@ impl Paths {
                 }
                 self.shadow.clear();
                 self.gains.clear();
-                let l = &mut self.radiance[q.slot as usize];
-                let more = bounce(
-                    world,
-                    p,
-                    depth,
-                    &mut q,
-                    hit,
-                    l,
-                    &mut self.shadow,
-                    &mut self.gains,
-                );
+                let more = self.step(world, p, depth, &mut q, hit);
                 *rays += 1 + self.shadow.len() as u64;
                 for (r, &(slot, gain)) in self.shadow.iter().zip(&self.gains) {
                     if !world.occluded(r) {
@@ -127,6 +117,29 @@ impl Paths {
                 }
             }
         }
+    }
+
+    /// [`bounce`] of path `q` (not one of `self.paths` while it runs), adding to its radiance
+    /// and queueing its shadow ray here.
+    fn step(
+        &mut self,
+        world: &World,
+        p: &Params,
+        depth: u32,
+        q: &mut Path,
+        hit: Option<InstanceHit>,
+    ) -> bool {
+        let l = &mut self.radiance[q.slot as usize];
+        bounce(
+            world,
+            p,
+            depth,
+            q,
+            hit,
+            l,
+            &mut self.shadow,
+            &mut self.gains,
+        )
     }
 
     /// Every path one bounce at a time, each bounce's rays as batches.
@@ -150,17 +163,7 @@ impl Paths {
             for k in 0..self.paths.len() {
                 let hit = self.hits[k];
                 let mut q = self.paths[k].clone();
-                let l = &mut self.radiance[q.slot as usize];
-                if bounce(
-                    world,
-                    p,
-                    depth,
-                    &mut q,
-                    hit,
-                    l,
-                    &mut self.shadow,
-                    &mut self.gains,
-                ) {
+                if self.step(world, p, depth, &mut q, hit) {
                     self.paths[kept] = q;
                     kept += 1;
                 }

@@ -180,6 +180,27 @@ impl Sampler {
 mod tests {
     use super::*;
 
+    /// Split streams repeat for the same parent and differ from each other and from the
+    /// parent's own draws.
+    #[test]
+    fn split_streams_repeat_and_differ() {
+        let draws = |r: &mut Pcg32| (0..64).map(|_| r.next_u32()).collect::<Vec<_>>();
+        let (mut a, mut b) = (
+            Pcg32::for_pixel_seeded(3, 4, 5),
+            Pcg32::for_pixel_seeded(3, 4, 5),
+        );
+        let children: Vec<Vec<u32>> = (0..16).map(|_| draws(&mut a.split())).collect();
+        let again: Vec<Vec<u32>> = (0..16).map(|_| draws(&mut b.split())).collect();
+        assert_eq!(children, again);
+        let parent = draws(&mut a);
+        for (i, c) in children.iter().enumerate() {
+            assert_ne!(c, &parent, "child {i}");
+            for (j, d) in children.iter().enumerate().skip(i + 1) {
+                assert_ne!(c, d, "children {i} and {j}");
+            }
+        }
+    }
+
     #[test]
     fn pixels_get_different_but_repeatable_streams() {
         let a: Vec<u32> = (0..4).map(|_| Pcg32::for_pixel(3, 4).next_u32()).collect();
