@@ -30,6 +30,12 @@ pub const MAX_PACKED: u32 = u32::MAX >> 2;
 pub const MAX_CHILD: u32 = u32::MAX >> 4;
 
 impl Node {
+    /// The node's two words, as the lanes' gathers read them from the node array.
+    #[inline(always)]
+    pub(crate) fn words(self) -> [u32; 2] {
+        [self.word0, self.word1]
+    }
+
     /// An inner node splitting `axis` at `pos`, children at `first_child` and `first_child + 1`;
     /// `empty[side]` says that child (0 below, 1 above) is a leaf with no triangles.
     #[inline]

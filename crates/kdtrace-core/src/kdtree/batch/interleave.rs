@@ -65,7 +65,7 @@
 #![cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 
 use crate::kdtree::traverse::axis_setup;
-use crate::kdtree::{KdTree, MAX_DEPTH, Node};
+use crate::kdtree::{KdTree, MAX_DEPTH};
 use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
 #[cfg(target_arch = "x86_64")]
@@ -161,10 +161,7 @@ pub(super) fn trace<T: TriangleTest, const ANY_HIT: bool>(
 /// Node `i`'s two words, as the step's gathers read them.
 #[inline(always)]
 fn words(tree: &KdTree, i: usize) -> [u32; 2] {
-    let node: Node = tree.nodes[i];
-    // SAFETY: `Node` is `repr(C)` of two `u32` words (8 bytes, no padding), and any two words
-    // are a valid `[u32; 2]`.
-    unsafe { std::mem::transmute::<Node, [u32; 2]>(node) }
+    tree.nodes[i].words()
 }
 
 /// The next ray from `*next` on that enters the tree's box, set up in lane `k` at the root with
