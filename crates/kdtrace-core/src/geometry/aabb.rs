@@ -38,6 +38,19 @@ impl Aabb {
         Aabb::new(self.min.min(o.min), self.max.max(o.max))
     }
 
+    /// [`Aabb::union`] for boxes without a NaN coordinate, by plain comparisons: `f32::min`
+    /// and `max` spend several instructions each on the NaN case (in `sah-binned`'s serial
+    /// partitions about a third of their instructions). The same box, but for which of two
+    /// equal zeros' signs it keeps.
+    #[inline]
+    pub(crate) fn union_no_nan(&self, o: &Aabb) -> Aabb {
+        let (a, b) = (self.min.to_array(), o.min.to_array());
+        let (c, d) = (self.max.to_array(), o.max.to_array());
+        let min: [f32; 3] = std::array::from_fn(|k| min_no_nan(a[k], b[k]));
+        let max: [f32; 3] = std::array::from_fn(|k| max_no_nan(c[k], d[k]));
+        Aabb::new(min.into(), max.into())
+    }
+
     /// The smallest box holding this one and `p`.
     #[inline]
     pub fn union_point(&self, p: Vec3) -> Aabb {
@@ -154,6 +167,18 @@ impl Aabb {
 /// three roundings of `(b − o)·(1/d)`.
 pub(crate) const CLIP_WIDEN: f32 = 8.0 * f32::EPSILON;
 
+/// `x.min(y)` for numbers that are not NaN, by one comparison.
+#[inline(always)]
+pub(crate) fn min_no_nan(x: f32, y: f32) -> f32 {
+    if y < x { y } else { x }
+}
+
+/// `x.max(y)` for numbers that are not NaN, by one comparison.
+#[inline(always)]
+pub(crate) fn max_no_nan(x: f32, y: f32) -> f32 {
+    if y > x { y } else { x }
+}
+
 /// `t` moved down by [`CLIP_WIDEN`] of its size, as a product (so `±∞` and NaN stay
 /// themselves, where `t − c·|t|` would make `∞ − ∞`).
 #[inline(always)]
@@ -216,6 +241,23 @@ mod tests {
         }
         // Not an assertion on rounding's luck beyond this: it is why the widening exists.
         assert!(exact_lost > 0, "the exact clip kept every corner ray");
+    }
+
+    /// Without NaN, the comparisons' union is `union`'s, the empty box included.
+    #[test]
+    fn union_no_nan_is_union() {
+        let mut x = 0.37f32;
+        let mut next = || {
+            x = (x * 7.13 + 0.291).fract();
+            x * 20.0 - 10.0
+        };
+        let mut b = Aabb::EMPTY;
+        for _ in 0..200 {
+            let p = Vec3::new(next(), next(), next());
+            let o = Aabb::new(p, p + Vec3::new(next().abs(), next().abs(), next().abs()));
+            assert_eq!(b.union_no_nan(&o), b.union(&o));
+            b = b.union(&o);
+        }
     }
 
     #[test]

@@ -9,7 +9,7 @@ pub mod shapes;
 mod vec3;
 
 pub use aabb::Aabb;
-pub(crate) use aabb::CLIP_WIDEN;
+pub(crate) use aabb::{CLIP_WIDEN, max_no_nan, min_no_nan};
 pub use ray::Ray;
 pub use vec3::{Axis, Vec3};
 

@@ -27,6 +27,7 @@ use super::flatten::Part;
 use super::packed::Packed;
 use super::sah_full::clip::{Margins, clipped_pair_one_pass as clipped_pair, split_pair};
 use super::{BuildNode, CapCounter};
+use crate::geometry::{max_no_nan, min_no_nan};
 use crate::kdtree::options::{BuildOptions, SahCosts};
 use crate::{Aabb, Axis, Triangle};
 
@@ -110,10 +111,8 @@ fn finite_refs(tris: &[Triangle]) -> Vec<Ref> {
 #[inline]
 fn finite_bounds(tri: &Triangle) -> Aabb {
     let [a, b, c] = tri.v.map(|p| p.to_array());
-    let lo = |x: f32, y: f32| if y < x { y } else { x };
-    let hi = |x: f32, y: f32| if y > x { y } else { x };
-    let min: [f32; 3] = std::array::from_fn(|k| lo(lo(a[k], b[k]), c[k]));
-    let max: [f32; 3] = std::array::from_fn(|k| hi(hi(a[k], b[k]), c[k]));
+    let min: [f32; 3] = std::array::from_fn(|k| min_no_nan(min_no_nan(a[k], b[k]), c[k]));
+    let max: [f32; 3] = std::array::from_fn(|k| max_no_nan(max_no_nan(a[k], b[k]), c[k]));
     Aabb::new(min.into(), max.into())
 }
 

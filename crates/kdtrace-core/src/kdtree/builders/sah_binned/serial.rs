@@ -23,7 +23,7 @@ use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for, cut_straddler, scan32
 use crate::kdtree::builders::budget::Budget;
 use crate::kdtree::builders::packed::Packed;
 use crate::kdtree::node::Node;
-use crate::{Aabb, Axis, Vec3};
+use crate::{Aabb, Axis};
 
 /// The working memory of one subtree.
 #[derive(Default)]
@@ -85,22 +85,7 @@ struct Known {
 
 /// The box of `refs`.
 fn tight(refs: &[Ref]) -> Aabb {
-    refs.iter().fold(Aabb::EMPTY, |b, r| grow(&b, &r.b))
-}
-
-/// `b.union(o)` for boxes without a NaN, as every reference's box is (finite vertices,
-/// clipped in range), by plain comparisons: `f32::min` and `max` spend six instructions
-/// each on a NaN case (the bunny's partitions: about a third of their instructions). The
-/// same box but for which of two equal zeros' signs it keeps.
-#[inline]
-fn grow(b: &Aabb, o: &Aabb) -> Aabb {
-    let lo = |x: f32, y: f32| if y < x { y } else { x };
-    let hi = |x: f32, y: f32| if y > x { y } else { x };
-    let (bn, bx, on, ox) = (b.min, b.max, o.min, o.max);
-    Aabb::new(
-        Vec3::new(lo(bn.x, on.x), lo(bn.y, on.y), lo(bn.z, on.z)),
-        Vec3::new(hi(bx.x, ox.x), hi(bx.y, ox.y), hi(bx.z, ox.z)),
-    )
+    refs.iter().fold(Aabb::EMPTY, |b, r| b.union_no_nan(&r.b))
 }
 
 /// The cheapest plane of the node, if it beats a leaf; `known.binned` is set when the node
@@ -274,12 +259,12 @@ fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -
         // checks the outcome against pushes.
         match (min <= p.pos, max > p.pos) {
             (true, false) => {
-                lo = grow(&lo, &r.b);
+                lo = lo.union_no_nan(&r.b);
                 unsafe { refs.add(below0 + nb).write(r) };
                 nb += 1;
             }
             (false, true) => {
-                hi = grow(&hi, &r.b);
+                hi = hi.union_no_nan(&r.b);
                 unsafe { above.add(above0 + na).write(r) };
                 na += 1;
             }
@@ -287,12 +272,12 @@ fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -
                 let tri = &ctx.tris[r.prim as usize];
                 let (b, a) = cut_straddler(tri, &r.b, p, &ctx.margins);
                 if let Some(b) = b {
-                    lo = grow(&lo, &b);
+                    lo = lo.union_no_nan(&b);
                     unsafe { refs.add(below0 + nb).write(Ref { prim: r.prim, b }) };
                     nb += 1;
                 }
                 if let Some(a) = a.filter(|a| a.max[p.axis] > p.pos) {
-                    hi = grow(&hi, &a);
+                    hi = hi.union_no_nan(&a);
                     unsafe { above.add(above0 + na).write(Ref { prim: r.prim, b: a }) };
                     na += 1;
                 }
