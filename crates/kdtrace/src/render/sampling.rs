@@ -81,7 +81,7 @@ impl Pcg32 {
 #[inline]
 pub fn cos_sin_turn(u: f32) -> (f32, f32) {
     let v = 4.0 * u;
-    let k = v.round_ties_even();
+    let k = round_quarters(v);
     // Exact: `v` and `k` are within half of each other (or `k` is 0).
     let y = (v - k) * std::f32::consts::FRAC_PI_2;
     let y2 = y * y;
@@ -91,6 +91,16 @@ pub fn cos_sin_turn(u: f32) -> (f32, f32) {
     let k = k as i32;
     let (cos, sin) = if k & 1 == 1 { (-sin, cos) } else { (cos, sin) };
     if k & 2 == 2 { (-cos, -sin) } else { (cos, sin) }
+}
+
+/// `v.round_ties_even()` for `|v| < 2²²` (`4u` is), without its libm call (`rintf`: x86-64's
+/// baseline has no SSE4.1 `roundss`; with the call, 0.9 % of the Cornell box's instructions in
+/// callgrind): adding 1.5 · 2²³ leaves no fraction bits, so the sum rounds `v` to an integer,
+/// ties to even, and the subtraction is exact.
+#[inline]
+fn round_quarters(v: f32) -> f32 {
+    const SHIFT: f32 = 12_582_912.0;
+    (v + SHIFT) - SHIFT
 }
 
 /// The `spp` sample offsets within a pixel, each in `[0, 1)²`, stratified.
@@ -239,6 +249,20 @@ mod tests {
         assert_eq!(cos_sin_turn(0.0), (1.0, 0.0));
         assert_eq!(cos_sin_turn(0.25), (0.0, 1.0));
         assert_eq!(cos_sin_turn(0.5), (-1.0, -0.0));
+        // The quarter turns round as `round_ties_even` on every value the generator gives
+        // (multiples of 2⁻²⁴ in [0, 1)), the half-way ones among them, and on either side of
+        // 2²², where the shift stops being exact.
+        for i in 0..1u32 << 24 {
+            let v = 4.0 * (i as f32 * (1.0 / (1u32 << 24) as f32));
+            assert_eq!(
+                round_quarters(v).to_bits(),
+                v.round_ties_even().to_bits(),
+                "v = {v}"
+            );
+        }
+        for v in [-2.5f32, -0.5, 0.5, 1.5, 2.5, 4_194_303.5, -4_194_303.5] {
+            assert_eq!(round_quarters(v), v.round_ties_even(), "v = {v}");
+        }
     }
 
     #[test]
