@@ -11,7 +11,7 @@
 
 use crate::kdtree::{Kernel, Node};
 use crate::triangle::{TriangleTest, Watertight};
-use crate::{Hit, KdTree, Ray};
+use crate::{Hit, KdTree, Ray, Vec3};
 
 /// Whether `tree` is a single leaf.
 pub(super) fn is_one_leaf(tree: &KdTree) -> bool {
@@ -158,22 +158,9 @@ impl Planes {
     /// that nothing in the tree can block it. False for an unbounded or NaN segment.
     #[inline]
     pub(super) fn clear_of(&self, ray: &Ray) -> bool {
-        let (p0, p1) = (ray.at(ray.t_min), ray.at(ray.t_max));
-        // The origin counts: far from the segment, it sets the rounding of both the ends and
-        // the leaf test (|t · dir| is at most |end| + |origin|).
-        let size = ray
-            .origin
-            .abs()
-            .max(p0.abs())
-            .max(p1.abs())
-            .max_elem()
-            .max(self.size);
-        // An infinite end makes `size` infinite, and nothing is cleared; a NaN end may vanish
-        // from `size` (`f32::max` drops NaN), but every comparison of a NaN below is false.
-        if !SIZES.contains(&size) {
+        let Some((p0, p1, m)) = self.ends(ray) else {
             return false;
-        }
-        let m = PLANE_MARGIN * size;
+        };
         // Every lane of a row, without stopping at the first plane that fails: most segments
         // are clear of all, and the straight loop compiles to vector lanes (callgrind, the
         // bunny scene's shadow rays: 183 instructions a call against 267 plane by plane).
@@ -186,6 +173,28 @@ impl Planes {
             }
             clear
         })
+    }
+
+    /// The ends of `ray`'s segment `[t_min, t_max]` and the margin they must keep from every
+    /// plane, or `None` where the margin's bound does not hold (an infinite or huge end).
+    #[inline]
+    fn ends(&self, ray: &Ray) -> Option<(Vec3, Vec3, f32)> {
+        let (p0, p1) = (ray.at(ray.t_min), ray.at(ray.t_max));
+        // The origin counts: far from the segment, it sets the rounding of both the ends and
+        // the leaf test (|t · dir| is at most |end| + |origin|).
+        let size = ray
+            .origin
+            .abs()
+            .max(p0.abs())
+            .max(p1.abs())
+            .max_elem()
+            .max(self.size);
+        // An infinite end makes `size` infinite, and nothing is cleared; a NaN end may vanish
+        // from `size` (`f32::max` drops NaN), but every comparison of a NaN in `clear_of` is
+        // false.
+        SIZES
+            .contains(&size)
+            .then_some((p0, p1, PLANE_MARGIN * size))
     }
 }
 
@@ -555,21 +564,13 @@ mod tests {
         let planes = Planes::new(&tree).expect("fourteen planes fit");
         assert_eq!((planes.planes.len(), planes.rows.len()), (14, 2));
         let one_by_one = |ray: &Ray| {
-            let (p0, p1) = (ray.at(ray.t_min), ray.at(ray.t_max));
-            let size = ray
-                .origin
-                .abs()
-                .max(p0.abs())
-                .max(p1.abs())
-                .max_elem()
-                .max(planes.size);
-            let m = PLANE_MARGIN * size;
-            SIZES.contains(&size)
-                && planes.planes.iter().all(|&(n, c)| {
+            planes.ends(ray).is_some_and(|(p0, p1, m)| {
+                planes.planes.iter().all(|&(n, c)| {
                     let s0 = n[0] * p0.x + n[1] * p0.y + n[2] * p0.z - c;
                     let s1 = n[0] * p1.x + n[1] * p1.y + n[2] * p1.z - c;
                     (s0 > m && s1 > m) || (s0 < -m && s1 < -m)
                 })
+            })
         };
         let mut segments: Vec<Ray> = rays();
         for k in 0..4000 {
