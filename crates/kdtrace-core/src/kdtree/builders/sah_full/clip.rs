@@ -26,16 +26,21 @@ use crate::{Aabb, Triangle};
 /// [`clip_in_place`]), which is safe.
 const MAX_VERTS: usize = 12;
 
+/// Slots a polygon has: two past [`MAX_VERTS`], since the branch-free clip writes a
+/// crossing and a vertex for every input vertex before it knows which it keeps (past the
+/// limit, always into the last two slots: such a clip is given up).
+const ROOM: usize = MAX_VERTS + 2;
+
 /// A polygon of at most [`MAX_VERTS`] vertices, on the stack.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Polygon {
-    verts: [[f64; 3]; MAX_VERTS],
+    verts: [[f64; 3]; ROOM],
     len: usize,
 }
 
 impl Polygon {
     const EMPTY: Polygon = Polygon {
-        verts: [[0.0; 3]; MAX_VERTS],
+        verts: [[0.0; 3]; ROOM],
         len: 0,
     };
 
@@ -59,12 +64,58 @@ impl Polygon {
     }
 
     /// Writes into `out` the part of `self` on the inner side of `coord[axis] = plane`
-    /// (`>= plane` when `LOWER_FACE`, else `<= plane`); false when `out` ran out of room.
+    /// (`>= plane` when `LOWER_FACE`, else `<= plane`); false when it has more than
+    /// [`MAX_VERTS`] vertices.
     ///
     /// The side is the sign of `x - plane`, which in `f64` is zero only for `x == plane`, so
     /// comparing `x` with the plane decides it the same way in two instructions fewer.
+    ///
+    /// Branch-free: every edge's crossing and every vertex are written to the next free slot,
+    /// and the count of slots in use grows only by those kept, so the sides (a coin toss for
+    /// the branch predictor: 18 mispredictions a re-clipped straddler) decide no jump. The
+    /// kept points are the ones [`Polygon::clip_into_pushing`] pushes, computed from the same
+    /// operands in the same order, so the same bits.
     #[inline]
-    fn clip_into<const LOWER_FACE: bool>(
+    fn clip_into<const LOWER_FACE: bool, const AXIS: usize>(
+        &self,
+        out: &mut Polygon,
+        plane: f64,
+    ) -> bool {
+        let inner = |v: &[f64; 3]| {
+            if LOWER_FACE {
+                v[AXIS] >= plane
+            } else {
+                v[AXIS] <= plane
+            }
+        };
+        let verts = &self.verts[..self.len.min(MAX_VERTS)];
+        let Some(&last) = verts.last() else {
+            out.len = 0;
+            return true;
+        };
+        let mut prev = last;
+        let mut prev_in = inner(&prev);
+        let mut k = 0;
+        for &cur in verts {
+            let cur_in = inner(&cur);
+            // The crossing of an edge whose ends are on one side (a NaN where they share
+            // the coordinate) is written over by the vertex or the next edge. Up to the
+            // limit the slots are `k` and the next; past it (a clip given up) the last two.
+            out.verts[k.min(MAX_VERTS)] = crossing(&prev, &cur, AXIS, plane);
+            k += usize::from(cur_in != prev_in);
+            out.verts[k.min(MAX_VERTS + 1)] = cur;
+            k += usize::from(cur_in);
+            prev = cur;
+            prev_in = cur_in;
+        }
+        out.len = k.min(MAX_VERTS);
+        k <= MAX_VERTS
+    }
+
+    /// [`Polygon::clip_into`] as it was written, pushing the points it keeps one at a time:
+    /// the oracle that its branch-free form is tested against.
+    #[cfg(test)]
+    fn clip_into_pushing<const LOWER_FACE: bool>(
         &self,
         out: &mut Polygon,
         axis: usize,
@@ -121,17 +172,26 @@ pub(super) fn crossing(a: &[f64; 3], b: &[f64; 3], axis: usize, plane: f64) -> [
 
 /// `tri` clipped to the box `[lo, hi]`, in `f64`, with no margin: the exact polygon up to
 /// rounding. `None` in the (rounding-made, never seen) case of a polygon outgrowing its
-/// room, which callers treat as "no clip". The tests' oracles use it; the builders clip in
-/// place ([`clip_in_place`]).
+/// room, which callers treat as "no clip". The tests' oracles use it, with the clip as it
+/// was written ([`Polygon::clip_into_pushing`]); the builders clip in place
+/// ([`clip_in_place`]).
 #[cfg(test)]
 pub(super) fn clip_to_box(tri: &Triangle, lo: [f64; 3], hi: [f64; 3]) -> Option<Polygon> {
     let mut polys = [Polygon::EMPTY; 2];
-    let cur = clip_in_place(tri, &tri.bounds(), lo, hi, &mut polys)?;
+    let step = |from: &Polygon, to: &mut Polygon, axis, lower: bool, plane| {
+        if lower {
+            from.clip_into_pushing::<true>(to, axis, plane)
+        } else {
+            from.clip_into_pushing::<false>(to, axis, plane)
+        }
+    };
+    let cur = clip_in_place_by(tri, &tri.bounds(), lo, hi, &mut polys, step)?;
     Some(polys[cur])
 }
 
-/// `tri` clipped to the box `[lo, hi]` (as `clip_to_box` does) into `polys`, given the triangle's box `own`: the index of the polygon
-/// that holds the result, so that a caller reads it where it was written.
+/// `tri` clipped to the box `[lo, hi]` (as `clip_to_box` does) into `polys`, given the
+/// triangle's box `own`: the index of the polygon that holds the result, so that a caller
+/// reads it where it was written.
 #[inline]
 fn clip_in_place(
     tri: &Triangle,
@@ -139,6 +199,30 @@ fn clip_in_place(
     lo: [f64; 3],
     hi: [f64; 3],
     polys: &mut [Polygon; 2],
+) -> Option<usize> {
+    // One clip per face with its axis fixed, so that the vertices' coordinates are read
+    // from registers rather than through the stack; the faces' loop is unrolled, so the
+    // match is decided when compiling.
+    let step = |from: &Polygon, to: &mut Polygon, axis, lower: bool, plane| match (axis, lower) {
+        (0, true) => from.clip_into::<true, 0>(to, plane),
+        (0, false) => from.clip_into::<false, 0>(to, plane),
+        (1, true) => from.clip_into::<true, 1>(to, plane),
+        (1, false) => from.clip_into::<false, 1>(to, plane),
+        (_, true) => from.clip_into::<true, 2>(to, plane),
+        (_, false) => from.clip_into::<false, 2>(to, plane),
+    };
+    clip_in_place_by(tri, own, lo, hi, polys, step)
+}
+
+/// [`clip_in_place`] with `step` clipping a polygon to one face (`true` for a lower one).
+#[inline]
+fn clip_in_place_by(
+    tri: &Triangle,
+    own: &Aabb,
+    lo: [f64; 3],
+    hi: [f64; 3],
+    polys: &mut [Polygon; 2],
+    step: impl Fn(&Polygon, &mut Polygon, usize, bool, f64) -> bool,
 ) -> Option<usize> {
     // Two buffers, read from one and written to the other in turn.
     for (dst, src) in polys[0].verts.iter_mut().zip(&tri.v) {
@@ -158,12 +242,8 @@ fn clip_in_place(
             if crossed && polys[cur].len > 0 {
                 let [a, b] = &mut *polys;
                 let (from, to) = if cur == 0 { (&*a, b) } else { (&*b, a) };
-                let fits = if lower {
-                    from.clip_into::<true>(to, axis, lo[axis])
-                } else {
-                    from.clip_into::<false>(to, axis, hi[axis])
-                };
-                if !fits {
+                let plane = if lower { lo[axis] } else { hi[axis] };
+                if !step(from, to, axis, lower, plane) {
                     return None;
                 }
                 cur = 1 - cur;
@@ -240,11 +320,11 @@ pub(in crate::kdtree::builders) fn clipped_pair(
     let p = f64::from(pos);
     let mut part_below = Polygon::EMPTY;
     let part_below = whole
-        .clip_into::<false>(&mut part_below, axis, p + m.keep)
+        .clip_into_pushing::<false>(&mut part_below, axis, p + m.keep)
         .then_some(part_below);
     let mut part_above = Polygon::EMPTY;
     let part_above = whole
-        .clip_into::<true>(&mut part_above, axis, p - m.keep)
+        .clip_into_pushing::<true>(&mut part_above, axis, p - m.keep)
         .then_some(part_above);
     (
         finish(part_below.as_ref(), tri, &below, m),
@@ -261,6 +341,12 @@ pub(in crate::kdtree::builders) fn clipped_pair(
 /// are gathered with comparisons, which agree with `f64::min`/`max` here (no NaN: every
 /// point is a vertex or a crossing of an edge whose ends differ on the plane's axis) without
 /// their NaN handling.
+///
+/// The clip, the gather and the outward rounding decide by selection, not by jumps, which
+/// costs some instructions (every crossing is computed) and saves mispredictions (callgrind
+/// `--branch-sim=yes`, one thread, `quick` builds, clip and rounding together: bunny
+/// `sah-binned` 22,401 calls, 34.5 → 36.7 M instructions, 533 → 322 k mispredictions; 10^6
+/// terrain 414.6 → 414.6 M, 4.87 → 2.54 M).
 #[inline]
 pub(in crate::kdtree::builders) fn clipped_pair_one_pass(
     tri: &Triangle,
@@ -284,32 +370,44 @@ pub(in crate::kdtree::builders) fn clipped_pair_one_pass(
     // above, each half's points in the order its clip would push them.
     let p = f64::from(pos);
     let (plane_b, plane_a) = (p + m.keep, p - m.keep);
-    let (mut gb, mut ga) = (Gather::NONE, Gather::NONE);
     let verts = polys[cur].verts();
-    if let Some(&last) = verts.last() {
-        let mut prev = last;
-        let (mut prev_b, mut prev_a) = (prev[axis] <= plane_b, prev[axis] >= plane_a);
-        for &cur in verts {
-            let (in_b, in_a) = (cur[axis] <= plane_b, cur[axis] >= plane_a);
-            if in_b != prev_b {
-                gb.add(&crossing(&prev, &cur, axis, plane_b));
-            }
-            if in_b {
-                gb.add(&cur);
-            }
-            if in_a != prev_a {
-                ga.add(&crossing(&prev, &cur, axis, plane_a));
-            }
-            if in_a {
-                ga.add(&cur);
-            }
-            (prev, prev_b, prev_a) = (cur, in_b, in_a);
-        }
-    }
+    let (gb, ga) = match axis {
+        0 => gather_halves::<0>(verts, plane_b, plane_a),
+        1 => gather_halves::<1>(verts, plane_b, plane_a),
+        _ => gather_halves::<2>(verts, plane_b, plane_a),
+    };
     (
         finish_gathered(gb.part(), &own, &below, m),
         finish_gathered(ga.part(), &own, &above, m),
     )
+}
+
+/// The boxes of the points of `verts`, a polygon, below `plane_b` and above `plane_a` on
+/// axis `AXIS` (fixed, so that coordinates are read from registers), with the crossings
+/// of its edges: each half's points in the order its clip would push them.
+#[inline]
+fn gather_halves<const AXIS: usize>(
+    verts: &[[f64; 3]],
+    plane_b: f64,
+    plane_a: f64,
+) -> (Gather, Gather) {
+    let (mut gb, mut ga) = (Gather::NONE, Gather::NONE);
+    let Some(&last) = verts.last() else {
+        return (gb, ga);
+    };
+    let mut prev = last;
+    let (mut prev_b, mut prev_a) = (prev[AXIS] <= plane_b, prev[AXIS] >= plane_a);
+    // Every crossing is computed and offered, and the sides only say which points count
+    // (branch-free, as the clip is).
+    for &cur in verts {
+        let (in_b, in_a) = (cur[AXIS] <= plane_b, cur[AXIS] >= plane_a);
+        gb.add_if(in_b != prev_b, &crossing(&prev, &cur, AXIS, plane_b));
+        gb.add_if(in_b, &cur);
+        ga.add_if(in_a != prev_a, &crossing(&prev, &cur, AXIS, plane_a));
+        ga.add_if(in_a, &cur);
+        (prev, prev_b, prev_a) = (cur, in_b, in_a);
+    }
+    (gb, ga)
 }
 
 /// Gathers the box of the points of one half of a polygon, one point at a time.
@@ -326,15 +424,24 @@ impl Gather {
         hi: [f64::NEG_INFINITY; 3],
     };
 
+    /// Adds `p` when `keep`, else nothing. The point is selected by bit masks, not a
+    /// jump: an unkept point becomes an infinity that neither comparison takes.
     #[inline]
-    fn add(&mut self, p: &[f64; 3]) {
-        self.count += 1;
+    fn add_if(&mut self, keep: bool, p: &[f64; 3]) {
+        self.count += usize::from(keep);
+        let mask = 0u64.wrapping_sub(u64::from(keep));
+        let (up, down) = (f64::INFINITY.to_bits(), f64::NEG_INFINITY.to_bits());
         for (k, &x) in p.iter().enumerate() {
-            if x < self.lo[k] {
-                self.lo[k] = x;
+            let bits = x.to_bits() & mask;
+            let (lo, hi) = (
+                f64::from_bits(bits | (up & !mask)),
+                f64::from_bits(bits | (down & !mask)),
+            );
+            if lo < self.lo[k] {
+                self.lo[k] = lo;
             }
-            if x > self.hi[k] {
-                self.hi[k] = x;
+            if hi > self.hi[k] {
+                self.hi[k] = hi;
             }
         }
     }
@@ -502,17 +609,40 @@ fn finish(polygon: Option<&Polygon>, tri: &Triangle, cell: &Aabb, m: &Margins) -
     Some(out)
 }
 
-/// The largest `f32` not above `x`.
+/// The largest `f32` not above `x` (a NaN stays NaN).
+///
+/// Whether the nearest `f32` lies above `x` is a coin toss, so the step down is taken by
+/// selecting bits rather than by a jump (six a clipped box): [`f32::next_down`]'s value for
+/// every `f32` but `-∞` and NaN, which are never stepped (`-∞` is not above any `x`).
+#[inline]
 pub(super) fn round_down(x: f64) -> f32 {
     let f = x as f32;
-    if f64::from(f) > x { f.next_down() } else { f }
+    let bits = f.to_bits();
+    // Below zero (and from either zero) the magnitude grows by an ulp, above it shrinks.
+    let down = if bits == 0 || bits >> 31 == 1 {
+        (bits | SIGN) + 1
+    } else {
+        bits - 1
+    };
+    f32::from_bits(if f64::from(f) > x { down } else { bits })
 }
 
-/// The smallest `f32` not below `x`.
+/// The smallest `f32` not below `x` (a NaN stays NaN): [`round_down`] mirrored,
+/// [`f32::next_up`]'s value for every `f32` but `+∞` and NaN, which are never stepped.
+#[inline]
 pub(super) fn round_up(x: f64) -> f32 {
     let f = x as f32;
-    if f64::from(f) < x { f.next_up() } else { f }
+    let bits = f.to_bits();
+    let up = if bits == SIGN || bits >> 31 == 0 {
+        (bits & !SIGN) + 1
+    } else {
+        bits - 1
+    };
+    f32::from_bits(if f64::from(f) < x { up } else { bits })
 }
+
+/// The sign bit of an `f32`.
+const SIGN: u32 = 1 << 31;
 
 #[cfg(test)]
 mod tests {
@@ -640,6 +770,102 @@ mod tests {
             both += usize::from(want.0.is_some() && want.1.is_some());
         }
         assert!(both > 1000, "too few straddlers: {both}");
+    }
+
+    /// The branch-free clip keeps the points the pushing clip pushes, bit for bit, and gives
+    /// up exactly where it does: random polygons of up to `MAX_VERTS` vertices (zig-zags,
+    /// which a plane can cut into more than `MAX_VERTS` pieces), many vertices on the
+    /// plane, both faces.
+    #[test]
+    fn branch_free_clip_equals_the_pushing_clip() {
+        let mut rng = Rng(5);
+        let (mut overflows, mut kept) = (0, 0);
+        for case in 0..20_000 {
+            let mut poly = Polygon::EMPTY;
+            poly.len = (rng.next() % (MAX_VERTS as u64 + 1)) as usize;
+            let axis = (rng.next() % 3) as usize;
+            let plane = f64::from(rng.coord());
+            for (i, v) in poly.verts[..poly.len].iter_mut().enumerate() {
+                *v = [rng.coord(), rng.coord(), rng.coord()].map(f64::from);
+                if case % 4 == 0 {
+                    // A zig-zag across the plane.
+                    v[axis] = plane + if i % 2 == 0 { 0.5 } else { -0.5 };
+                } else if rng.next().is_multiple_of(4) {
+                    v[axis] = plane;
+                }
+            }
+            for lower in [true, false] {
+                let (mut got, mut want) = (Polygon::EMPTY, Polygon::EMPTY);
+                let fits = match (axis, lower) {
+                    (0, true) => poly.clip_into::<true, 0>(&mut got, plane),
+                    (0, false) => poly.clip_into::<false, 0>(&mut got, plane),
+                    (1, true) => poly.clip_into::<true, 1>(&mut got, plane),
+                    (1, false) => poly.clip_into::<false, 1>(&mut got, plane),
+                    (_, true) => poly.clip_into::<true, 2>(&mut got, plane),
+                    (_, false) => poly.clip_into::<false, 2>(&mut got, plane),
+                };
+                let fits_want = if lower {
+                    poly.clip_into_pushing::<true>(&mut want, axis, plane)
+                } else {
+                    poly.clip_into_pushing::<false>(&mut want, axis, plane)
+                };
+                assert_eq!(fits, fits_want, "case {case}");
+                if !fits {
+                    overflows += 1;
+                    continue;
+                }
+                let bits = |p: &Polygon| -> Vec<[u64; 3]> {
+                    p.verts().iter().map(|v| v.map(f64::to_bits)).collect()
+                };
+                assert_eq!(bits(&got), bits(&want), "case {case}");
+                kept += usize::from(got.len > 0);
+            }
+        }
+        assert!(
+            overflows > 100 && kept > 10_000,
+            "{overflows} overflows, {kept} kept"
+        );
+    }
+
+    /// The rounding by selected bits steps as `next_down` and `next_up` do, on zeros,
+    /// subnormals, the largest finite values, infinities and random doubles near `f32`s.
+    #[test]
+    fn rounding_steps_as_next_down_and_next_up() {
+        let want_down = |x: f64| {
+            let f = x as f32;
+            if f64::from(f) > x { f.next_down() } else { f }
+        };
+        let want_up = |x: f64| {
+            let f = x as f32;
+            if f64::from(f) < x { f.next_up() } else { f }
+        };
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            1e-50,
+            -1e-50,
+            f64::from(f32::MIN_POSITIVE),
+            f64::from(f32::from_bits(1)) * 0.75,
+            -f64::from(f32::from_bits(1)) * 0.75,
+            f64::from(f32::MAX) * 1.0000001,
+            -f64::from(f32::MAX) * 1.0000001,
+            f64::from(f32::MAX),
+            1e300,
+            -1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        let mut rng = Rng(3);
+        for _ in 0..100_000 {
+            let f = f32::from_bits(rng.next() as u32);
+            let nudge = (rng.unit() - 0.5) * 1e-7;
+            xs.push(f64::from(f) * (1.0 + nudge));
+            xs.push(f64::from(f));
+        }
+        for x in xs {
+            assert_eq!(round_down(x).to_bits(), want_down(x).to_bits(), "{x:e}");
+            assert_eq!(round_up(x).to_bits(), want_up(x).to_bits(), "{x:e}");
+        }
     }
 
     /// `split_pair` as it was written with `Aabb::union_point`: the oracle for its
