@@ -81,13 +81,7 @@ impl Polygon {
         out: &mut Polygon,
         plane: f64,
     ) -> bool {
-        let inner = |v: &[f64; 3]| {
-            if LOWER_FACE {
-                v[AXIS] >= plane
-            } else {
-                v[AXIS] <= plane
-            }
-        };
+        let inner = |v: &[f64; 3]| inside::<LOWER_FACE>(v[AXIS], plane);
         let verts = &self.verts[..self.len.min(MAX_VERTS)];
         let Some(&last) = verts.last() else {
             out.len = 0;
@@ -121,13 +115,7 @@ impl Polygon {
         axis: usize,
         plane: f64,
     ) -> bool {
-        let inner = |v: &[f64; 3]| {
-            if LOWER_FACE {
-                v[axis] >= plane
-            } else {
-                v[axis] <= plane
-            }
-        };
+        let inner = |v: &[f64; 3]| inside::<LOWER_FACE>(v[axis], plane);
         out.len = 0;
         let verts = self.verts();
         let Some(&last) = verts.last() else {
@@ -158,6 +146,13 @@ impl Polygon {
     }
 }
 
+/// Whether coordinate `x` lies on the inner side of a face at `plane`: `>=` for a lower
+/// face, else `<=`.
+#[inline]
+fn inside<const LOWER_FACE: bool>(x: f64, plane: f64) -> bool {
+    if LOWER_FACE { x >= plane } else { x <= plane }
+}
+
 /// Where segment `a`–`b` crosses `coord[axis] = plane`, with that coordinate set exactly.
 #[inline]
 pub(super) fn crossing(a: &[f64; 3], b: &[f64; 3], axis: usize, plane: f64) -> [f64; 3] {
@@ -185,38 +180,38 @@ pub(super) fn clip_to_box(tri: &Triangle, lo: [f64; 3], hi: [f64; 3]) -> Option<
             from.clip_into_pushing::<false>(to, axis, plane)
         }
     };
-    let cur = clip_in_place_by(tri, &tri.bounds(), lo, hi, &mut polys, step)?;
+    let cur = clip_in_place(tri, &tri.bounds(), lo, hi, &mut polys, step)?;
     Some(polys[cur])
 }
 
-/// `tri` clipped to the box `[lo, hi]` (as `clip_to_box` does) into `polys`, given the
-/// triangle's box `own`: the index of the polygon that holds the result, so that a caller
-/// reads it where it was written.
+/// The builders' step of [`clip_in_place`]: `from` clipped into `to` at the lower (`lower`)
+/// or upper face at `plane` on `axis` by the branch-free clip, with its axis fixed so that
+/// the vertices' coordinates are read from registers rather than through the stack (the
+/// faces' loop is unrolled, so the match is decided when compiling).
 #[inline]
-fn clip_in_place(
-    tri: &Triangle,
-    own: &Aabb,
-    lo: [f64; 3],
-    hi: [f64; 3],
-    polys: &mut [Polygon; 2],
-) -> Option<usize> {
-    // One clip per face with its axis fixed, so that the vertices' coordinates are read
-    // from registers rather than through the stack; the faces' loop is unrolled, so the
-    // match is decided when compiling.
-    let step = |from: &Polygon, to: &mut Polygon, axis, lower: bool, plane| match (axis, lower) {
+fn branch_free_step(
+    from: &Polygon,
+    to: &mut Polygon,
+    axis: usize,
+    lower: bool,
+    plane: f64,
+) -> bool {
+    match (axis, lower) {
         (0, true) => from.clip_into::<true, 0>(to, plane),
         (0, false) => from.clip_into::<false, 0>(to, plane),
         (1, true) => from.clip_into::<true, 1>(to, plane),
         (1, false) => from.clip_into::<false, 1>(to, plane),
         (_, true) => from.clip_into::<true, 2>(to, plane),
         (_, false) => from.clip_into::<false, 2>(to, plane),
-    };
-    clip_in_place_by(tri, own, lo, hi, polys, step)
+    }
 }
 
-/// [`clip_in_place`] with `step` clipping a polygon to one face (`true` for a lower one).
+/// `tri` clipped to the box `[lo, hi]` (as `clip_to_box` does) into `polys`, given the
+/// triangle's box `own`, by `step` (a polygon clipped to one face, `true` for a lower one):
+/// the index of the polygon that holds the result, so that a caller reads it where it was
+/// written.
 #[inline]
-fn clip_in_place_by(
+fn clip_in_place(
     tri: &Triangle,
     own: &Aabb,
     lo: [f64; 3],
@@ -360,7 +355,7 @@ pub(in crate::kdtree::builders) fn clipped_pair_one_pass(
     let (below, above) = cell.split(crate::Axis::from_index(axis), pos);
     let own = tri.bounds();
     let mut polys = [Polygon::EMPTY; 2];
-    let Some(cur) = clip_in_place(tri, &own, lo, hi, &mut polys) else {
+    let Some(cur) = clip_in_place(tri, &own, lo, hi, &mut polys, branch_free_step) else {
         return (
             finish_gathered(None, &own, &below, m),
             finish_gathered(None, &own, &above, m),
