@@ -8,10 +8,10 @@
 //! watertight test meets one triangle with every lane at once. That pays when the rays are
 //! coherent (camera rays, shadow rays towards one light), which take the same path most of the
 //! time; eight lanes pay for the ones that do not need a step with the ones that do. A leaf
-//! that few lanes visit (three or more triangles for each) is tested lane by lane instead,
-//! each lane running its single ray's own leaf test, four or eight triangles at once: one
-//! triangle against mostly idle lanes costs more (batch / single rays +2–6 % on the close-up
-//! camera files, +5–25 % on the shadow files, against never doing so).
+//! that few lanes visit is tested lane by lane instead, each lane running its single ray's
+//! own leaf test, four or eight triangles at once, where those block tests cost less than the
+//! leaf's triangles against the packet (counted in blocks, `trace.rs`): one triangle against
+//! mostly idle lanes costs more.
 //!
 //! The answers are those of single-ray traversal bit for bit (same triangle, same `t`, `u`,
 //! `v`): each lane makes the single ray's own decisions in the single ray's arithmetic, and a

@@ -441,7 +441,7 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
                 let lanes = s.bits(mask);
                 // Watertight packets of one permutation go lane by lane only where few lanes
                 // visit; every other packet always does.
-                let few = shear.is_some() && few_lanes(lanes, end - start);
+                let few = shear.is_some() && few_lanes(lanes, end - start, L::N);
                 #[cfg(test)]
                 LANE_LEAVES.with(|c| {
                     let (mixed, few_lane) = c.get();
@@ -556,22 +556,36 @@ fn shear<L: Lanes, const KX: usize, const KY: usize, const KZ: usize>(
     (s.sub(x, s.mul(sh.sx, z)), s.sub(y, s.mul(sh.sy, z)), z)
 }
 
-/// A leaf with at least this many triangles for each lane that visits it is tested lane by
-/// lane ([`leaf_lanes`]): a ray's own leaf test takes four or eight triangles at once, which
-/// beats one triangle against eight lanes mostly idle. Measured on the 12 close-up files
-/// (thread CPU time, batch / single rays, one round each of 0 (never), 1, 2, 3, 4, 6): 1
-/// lost camera rays 5–15 %, 3 and 4 were best and alike (camera +2–6 %, shadow +5–25 %
-/// against never), 6 gave back some of the shadow gain.
-const TRIANGLES_PER_LANE: usize = 3;
+/// What one lane's block test (a single ray against `L::N` triangles, [`leaf_lanes`]) costs,
+/// in tests of one triangle against all lanes ([`leaf_watertight`]): a leaf goes lane by lane
+/// when its lanes' block tests cost no more than its triangles against the packet.
+///
+/// Counted in blocks since the tenth sitting: the leaves of `sah-full` trees hold 16–24
+/// triangles (bunny: 19.8 on average), where the rule before (lane by lane once a leaf has
+/// three triangles for each lane that visits it) sent every leaf of 24 lane by lane, whatever
+/// the lanes, eight lanes making 24 block tests for 24 packet tests. Lane by lane at
+/// `lanes · ⌈n / 8⌉ · C ≤ n` against the old rule, callgrind instructions in the AVX2 packet
+/// (`valgrind --tool=callgrind --toggle-collect='*eight_avx2*' kdtrace bench M --rays
+/// closeup/M-{primary,shadow}.rays --threads 1 --split sah-full --min-time 0.001
+/// --batch-order given`), C = 3: camera bunny −9.8 %, teapot −19 %, spot −21 %, Sibenik
+/// −17 %; shadow −5.7 %, −17 %, −18 %, −9 % (conditional mispredictions bunny −8 % / −4 %;
+/// C = 2.5 and 4 within 1–3 % of that). Batch time, old / new in one process (thread CPU
+/// clock, passes alternated A B B A, medians of 28, loaded machine), C = 2: camera 1.01,
+/// 1.15, 1.14, 1.10; shadow 1.01, 1.13, 1.13, 1.05; terrain of 10⁶ triangles and blobs of
+/// 3·10⁵ (256² close-up camera rays and shadow rays from their hits) 1.02 / 1.04 and
+/// 1.04 / 1.05. C = 3 came out alike on the four models (camera 1.05, 1.15, 1.17, 1.14) but
+/// 0.97–1.00 on the terrain, so 2.
+const BLOCK_COST_IN_TRIANGLES: usize = 2;
 
-/// Whether a leaf of `count` triangles that the lanes `lanes` visit is tested lane by lane.
+/// Whether a leaf of `count` triangles that the lanes `lanes` visit is tested lane by lane,
+/// each lane's single-ray test taking `width` triangles at a time.
 #[inline(always)]
-fn few_lanes(lanes: u32, count: usize) -> bool {
+fn few_lanes(lanes: u32, count: usize, width: usize) -> bool {
     #[cfg(test)]
     if PACKET_LEAVES_ONLY.with(|c| c.get()) {
         return false;
     }
-    lanes.count_ones() as usize * TRIANGLES_PER_LANE <= count
+    lanes.count_ones() as usize * count.div_ceil(width) * BLOCK_COST_IN_TRIANGLES <= count
 }
 
 /// What a leaf tested lane by lane reads: the lanes that visit it, their rays and prepared
