@@ -24,6 +24,13 @@
 //! packet handing its last two or four unoccluded lanes to single rays from the root (two
 //! rounds of the four shadow files: with two 0.94–1.08, with four 0.93–1.05; Sibenik, 36 %
 //! occluded, 0.95–0.99 both ways: the single rays redo the walk down to where the packet was).
+//! Tenth sitting (callgrind with `--branch-sim=yes`, close-up files, teapot and spot, camera /
+//! shadow): the near and far child chosen without a branch on the direction's sign along the
+//! node's axis (index arithmetic and mask blends): instructions +1.9 % / +1.9 % (teapot),
+//! conditional mispredictions −1.5 % / −5 %, batch time in one process (thread CPU, A B B A,
+//! 20 passes) 0.84–1.07 over the four models' camera and shadow files, median 0.99; the
+//! packet leaf walked block by block (no division of the triangle index, no bounds check):
+//! instructions −0.2 % / −1.4 %, mispredictions +7 % / +0.3 %.
 
 use super::simd::{Lanes, MAX_LANES};
 use crate::geometry::CLIP_WIDEN;
@@ -567,9 +574,10 @@ fn shear<L: Lanes, const KX: usize, const KY: usize, const KZ: usize>(
 /// `lanes · ⌈n / 8⌉ · C ≤ n` against the old rule, callgrind instructions in the AVX2 packet
 /// (`valgrind --tool=callgrind --toggle-collect='*eight_avx2*' kdtrace bench M --rays
 /// closeup/M-{primary,shadow}.rays --threads 1 --split sah-full --min-time 0.001
-/// --batch-order given`), C = 3: camera bunny −9.8 %, teapot −19 %, spot −21 %, Sibenik
-/// −17 %; shadow −5.7 %, −17 %, −18 %, −9 % (conditional mispredictions bunny −8 % / −4 %;
-/// C = 2.5 and 4 within 1–3 % of that). Batch time, old / new in one process (thread CPU
+/// --batch-order given`), C = 2: camera bunny −6.5 %, teapot −17 %, spot −18 %, Sibenik
+/// −14 %; shadow −5.2 %, −16 %, −17 %, −7.8 %; C = 3: camera −9.8 %, −19 %, −21 %, −17 %,
+/// shadow −5.7 %, −17 %, −18 %, −9 % (conditional mispredictions bunny −8 % / −4 %; C = 2.5
+/// and 4 within 1–3 % of that). Batch time, old / new in one process (thread CPU
 /// clock, passes alternated A B B A, medians of 28, loaded machine), C = 2: camera 1.01,
 /// 1.15, 1.14, 1.10; shadow 1.01, 1.13, 1.13, 1.05; terrain of 10⁶ triangles and blobs of
 /// 3·10⁵ (256² close-up camera rays and shadow rays from their hits) 1.02 / 1.04 and
