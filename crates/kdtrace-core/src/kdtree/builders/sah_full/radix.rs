@@ -5,6 +5,13 @@
 //! four byte-wide counting passes over the position's 32 bits (fewer where every event has the
 //! same byte) do the same work in a fixed handful. Stable, so events at one position keep the
 //! order they came in (triangle order, from the root and from the binned top).
+//!
+//! Tried and dropped (callgrind of the `stats` run on one thread, this sort's own
+//! instructions, 2·10^5-triangle terrain / bunny: 96.0 M / 34.8 M): the keys less their
+//! least, cut into as few digits of at most 11 bits as hold them (134.4 M / 48.4 M), or two
+//! fixed 11-bit digits wherever the reduced keys fit 22 bits, else these passes (110.6 M /
+//! 39.8 M). The extra pass for the least key and the 2048 counters a digit, cleared and
+//! summed per sort, cost more than the byte pass they spare.
 
 use super::events::Event;
 
