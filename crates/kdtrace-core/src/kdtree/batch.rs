@@ -115,6 +115,10 @@ pub enum BatchOrder {
     Lanes,
     /// Runs of eight whose signs agree as packets, the other rays as lanes.
     HybridLanes,
+    /// Throwaway.
+    LanesOld,
+    /// Throwaway.
+    HybridLanesOld,
     /// What the public calls do: `Given` for a chunk where at least half the runs of eight
     /// can travel as packets; else `HybridLanes` on trees of [`LANES_MIN_NODES`] nodes or
     /// more, `Hybrid` on smaller ones.
@@ -135,7 +139,9 @@ pub const LANES_MIN_NODES: usize = 1 << 14;
 
 impl BatchOrder {
     /// Every order.
-    pub const ALL: [BatchOrder; 11] = [
+    pub const ALL: [BatchOrder; 13] = [
+        BatchOrder::LanesOld,
+        BatchOrder::HybridLanesOld,
         BatchOrder::Singles,
         BatchOrder::Given,
         BatchOrder::Sorted,
@@ -163,6 +169,8 @@ impl BatchOrder {
             BatchOrder::Lanes => "lanes",
             BatchOrder::HybridLanes => "hybrid-lanes",
             BatchOrder::Auto => "auto",
+            BatchOrder::LanesOld => "lanes-old",
+            BatchOrder::HybridLanesOld => "hybrid-lanes-old",
         }
     }
 }
@@ -431,15 +439,30 @@ fn chunk<Q: Query>(
     debug_assert!(rays.len() <= BATCH_CHUNK);
     let uses_runs = matches!(
         order,
-        BatchOrder::Auto | BatchOrder::Given | BatchOrder::Hybrid | BatchOrder::HybridLanes
+        BatchOrder::Auto
+            | BatchOrder::Given
+            | BatchOrder::Hybrid
+            | BatchOrder::HybridLanes
+            | BatchOrder::HybridLanesOld
     );
     let runs = if uses_runs {
         packet_runs(rays)
     } else {
         Runs::default()
     };
+    let old = matches!(order, BatchOrder::LanesOld | BatchOrder::HybridLanesOld);
+    static ENV: std::sync::OnceLock<u32> = std::sync::OnceLock::new();
+    let env = *ENV.get_or_init(|| {
+        std::env::var("LANES_FLAGS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0)
+    });
+    interleave::FLAGS.with(|f| f.set(if old { 1 } else { env }));
     let order = match order {
         BatchOrder::Auto => auto_order(&runs, rays.len() / WIDE_LANES, tree.nodes.len()),
+        BatchOrder::LanesOld => BatchOrder::Lanes,
+        BatchOrder::HybridLanesOld => BatchOrder::HybridLanes,
         order => order,
     };
     match order {
@@ -509,7 +532,9 @@ fn chunk<Q: Query>(
             return;
         }
         BatchOrder::Sorted | BatchOrder::SortedPackets => {}
-        BatchOrder::Auto => unreachable!("decided above"),
+        BatchOrder::Auto | BatchOrder::LanesOld | BatchOrder::HybridLanesOld => {
+            unreachable!("decided above")
+        }
     }
     // The coherent runs as given; the others' places gathered for sorting.
     let mut rest: Vec<u64> = Vec::new();

@@ -201,6 +201,16 @@ pub(super) fn axis_setup(ray: &Ray, bounds: &Aabb) -> Option<(f32, f32, [f32; 3]
     Some((t_en, t_ex, inv_d, tol))
 }
 
+/// [`axis_setup`]'s answer, bit for bit, by [`setup`]'s SSE lanes (for the batch's lanes,
+/// which load a ray each time one finishes).
+#[inline(always)]
+pub(super) fn axis_setup_sse(ray: &Ray, bounds: &Aabb) -> Option<(f32, f32, [f32; 3], [f32; 3])> {
+    let (t_en, t_ex, rc) = setup(ray, bounds)?;
+    let [x, y, z, _] = rc.inv_d;
+    let [a, b, c, _] = rc.tol;
+    Some((t_en, t_ex, [x, y, z], [a, b, c]))
+}
+
 /// The ray's segment in `bounds` (`None` where it misses the box) and its constants: the
 /// reciprocals, the box clip and the tolerances axis by axis, as [`setup`] does in lanes.
 #[inline(always)]
