@@ -126,51 +126,6 @@ pub trait TriangleTest: 'static {
     ) -> bool {
         Self::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
     }
-
-    /// Two rays' leaf ranges of at most one block each, as two calls of
-    /// [`TriangleTest::test_leaf_avx2`] answer them (true for a ray whose `ANY_HIT` search is
-    /// over): for the batch's lanes, whose rays meet small leaves at once, so that a test may
-    /// take both in one eight-lane test. The default is those two calls.
-    ///
-    /// # Safety
-    ///
-    /// The CPU must have AVX2.
-    #[inline(always)]
-    unsafe fn test_two_avx2<const ANY_HIT: bool>(
-        tree: &KdTree,
-        a: BlockRay<'_, Self::RayData>,
-        b: BlockRay<'_, Self::RayData>,
-    ) -> [bool; 2] {
-        // SAFETY: the caller promises AVX2.
-        unsafe {
-            [
-                Self::test_leaf_avx2::<ANY_HIT>(
-                    a.pre, a.ray, tree, a.start, a.count, a.best, a.t_best,
-                ),
-                Self::test_leaf_avx2::<ANY_HIT>(
-                    b.pre, b.ray, tree, b.start, b.count, b.best, b.t_best,
-                ),
-            ]
-        }
-    }
-}
-
-/// One ray's part of [`TriangleTest::test_two_avx2`]: entries `start..start + count` of the
-/// tree's leaf order (`start` a multiple of four, `count` from 1 to 4), and the ray's hit so
-/// far, as [`TriangleTest::test_leaf`] takes them.
-pub struct BlockRay<'a, R> {
-    /// The ray's prepared data.
-    pub pre: &'a R,
-    /// The ray.
-    pub ray: &'a Ray,
-    /// The first entry.
-    pub start: usize,
-    /// How many entries.
-    pub count: usize,
-    /// The closest hit so far.
-    pub best: &'a mut Option<Hit>,
-    /// Its distance (the ray's `t_max` while there is none).
-    pub t_best: &'a mut f32,
 }
 
 /// Keeps `hit` in `best` when it is closer than `t_best`, or as close and of a lower triangle

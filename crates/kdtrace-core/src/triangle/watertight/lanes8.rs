@@ -40,7 +40,6 @@
 
 use super::lanes4::{BLOCK, Tri4, keep_lanes};
 use super::scalar::{self, ILL_CONDITIONED, WatertightRay};
-use crate::triangle::BlockRay;
 use crate::{Hit, KdTree, Ray};
 use std::arch::x86_64::*;
 
@@ -110,75 +109,6 @@ pub(super) unsafe fn leaf<const ANY_HIT: bool>(
     false
 }
 
-/// Two rays' leaf ranges of one block each (`a.start` and `b.start` multiples of four,
-/// `count` 1 to 4) in one eight-lane test, `a`'s block in the low half and `b`'s in the high
-/// half, each ray's hits kept as [`leaf`] keeps them: the answers of [`leaf`] on each range.
-/// True for a ray whose `ANY_HIT` search is over. Forced inline, as [`leaf`] is.
-///
-/// # Safety
-///
-/// The CPU must have AVX2.
-#[inline(always)]
-pub(super) unsafe fn two_rays<const ANY_HIT: bool>(
-    tree: &KdTree,
-    a: BlockRay<'_, WatertightRay>,
-    b: BlockRay<'_, WatertightRay>,
-) -> [bool; 2] {
-    debug_assert!(a.start.is_multiple_of(BLOCK) && b.start.is_multiple_of(BLOCK));
-    let (blocks, prims) = (tree.leaf_blocks(), tree.leaf_prims());
-    let (lo, hi) = (&blocks[a.start / BLOCK], &blocks[b.start / BLOCK]);
-    let prims = [&prims[a.start..], &prims[b.start..]];
-    // SAFETY: the caller promises AVX2.
-    unsafe { two_blocks::<ANY_HIT>([lo, hi], prims, a, b) }
-}
-
-/// [`two_rays`] on blocks `blks` (`a`'s, then `b`'s) whose triangles' indices start
-/// `prims`; `a.start` and `b.start` are not read.
-///
-/// # Safety
-///
-/// The CPU must have AVX2.
-#[inline(always)]
-unsafe fn two_blocks<const ANY_HIT: bool>(
-    [lo, hi]: [&Tri4; 2],
-    prims: [&[u32]; 2],
-    a: BlockRay<'_, WatertightRay>,
-    b: BlockRay<'_, WatertightRay>,
-) -> [bool; 2] {
-    debug_assert!((1..=BLOCK).contains(&a.count) && (1..=BLOCK).contains(&b.count));
-    let live = ((1u32 << a.count) - 1) | ((1u32 << b.count) - 1) << BLOCK;
-    let mut h = Hits8::NONE;
-    // SAFETY: the caller promises AVX2.
-    let (hit, special) = unsafe {
-        let rl = RayLanes::two((a.pre, a.ray), (b.pre, b.ray));
-        let t_max = join(_mm256_set1_ps(*a.t_best), _mm256_set1_ps(*b.t_best));
-        lanes_test::<true>(&rl, lo, hi, live, t_max, &mut h)
-    };
-    h.mask = hit;
-    if special != 0 {
-        let (low, high) = (special & 0xf, special & 0xf0);
-        if low != 0 {
-            scalar_lanes(a.pre, a.ray, [lo, hi], low, a.ray.t_min, *a.t_best, &mut h);
-        }
-        if high != 0 {
-            scalar_lanes(b.pre, b.ray, [lo, hi], high, b.ray.t_min, *b.t_best, &mut h);
-        }
-    }
-    let (ma, mb) = (h.mask & 0xf, h.mask >> BLOCK);
-    let done_a = ma != 0 && keep_lanes::<ANY_HIT>(ma, &h.t, &h.u, &h.v, prims[0], a.best, a.t_best);
-    let done_b = mb != 0
-        && keep_lanes::<ANY_HIT>(
-            mb,
-            &h.t[BLOCK..],
-            &h.u[BLOCK..],
-            &h.v[BLOCK..],
-            prims[1],
-            b.best,
-            b.t_best,
-        );
-    [done_a, done_b]
-}
-
 /// The scalar test on the lanes in `lanes_mask`, merged into `h`.
 #[inline(never)]
 #[cold]
@@ -206,12 +136,10 @@ fn scalar_lanes(
 }
 
 /// The ray's side of the test in all eight lanes, made once a leaf: the origin in the
-/// permuted axes, the shear, `t_min`. For two rays ([`two_rays`]) the low half holds the
-/// first's and the high half the second's.
+/// permuted axes, the shear, `t_min`.
 struct RayLanes {
-    /// The permutations `(kx, ky, kz)` of the low and the high half, each below 3 (one ray:
-    /// only the first is read).
-    k3: [[usize; 3]; 2],
+    /// The permutation `(kx, ky, kz)`, each below 3.
+    k3: [usize; 3],
     o: [__m256; 3],
     s: [__m256; 3],
     t_min: __m256,
@@ -230,7 +158,7 @@ impl RayLanes {
         // SAFETY: the caller promises AVX2.
         unsafe {
             RayLanes {
-                k3: [k3; 2],
+                k3,
                 o: [
                     _mm256_set1_ps(o[k3[0]]),
                     _mm256_set1_ps(o[k3[1]]),
@@ -245,54 +173,16 @@ impl RayLanes {
             }
         }
     }
-
-    /// Ray `a` in the low half, ray `b` in the high half.
-    ///
-    /// # Safety
-    ///
-    /// The CPU must have AVX2.
-    #[inline(always)]
-    unsafe fn two(a: (&WatertightRay, &Ray), b: (&WatertightRay, &Ray)) -> RayLanes {
-        // SAFETY: the caller promises AVX2.
-        unsafe {
-            let (ra, rb) = (RayLanes::new(a.0, a.1), RayLanes::new(b.0, b.1));
-            RayLanes {
-                k3: [ra.k3[0], rb.k3[0]],
-                o: [
-                    join(ra.o[0], rb.o[0]),
-                    join(ra.o[1], rb.o[1]),
-                    join(ra.o[2], rb.o[2]),
-                ],
-                s: [
-                    join(ra.s[0], rb.s[0]),
-                    join(ra.s[1], rb.s[1]),
-                    join(ra.s[2], rb.s[2]),
-                ],
-                t_min: join(ra.t_min, rb.t_min),
-            }
-        }
-    }
 }
 
-/// `lo`'s low half and `hi`'s high half.
-///
-/// # Safety
-///
-/// The CPU must have AVX2.
-#[inline(always)]
-unsafe fn join(lo: __m256, hi: __m256) -> __m256 {
-    // SAFETY: the caller promises AVX2.
-    unsafe { _mm256_blend_ps::<0xF0>(lo, hi) }
-}
-
-/// Row `axis` of vertex `k` of `lo` in the low half, row `hi_axis` of `hi`'s in the high half.
+/// Row `axis` of vertex `k` of both blocks, `lo` in the low half.
 ///
 /// # Safety
 ///
 /// The CPU must have AVX2 (as for every helper here: see [`leaf`]).
 #[inline(always)]
-unsafe fn load(lo: &Tri4, hi: &Tri4, k: usize, axis: usize, hi_axis: usize) -> __m256 {
-    let (a, b): (&[f32; BLOCK], &[f32; BLOCK]) = (&lo.v[k][axis], &hi.v[k][hi_axis]);
+unsafe fn load(lo: &Tri4, hi: &Tri4, k: usize, axis: usize) -> __m256 {
+    let (a, b): (&[f32; BLOCK], &[f32; BLOCK]) = (&lo.v[k][axis], &hi.v[k][axis]);
     // SAFETY: `a` and `b` point to four initialised f32s each, 16-byte aligned (`Tri4` is, and
     // every row in it is at a multiple of 16 bytes), as `_mm_load_ps` needs; the caller
     // promises AVX.
@@ -305,20 +195,18 @@ unsafe fn load(lo: &Tri4, hi: &Tri4, k: usize, axis: usize, hi_axis: usize) -> _
 }
 
 /// Vertex `k` of both blocks relative to the ray's origin, sheared as the scalar test does:
-/// `(p[kx] - sx·p[kz], p[ky] - sy·p[kz], p[kz])` with `p = v - o`; with `TWO`, `hi` by the
-/// second ray's axes.
+/// `(p[kx] - sx·p[kz], p[ky] - sy·p[kz], p[kz])` with `p = v - o`.
 ///
 /// # Safety
 ///
 /// The CPU must have AVX2.
 #[inline(always)]
-unsafe fn sheared<const TWO: bool>(lo: &Tri4, hi: &Tri4, k: usize, r: &RayLanes) -> [__m256; 3] {
-    let (a, b) = (r.k3[0], r.k3[usize::from(TWO)]);
+unsafe fn sheared(lo: &Tri4, hi: &Tri4, k: usize, r: &RayLanes) -> [__m256; 3] {
     // SAFETY: the caller promises AVX2.
     unsafe {
-        let pz = _mm256_sub_ps(load(lo, hi, k, a[2], b[2]), r.o[2]);
-        let px = _mm256_sub_ps(load(lo, hi, k, a[0], b[0]), r.o[0]);
-        let py = _mm256_sub_ps(load(lo, hi, k, a[1], b[1]), r.o[1]);
+        let pz = _mm256_sub_ps(load(lo, hi, k, r.k3[2]), r.o[2]);
+        let px = _mm256_sub_ps(load(lo, hi, k, r.k3[0]), r.o[0]);
+        let py = _mm256_sub_ps(load(lo, hi, k, r.k3[1]), r.o[1]);
         [
             _mm256_sub_ps(px, _mm256_mul_ps(r.s[0], pz)),
             _mm256_sub_ps(py, _mm256_mul_ps(r.s[1], pz)),
@@ -371,39 +259,12 @@ unsafe fn pair_test(
     t_max: f32,
     h: &mut Hits8,
 ) -> u32 {
-    let live = (1u32 << lanes) - 1;
-    // SAFETY: the caller promises AVX2.
-    let (hit, special) = unsafe { lanes_test::<false>(rl, lo, hi, live, _mm256_set1_ps(t_max), h) };
-    h.mask = hit;
-    if special != 0 {
-        scalar_lanes(r, ray, [lo, hi], special, ray.t_min, t_max, h);
-    }
-    h.mask
-}
-
-/// The eight-lane body of [`pair_test`] and [`two_rays`]: the lanes of `live` tested against
-/// the ray (with `TWO`, the two rays) of `rl`, accepting `t <= t_max` lane by lane; the lanes
-/// that hit and those the scalar test must decide, as masks, and `(t, u, v)` in `h` when
-/// either is not zero (`h.mask` left alone).
-///
-/// # Safety
-///
-/// The CPU must have AVX2.
-#[inline(always)]
-unsafe fn lanes_test<const TWO: bool>(
-    rl: &RayLanes,
-    lo: &Tri4,
-    hi: &Tri4,
-    live: u32,
-    t_max: __m256,
-    h: &mut Hits8,
-) -> (u32, u32) {
     // SAFETY: the caller promises AVX2; the loads and stores are in `load` and the
     // `_mm256_storeu_ps` below, into arrays of eight.
-    unsafe {
-        let [ax, ay, az] = sheared::<TWO>(lo, hi, 0, rl);
-        let [bx, by, bz] = sheared::<TWO>(lo, hi, 1, rl);
-        let [cx, cy, cz] = sheared::<TWO>(lo, hi, 2, rl);
+    let (hit, special) = unsafe {
+        let [ax, ay, az] = sheared(lo, hi, 0, rl);
+        let [bx, by, bz] = sheared(lo, hi, 1, rl);
+        let [cx, cy, cz] = sheared(lo, hi, 2, rl);
 
         let cxby = _mm256_mul_ps(cx, by);
         let cybx = _mm256_mul_ps(cy, bx);
@@ -415,6 +276,7 @@ unsafe fn lanes_test<const TWO: bool>(
         let v = _mm256_sub_ps(axcy, aycx);
         let w = _mm256_sub_ps(bxay, byax);
 
+        let live = (1u32 << lanes) - 1;
         let on_edge = _mm256_or_ps(_mm256_or_ps(is_zero(u), is_zero(v)), is_zero(w));
         // Outside: some edge function negative and some positive. Lanes with a zero one go to
         // the scalar test, so the rest are negative exactly where the sign bit is set: the
@@ -457,7 +319,7 @@ unsafe fn lanes_test<const TWO: bool>(
         let t = _mm256_mul_ps(t_scaled, inv);
         let in_range = _mm256_and_ps(
             _mm256_cmp_ps::<_CMP_GE_OQ>(t, rl.t_min),
-            _mm256_cmp_ps::<_CMP_LE_OQ>(t, t_max),
+            _mm256_cmp_ps::<_CMP_LE_OQ>(t, _mm256_set1_ps(t_max)),
         );
         let hit = _mm256_movemask_ps(in_range) as u32 & !rejected & live & !on_edge & !ill;
         let special = on_edge | ill;
@@ -468,7 +330,12 @@ unsafe fn lanes_test<const TWO: bool>(
             _mm256_storeu_ps(h.v.as_mut_ptr(), _mm256_mul_ps(w, inv));
         }
         (hit, special)
+    };
+    h.mask = hit;
+    if special != 0 {
+        scalar_lanes(r, ray, [lo, hi], special, ray.t_min, t_max, h);
     }
+    h.mask
 }
 
 /// The watertight test of `ray` (prepared as `r`) on the first `lanes` of the eight triangles
@@ -579,137 +446,5 @@ mod tests {
             }
         }
         assert!(checked[1] > 10_000 && checked[0] > 10_000, "{checked:?}");
-    }
-
-    /// Two rays in one test (a block each) keep the hits that one leaf test of each block
-    /// keeps, bit for bit: the same triangle, `t`, `u` and `v`, ties to the lower index, and
-    /// with `ANY_HIT` the same first hit; on random triangles, triangles sharing edges the
-    /// rays aim at, duplicates (ties) and degenerate ones, with and without a hit so far.
-    #[test]
-    fn two_rays_keep_what_each_ray_keeps_alone() {
-        if !is_x86_feature_detected!("avx2") {
-            eprintln!("no AVX2: the two-ray test is NOT tested on this CPU");
-            return;
-        }
-        let mut s = 23u64;
-        let mut r = |lo: f32, hi: f32| lo + (hi - lo) * splitmix(&mut s);
-        let mut kept = [0usize; 2];
-        for case in 0..20_000 {
-            let base = Vec3::new(r(-1.0, 1.0), r(-1.0, 1.0), r(-1.0, 1.0));
-            let mut tris: Vec<Triangle> = (0..LANES)
-                .map(|_| Triangle {
-                    v: [0, 1, 2]
-                        .map(|_| base + Vec3::new(r(-0.5, 0.5), r(-0.5, 0.5), r(-0.5, 0.5))),
-                })
-                .collect();
-            tris[1].v[0] = tris[0].v[1];
-            tris[1].v[1] = tris[0].v[0];
-            tris[6] = tris[5];
-            if case % 7 == 0 {
-                tris[3].v[2] = tris[3].v[1];
-            }
-            let counts = [1 + case % BLOCK, 1 + (case / BLOCK) % BLOCK];
-            let blks = [
-                Tri4::pack(&tris[..counts[0]]),
-                Tri4::pack(&tris[BLOCK..BLOCK + counts[1]]),
-            ];
-            let prims: [Vec<u32>; 2] = [
-                (0..BLOCK as u32).map(|i| 40 - i).collect(),
-                (0..BLOCK as u32).map(|i| 7 + (i & 2)).collect(),
-            ];
-            let mut rays: [Ray; 2] = [Ray::new(Vec3::ZERO, Vec3::X); 2];
-            for (h, ray) in rays.iter_mut().enumerate() {
-                let origin = Vec3::new(r(-3.0, 3.0), r(-3.0, 3.0), r(-3.0, 3.0));
-                let target = match (case + h) % 3 {
-                    0 => tris[h * BLOCK].v[case % 2],
-                    1 => tris[h * BLOCK + 1].v[0],
-                    _ => base,
-                };
-                *ray = Ray {
-                    t_min: 1e-4,
-                    ..Ray::new(origin, target - origin)
-                };
-            }
-            let pres = rays.each_ref().map(scalar::prepare);
-            let mut start = [(None, f32::MAX); 2];
-            for (h, st) in start.iter_mut().enumerate() {
-                if (case + h) % 4 == 0 {
-                    let t = r(0.5, 3.0);
-                    *st = (
-                        Some(Hit {
-                            t,
-                            prim: 8,
-                            u: 0.0,
-                            v: 0.0,
-                        }),
-                        t,
-                    );
-                }
-            }
-            for any in [false, true] {
-                let mut got = start;
-                let [(ba, ta), (bb, tb)] = &mut got;
-                let a = BlockRay {
-                    pre: &pres[0],
-                    ray: &rays[0],
-                    start: 0,
-                    count: counts[0],
-                    best: ba,
-                    t_best: ta,
-                };
-                let b = BlockRay {
-                    pre: &pres[1],
-                    ray: &rays[1],
-                    start: 0,
-                    count: counts[1],
-                    best: bb,
-                    t_best: tb,
-                };
-                let p = [&prims[0][..], &prims[1][..]];
-                let bl = [&blks[0], &blks[1]];
-                // SAFETY: the CPU has AVX2, checked above.
-                let done = unsafe {
-                    if any {
-                        two_blocks::<true>(bl, p, a, b)
-                    } else {
-                        two_blocks::<false>(bl, p, a, b)
-                    }
-                };
-                for h in 0..2 {
-                    // One ray alone: its block's triangles one by one, as `test_leaf` does.
-                    let (mut best, mut t_best) = start[h];
-                    let mut over = false;
-                    for i in 0..counts[h] {
-                        let tri = tris[h * BLOCK + i];
-                        let Some((t, u, v)) =
-                            scalar::intersect(&pres[h], &rays[h], &tri, rays[h].t_min, t_best)
-                        else {
-                            continue;
-                        };
-                        let hit = Hit {
-                            t,
-                            prim: prims[h][i],
-                            u,
-                            v,
-                        };
-                        if crate::triangle::keep_closest(&mut best, &mut t_best, hit) && any {
-                            over = true;
-                            break;
-                        }
-                    }
-                    let bits =
-                        |x: Option<Hit>| x.map(|h| (h.prim, [h.t, h.u, h.v].map(f32::to_bits)));
-                    assert_eq!(
-                        bits(got[h].0),
-                        bits(best),
-                        "case {case}, ray {h}, any {any}"
-                    );
-                    assert_eq!(got[h].1.to_bits(), t_best.to_bits(), "case {case}, ray {h}");
-                    assert_eq!(done[h], over, "case {case}, ray {h}, any {any}");
-                    kept[usize::from(best != start[h].0)] += 1;
-                }
-            }
-        }
-        assert!(kept[0] > 10_000 && kept[1] > 10_000, "{kept:?}");
     }
 }

@@ -11,7 +11,7 @@ mod scalar;
 pub(crate) use scalar::ILL_CONDITIONED;
 pub use scalar::WatertightRay;
 
-use super::{BlockRay, TriangleTest};
+use super::TriangleTest;
 use crate::{Hit, KdTree, Ray, Triangle};
 
 /// Woop, Benthin & Wald's watertight test (JCGT 2013).
@@ -79,26 +79,6 @@ impl TriangleTest for Watertight {
         #[cfg(not(target_arch = "x86_64"))]
         {
             lanes4::test_leaf::<ANY_HIT>(pre, ray, tree, start, count, best, t_best)
-        }
-    }
-
-    /// Both blocks in one eight-lane test, each half with its own ray (see `lanes8`).
-    #[inline(always)]
-    unsafe fn test_two_avx2<const ANY_HIT: bool>(
-        tree: &KdTree,
-        a: BlockRay<'_, WatertightRay>,
-        b: BlockRay<'_, WatertightRay>,
-    ) -> [bool; 2] {
-        #[cfg(target_arch = "x86_64")]
-        {
-            // SAFETY: the caller promises that the CPU has AVX2, all `lanes8` needs.
-            unsafe { lanes8::two_rays::<ANY_HIT>(tree, a, b) }
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            [a, b].map(|r| {
-                lanes4::test_leaf::<ANY_HIT>(r.pre, r.ray, tree, r.start, r.count, r.best, r.t_best)
-            })
         }
     }
 }
