@@ -115,10 +115,6 @@ pub enum BatchOrder {
     Lanes,
     /// Runs of eight whose signs agree as packets, the other rays as lanes.
     HybridLanes,
-    /// Throwaway.
-    LanesOld,
-    /// Throwaway.
-    HybridLanesOld,
     /// What the public calls do: `Given` for a chunk where at least half the runs of eight
     /// can travel as packets; else `HybridLanes` on trees of [`LANES_MIN_NODES`] nodes or
     /// more, `Hybrid` on smaller ones.
@@ -139,9 +135,7 @@ pub const LANES_MIN_NODES: usize = 1 << 14;
 
 impl BatchOrder {
     /// Every order.
-    pub const ALL: [BatchOrder; 13] = [
-        BatchOrder::LanesOld,
-        BatchOrder::HybridLanesOld,
+    pub const ALL: [BatchOrder; 11] = [
         BatchOrder::Singles,
         BatchOrder::Given,
         BatchOrder::Sorted,
@@ -169,8 +163,6 @@ impl BatchOrder {
             BatchOrder::Lanes => "lanes",
             BatchOrder::HybridLanes => "hybrid-lanes",
             BatchOrder::Auto => "auto",
-            BatchOrder::LanesOld => "lanes-old",
-            BatchOrder::HybridLanesOld => "hybrid-lanes-old",
         }
     }
 }
@@ -439,30 +431,15 @@ fn chunk<Q: Query>(
     debug_assert!(rays.len() <= BATCH_CHUNK);
     let uses_runs = matches!(
         order,
-        BatchOrder::Auto
-            | BatchOrder::Given
-            | BatchOrder::Hybrid
-            | BatchOrder::HybridLanes
-            | BatchOrder::HybridLanesOld
+        BatchOrder::Auto | BatchOrder::Given | BatchOrder::Hybrid | BatchOrder::HybridLanes
     );
     let runs = if uses_runs {
         packet_runs(rays)
     } else {
         Runs::default()
     };
-    let old = matches!(order, BatchOrder::LanesOld | BatchOrder::HybridLanesOld);
-    static ENV: std::sync::OnceLock<u32> = std::sync::OnceLock::new();
-    let env = *ENV.get_or_init(|| {
-        std::env::var("LANES_FLAGS")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(0)
-    });
-    interleave::FLAGS.with(|f| f.set(if old { 1 } else { env }));
     let order = match order {
         BatchOrder::Auto => auto_order(&runs, rays.len() / WIDE_LANES, tree.nodes.len()),
-        BatchOrder::LanesOld => BatchOrder::Lanes,
-        BatchOrder::HybridLanesOld => BatchOrder::HybridLanes,
         order => order,
     };
     match order {
@@ -532,9 +509,7 @@ fn chunk<Q: Query>(
             return;
         }
         BatchOrder::Sorted | BatchOrder::SortedPackets => {}
-        BatchOrder::Auto | BatchOrder::LanesOld | BatchOrder::HybridLanesOld => {
-            unreachable!("decided above")
-        }
+        BatchOrder::Auto => unreachable!("decided above"),
     }
     // The coherent runs as given; the others' places gathered for sorting.
     let mut rest: Vec<u64> = Vec::new();

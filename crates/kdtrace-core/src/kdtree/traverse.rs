@@ -190,24 +190,14 @@ pub(super) fn tolerance(o: f32, d: f32, t_far: f32) -> f32 {
 /// The ray's segment in `bounds` (`None` where it misses the box) and, axis by axis, the
 /// reciprocal of its direction and the side tests' tolerance, as [`setup`] computes them: what
 /// the streams and the lanes keep ray by ray, so that they decide every node as the single ray.
+/// Taken from [`setup`] itself, its SSE lanes on x86-64: for the lanes, which load a ray
+/// each time one finishes, 35 instructions a ray fewer than the same computed axis by axis
+/// (callgrind, the lanes walk on the close-up diffuse files: bunny 2,031 → 1,996, Sibenik
+/// 2,397 → 2,362; tenth sitting).
 #[inline(always)]
 pub(super) fn axis_setup(ray: &Ray, bounds: &Aabb) -> Option<(f32, f32, [f32; 3], [f32; 3])> {
-    let d = ray.dir;
-    let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
-    let (t_en, t_ex) = bounds.clip_ray_widened(ray, inv_d)?;
-    let t_far = t_en.abs().max(t_ex.abs());
-    let (o, d) = (ray.origin.to_array(), d.to_array());
-    let tol = std::array::from_fn(|a| tolerance(o[a], d[a], t_far));
-    Some((t_en, t_ex, inv_d, tol))
-}
-
-/// [`axis_setup`]'s answer, bit for bit, by [`setup`]'s SSE lanes (for the batch's lanes,
-/// which load a ray each time one finishes).
-#[inline(always)]
-pub(super) fn axis_setup_sse(ray: &Ray, bounds: &Aabb) -> Option<(f32, f32, [f32; 3], [f32; 3])> {
     let (t_en, t_ex, rc) = setup(ray, bounds)?;
-    let [x, y, z, _] = rc.inv_d;
-    let [a, b, c, _] = rc.tol;
+    let ([x, y, z, _], [a, b, c, _]) = (rc.inv_d, rc.tol);
     Some((t_en, t_ex, [x, y, z], [a, b, c]))
 }
 

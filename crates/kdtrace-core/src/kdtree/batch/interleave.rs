@@ -61,13 +61,31 @@
 //!   shadow and diffuse);
 //! - each node fetched as one 64-bit element (two gathers of four rather than two of eight):
 //!   level on all four diffuse files (within ±0.03).
+//!
+//! Measured and dropped (tenth sitting, callgrind, quick build, the lanes walk alone, bunny
+//! close-up diffuse, a ray): the leaves of all sixteen lanes tested together after each
+//! step, a leaf's last block, when alone (a leaf of 1–4, 9–12, … triangles), paired with
+//! another lane's lone block in one eight-lane test (each half with its own ray's axes,
+//! origin, shear and bound), lanes popping into a leaf tested in a further pass: answers bit
+//! for bit, but 2,003 → 2,270 instructions and 9.7 → 11.6 mispredicted branches. The tests
+//! saved did not pay for the passes over the lanes' masks and the bookkeeping of the queue.
+//! Code at `1dd2bf0` (`settle_all`, `test_leaves`, `lanes8::two_rays`).
+//!
+//! Shadow rays, tenth sitting (batch / single rays, one process, quick build, one thread,
+//! load about 15, two rounds; `given` is what `Auto` picks on these files): bunny 1.08 / 1.06
+//! for `given` against 0.95 / 0.89 for `lanes`, teapot 1.24 / 0.94 against 0.98 / 0.78, spot
+//! 0.79 / 1.18 against 0.70 / 0.93, Sibenik 1.09 / 1.16 against 0.77 / 0.76 (`hybrid-lanes`
+//! 1.42 / 1.16). So the close-up shadow files stay with packets. Shadow rays from random
+//! points of generated meshes towards one light (30,000, terrain of 2·10⁵ triangles, blobs
+//! of 3·10⁵) have under a tenth of their runs as packets, so `Auto` already sends them as
+//! lanes, which there beat packets: terrain 2.06 / 1.33 against `given` 1.18 / 0.98, blobs
+//! 1.31 / 1.30 against 0.94 / 1.12.
 
 #![cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 
-use crate::kdtree::traverse::{axis_setup, axis_setup_sse};
+use crate::kdtree::traverse::axis_setup;
 use crate::kdtree::{KdTree, MAX_DEPTH};
-use crate::triangle::watertight4::BLOCK;
-use crate::triangle::{BlockRay, TriangleTest};
+use crate::triangle::TriangleTest;
 use crate::{Hit, Ray};
 #[cfg(target_arch = "x86_64")]
 use std::cell::Cell;
@@ -178,17 +196,11 @@ fn load<T: TriangleTest>(
     k: usize,
     out: &mut [Option<Hit>],
 ) -> bool {
-    let sse = FLAGS.with(|f| f.get()) & 2 != 0;
     while *next < rays.len() {
         let i = *next;
         *next += 1;
         let ray = &rays[i];
-        let set = if sse {
-            axis_setup_sse(ray, &tree.bounds)
-        } else {
-            axis_setup(ray, &tree.bounds)
-        };
-        let Some((t_en, t_ex, inv_d, tol)) = set else {
+        let Some((t_en, t_ex, inv_d, tol)) = axis_setup(ray, &tree.bounds) else {
             out[i] = None;
             continue;
         };
@@ -302,11 +314,6 @@ struct Group<R> {
 /// A group's eight stacks (16 KiB).
 type Stacks = [[Pending; STACK]; LANES];
 
-thread_local! {
-    /// Throwaway A/B flags: 1 the old walk, 2 the SSE setup.
-    pub(crate) static FLAGS: Cell<u32> = const { Cell::new(0) };
-}
-
 #[cfg(target_arch = "x86_64")]
 thread_local! {
     /// Stacks kept from one walk to the next on this thread. Made afresh, the groups' 32 KiB
@@ -384,24 +391,15 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
         busy: 0,
     });
     let mut next = 0usize;
-    let mut leaves = [0u32; G];
-    for (g, lv) in groups.iter_mut().zip(&mut leaves) {
+    for g in groups.iter_mut() {
         for k in 0..LANES {
-            if load::<T>(tree, rays, &mut next, &mut g.l, &mut g.stacks, k, out) {
-                g.busy |= 1 << k;
-                *lv |= u32::from(g.l.w1[k] & 3 == LEAF_TAG) << k;
+            if !load::<T>(tree, rays, &mut next, &mut g.l, &mut g.stacks, k, out) {
+                continue;
             }
-        }
-    }
-    let old = FLAGS.with(|f| f.get()) & 1 != 0;
-    if old {
-        for (g, lv) in groups.iter_mut().zip(&mut leaves) {
-            let mut m = std::mem::take(lv);
-            while m != 0 {
-                let k = m.trailing_zeros() as usize;
-                m &= m - 1;
-                // SAFETY: throwaway.
-                if !unsafe {
+            // A root that is a leaf (a tree of one leaf) is tested before any step.
+            // SAFETY: the CPU has AVX2, as this function's caller promises.
+            if g.l.w1[k] & 3 != LEAF_TAG
+                || unsafe {
                     settle::<T, ANY_HIT>(
                         tree,
                         rays,
@@ -412,16 +410,11 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
                         k,
                         true,
                     )
-                } {
-                    g.busy &= !(1 << k);
                 }
+            {
+                g.busy |= 1 << k;
             }
         }
-    } else {
-        // SAFETY: the CPU has AVX2, as this function's caller promises.
-        unsafe {
-            settle_all::<T, ANY_HIT, G>(tree, rays, out, &mut next, &mut groups, leaves, [0; G])
-        };
     }
     let mut masks = [(0u32, 0u32); G];
     while groups.iter().any(|g| g.busy != 0) {
@@ -429,24 +422,9 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
             // SAFETY: the CPU has AVX2, as this function's caller promises.
             *m = unsafe { step::<T::RayData>(tree, &mut g.l, &mut g.stacks) };
         }
-        if old {
-            for (g, &(leaves, pops)) in groups.iter_mut().zip(masks.iter()) {
-                // SAFETY: as above.
-                unsafe { finish::<T, ANY_HIT>(tree, rays, out, &mut next, g, leaves, pops) };
-            }
-        } else {
+        for (g, &(leaves, pops)) in groups.iter_mut().zip(masks.iter()) {
             // SAFETY: as above.
-            unsafe {
-                settle_all::<T, ANY_HIT, G>(
-                    tree,
-                    rays,
-                    out,
-                    &mut next,
-                    &mut groups,
-                    masks.map(|m| m.0),
-                    masks.map(|m| m.1),
-                )
-            };
+            unsafe { finish::<T, ANY_HIT>(tree, rays, out, &mut next, g, leaves, pops) };
         }
     }
     for g in groups {
@@ -482,216 +460,6 @@ unsafe fn finish<T: TriangleTest, const ANY_HIT: bool>(
             *busy &= !(1 << k);
         }
     }
-}
-
-/// Pops lane `k`'s stack as its single ray would (far parts that start beyond the hit so far
-/// skipped, NaN entries too, as the single ray's `<=` skips them) and gives the lane the node
-/// popped, with its words; false, the lane left as it was, when the pop reached the sentinel
-/// (the ray has finished).
-#[inline(always)]
-fn pop<R>(tree: &KdTree, l: &mut Lanes<R>, stacks: &mut Stacks, k: usize) -> bool {
-    let p = loop {
-        l.sp[k] -= 1;
-        let p = stacks[k][l.sp[k] as usize & (STACK - 1)];
-        if p.t_en <= l.t_best[k] {
-            break p;
-        }
-    };
-    if p.node == DONE {
-        return false;
-    }
-    l.cur[k] = p.node;
-    l.t_en[k] = p.t_en;
-    l.t_ex[k] = p.t_ex;
-    [l.w0[k], l.w1[k]] = words(tree, p.node as usize);
-    true
-}
-
-/// Every group's lanes brought to inner nodes after a step, as their single rays would go on:
-/// the lanes of `pops` pop, the lanes of `leaves` and those that pop into a leaf have their
-/// leaves tested, all of them together (`test_leaves`), and then stop, pop or take the
-/// chunk's next ray; over again until no lane stands at a leaf. A lane left without a ray
-/// leaves its group's `busy`.
-///
-/// # Safety
-///
-/// The CPU must have AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
-#[inline]
-unsafe fn settle_all<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
-    tree: &KdTree,
-    rays: &[Ray],
-    out: &mut [Option<Hit>],
-    next: &mut usize,
-    groups: &mut [Group<T::RayData>; G],
-    mut leaves: [u32; G],
-    mut pops: [u32; G],
-) {
-    loop {
-        for (g, (p, lv)) in groups.iter_mut().zip(pops.iter_mut().zip(&mut leaves)) {
-            let mut m = std::mem::take(p);
-            while m != 0 {
-                let k = m.trailing_zeros() as usize;
-                m &= m - 1;
-                if !pop(tree, &mut g.l, &mut g.stacks, k) {
-                    out[g.l.ray[k]] = g.l.best[k];
-                    if !load::<T>(tree, rays, next, &mut g.l, &mut g.stacks, k, out) {
-                        g.busy &= !(1 << k);
-                        continue;
-                    }
-                }
-                *lv |= u32::from(g.l.w1[k] & 3 == LEAF_TAG) << k;
-            }
-        }
-        if leaves.iter().all(|&m| m == 0) {
-            return;
-        }
-        // SAFETY: the CPU has AVX2, as this function's caller promises.
-        let over = unsafe { test_leaves::<T, ANY_HIT, G>(tree, rays, groups, &leaves) };
-        for ((g, (p, lv)), over) in groups
-            .iter_mut()
-            .zip(pops.iter_mut().zip(&mut leaves))
-            .zip(over)
-        {
-            let mut m = std::mem::take(lv);
-            while m != 0 {
-                let k = m.trailing_zeros() as usize;
-                m &= m - 1;
-                let l = &mut g.l;
-                // A hit up to this leaf's exit point is the closest: every later leaf starts
-                // there.
-                if over >> k & 1 == 0 && !(l.best[k].is_some() && l.t_best[k] <= l.t_ex[k]) {
-                    *p |= 1 << k;
-                    continue;
-                }
-                out[l.ray[k]] = l.best[k];
-                if !load::<T>(tree, rays, next, l, &mut g.stacks, k, out) {
-                    g.busy &= !(1 << k);
-                    continue;
-                }
-                // A root that is a leaf (a tree of one leaf) is tested before any step.
-                *lv |= u32::from(l.w1[k] & 3 == LEAF_TAG) << k;
-            }
-        }
-    }
-}
-
-/// The leaves of every group's lanes in `leaves` tested, each lane's as its single ray's
-/// `test_leaf_avx2` would: a leaf's pairs of blocks one lane at a time, and a leaf's last
-/// block, when it is alone, paired with another lane's in one eight-lane test
-/// (`TriangleTest::test_two_avx2`), so that lanes at leaves of one to four triangles share a
-/// test. Each lane's blocks are tested in their order and with its hit so far, so it keeps
-/// the single ray's hit. The lanes whose `ANY_HIT` search is over, as bits.
-///
-/// # Safety
-///
-/// The CPU must have AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
-#[inline]
-unsafe fn test_leaves<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
-    tree: &KdTree,
-    rays: &[Ray],
-    groups: &mut [Group<T::RayData>; G],
-    leaves: &[u32; G],
-) -> [u32; G] {
-    let mut over = [0u32; G];
-    // The lone last blocks: the first entry from bit 11, the entries (1 to 4) in bits 8–10,
-    // the group in bits 4–7, the lane below.
-    let mut lone = [0u64; LANES * 2];
-    let mut n = 0;
-    for (gi, g) in groups.iter_mut().enumerate() {
-        let mut m = leaves[gi];
-        while m != 0 {
-            let k = m.trailing_zeros() as usize;
-            m &= m - 1;
-            let l = &mut g.l;
-            let node = tree.nodes[l.cur[k] as usize];
-            let (start, count) = (node.offset() as usize, node.count() as usize);
-            let blocks = count.div_ceil(BLOCK);
-            let head = if blocks % 2 == 1 {
-                (blocks - 1) * BLOCK
-            } else {
-                count
-            };
-            // SAFETY: the CPU has AVX2, as this function's caller promises.
-            if head > 0
-                && unsafe {
-                    T::test_leaf_avx2::<ANY_HIT>(
-                        &l.pre[k],
-                        &rays[l.ray[k]],
-                        tree,
-                        start,
-                        head,
-                        &mut l.best[k],
-                        &mut l.t_best[k],
-                    )
-                }
-            {
-                over[gi] |= 1 << k;
-                continue;
-            }
-            if head < count {
-                let (g, k) = (gi as u64, k as u64);
-                lone[n % lone.len()] =
-                    ((start + head) as u64) << 11 | ((count - head) as u64) << 8 | g << 4 | k;
-                n += 1;
-            }
-        }
-    }
-    debug_assert!(n <= lone.len() && G <= 2);
-    let unpack = |e: u64| {
-        let (g, k) = ((e >> 4 & 15) as usize, (e & 15) as usize);
-        (g, k, (e >> 11) as usize, (e >> 8 & 7) as usize)
-    };
-    let mut pairs = lone[..n.min(lone.len())].chunks_exact(2);
-    for pair in pairs.by_ref() {
-        let [(ga, ka, sa, ca), (gb, kb, sb, cb)] = [unpack(pair[0]), unpack(pair[1])];
-        let (mut best_a, mut t_a) = (groups[ga].l.best[ka], groups[ga].l.t_best[ka]);
-        let (mut best_b, mut t_b) = (groups[gb].l.best[kb], groups[gb].l.t_best[kb]);
-        let (la, lb) = (&groups[ga].l, &groups[gb].l);
-        let a = BlockRay {
-            pre: &la.pre[ka],
-            ray: &rays[la.ray[ka]],
-            start: sa,
-            count: ca,
-            best: &mut best_a,
-            t_best: &mut t_a,
-        };
-        let b = BlockRay {
-            pre: &lb.pre[kb],
-            ray: &rays[lb.ray[kb]],
-            start: sb,
-            count: cb,
-            best: &mut best_b,
-            t_best: &mut t_b,
-        };
-        // SAFETY: the CPU has AVX2, as this function's caller promises.
-        let [done_a, done_b] = unsafe { T::test_two_avx2::<ANY_HIT>(tree, a, b) };
-        (groups[ga].l.best[ka], groups[ga].l.t_best[ka]) = (best_a, t_a);
-        (groups[gb].l.best[kb], groups[gb].l.t_best[kb]) = (best_b, t_b);
-        over[ga] |= u32::from(done_a) << ka;
-        over[gb] |= u32::from(done_b) << kb;
-    }
-    if let [e] = *pairs.remainder() {
-        let (g, k, start, count) = unpack(e);
-        let l = &mut groups[g].l;
-        // SAFETY: the CPU has AVX2, as this function's caller promises.
-        let done = unsafe {
-            T::test_leaf_avx2::<ANY_HIT>(
-                &l.pre[k],
-                &rays[l.ray[k]],
-                tree,
-                start,
-                count,
-                &mut l.best[k],
-                &mut l.t_best[k],
-            )
-        };
-        over[g] |= u32::from(done) << k;
-    }
-    over
 }
 
 /// One step of a group's eight lanes, each from the inner node it holds, and the fetch of the
