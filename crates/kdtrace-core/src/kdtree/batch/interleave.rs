@@ -61,6 +61,25 @@
 //!   shadow and diffuse);
 //! - each node fetched as one 64-bit element (two gathers of four rather than two of eight):
 //!   level on all four diffuse files (within ±0.03).
+//!
+//! Measured and dropped (tenth sitting, callgrind, quick build, the lanes walk alone, bunny
+//! close-up diffuse, a ray): the leaves of all sixteen lanes tested together after each
+//! step, a leaf's last block, when alone (a leaf of 1–4, 9–12, … triangles), paired with
+//! another lane's lone block in one eight-lane test (each half with its own ray's axes,
+//! origin, shear and bound), lanes popping into a leaf tested in a further pass: answers bit
+//! for bit, but 2,003 → 2,270 instructions and 9.7 → 11.6 mispredicted branches. The tests
+//! saved did not pay for the passes over the lanes' masks and the bookkeeping of the queue.
+//! Code at `1dd2bf0` (`settle_all`, `test_leaves`, `lanes8::two_rays`).
+//!
+//! Shadow rays, tenth sitting (batch / single rays, one process, quick build, one thread,
+//! load about 15, two rounds; `given` is what `Auto` picks on these files): bunny 1.08 / 1.06
+//! for `given` against 0.95 / 0.89 for `lanes`, teapot 1.24 / 0.94 against 0.98 / 0.78, spot
+//! 0.79 / 1.18 against 0.70 / 0.93, Sibenik 1.09 / 1.16 against 0.77 / 0.76 (`hybrid-lanes`
+//! 1.42 / 1.16). So the close-up shadow files stay with packets. Shadow rays from random
+//! points of generated meshes towards one light (30,000, terrain of 2·10⁵ triangles, blobs
+//! of 3·10⁵) have under a tenth of their runs as packets, so `Auto` already sends them as
+//! lanes, which there beat packets: terrain 2.06 / 1.33 against `given` 1.18 / 0.98, blobs
+//! 1.31 / 1.30 against 0.94 / 1.12.
 
 #![cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 
