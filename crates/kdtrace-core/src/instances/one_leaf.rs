@@ -53,7 +53,9 @@ pub(super) fn occluded(tree: &KdTree, ray: &Ray) -> bool {
 /// surfaces 10⁻⁴ of the size away (the renderer's `offset_scale`), ten times the margin.
 #[derive(Clone, Debug)]
 pub(super) struct Planes {
-    /// Unit normal and offset `(n, c)` of each distinct plane: `n · p = c` on it.
+    /// Unit normal and offset `(n, c)` of each distinct plane: `n · p = c` on it. Only the
+    /// tests read them, as the oracle of the rows below.
+    #[cfg(test)]
     planes: Vec<([f32; 3], f32)>,
     /// The same planes side by side, [`ROW`] to a row (normals' x, y, z, then the offsets),
     /// for [`Planes::clear_of`] to take as lanes; a row's unused lanes hold a plane every
@@ -142,15 +144,19 @@ impl Planes {
                 row
             })
             .collect();
-        Some(Planes { planes, rows, size })
+        Some(Planes {
+            #[cfg(test)]
+            planes,
+            rows,
+            size,
+        })
     }
 
     /// Bytes held by `planes` (none for a mesh without them).
     pub(super) fn bytes(planes: &Option<Planes>) -> usize {
         std::mem::size_of::<Option<Planes>>()
             + planes.as_ref().map_or(0, |p| {
-                p.planes.capacity() * std::mem::size_of::<([f32; 3], f32)>()
-                    + p.rows.capacity() * std::mem::size_of::<[[f32; ROW]; 4]>()
+                p.rows.capacity() * std::mem::size_of::<[[f32; ROW]; 4]>()
             })
     }
 
@@ -198,7 +204,7 @@ impl Planes {
     }
 }
 
-/// Planes a row of [`Planes::rows`]: eight lanes of a vector register with AVX, two with SSE.
+/// Planes a row of [`Planes::rows`]: one AVX register, or two SSE registers of four lanes.
 const ROW: usize = 8;
 
 /// `a − b`, coordinate by coordinate.

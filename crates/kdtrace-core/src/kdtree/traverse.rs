@@ -188,10 +188,10 @@ pub(super) fn tolerance(o: f32, d: f32, t_far: f32) -> f32 {
 }
 
 /// The ray's segment in `bounds` (`None` where it misses the box) and, axis by axis, the
-/// reciprocal of its direction and the side tests' tolerance, as [`setup`] computes them: what
-/// the streams and the lanes keep ray by ray, so that they decide every node as the single ray.
-/// Taken from [`setup`] itself, its SSE lanes on x86-64: for the lanes, which load a ray
-/// each time one finishes, 35 instructions a ray fewer than the same computed axis by axis
+/// reciprocal of its direction and the side tests' tolerance, taken from [`setup`] itself (its
+/// SSE lanes on x86-64): what the streams and the lanes keep ray by ray, so that they decide
+/// every node as the single ray. For the lanes, which load a ray each time one finishes,
+/// 35 instructions a ray fewer than the same computed axis by axis
 /// (callgrind, the lanes walk on the close-up diffuse files: bunny 2,031 → 1,996, Sibenik
 /// 2,397 → 2,362; tenth sitting).
 #[inline(always)]

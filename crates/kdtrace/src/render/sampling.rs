@@ -93,14 +93,16 @@ pub fn cos_sin_turn(u: f32) -> (f32, f32) {
     if k & 2 == 2 { (-cos, -sin) } else { (cos, sin) }
 }
 
-/// `v.round_ties_even()` for `|v| < 2²²` (`4u` is), without its libm call (`rintf`: x86-64's
-/// baseline has no SSE4.1 `roundss`; with the call, 0.9 % of the Cornell box's instructions in
-/// callgrind): adding 1.5 · 2²³ leaves no fraction bits, so the sum rounds `v` to an integer,
-/// ties to even, and the subtraction is exact.
+/// `v.round_ties_even()` for `|v| < 2²²` (`4u` is), bit for bit, without its libm call
+/// (`rintf`: x86-64's baseline has no SSE4.1 `roundss`; with the call, 0.9 % of the Cornell
+/// box's instructions in callgrind): adding 1.5 · 2²³ leaves no fraction bits, so the sum
+/// rounds `v` to an integer, ties to even, and the subtraction is exact. The sum loses the sign
+/// of a zero result (`-0.3` would give `+0`), which `copysign` puts back: a rounded value
+/// always has its argument's sign.
 #[inline]
 fn round_quarters(v: f32) -> f32 {
     const SHIFT: f32 = 12_582_912.0;
-    (v + SHIFT) - SHIFT
+    ((v + SHIFT) - SHIFT).copysign(v)
 }
 
 /// The `spp` sample offsets within a pixel, each in `[0, 1)²`, stratified.
@@ -250,8 +252,8 @@ mod tests {
         assert_eq!(cos_sin_turn(0.25), (0.0, 1.0));
         assert_eq!(cos_sin_turn(0.5), (-1.0, -0.0));
         // The quarter turns round as `round_ties_even` on every value the generator gives
-        // (multiples of 2⁻²⁴ in [0, 1)), the half-way ones among them, and on either side of
-        // 2²², where the shift stops being exact.
+        // (multiples of 2⁻²⁴ in [0, 1)), the half-way ones among them, negative values whose
+        // result is a zero, and values just inside ±2²², beyond which the shift is not exact.
         for i in 0..1u32 << 24 {
             let v = 4.0 * (i as f32 * (1.0 / (1u32 << 24) as f32));
             assert_eq!(
@@ -260,8 +262,22 @@ mod tests {
                 "v = {v}"
             );
         }
-        for v in [-2.5f32, -0.5, 0.5, 1.5, 2.5, 4_194_303.5, -4_194_303.5] {
-            assert_eq!(round_quarters(v), v.round_ties_even(), "v = {v}");
+        for v in [
+            -2.5f32,
+            -0.5,
+            -0.3,
+            -0.0,
+            0.5,
+            1.5,
+            2.5,
+            4_194_303.5,
+            -4_194_303.5,
+        ] {
+            assert_eq!(
+                round_quarters(v).to_bits(),
+                v.round_ties_even().to_bits(),
+                "v = {v}"
+            );
         }
     }
 

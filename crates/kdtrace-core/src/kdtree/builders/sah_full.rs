@@ -66,8 +66,8 @@
 //! 3.16 M. Every tree as before.
 //!
 //! Tried and dropped (tenth sitting; `quick` builds, callgrind of the `stats` run on one
-//! thread with its branch model, 2·10^5-triangle terrain / bunny / 10^6 terrain; main
-//! 1,836.7 M, 5.56 M / 817.1 M, 3.12 M / 9,376.5 M, 26.76 M): a straddler keeping in each
+//! thread with its branch model, 2·10^5-triangle terrain / bunny / 10^6 terrain; at
+//! `f41adaa` 1,836.7 M, 5.56 M / 817.1 M, 3.12 M / 9,376.5 M, 26.76 M): a straddler keeping in each
 //! child the parent's events of the bounds the cut left as they were, only the changed
 //! bounds getting new events to sort and merge (`gkdtree.h`'s way), with each triangle's
 //! box in the node kept per subtree (a table, set and restored around each child) and the
@@ -76,8 +76,8 @@
 //! 3.53 M / 9,239.4 M, 29.73 M: the sorts of new events fell from 141.9 to 42.5 M (at
 //! 2·10^5), but the box table and the per-kind keep test took most of it back, and that
 //! test's branch, which follows no pattern, added 10–13 % mispredictions; the process's CPU
-//! time on the 10^6 terrain level (medians of alternated runs, 1.625 / 1.24 s main against
-//! 1.525 / 1.29 s). That test without a branch: 1,872.0 M, 5.61 M / 836.4 M, 3.22 M,
+//! time on the 10^6 terrain level (medians of alternated runs, one thread, user + sys, two
+//! rounds: 1.625 and 1.24 s before against 1.525 and 1.29 s). That test without a branch: 1,872.0 M, 5.61 M / 836.4 M, 3.22 M,
 //! slower again. Straddlers are too few a node for their events to pay for bookkeeping on
 //! every split.
 //!

@@ -9,7 +9,7 @@
 //! coherent (camera rays, shadow rays towards one light), which take the same path most of the
 //! time; eight lanes pay for the ones that do not need a step with the ones that do. A leaf
 //! that few lanes visit is tested lane by lane instead, each lane running its single ray's
-//! own leaf test, four or eight triangles at once, where those block tests cost less than the
+//! own leaf test, four or eight triangles at once, where those block tests cost no more than the
 //! leaf's triangles against the packet (counted in blocks, `trace.rs`): one triangle against
 //! mostly idle lanes costs more.
 //!

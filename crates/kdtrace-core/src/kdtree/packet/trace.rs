@@ -571,7 +571,9 @@ fn shear<L: Lanes, const KX: usize, const KY: usize, const KZ: usize>(
 /// triangles (bunny: 19.8 on average), where the rule before (lane by lane once a leaf has
 /// three triangles for each lane that visits it) sent every leaf of 24 lane by lane, whatever
 /// the lanes, eight lanes making 24 block tests for 24 packet tests. Lane by lane at
-/// `lanes · ⌈n / 8⌉ · C ≤ n` against the old rule, callgrind instructions in the AVX2 packet
+/// `lanes · ⌈n / L::N⌉ · C ≤ n` (a lane's single-ray test takes `L::N` triangles at once: eight
+/// on the AVX2 path, four on the SSE and portable ones, which were tested but not timed)
+/// against the old rule, on the AVX2 path, callgrind instructions in the AVX2 packet
 /// (`valgrind --tool=callgrind --toggle-collect='*eight_avx2*' kdtrace bench M --rays
 /// closeup/M-{primary,shadow}.rays --threads 1 --split sah-full --min-time 0.001
 /// --batch-order given`), C = 2: camera bunny −6.5 %, teapot −17 %, spot −18 %, Sibenik

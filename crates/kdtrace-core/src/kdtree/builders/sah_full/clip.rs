@@ -92,8 +92,8 @@ impl Polygon {
         let mut k = 0;
         for &cur in verts {
             let cur_in = inner(&cur);
-            // The crossing of an edge whose ends are on one side (a NaN where they share
-            // the coordinate) is written over by the vertex or the next edge. Up to the
+            // The crossing of an edge whose ends are on one side (meaningless there: NaN where
+            // both ends lie on the plane) is written over by the vertex or the next edge. Up to the
             // limit the slots are `k` and the next; past it (a clip given up) the last two.
             out.verts[k.min(MAX_VERTS)] = crossing(&prev, &cur, AXIS, plane);
             k += usize::from(cur_in != prev_in);
@@ -391,11 +391,17 @@ fn gather_halves<const AXIS: usize>(
         return (gb, ga);
     };
     let mut prev = last;
-    let (mut prev_b, mut prev_a) = (prev[AXIS] <= plane_b, prev[AXIS] >= plane_a);
+    let (mut prev_b, mut prev_a) = (
+        inside::<false>(prev[AXIS], plane_b),
+        inside::<true>(prev[AXIS], plane_a),
+    );
     // Every crossing is computed and offered, and the sides only say which points count
     // (branch-free, as the clip is).
     for &cur in verts {
-        let (in_b, in_a) = (cur[AXIS] <= plane_b, cur[AXIS] >= plane_a);
+        let (in_b, in_a) = (
+            inside::<false>(cur[AXIS], plane_b),
+            inside::<true>(cur[AXIS], plane_a),
+        );
         gb.add_if(in_b != prev_b, &crossing(&prev, &cur, AXIS, plane_b));
         gb.add_if(in_b, &cur);
         ga.add_if(in_a != prev_a, &crossing(&prev, &cur, AXIS, plane_a));
@@ -791,14 +797,7 @@ mod tests {
             }
             for lower in [true, false] {
                 let (mut got, mut want) = (Polygon::EMPTY, Polygon::EMPTY);
-                let fits = match (axis, lower) {
-                    (0, true) => poly.clip_into::<true, 0>(&mut got, plane),
-                    (0, false) => poly.clip_into::<false, 0>(&mut got, plane),
-                    (1, true) => poly.clip_into::<true, 1>(&mut got, plane),
-                    (1, false) => poly.clip_into::<false, 1>(&mut got, plane),
-                    (_, true) => poly.clip_into::<true, 2>(&mut got, plane),
-                    (_, false) => poly.clip_into::<false, 2>(&mut got, plane),
-                };
+                let fits = branch_free_step(&poly, &mut got, axis, lower, plane);
                 let fits_want = if lower {
                     poly.clip_into_pushing::<true>(&mut want, axis, plane)
                 } else {
