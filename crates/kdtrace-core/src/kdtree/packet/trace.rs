@@ -448,7 +448,7 @@ pub(super) fn run<L: Lanes, T: TriangleTest, const ANY_HIT: bool>(
                 let lanes = s.bits(mask);
                 // Watertight packets of one permutation go lane by lane only where few lanes
                 // visit; every other packet always does.
-                let few = shear.is_some() && few_lanes(lanes, end - start, L::N);
+                let few = shear.is_some() && few_lanes(lanes, end - start, L::N, ANY_HIT);
                 #[cfg(test)]
                 LANE_LEAVES.with(|c| {
                     let (mixed, few_lane) = c.get();
@@ -587,15 +587,30 @@ fn shear<L: Lanes, const KX: usize, const KY: usize, const KZ: usize>(
 /// 0.97–1.00 on the terrain, so 2.
 const BLOCK_COST_IN_TRIANGLES: usize = 2;
 
+/// [`BLOCK_COST_IN_TRIANGLES`] for occlusion packets. The packet leaf stops once every lane
+/// is occluded, and a lane's block test at its first hit block, but a block test still
+/// pays for its whole block, so any-hit leaves go to the packet sooner. Eleventh sitting,
+/// callgrind as above, shadow files, against 2 (bunny, teapot, spot, Sibenik): 3 made
+/// instructions −1.0 %, −1.2 %, −1.5 %, −1.5 % and conditional mispredictions −5.0 %,
+/// −3.6 %, −5.5 %, −1.5 %; 2.5 −1.5 %, −1.2 %, −1.6 %, −1.3 % with mispredictions only
+/// −0.4 to −2.1 %; 4 more instructions than 2 on bunny (+1.8 %). Terrain (3·10⁵ triangles,
+/// 256² close-up, almost no shadow ray occluded): the same within 0.01 %.
+const ANY_HIT_BLOCK_COST_IN_TRIANGLES: usize = 3;
+
 /// Whether a leaf of `count` triangles that the lanes `lanes` visit is tested lane by lane,
-/// each lane's single-ray test taking `width` triangles at a time.
+/// each lane's single-ray test taking `width` triangles at a time; `any_hit` for occlusion.
 #[inline(always)]
-fn few_lanes(lanes: u32, count: usize, width: usize) -> bool {
+fn few_lanes(lanes: u32, count: usize, width: usize, any_hit: bool) -> bool {
     #[cfg(test)]
     if PACKET_LEAVES_ONLY.with(|c| c.get()) {
         return false;
     }
-    lanes.count_ones() as usize * count.div_ceil(width) * BLOCK_COST_IN_TRIANGLES <= count
+    let cost = if any_hit {
+        ANY_HIT_BLOCK_COST_IN_TRIANGLES
+    } else {
+        BLOCK_COST_IN_TRIANGLES
+    };
+    lanes.count_ones() as usize * count.div_ceil(width) * cost <= count
 }
 
 /// What a leaf tested lane by lane reads: the lanes that visit it, their rays and prepared
@@ -801,4 +816,22 @@ fn scalar_lanes<L: Lanes>(
         }
     }
     took
+}
+
+#[cfg(test)]
+mod tests {
+    use super::few_lanes;
+
+    /// The rule's thresholds on a leaf of 24 triangles (three blocks of eight): closest hits
+    /// go lane by lane up to four lanes, occlusion up to two.
+    #[test]
+    fn any_hit_leaves_go_to_the_packet_sooner() {
+        let lanes = |n: u32| (1u32 << n) - 1;
+        assert!(few_lanes(lanes(4), 24, 8, false));
+        assert!(!few_lanes(lanes(5), 24, 8, false));
+        assert!(few_lanes(lanes(2), 24, 8, true));
+        assert!(!few_lanes(lanes(3), 24, 8, true));
+        // Four lanes, four-wide blocks: 4 · 6 · 2 = 48 > 24.
+        assert!(!few_lanes(lanes(4), 24, 4, false));
+    }
 }
