@@ -98,48 +98,30 @@ impl Paths {
         for k in 0..self.paths.len() {
             let mut q = self.paths[k].clone();
             let mut hit = self.first[k];
+            let slot = q.slot as usize;
             for depth in 1..=p.max_depth {
                 if depth > 1 {
                     hit = world.intersect(&q.ray);
                 }
-                self.shadow.clear();
-                self.gains.clear();
-                let more = self.step(world, p, depth, &mut q, hit);
-                *rays += 1 + self.shadow.len() as u64;
-                for (r, &(slot, gain)) in self.shadow.iter().zip(&self.gains) {
-                    if !world.occluded(r) {
-                        let l = &mut self.radiance[slot as usize];
-                        *l = *l + gain;
-                    }
+                // The light sample's shadow ray is traced at once rather than queued: one path
+                // at a time, a queue is bookkeeping with nothing to batch.
+                let mut light = None;
+                let l = &mut self.radiance[slot];
+                let more = bounce(world, p, depth, &mut q, hit, l, |r, gain| {
+                    light = Some((r, gain));
+                });
+                *rays += 1 + u64::from(light.is_some());
+                if let Some((r, gain)) = light
+                    && !world.occluded(&r)
+                {
+                    let l = &mut self.radiance[slot];
+                    *l = *l + gain;
                 }
                 if !more {
                     break;
                 }
             }
         }
-    }
-
-    /// [`bounce`] of path `q` (not one of `self.paths` while it runs), adding to its radiance
-    /// and queueing its shadow ray here.
-    fn step(
-        &mut self,
-        world: &World,
-        p: &Params,
-        depth: u32,
-        q: &mut Path,
-        hit: Option<InstanceHit>,
-    ) -> bool {
-        let l = &mut self.radiance[q.slot as usize];
-        bounce(
-            world,
-            p,
-            depth,
-            q,
-            hit,
-            l,
-            &mut self.shadow,
-            &mut self.gains,
-        )
     }
 
     /// Every path one bounce at a time, each bounce's rays as batches.
@@ -163,7 +145,14 @@ impl Paths {
             for k in 0..self.paths.len() {
                 let hit = self.hits[k];
                 let mut q = self.paths[k].clone();
-                if self.step(world, p, depth, &mut q, hit) {
+                let slot = q.slot;
+                let l = &mut self.radiance[slot as usize];
+                let (shadow, gains) = (&mut self.shadow, &mut self.gains);
+                let more = bounce(world, p, depth, &mut q, hit, l, |r, gain| {
+                    shadow.push(r);
+                    gains.push((slot, gain));
+                });
+                if more {
                     self.paths[kept] = q;
                     kept += 1;
                 }
@@ -184,9 +173,8 @@ impl Paths {
 }
 
 /// One bounce of path `q` at depth `depth`, whose ray found `found`: adds what it sees to
-/// `l`, queues its light sample's shadow ray (and its gain) and makes its next ray; false when
-/// the path ends here.
-#[allow(clippy::too_many_arguments)]
+/// `l`, hands its light sample's shadow ray and gain (what it adds if not blocked) to `light`
+/// and makes its next ray; false when the path ends here.
 fn bounce(
     world: &World,
     p: &Params,
@@ -194,8 +182,7 @@ fn bounce(
     q: &mut Path,
     found: Option<InstanceHit>,
     l: &mut Vec3,
-    shadow: &mut Vec<Ray>,
-    gains: &mut Vec<(u32, Vec3)>,
+    mut light: impl FnMut(Ray, Vec3),
 ) -> bool {
     let ray = q.ray;
     let Some(hit) = found else {
@@ -225,8 +212,7 @@ fn bounce(
     if !m.is_delta()
         && let Some((r, gain)) = light_sample(world, m, &s, n, ng, wo, &mut q.rng)
     {
-        shadow.push(r);
-        gains.push((q.slot, q.beta.mul_elem(gain)));
+        light(r, q.beta.mul_elem(gain));
     }
     let rng = &mut q.rng;
     let u = (rng.next_f32(), rng.next_f32());
