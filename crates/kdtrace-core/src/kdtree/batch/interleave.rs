@@ -71,16 +71,16 @@
 //! saved did not pay for the passes over the lanes' masks and the bookkeeping of the queue.
 //! Code at `1dd2bf0` (`settle_all`, `test_leaves`, `lanes8::two_rays`).
 //!
-//! Measured and dropped (eleventh sitting, callgrind, quick build, the lanes walk alone, a
-//! ray; 30,000 rays from random vertices of a generated terrain of 2·10⁵ triangles in random
-//! directions): each chunk counting-sorted before the lanes by its rays' origin cell (4×4×4
-//! over the tree's box), then direction octant, the answers scattered back. D1 misses fell
-//! (bunny 17.0 → 12.6, Sibenik 26.0 → 20.0, terrain 48.0 → 38.0) with the walk's instructions
-//! level (1,983 → 1,989, 2,348 → 2,357, 4,266 → 4,274), but the sort, copy and scatter added
-//! 156 instructions a ray on the bunny, and lanes / single rays (one process each, two of
-//! each alternated, load 7–8) went 1.52, 1.46 → 1.33, 1.24 on the bunny, 1.49, 1.43 → 1.45,
-//! 1.38 on Sibenik, 1.12, 1.36 → 1.50, 1.45 on the terrain: not broadly. The octant alone
-//! raised the bunny's misses (17.0 → 19.9).
+//! Measured and dropped (tenth sitting, second round; callgrind, quick build, the lanes walk
+//! alone, a ray; 30,000 rays from random vertices of a generated terrain of 2·10⁵ triangles in
+//! random directions): each chunk counting-sorted before the lanes by its rays' origin cell
+//! (4×4×4 over the tree's box), then direction octant, the answers scattered back. D1 misses
+//! fell (bunny 17.0 → 12.6, Sibenik 26.0 → 20.0, terrain 48.0 → 38.0) with the walk's
+//! instructions level (1,983 → 1,989, 2,348 → 2,357, 4,266 → 4,274), but the sort, copy and
+//! scatter added 156 instructions a ray on the bunny, and lanes / single rays (one process
+//! each, two of each alternated, load 7–8) went 1.52, 1.46 → 1.33, 1.24 on the bunny, 1.49,
+//! 1.43 → 1.45, 1.38 on Sibenik, 1.12, 1.36 → 1.50, 1.45 on the terrain: not broadly. The
+//! octant alone raised the bunny's misses (17.0 → 19.9).
 //!
 //! Shadow rays, tenth sitting (batch / single rays, one process, quick build, one thread,
 //! load about 15, two rounds; `given` is what `Auto` picks on these files): bunny 1.08 / 1.06

@@ -587,14 +587,14 @@ fn shear<L: Lanes, const KX: usize, const KY: usize, const KZ: usize>(
 /// 0.97–1.00 on the terrain, so 2.
 const BLOCK_COST_IN_TRIANGLES: usize = 2;
 
-/// [`BLOCK_COST_IN_TRIANGLES`] for occlusion packets. The packet leaf stops once every lane
-/// is occluded, and a lane's block test at its first hit block, but a block test still
-/// pays for its whole block, so any-hit leaves go to the packet sooner. Eleventh sitting,
+/// [`BLOCK_COST_IN_TRIANGLES`] for occlusion packets. The packet leaf stops once every lane is
+/// occluded, and a lane's block test at its first hit block, but a block test still pays for
+/// its whole block, so any-hit leaves go to the packet sooner. Tenth sitting (second round),
 /// callgrind as above, shadow files, against 2 (bunny, teapot, spot, Sibenik): 3 made
-/// instructions −1.0 %, −1.2 %, −1.5 %, −1.5 % and conditional mispredictions −5.0 %,
-/// −3.6 %, −5.5 %, −1.5 %; 2.5 −1.5 %, −1.2 %, −1.6 %, −1.3 % with mispredictions only
-/// −0.4 to −2.1 %; 4 more instructions than 2 on bunny (+1.8 %). Terrain (3·10⁵ triangles,
-/// 256² close-up, almost no shadow ray occluded): the same within 0.01 %.
+/// instructions −1.0 %, −1.2 %, −1.5 %, −1.5 % and conditional mispredictions −5.0 %, −3.6 %,
+/// −5.5 %, −1.5 %; 2.5 −1.5 %, −1.2 %, −1.6 %, −1.3 % with mispredictions only −0.4 to −2.1 %;
+/// 4 more instructions than 2 on bunny (+1.8 %). Terrain (3·10⁵ triangles, 256² close-up,
+/// almost no shadow ray occluded): the same within 0.01 %.
 const ANY_HIT_BLOCK_COST_IN_TRIANGLES: usize = 3;
 
 /// Whether a leaf of `count` triangles that the lanes `lanes` visit is tested lane by lane,
