@@ -337,7 +337,10 @@ fn partition(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
 /// through [`cut_straddler`], as its serial subtrees do: bunny, one thread, 403.9 → 395.7 M
 /// instructions for the whole `stats` run).
 fn partition_into(ctx: &Ctx, refs: &[Ref], p: Plane, below: &mut Vec<Ref>, above: &mut Vec<Ref>) {
-    for &r in refs {
+    for (i, &r) in refs.iter().enumerate() {
+        if let Some(ahead) = refs.get(i + PREFETCH_AHEAD) {
+            prefetch_triangle(ctx.tris, ahead.prim);
+        }
         let (min, max) = (r.b.min[p.axis], r.b.max[p.axis]);
         match (min <= p.pos, max > p.pos) {
             (true, false) => below.push(r),
@@ -359,6 +362,37 @@ fn partition_into(ctx: &Ctx, refs: &[Ref], p: Plane, below: &mut Vec<Ref>, above
                     above.push(Ref { prim: r.prim, b: a });
                 }
             }
+        }
+    }
+}
+
+/// How many references ahead of the one being partitioned the partitions ask for a
+/// triangle ([`prefetch_triangle`]): from 8 to 64 measured the same.
+pub(super) const PREFETCH_AHEAD: usize = 16;
+
+/// Asks the cache for the vertices of triangle `prim` of `tris`, which a partition reads if
+/// the reference straddles its plane.
+///
+/// Those reads were the partitions' stalls: a straddler's triangle is the first data of it a
+/// node reads (the counts and the plane read the references' boxes only), and the mesh does
+/// not stay in L2 (the bunny's 69 k triangles are 2.5 MB). So each partition asks for the
+/// triangle a few references ahead, whether or not it straddles (testing costs what the
+/// request does).
+#[inline]
+pub(super) fn prefetch_triangle(tris: &[Triangle], prim: u32) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(t) = tris.get(prim as usize) {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let first: *const i8 = (t as *const Triangle).cast();
+        // A triangle is 36 bytes and may end on the next cache line.
+        let last = first.wrapping_add(std::mem::size_of::<Triangle>() - 1);
+        // SAFETY: a prefetch only hints the cache: it reads nothing into the program and
+        // cannot fault, and both addresses lie inside `t`. SSE, which has the instruction,
+        // is part of x86-64's baseline. `prefetching_leaves_every_triangle_as_it_was`
+        // exercises it.
+        unsafe {
+            _mm_prefetch::<_MM_HINT_T0>(first);
+            _mm_prefetch::<_MM_HINT_T0>(last);
         }
     }
 }
@@ -612,6 +646,19 @@ mod tests {
                 "{threads} threads, packed {packed}"
             );
         }
+    }
+
+    /// Asking for any triangle of a mesh (and for an index past its end, which asks for
+    /// nothing) changes none of them.
+    #[test]
+    fn prefetching_leaves_every_triangle_as_it_was() {
+        let tris = soup(50, 4);
+        let copy = tris.clone();
+        for prim in 0..=tris.len() as u32 {
+            prefetch_triangle(&tris, prim);
+        }
+        prefetch_triangle(&tris, u32::MAX);
+        assert!(tris.iter().zip(&copy).all(|(a, b)| a.v == b.v));
     }
 
     /// Random small triangles in the unit cube.

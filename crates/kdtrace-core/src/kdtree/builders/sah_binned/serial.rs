@@ -19,7 +19,10 @@
 use std::cell::Cell;
 use std::ops::Range;
 
-use super::{BINS, Bins, Ctx, Plane, Pricer, Ref, bins_for, cut_straddler, scan32};
+use super::{
+    BINS, Bins, Ctx, PREFETCH_AHEAD, Plane, Pricer, Ref, bins_for, cut_straddler,
+    prefetch_triangle, scan32,
+};
 use crate::kdtree::builders::budget::Budget;
 use crate::kdtree::builders::packed::Packed;
 use crate::kdtree::node::Node;
@@ -248,7 +251,13 @@ fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -
     let (mut nb, mut na) = (0usize, 0usize);
     // One pointer for the reads and the below side's writes, which go past the length.
     let (refs, above) = (s.refs.as_mut_ptr(), s.above.as_mut_ptr());
+    let end = range.end;
     for i in range {
+        if i + PREFETCH_AHEAD < end {
+            // SAFETY: as for `r` below, with `i + PREFETCH_AHEAD < range.end`.
+            let ahead = unsafe { (*refs.add(i + PREFETCH_AHEAD)).prim };
+            prefetch_triangle(ctx.tris, ahead);
+        }
         // SAFETY: `i < range.end <= s.refs.len()` (asserted): an initialised reference,
         // before the slots being written (at `below0 + nb`, past the length).
         let r = unsafe { *refs.add(i) };
