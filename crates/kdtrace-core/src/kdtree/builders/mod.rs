@@ -19,6 +19,7 @@ mod sah_full;
 mod spatial_median;
 
 pub(crate) use self::flatten::{Tree, flatten};
+pub(crate) use self::sah_binned::prefetch_triangle;
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 

@@ -371,7 +371,7 @@ fn partition_into(ctx: &Ctx, refs: &[Ref], p: Plane, below: &mut Vec<Ref>, above
 pub(super) const PREFETCH_AHEAD: usize = 16;
 
 /// Asks the cache for the vertices of triangle `prim` of `tris`, which a partition reads if
-/// the reference straddles its plane.
+/// the reference straddles its plane (and `KdTree::build` when it fills the leaf blocks).
 ///
 /// Those reads were the partitions' stalls: a straddler's triangle is the first data of it a
 /// node reads (the counts and the plane read the references' boxes only), and the mesh does
@@ -379,7 +379,7 @@ pub(super) const PREFETCH_AHEAD: usize = 16;
 /// triangle a few references ahead, whether or not it straddles (testing costs what the
 /// request does).
 #[inline]
-pub(super) fn prefetch_triangle(tris: &[Triangle], prim: u32) {
+pub(crate) fn prefetch_triangle(tris: &[Triangle], prim: u32) {
     #[cfg(target_arch = "x86_64")]
     if let Some(t) = tris.get(prim as usize) {
         use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
