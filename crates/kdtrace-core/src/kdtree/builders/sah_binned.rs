@@ -321,6 +321,10 @@ fn partition_chunks(ctx: &Ctx, chunks: &Chunks, n: usize, p: Plane) -> (Chunks, 
 }
 
 /// [`partition_into`] new lists.
+///
+/// (Writing both partitions through one unchecked raw-pointer loop, the serial one's, was
+/// tried: bunny callgrind 347.4 → 346.6 M instructions, 1.387 → 1.430 M mispredictions;
+/// dropped.)
 fn partition(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
     // Room for every reference on each side: a side that outgrew a smaller guess was copied
     // to a larger buffer (10^6 terrain: 1,462 reallocations, 2 % of the build's

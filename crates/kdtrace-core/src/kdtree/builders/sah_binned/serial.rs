@@ -15,6 +15,17 @@
 //! instead of counting again (with the empty-space bonus most cuts of a kd-tree are such).
 //! A node of at most [`SahCosts::block`](crate::SahCosts::block) references tries those
 //! planes only: any other split prices both sides as a full block, more than the leaf.
+//!
+//! Tried and dropped (bunny, one thread, the build's thread CPU time with the variants
+//! switched by a flag in one process, 40 alternated rounds, medians): the partition's
+//! below/above choice without a branch (both sides written, counts and boxes by selects,
+//! straddlers still branched): +1.4 %; counting alternate references into two sets of
+//! bins (to break the increments' store-to-load chains), from 16, 64, 256 or 1,024
+//! references: −1.9 % to +0.7 %, level; prefetching only the triangles of references
+//! that straddle (the plane tested on the reference ahead, a select of the address): +4 %,
+//! since the other triangles' requests warm the ones the children's planes cut; binning
+//! only the longest axis of the references' box in nodes of at most 32, 64 or 128
+//! references: SAH cost Sibenik +3.6 %, +11.0 %, +16.7 % (teapot +1.3 %, +8.8 %, +9.7 %).
 
 use std::cell::Cell;
 use std::ops::Range;
