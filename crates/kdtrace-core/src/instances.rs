@@ -276,8 +276,12 @@ pub struct Instances {
     /// object space of those that are not moved.
     moved: Vec<bool>,
     /// `order` by world box surface area, smallest first: the order in which up to
-    /// [`FEW_INSTANCES`] are asked whether they block a ray (see [`Instances::occluded`]).
+    /// [`FEW_INSTANCES`] are asked whether they block a ray (see [`Instances::occluded`]), and
+    /// for its closest hit (see [`Instances::intersect`]).
     blockers_first: Vec<u32>,
+    /// Up to [`FEW_INSTANCES`], each instance's place in `order`: of two hits as close, the
+    /// one of the later instance there is kept, as visiting them in that order would.
+    rank: Vec<u32>,
     /// Per mesh, the planes of a one-leaf tree's triangles ([`one_leaf::Planes`]), which
     /// answer most shadow rays inside a room without its leaf test.
     planes: Vec<Option<one_leaf::Planes>>,
@@ -341,6 +345,17 @@ impl Instances {
             let area = |i: u32| instances[i as usize].bounds.surface_area();
             area(a).total_cmp(&area(b))
         });
+        let mut rank = vec![
+            0;
+            if order.len() <= FEW_INSTANCES {
+                instances.len()
+            } else {
+                0
+            }
+        ];
+        for (place, &i) in order.iter().enumerate().take(rank.len()) {
+            rank[i as usize] = place as u32;
+        }
         Ok(Instances {
             instances,
             nodes,
@@ -349,6 +364,7 @@ impl Instances {
             lone_leaf,
             moved,
             blockers_first,
+            rank,
             planes: trees.iter().map(one_leaf::Planes::new).collect(),
         })
     }
@@ -368,7 +384,8 @@ impl Instances {
     pub fn bytes(&self) -> usize {
         self.instances.len() * std::mem::size_of::<Instance>()
             + self.nodes.len() * std::mem::size_of::<Node>()
-            + (self.order.len() + self.blockers_first.len()) * std::mem::size_of::<u32>()
+            + (self.order.len() + self.blockers_first.len() + self.rank.len())
+                * std::mem::size_of::<u32>()
             + self
                 .planes
                 .iter()
@@ -393,9 +410,12 @@ impl Instances {
             // In turn, without `walk`'s closure: the Cornell bunny's two instances spent
             // a tenth of their time outside the trees in that call and its ray copies.
             let mut world = *ray;
-            for &i in &self.order {
-                let tree = &trees[self.instances[i as usize].object as usize];
-                if let Some(hit) = one_leaf::intersect(tree, &self.local_ray(i, &world)) {
+            for &i in &self.blockers_first {
+                let object = self.instances[i as usize].object;
+                let hit = self.mesh_intersect(object, &self.local_ray(i, &world), trees);
+                if let Some(hit) = hit
+                    && self.closer(i, &hit, best.as_ref())
+                {
                     world.t_max = hit.t;
                     best = Some(InstanceHit { instance: i, hit });
                 }
@@ -551,6 +571,36 @@ impl Instances {
             return false;
         }
         one_leaf::occluded(&trees[object as usize], local)
+    }
+
+    /// Whether `hit`, of instance `i` and no farther than `best`, is to replace it: closer,
+    /// or as close and of an instance later in `order` (up to [`FEW_INSTANCES`]).
+    ///
+    /// Up to [`FEW_INSTANCES`] the closest hit is asked of the smallest instance first
+    /// (`blockers_first`): a hit on an object inside a room cuts the ray short before the
+    /// room is asked, and a segment that then keeps clear of the room's planes needs no
+    /// test there (on the Cornell bunny, whose room was asked first, the bunny's hits never
+    /// spared the room's test). The answer stays that of visiting `order` in turn, where a
+    /// later instance's hit as close as the best so far replaces it.
+    #[inline(always)]
+    fn closer(&self, i: u32, hit: &Hit, best: Option<&InstanceHit>) -> bool {
+        best.is_none_or(|b| {
+            hit.t < b.hit.t || self.rank[i as usize] > self.rank[b.instance as usize]
+        })
+    }
+
+    /// The closest hit of `local` (in its space) in mesh `object`: none, without a test,
+    /// where the segment keeps clear of the planes of a one-leaf tree (a ray already cut
+    /// short inside a room); else the leaf test or the walk ([`one_leaf::intersect`]).
+    #[inline(always)]
+    fn mesh_intersect(&self, object: u32, local: &Ray, trees: &[KdTree]) -> Option<Hit> {
+        if local.t_max < f32::INFINITY
+            && let Some(p) = &self.planes[object as usize]
+            && p.clear_of(local)
+        {
+            return None;
+        }
+        one_leaf::intersect(&trees[object as usize], local)
     }
 
     /// `world` carried into instance `i`'s object space (as it is, for an unmoved instance).
@@ -831,6 +881,94 @@ mod tests {
             packet_hits > 20 && packet_hits < 236,
             "{packet_hits} of 256 hit"
         );
+    }
+
+    /// The old visit of up to four instances: each in `order`, the ray cut short at the
+    /// closest hit so far, a later instance's hit as close replacing it.
+    fn in_turn(set: &Instances, trees: &[KdTree], ray: &Ray) -> Option<InstanceHit> {
+        let mut world = *ray;
+        let mut best = None;
+        for &i in &set.order {
+            let tree = &trees[set.instances[i as usize].object as usize];
+            if let Some(hit) = tree.intersect(&set.local_ray(i, &world)) {
+                world.t_max = hit.t;
+                best = Some(InstanceHit { instance: i, hit });
+            }
+        }
+        best
+    }
+
+    /// Up to four instances are asked for the closest hit smallest first, yet answer as the
+    /// visit in `order` (singly, in batches and in packets): of two unmoved copies of a
+    /// square, whose hits tie, the one later in `order`; and a ray cut short on a square
+    /// inside a room keeps clear of the room's planes, which then spare its test.
+    #[test]
+    fn few_instances_keep_the_orders_ties() {
+        let one_leaf = BuildOptions {
+            max_depth: Some(0),
+            ..BuildOptions::default()
+        };
+        let room = crate::geometry::shapes::cuboid(Vec3::splat(-2.0), Vec3::splat(2.0));
+        let square = [
+            Triangle::new(
+                Vec3::ZERO,
+                Vec3::new(1.0, 0.0, 0.0),
+                Vec3::new(1.0, 1.0, 0.0),
+            ),
+            Triangle::new(
+                Vec3::ZERO,
+                Vec3::new(1.0, 1.0, 0.0),
+                Vec3::new(0.0, 1.0, 0.0),
+            ),
+        ];
+        let trees = vec![
+            KdTree::build(&room, &one_leaf),
+            KdTree::build(&square, &BuildOptions::default()),
+        ];
+        let placed = [
+            (1, Affine::IDENTITY),
+            (0, Affine::IDENTITY),
+            (1, Affine::IDENTITY),
+        ];
+        let set = Instances::build(&trees, &placed).unwrap();
+        assert_eq!(set.blockers_first[2], 1, "the room is asked last");
+        let planes = set.planes[0].as_ref().expect("the room has planes");
+        let squares: Vec<u32> = set.order.iter().copied().filter(|&i| i != 1).collect();
+        let (mut ties, mut spared) = (0, 0);
+        let rays: Vec<Ray> = (0..800)
+            .map(|k| {
+                let f = k as f32;
+                let o = Vec3::new((f * 0.37).sin(), (f * 0.11).cos(), 1.5);
+                let to = Vec3::new(
+                    0.5 + 0.6 * (f * 0.7).sin(),
+                    0.5 + 0.6 * (f * 0.3).cos(),
+                    0.0,
+                );
+                Ray::new(o, to - o)
+            })
+            .collect();
+        for (k, ray) in rays.iter().enumerate() {
+            let want = in_turn(&set, &trees, ray);
+            assert_eq!(set.intersect(&trees, ray), want, "ray {k}");
+            if let Some(w) = want
+                && w.instance != 1
+            {
+                // Both squares hit: the later one in `order` is kept.
+                assert_eq!(w.instance, squares[1], "ray {k}");
+                ties += 1;
+                spared += usize::from(planes.clear_of(&Ray {
+                    t_max: w.hit.t,
+                    ..*ray
+                }));
+            }
+        }
+        assert!(ties > 100 && spared > 100, "{ties} ties, {spared} spared");
+        let mut batch = vec![None; rays.len()];
+        set.intersect_batch(&trees, &rays, &mut batch);
+        for (k, (ray, got)) in rays.iter().zip(&batch).enumerate() {
+            assert_eq!(*got, in_turn(&set, &trees, ray), "batch ray {k}");
+        }
+        packets_answer_as_single_rays(&set, &trees, &rays);
     }
 
     #[test]

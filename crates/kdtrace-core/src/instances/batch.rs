@@ -6,7 +6,7 @@
 //! bit for bit: the instances are visited in the same order, each ray cut short at its hit so
 //! far before the next instance, and a batch answers as single rays do.
 
-use super::{FEW_INSTANCES, InstanceHit, Instances, one_leaf};
+use super::{FEW_INSTANCES, InstanceHit, Instances};
 use crate::kdtree::batch::LANES_MIN_NODES;
 use crate::{Hit, KdTree, Ray};
 
@@ -51,17 +51,20 @@ impl Instances {
         let mut world = rays.to_vec();
         let mut local = Vec::new();
         let mut hits = Vec::new();
-        for &i in &self.order {
-            let tree = &trees[self.instances[i as usize].object as usize];
+        for &i in &self.blockers_first {
+            let object = self.instances[i as usize].object;
+            let tree = &trees[object as usize];
             let mut take = |k: usize, hit: Option<Hit>, world: &mut [Ray]| {
-                if let Some(hit) = hit {
+                if let Some(hit) = hit
+                    && self.closer(i, &hit, out[k].as_ref())
+                {
                     world[k].t_max = hit.t;
                     out[k] = Some(InstanceHit { instance: i, hit });
                 }
             };
             if !batches(tree) {
                 for k in 0..world.len() {
-                    let hit = one_leaf::intersect(tree, &self.local_ray(i, &world[k]));
+                    let hit = self.mesh_intersect(object, &self.local_ray(i, &world[k]), trees);
                     take(k, hit, &mut world);
                 }
                 continue;
@@ -163,7 +166,7 @@ mod tests {
             .collect();
         let opts = BuildOptions::default();
         let trees = vec![KdTree::build(&tetra, &opts), KdTree::build(&soup, &opts)];
-        assert!(one_leaf::is_one_leaf(&trees[0]) && !batches(&trees[0]));
+        assert!(crate::instances::one_leaf::is_one_leaf(&trees[0]) && !batches(&trees[0]));
         assert!(batches(&trees[1]), "{} nodes", trees[1].nodes().len());
         trees
     }
