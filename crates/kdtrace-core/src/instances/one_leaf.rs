@@ -164,26 +164,51 @@ impl Planes {
     /// that nothing in the tree can block it. False for an unbounded or NaN segment.
     #[inline]
     pub(super) fn clear_of(&self, ray: &Ray) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if Kernel::best() == Kernel::Avx2 && Kernel::Avx2.available() {
+            // SAFETY: the CPU has every feature `clear_of_avx2` is compiled with, just checked.
+            return unsafe { self.clear_of_avx2(ray) };
+        }
+        self.clear_here(ray)
+    }
+
+    /// [`Planes::clear_of`] compiled with the walk's AVX2 features: a row's eight lanes are
+    /// then one register and the instructions take three operands (callgrind, the Cornell
+    /// bunny's shadow rays: 123 instructions a call with its dispatch, against 154).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+    fn clear_of_avx2(&self, ray: &Ray) -> bool {
+        self.clear_here(ray)
+    }
+
+    /// [`Planes::clear_of`] on the features of its caller: the same operations on any.
+    #[inline(always)]
+    fn clear_here(&self, ray: &Ray) -> bool {
         let Some((p0, p1, m)) = self.ends(ray) else {
             return false;
         };
         // Every lane of a row, without stopping at the first plane that fails: most segments
         // are clear of all, and the straight loop compiles to vector lanes (callgrind, the
         // bunny scene's shadow rays: 183 instructions a call against 267 plane by plane).
-        self.rows.iter().all(|[nx, ny, nz, c]| {
+        // A loop, not `all` with a closure: the closure is a function of its own, which
+        // `clear_of_avx2` left a call compiled without AVX2.
+        for [nx, ny, nz, c] in &self.rows {
             let mut clear = true;
             for j in 0..ROW {
                 let s0 = nx[j] * p0.x + ny[j] * p0.y + nz[j] * p0.z - c[j];
                 let s1 = nx[j] * p1.x + ny[j] * p1.y + nz[j] * p1.z - c[j];
                 clear &= (s0 > m) & (s1 > m) | (s0 < -m) & (s1 < -m);
             }
-            clear
-        })
+            if !clear {
+                return false;
+            }
+        }
+        true
     }
 
     /// The ends of `ray`'s segment `[t_min, t_max]` and the margin they must keep from every
     /// plane, or `None` where the margin's bound does not hold (an infinite or huge end).
-    #[inline]
+    #[inline(always)]
     fn ends(&self, ray: &Ray) -> Option<(Vec3, Vec3, f32)> {
         let (p0, p1) = (ray.at(ray.t_min), ray.at(ray.t_max));
         // The origin counts: far from the segment, it sets the rounding of both the ends and
@@ -604,6 +629,7 @@ mod tests {
         for (k, r) in segments.iter().enumerate() {
             let want = one_by_one(r);
             assert_eq!(planes.clear_of(r), want, "segment {k}: {r:?}");
+            assert_eq!(planes.clear_here(r), want, "portable, segment {k}: {r:?}");
             cleared += usize::from(want);
         }
         assert!(
