@@ -395,7 +395,10 @@ impl Instances {
 
     /// The closest hit of `ray` among all instances; `trees` are the meshes' trees, as given
     /// to [`Instances::build`].
+    #[inline]
     pub fn intersect(&self, trees: &[KdTree], ray: &Ray) -> Option<InstanceHit> {
+        // The lone instance here, inline in the caller, the rest out of line: the rest's
+        // frame (saved registers, a stack of its own) cost every ray of the Cornell box.
         if let Some(i) = self.lone {
             let tree = &trees[self.instances[i as usize].object as usize];
             let hit = if self.lone_leaf {
@@ -405,6 +408,12 @@ impl Instances {
             };
             return hit.map(|hit| InstanceHit { instance: i, hit });
         }
+        self.intersect_placed(trees, ray)
+    }
+
+    /// [`Instances::intersect`] where there is no lone instance.
+    #[inline(never)]
+    fn intersect_placed(&self, trees: &[KdTree], ray: &Ray) -> Option<InstanceHit> {
         let mut best = None;
         if self.order.len() <= FEW_INSTANCES {
             // In turn, without `walk`'s closure: the Cornell bunny's two instances spent
@@ -494,7 +503,9 @@ impl Instances {
     /// a large instance's box holds (a room around the objects in it, and the shadow rays
     /// crossing it) is more often blocked by the small ones, and a blocked ray then skips the
     /// rest.
+    #[inline]
     pub fn occluded(&self, trees: &[KdTree], ray: &Ray) -> bool {
+        // As `intersect`: the lone instance inline, the rest out of line.
         if let Some(i) = self.lone {
             let tree = &trees[self.instances[i as usize].object as usize];
             return if self.lone_leaf {
@@ -503,6 +514,12 @@ impl Instances {
                 tree.occluded(ray)
             };
         }
+        self.occluded_placed(trees, ray)
+    }
+
+    /// [`Instances::occluded`] where there is no lone instance.
+    #[inline(never)]
+    fn occluded_placed(&self, trees: &[KdTree], ray: &Ray) -> bool {
         if self.order.len() <= FEW_INSTANCES {
             return self.blockers_first.iter().any(|&i| {
                 let object = self.instances[i as usize].object;
