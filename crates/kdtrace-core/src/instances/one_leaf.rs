@@ -253,22 +253,18 @@ fn leaf<const ANY_HIT: bool>(tree: &KdTree, ray: &Ray, root: Node, kernel: Kerne
         // SAFETY: the CPU has every feature `leaf_avx2` is compiled with, just checked.
         return unsafe { leaf_avx2::<ANY_HIT>(tree, ray, start, count) };
     }
-    leaf_portable::<ANY_HIT>(tree, ray, start, count)
+    leaf_portable::<ANY_HIT>(tree, ray, root)
 }
 
 /// [`leaf`] on the target's baseline, out of line, as the walk's portable copy: inlined, its
 /// frame was set up on every call, on CPUs that take `leaf_avx2` too.
 #[inline(never)]
-fn leaf_portable<const ANY_HIT: bool>(
-    tree: &KdTree,
-    ray: &Ray,
-    start: usize,
-    count: usize,
-) -> Option<Hit> {
+fn leaf_portable<const ANY_HIT: bool>(tree: &KdTree, ray: &Ray, root: Node) -> Option<Hit> {
     let pre = Watertight::prepare(ray);
-    let (mut best, mut t_best) = (None, ray.t_max.min(f32::MAX));
-    Watertight::test_leaf::<ANY_HIT>(&pre, ray, tree, start, count, &mut best, &mut t_best);
-    best
+    let mut found = (None, ray.t_max.min(f32::MAX));
+    let (start, count) = (root.offset() as usize, root.count() as usize);
+    Watertight::test_leaf::<ANY_HIT>(&pre, ray, tree, start, count, &mut found.0, &mut found.1);
+    found.0
 }
 
 /// [`leaf`] compiled with AVX2, so that the eight-lane test inlines into it as it does into
