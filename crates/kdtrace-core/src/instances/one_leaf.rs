@@ -164,44 +164,75 @@ impl Planes {
     /// that nothing in the tree can block it. False for an unbounded or NaN segment.
     #[inline]
     pub(super) fn clear_of(&self, ray: &Ray) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if Kernel::best() == Kernel::Avx2 && Kernel::Avx2.available() {
+            // SAFETY: the CPU has every feature `clear_of_avx2` is compiled with, just checked.
+            return unsafe { self.clear_of_avx2(ray) };
+        }
+        self.clear_here(ray)
+    }
+
+    /// [`Planes::clear_of`] compiled with the walk's AVX2 features: a row's eight lanes are
+    /// then one register and the instructions take three operands (callgrind, the Cornell
+    /// bunny's shadow rays: 123 instructions a call with its dispatch, against 154).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+    fn clear_of_avx2(&self, ray: &Ray) -> bool {
+        self.clear_here(ray)
+    }
+
+    /// [`Planes::clear_of`] on the features of its caller: the same operations on any.
+    #[inline(always)]
+    fn clear_here(&self, ray: &Ray) -> bool {
         let Some((p0, p1, m)) = self.ends(ray) else {
             return false;
         };
         // Every lane of a row, without stopping at the first plane that fails: most segments
         // are clear of all, and the straight loop compiles to vector lanes (callgrind, the
         // bunny scene's shadow rays: 183 instructions a call against 267 plane by plane).
-        self.rows.iter().all(|[nx, ny, nz, c]| {
+        // A loop, not `all` with a closure: the closure is a function of its own, which
+        // `clear_of_avx2` left a call compiled without AVX2.
+        for [nx, ny, nz, c] in &self.rows {
             let mut clear = true;
             for j in 0..ROW {
                 let s0 = nx[j] * p0.x + ny[j] * p0.y + nz[j] * p0.z - c[j];
                 let s1 = nx[j] * p1.x + ny[j] * p1.y + nz[j] * p1.z - c[j];
                 clear &= (s0 > m) & (s1 > m) | (s0 < -m) & (s1 < -m);
             }
-            clear
-        })
+            if !clear {
+                return false;
+            }
+        }
+        true
     }
 
     /// The ends of `ray`'s segment `[t_min, t_max]` and the margin they must keep from every
     /// plane, or `None` where the margin's bound does not hold (an infinite or huge end).
-    #[inline]
+    #[inline(always)]
     fn ends(&self, ray: &Ray) -> Option<(Vec3, Vec3, f32)> {
         let (p0, p1) = (ray.at(ray.t_min), ray.at(ray.t_max));
         // The origin counts: far from the segment, it sets the rounding of both the ends and
         // the leaf test (|t · dir| is at most |end| + |origin|).
-        let size = ray
-            .origin
-            .abs()
-            .max(p0.abs())
-            .max(p1.abs())
-            .max_elem()
-            .max(self.size);
+        // Plain comparisons, not `f32::max`, whose care for NaN took 80 of the call's 190
+        // instructions (callgrind, the Cornell bunny's shadow rays).
+        let size = [largest(p0), largest(p1), self.size]
+            .into_iter()
+            .fold(largest(ray.origin), |a, b| if a > b { a } else { b });
         // An infinite end makes `size` infinite, and nothing is cleared; a NaN end may vanish
-        // from `size` (`f32::max` drops NaN), but every comparison of a NaN in `clear_of` is
-        // false.
+        // from `size` (a comparison with NaN is false, so the other number is kept), but then
+        // every comparison of it in `clear_of` is false.
         SIZES
             .contains(&size)
             .then_some((p0, p1, PLANE_MARGIN * size))
     }
+}
+
+/// The largest magnitude of `v`'s coordinates, by plain comparisons (NaN may be dropped).
+#[inline(always)]
+fn largest(v: Vec3) -> f32 {
+    let a = v.abs();
+    let xy = if a.x > a.y { a.x } else { a.y };
+    if xy > a.z { xy } else { a.z }
 }
 
 /// Planes a row of [`Planes::rows`]: one AVX register, or two SSE registers of four lanes.
@@ -222,10 +253,18 @@ fn leaf<const ANY_HIT: bool>(tree: &KdTree, ray: &Ray, root: Node, kernel: Kerne
         // SAFETY: the CPU has every feature `leaf_avx2` is compiled with, just checked.
         return unsafe { leaf_avx2::<ANY_HIT>(tree, ray, start, count) };
     }
+    leaf_portable::<ANY_HIT>(tree, ray, root)
+}
+
+/// [`leaf`] on the target's baseline, out of line, as the walk's portable copy: inlined, its
+/// frame was set up on every call, on CPUs that take `leaf_avx2` too.
+#[inline(never)]
+fn leaf_portable<const ANY_HIT: bool>(tree: &KdTree, ray: &Ray, root: Node) -> Option<Hit> {
     let pre = Watertight::prepare(ray);
-    let (mut best, mut t_best) = (None, ray.t_max.min(f32::MAX));
-    Watertight::test_leaf::<ANY_HIT>(&pre, ray, tree, start, count, &mut best, &mut t_best);
-    best
+    let mut found = (None, ray.t_max.min(f32::MAX));
+    let (start, count) = (root.offset() as usize, root.count() as usize);
+    Watertight::test_leaf::<ANY_HIT>(&pre, ray, tree, start, count, &mut found.0, &mut found.1);
+    found.0
 }
 
 /// [`leaf`] compiled with AVX2, so that the eight-lane test inlines into it as it does into
@@ -598,6 +637,7 @@ mod tests {
         for (k, r) in segments.iter().enumerate() {
             let want = one_by_one(r);
             assert_eq!(planes.clear_of(r), want, "segment {k}: {r:?}");
+            assert_eq!(planes.clear_here(r), want, "portable, segment {k}: {r:?}");
             cleared += usize::from(want);
         }
         assert!(
