@@ -12,7 +12,7 @@
 use super::material::{Bsdf, cosine_hemisphere, fresnel_dielectric, reflect, refract};
 use super::path::{Paths, shadow_ray};
 use super::sampling::Pcg32;
-use super::world::{SurfaceHit, World, spawn};
+use super::world::{SurfaceHit, World, offset_scale, spawn};
 use kdtrace_core::{InstanceHit, Ray, Vec3};
 
 /// Which integrator.
@@ -160,7 +160,7 @@ fn whitted_from(
                 }
                 let f = m.eval(n, wo, ls.wi, s.uv);
                 *rays += 1;
-                if f.max_elem() > 0.0 && !world.occluded(&shadow_ray(&s, &ls)) {
+                if f.max_elem() > 0.0 && !world.occluded(&shadow_ray(&s, offset_scale(s.p), &ls)) {
                     let scale = if ls.pdf > 0.0 { cos / ls.pdf } else { cos };
                     l = l + f.mul_elem(ls.radiance) * scale;
                 }

@@ -98,23 +98,11 @@ impl Material {
     /// The BSDF times nothing (no cosine) for a non-delta material; zero for delta ones and
     /// for `wi` below the surface.
     pub fn eval(&self, n: Vec3, wo: Vec3, wi: Vec3, uv: Option<[f32; 2]>) -> Vec3 {
-        if wi.dot(n) <= 0.0 {
+        let cos = wi.dot(n);
+        if cos <= 0.0 {
             return Vec3::ZERO;
         }
-        match &self.bsdf {
-            Bsdf::Diffuse { kd, texture } => textured(*kd, texture, uv) * FRAC_1_PI,
-            Bsdf::Glossy {
-                kd,
-                texture,
-                ks,
-                ns,
-            } => {
-                let cos_a = reflect(wo, n).dot(wi).max(0.0);
-                textured(*kd, texture, uv) * FRAC_1_PI
-                    + *ks * ((ns + 2.0) / (2.0 * PI) * cos_a.powf(*ns))
-            }
-            Bsdf::Mirror { .. } | Bsdf::Glass { .. } => Vec3::ZERO,
-        }
+        self.eval_pdf(n, wo, wi, cos, uv).0
     }
 
     /// The density with which [`Material::sample`] draws `wi` (0 for delta materials).
@@ -123,15 +111,40 @@ impl Material {
         if cos <= 0.0 {
             return 0.0;
         }
+        self.eval_pdf(n, wo, wi, cos, None).1
+    }
+
+    /// [`Material::eval`] and [`Material::pdf`] together, for a `wi` above the surface whose
+    /// cosine `cos = wi·n` (positive) the caller has found: the same values bit for bit, the
+    /// glossy lobe's `powf` taken once rather than twice.
+    #[inline]
+    pub fn eval_pdf(
+        &self,
+        n: Vec3,
+        wo: Vec3,
+        wi: Vec3,
+        cos: f32,
+        uv: Option<[f32; 2]>,
+    ) -> (Vec3, f32) {
         match &self.bsdf {
-            Bsdf::Diffuse { .. } => cos * FRAC_1_PI,
-            Bsdf::Glossy { kd, ks, ns, .. } => {
-                let p_spec = specular_probability(*kd, *ks);
-                let cos_a = reflect(wo, n).dot(wi).max(0.0);
-                (1.0 - p_spec) * cos * FRAC_1_PI
-                    + p_spec * (ns + 1.0) / (2.0 * PI) * cos_a.powf(*ns)
+            Bsdf::Diffuse { kd, texture } => {
+                (textured(*kd, texture, uv) * FRAC_1_PI, cos * FRAC_1_PI)
             }
-            Bsdf::Mirror { .. } | Bsdf::Glass { .. } => 0.0,
+            Bsdf::Glossy {
+                kd,
+                texture,
+                ks,
+                ns,
+            } => {
+                let p_spec = specular_probability(*kd, *ks);
+                let lobe = reflect(wo, n).dot(wi).max(0.0).powf(*ns);
+                let f =
+                    textured(*kd, texture, uv) * FRAC_1_PI + *ks * ((ns + 2.0) / (2.0 * PI) * lobe);
+                let pdf =
+                    (1.0 - p_spec) * cos * FRAC_1_PI + p_spec * (ns + 1.0) / (2.0 * PI) * lobe;
+                (f, pdf)
+            }
+            Bsdf::Mirror { .. } | Bsdf::Glass { .. } => (Vec3::ZERO, 0.0),
         }
     }
 
@@ -164,12 +177,19 @@ impl Material {
                 } else {
                     cosine_hemisphere(n, u)
                 };
-                let pdf = self.pdf(n, wo, wi);
+                let cos = wi.dot(n);
+                if cos <= 0.0 {
+                    return None;
+                }
+                let (f, pdf) = self.eval_pdf(n, wo, wi, cos, uv);
                 if pdf <= 0.0 {
                     return None;
                 }
-                let weight = self.eval(n, wo, wi, uv) * (wi.dot(n) / pdf);
-                Some(BsdfSample { wi, weight, pdf })
+                Some(BsdfSample {
+                    wi,
+                    weight: f * (cos / pdf),
+                    pdf,
+                })
             }
             Bsdf::Mirror { ks } => Some(BsdfSample {
                 wi: reflect(wo, n),

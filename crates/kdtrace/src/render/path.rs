@@ -12,7 +12,7 @@ use super::integrators::{Params, facing, power_heuristic};
 use super::lights::LightSample;
 use super::material::Material;
 use super::sampling::Pcg32;
-use super::world::{SurfaceHit, World, shadow_to, spawn};
+use super::world::{SurfaceHit, World, offset_scale, shadow_to, spawn_off};
 use kdtrace_core::{InstanceHit, Ray, Vec3};
 
 /// One path between bounces.
@@ -209,8 +209,10 @@ fn bounce(
     }
     let wo = -ray.dir.normalized();
     let (n, ng) = facing(&s);
+    // Found once for the shadow ray and the next ray, which both leave from `s.p`.
+    let off = offset_scale(s.p);
     if !m.is_delta()
-        && let Some((r, gain)) = light_sample(world, m, &s, n, ng, wo, &mut q.rng)
+        && let Some((r, gain)) = light_sample(world, m, &s, off, (n, ng), wo, &mut q.rng)
     {
         light(r, q.beta.mul_elem(gain));
     }
@@ -225,7 +227,7 @@ fn bounce(
     }
     q.beta = q.beta.mul_elem(bs.weight);
     q.prev = (bs.pdf > 0.0).then_some((s.p, bs.pdf));
-    q.ray = spawn(s.p, s.ng, bs.wi);
+    q.ray = spawn_off(s.p, s.ng, off, bs.wi);
     if depth >= p.rr_depth {
         let survive = q.beta.max_elem().min(0.95);
         if rng.next_f32() >= survive {
@@ -236,14 +238,15 @@ fn bounce(
     true
 }
 
-/// One light sample at a non-specular hit: the shadow ray and what the light adds, weighted
-/// against the BSDF's density, if the ray is not blocked; `None` where it adds nothing anyway.
+/// One light sample at a non-specular hit `s` (its ray origins' [`offset_scale`] `off`, its
+/// normals `(n, ng)` facing `wo`): the shadow ray and what the light adds, weighted against
+/// the BSDF's density, if the ray is not blocked; `None` where it adds nothing anyway.
 fn light_sample(
     world: &World,
     m: &Material,
     s: &SurfaceHit,
-    n: Vec3,
-    ng: Vec3,
+    off: f32,
+    (n, ng): (Vec3, Vec3),
     wo: Vec3,
     rng: &mut Pcg32,
 ) -> Option<(Ray, Vec3)> {
@@ -254,7 +257,9 @@ fn light_sample(
     if cos <= 0.0 || ls.wi.dot(ng) <= 0.0 {
         return None;
     }
-    let f = m.eval(n, wo, ls.wi, s.uv);
+    // The density is wasted only on a delta light's sample (its weight is 1): for the diffuse
+    // material it is one product, and the glossy lobe shares its power with the value.
+    let (f, b) = m.eval_pdf(n, wo, ls.wi, cos, s.uv);
     if f.max_elem() <= 0.0 {
         return None;
     }
@@ -264,7 +269,7 @@ fn light_sample(
         // The power heuristic's weight over the light's density, a² / (a² + b²) / a, in one
         // division rather than two; densities so small that both squares underflow give no
         // weight rather than an infinite sample.
-        let (a, b) = (ls.pdf, m.pdf(n, wo, ls.wi));
+        let a = ls.pdf;
         let den = a * a + b * b;
         if den > 0.0 {
             f.mul_elem(ls.radiance) * (cos * a / den)
@@ -272,14 +277,15 @@ fn light_sample(
             return None;
         }
     };
-    Some((shadow_ray(s, &ls), gain))
+    Some((shadow_ray(s, off, &ls), gain))
 }
 
-/// The shadow ray from hit `s` towards light sample `ls`.
-pub(super) fn shadow_ray(s: &SurfaceHit, ls: &LightSample) -> Ray {
+/// The shadow ray from hit `s` (its [`offset_scale`] `off`) towards light sample `ls`.
+#[inline]
+pub(super) fn shadow_ray(s: &SurfaceHit, off: f32, ls: &LightSample) -> Ray {
     match ls.point {
-        Some(q) => shadow_to(s.p, s.ng, q),
-        None => spawn(s.p, s.ng, ls.wi),
+        Some(q) => shadow_to(s.p, s.ng, off, q),
+        None => spawn_off(s.p, s.ng, off, ls.wi),
     }
 }
 

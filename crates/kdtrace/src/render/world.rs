@@ -381,23 +381,36 @@ fn bake_single_use(
 
 /// How far to move a ray's origin off a surface at `p` so that it does not hit that surface
 /// again: relative to the coordinates' size, since `f32` rounding of the hit point is.
+// The largest coordinate by plain comparisons rather than `f32::max`, whose NaN rule costs
+// a blend per step: the magnitudes are never NaN for a finite point, and agree bit for bit.
+#[inline]
 pub fn offset_scale(p: Vec3) -> f32 {
-    1e-4 * (1.0 + p.abs().max_elem())
+    let a = p.abs();
+    let m = if a.x > a.y { a.x } else { a.y };
+    1e-4 * (1.0 + if m > a.z { m } else { a.z })
 }
 
 /// A ray leaving the surface at `p` (geometric normal `ng`) in direction `dir` (unit), started
 /// off the surface on `dir`'s side.
 pub fn spawn(p: Vec3, ng: Vec3, dir: Vec3) -> Ray {
-    let side = if dir.dot(ng) >= 0.0 { 1.0 } else { -1.0 };
-    Ray::new(p + ng * (offset_scale(p) * side), dir)
+    spawn_off(p, ng, offset_scale(p), dir)
 }
 
-/// The shadow ray from the surface at `p` (normal `ng`) to point `q`: it ends just short of
-/// `q`, so that the light's own surface does not block it.
-pub fn shadow_to(p: Vec3, ng: Vec3, q: Vec3) -> Ray {
+/// [`spawn`] with `p`'s [`offset_scale`] already known (a path's bounce finds it once for
+/// its light sample's shadow ray and its next ray).
+#[inline]
+pub fn spawn_off(p: Vec3, ng: Vec3, off: f32, dir: Vec3) -> Ray {
+    let side = if dir.dot(ng) >= 0.0 { 1.0 } else { -1.0 };
+    Ray::new(p + ng * (off * side), dir)
+}
+
+/// The shadow ray from the surface at `p` (normal `ng`, [`offset_scale`] `off`) to point `q`:
+/// it ends just short of `q`, so that the light's own surface does not block it.
+#[inline]
+pub fn shadow_to(p: Vec3, ng: Vec3, off: f32, q: Vec3) -> Ray {
     let d = q - p;
     let side = if d.dot(ng) >= 0.0 { 1.0 } else { -1.0 };
-    let o = p + ng * (offset_scale(p) * side);
+    let o = p + ng * (off * side);
     Ray::segment(o, q - o, 0.0, 1.0 - 1e-4)
 }
 
@@ -405,6 +418,26 @@ pub fn shadow_to(p: Vec3, ng: Vec3, q: Vec3) -> Ray {
 mod tests {
     use super::*;
     use crate::render::material::Bsdf;
+
+    /// The largest magnitude by plain comparisons is `max_elem`'s, bit for bit, wherever the
+    /// point is finite (the ray offsets do not change with it).
+    #[test]
+    fn offset_scale_takes_the_largest_magnitude() {
+        let mut r = crate::render::sampling::Pcg32::for_pixel(5, 6);
+        let mut f = || (r.next_f32() - 0.5) * 200.0;
+        let mut points: Vec<Vec3> = (0..100_000).map(|_| Vec3::new(f(), f(), f())).collect();
+        points.extend([
+            Vec3::ZERO,
+            Vec3::new(-0.0, 0.0, -0.0),
+            Vec3::new(-3.0, 3.0, 2.0),
+            Vec3::new(1.0, -2.0, 2.0),
+            Vec3::new(-1e30, 5.0, 1e30),
+        ]);
+        for p in points {
+            let want = 1e-4 * (1.0 + p.abs().max_elem());
+            assert_eq!(offset_scale(p).to_bits(), want.to_bits(), "{p:?}");
+        }
+    }
 
     /// The normal table of unmoved instances gives the normal the transform gives moved ones,
     /// and a mirroring placement still turns it round.
