@@ -78,6 +78,14 @@ impl Material {
         matches!(self.bsdf, Bsdf::Mirror { .. } | Bsdf::Glass { .. })
     }
 
+    /// Whether it emits anything: `emission.max_elem() > 0`, the same answer for every value
+    /// (NaN channels included), by three comparisons rather than `f32::max`'s NaN rule.
+    #[inline]
+    pub fn emits(&self) -> bool {
+        let e = self.emission;
+        e.x > 0.0 || e.y > 0.0 || e.z > 0.0
+    }
+
     /// Whether light passes through (glass): its back side is not black.
     pub fn transmits(&self) -> bool {
         matches!(self.bsdf, Bsdf::Glass { .. })
@@ -151,6 +159,9 @@ impl Material {
     /// Draws an incoming direction from uniform numbers `u` (and `pick` for the choice
     /// between lobes); `front` says whether `wo` is on the side the geometric normal points
     /// to (glass needs it to know which way it refracts). `None` when the draw is absorbed.
+    // The diffuse case inlined into the path loop (a returned sample went through memory);
+    // the other materials out of line.
+    #[inline]
     pub fn sample(
         &self,
         n: Vec3,
@@ -160,16 +171,31 @@ impl Material {
         pick: f32,
         uv: Option<[f32; 2]>,
     ) -> Option<BsdfSample> {
+        if let Bsdf::Diffuse { kd, texture } = &self.bsdf {
+            let wi = cosine_hemisphere(n, u);
+            let pdf = wi.dot(n) * FRAC_1_PI;
+            return (pdf > 0.0).then(|| BsdfSample {
+                wi,
+                weight: textured(*kd, texture, uv),
+                pdf,
+            });
+        }
+        self.sample_other(n, wo, front, u, pick, uv)
+    }
+
+    /// [`Material::sample`] of the materials other than diffuse.
+    #[inline(never)]
+    fn sample_other(
+        &self,
+        n: Vec3,
+        wo: Vec3,
+        front: bool,
+        u: (f32, f32),
+        pick: f32,
+        uv: Option<[f32; 2]>,
+    ) -> Option<BsdfSample> {
         match &self.bsdf {
-            Bsdf::Diffuse { kd, texture } => {
-                let wi = cosine_hemisphere(n, u);
-                let pdf = wi.dot(n) * FRAC_1_PI;
-                (pdf > 0.0).then(|| BsdfSample {
-                    wi,
-                    weight: textured(*kd, texture, uv),
-                    pdf,
-                })
-            }
+            Bsdf::Diffuse { .. } => unreachable!("diffuse is sampled inline"),
             Bsdf::Glossy { kd, ks, ns, .. } => {
                 let p_spec = specular_probability(*kd, *ks);
                 let wi = if pick < p_spec {
@@ -230,6 +256,7 @@ fn mean(c: Vec3) -> f32 {
     (c.x + c.y + c.z) / 3.0
 }
 
+#[inline]
 fn textured(kd: Vec3, texture: &Option<Arc<Texture>>, uv: Option<[f32; 2]>) -> Vec3 {
     match (texture, uv) {
         (Some(t), Some(uv)) => kd.mul_elem(t.bilinear(uv)),
@@ -270,6 +297,7 @@ pub fn fresnel_dielectric(cos_o: f32, eta: f32) -> f32 {
 }
 
 /// Two unit vectors completing `n` (unit) to an orthonormal basis (Duff et al. 2017).
+#[inline]
 pub fn basis(n: Vec3) -> (Vec3, Vec3) {
     let sign = 1.0f32.copysign(n.z);
     let a = -1.0 / (sign + n.z);
@@ -282,11 +310,15 @@ pub fn basis(n: Vec3) -> (Vec3, Vec3) {
 
 /// A cosine-distributed direction about `n`, from uniform `u` (Malley's method: a uniform
 /// point on the disc, lifted).
+#[inline]
 pub fn cosine_hemisphere(n: Vec3, u: (f32, f32)) -> Vec3 {
     let r = u.0.sqrt();
     let (cos, sin) = cos_sin_turn(u.1);
     let (t, b) = basis(n);
-    let z = (1.0 - u.0).max(0.0).sqrt();
+    // A comparison rather than `f32::max`, whose NaN rule costs a blend: the same value for
+    // every `u₀` (a NaN fails the comparison and gives 0, as `max` gives).
+    let z = 1.0 - u.0;
+    let z = if z > 0.0 { z } else { 0.0 }.sqrt();
     t * (r * cos) + b * (r * sin) + n * z
 }
 
@@ -390,6 +422,26 @@ mod tests {
             let albedo = sum / count as f64;
             assert!(albedo <= 0.9 + 0.01, "{albedo}");
             assert!(albedo > 0.6, "{albedo}");
+        }
+    }
+
+    /// `emits` answers as `emission.max_elem() > 0` on every kind of channel value.
+    #[test]
+    fn emits_is_a_positive_largest_channel() {
+        let values = [0.0, -0.0, 1e-30, -2.0, 17.0, f32::NAN, f32::INFINITY];
+        for &x in &values {
+            for &y in &values {
+                for &z in &values {
+                    let m = Material {
+                        name: "e".into(),
+                        bsdf: Bsdf::Mirror {
+                            ks: Vec3::splat(1.0),
+                        },
+                        emission: Vec3::new(x, y, z),
+                    };
+                    assert_eq!(m.emits(), m.emission.max_elem() > 0.0, "{x} {y} {z}");
+                }
+            }
         }
     }
 

@@ -194,7 +194,7 @@ fn bounce(
     let s = world.surface(&ray, &hit);
     let m = &world.materials[s.material as usize];
     let visible = s.front || world.two_sided(&s);
-    if visible && m.emission.max_elem() > 0.0 {
+    if visible && m.emits() {
         let w = match q.prev {
             None => 1.0,
             Some((from, pdf_bsdf)) => power_heuristic(
