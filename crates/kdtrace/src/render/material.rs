@@ -82,8 +82,7 @@ impl Material {
     /// (NaN channels included), by three comparisons rather than `f32::max`'s NaN rule.
     #[inline]
     pub fn emits(&self) -> bool {
-        let e = self.emission;
-        e.x > 0.0 || e.y > 0.0 || e.z > 0.0
+        positive_somewhere(self.emission)
     }
 
     /// Whether light passes through (glass): its back side is not black.
@@ -244,6 +243,13 @@ impl Material {
             }
         }
     }
+}
+
+/// Whether a channel of `c` is positive: `c.max_elem() > 0` for every value, NaN channels
+/// included (`max_elem` passes over them), without `f32::max`'s NaN blends.
+#[inline]
+pub fn positive_somewhere(c: Vec3) -> bool {
+    c.x > 0.0 || c.y > 0.0 || c.z > 0.0
 }
 
 /// The probability of drawing from the Phong lobe: its share of the mean reflectance.

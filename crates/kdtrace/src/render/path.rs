@@ -10,7 +10,7 @@
 
 use super::integrators::{Params, facing, power_heuristic};
 use super::lights::LightSample;
-use super::material::Material;
+use super::material::{Material, positive_somewhere};
 use super::sampling::Pcg32;
 use super::world::{SurfaceHit, World, offset_scale, shadow_to, spawn_off};
 use kdtrace_core::{InstanceHit, Ray, Vec3};
@@ -144,16 +144,19 @@ impl Paths {
             let mut kept = 0;
             for k in 0..self.paths.len() {
                 let hit = self.hits[k];
-                let mut q = self.paths[k].clone();
+                // In place: a path that goes on moves down only when one before it ended.
+                let q = &mut self.paths[k];
                 let slot = q.slot;
                 let l = &mut self.radiance[slot as usize];
                 let (shadow, gains) = (&mut self.shadow, &mut self.gains);
-                let more = bounce(world, p, depth, &mut q, hit, l, |r, gain| {
+                let more = bounce(world, p, depth, q, hit, l, |r, gain| {
                     shadow.push(r);
                     gains.push((slot, gain));
                 });
                 if more {
-                    self.paths[kept] = q;
+                    if kept != k {
+                        self.paths.swap(kept, k);
+                    }
                     kept += 1;
                 }
             }
@@ -260,7 +263,8 @@ fn light_sample(
     // The density is wasted only on a delta light's sample (its weight is 1): for the diffuse
     // material it is one product, and the glossy lobe shares its power with the value.
     let (f, b) = m.eval_pdf(n, wo, ls.wi, cos, s.uv);
-    if f.max_elem() <= 0.0 {
+    // `f.max_elem() <= 0`, which is false only when a channel is positive or all are NaN.
+    if !(positive_somewhere(f) || (f.x.is_nan() && f.y.is_nan() && f.z.is_nan())) {
         return None;
     }
     let gain = if ls.pdf == 0.0 {

@@ -292,7 +292,7 @@ impl World {
         } else {
             facet.normal
         };
-        let ng = if ng.is_finite() {
+        let ng = if finite(ng) {
             ng
         } else {
             -ray.dir.normalized()
@@ -334,6 +334,13 @@ impl World {
     pub fn two_sided(&self, s: &SurfaceHit) -> bool {
         self.placements[s.instance as usize].two_sided
     }
+}
+
+/// `v.is_finite()`, by a product and two sums rather than three exponent tests: `0·x + 0·y +
+/// 0·z` is 0 for finite coordinates, and an infinity or a NaN makes it NaN.
+#[inline]
+fn finite(v: Vec3) -> bool {
+    v.dot(Vec3::ZERO) == 0.0
 }
 
 /// Carries each mesh that is placed exactly once, and moved, into world space (its corners, and
@@ -436,6 +443,28 @@ mod tests {
         for p in points {
             let want = 1e-4 * (1.0 + p.abs().max_elem());
             assert_eq!(offset_scale(p).to_bits(), want.to_bits(), "{p:?}");
+        }
+    }
+
+    #[test]
+    fn finite_is_is_finite() {
+        let values = [
+            0.0,
+            -0.0,
+            1.0,
+            -3e38,
+            1e-45,
+            f32::INFINITY,
+            -f32::INFINITY,
+            f32::NAN,
+        ];
+        for &x in &values {
+            for &y in &values {
+                for &z in &values {
+                    let v = Vec3::new(x, y, z);
+                    assert_eq!(finite(v), v.is_finite(), "{v:?}");
+                }
+            }
         }
     }
 
