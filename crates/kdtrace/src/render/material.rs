@@ -160,7 +160,7 @@ impl Material {
     /// to (glass needs it to know which way it refracts). `None` when the draw is absorbed.
     // The diffuse case inlined into the path loop (a returned sample went through memory);
     // the other materials out of line.
-    #[inline]
+    #[inline(always)]
     pub fn sample(
         &self,
         n: Vec3,
