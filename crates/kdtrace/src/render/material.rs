@@ -124,7 +124,9 @@ impl Material {
     /// [`Material::eval`] and [`Material::pdf`] together, for a `wi` above the surface whose
     /// cosine `cos = wi·n` (positive) the caller has found: the same values bit for bit, the
     /// glossy lobe's `powf` taken once rather than twice.
-    #[inline]
+    // The diffuse case inlined into the light sample (its value went through memory), the
+    // others out of line.
+    #[inline(always)]
     pub fn eval_pdf(
         &self,
         n: Vec3,
@@ -133,10 +135,24 @@ impl Material {
         cos: f32,
         uv: Option<[f32; 2]>,
     ) -> (Vec3, f32) {
+        if let Bsdf::Diffuse { kd, texture } = &self.bsdf {
+            return (textured(*kd, texture, uv) * FRAC_1_PI, cos * FRAC_1_PI);
+        }
+        self.eval_pdf_other(n, wo, wi, cos, uv)
+    }
+
+    /// [`Material::eval_pdf`] of the materials other than diffuse.
+    #[inline(never)]
+    fn eval_pdf_other(
+        &self,
+        n: Vec3,
+        wo: Vec3,
+        wi: Vec3,
+        cos: f32,
+        uv: Option<[f32; 2]>,
+    ) -> (Vec3, f32) {
         match &self.bsdf {
-            Bsdf::Diffuse { kd, texture } => {
-                (textured(*kd, texture, uv) * FRAC_1_PI, cos * FRAC_1_PI)
-            }
+            Bsdf::Diffuse { .. } => unreachable!("diffuse is evaluated inline"),
             Bsdf::Glossy {
                 kd,
                 texture,

@@ -285,7 +285,8 @@ fn light_sample(
 }
 
 /// The shadow ray from hit `s` (its [`offset_scale`] `off`) towards light sample `ls`.
-#[inline]
+// Inlined always: the release build kept a plain hint as a call.
+#[inline(always)]
 pub(super) fn shadow_ray(s: &SurfaceHit, off: f32, ls: &LightSample) -> Ray {
     match ls.point {
         Some(q) => shadow_to(s.p, s.ng, off, q),
