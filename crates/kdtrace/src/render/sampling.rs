@@ -81,16 +81,23 @@ impl Pcg32 {
 #[inline]
 pub fn cos_sin_turn(u: f32) -> (f32, f32) {
     let v = 4.0 * u;
-    let k = round_quarters(v);
+    let (k, quarter) = round_quarters(v);
     // Exact: `v` and `k` are within half of each other (or `k` is 0).
     let y = (v - k) * std::f32::consts::FRAC_PI_2;
     let y2 = y * y;
     let sin = y + y * y2 * (-1.666_665_5e-1 + y2 * (8.332_161e-3 + y2 * -1.951_529_6e-4));
     let cos =
         1.0 - 0.5 * y2 + y2 * y2 * (4.166_664_6e-2 + y2 * (-1.388_731_6e-3 + y2 * 2.443_315_7e-5));
-    let k = k as i32;
-    let (cos, sin) = if k & 1 == 1 { (-sin, cos) } else { (cos, sin) };
-    if k & 2 == 2 { (-cos, -sin) } else { (cos, sin) }
+    let (cos, sin) = if quarter & 1 == 1 {
+        (-sin, cos)
+    } else {
+        (cos, sin)
+    };
+    if quarter & 2 == 2 {
+        (-cos, -sin)
+    } else {
+        (cos, sin)
+    }
 }
 
 /// `v.round_ties_even()` for `|v| < 2²²` (`4u` is), bit for bit, without its libm call
@@ -99,10 +106,14 @@ pub fn cos_sin_turn(u: f32) -> (f32, f32) {
 /// rounds `v` to an integer, ties to even, and the subtraction is exact. The sum loses the sign
 /// of a zero result (`-0.3` would give `+0`), which `copysign` puts back: a rounded value
 /// always has its argument's sign.
+///
+/// Also the rounded value's low bits as an integer's (two's complement), read from the sum's
+/// mantissa, whose unit is 1: what `k as i32` gives, without the saturating conversion.
 #[inline]
-fn round_quarters(v: f32) -> f32 {
+fn round_quarters(v: f32) -> (f32, u32) {
     const SHIFT: f32 = 12_582_912.0;
-    ((v + SHIFT) - SHIFT).copysign(v)
+    let sum = v + SHIFT;
+    ((sum - SHIFT).copysign(v), sum.to_bits())
 }
 
 /// The `spp` sample offsets within a pixel, each in `[0, 1)²`, stratified.
@@ -256,11 +267,9 @@ mod tests {
         // result is a zero, and values just inside ±2²², beyond which the shift is not exact.
         for i in 0..1u32 << 24 {
             let v = 4.0 * (i as f32 * (1.0 / (1u32 << 24) as f32));
-            assert_eq!(
-                round_quarters(v).to_bits(),
-                v.round_ties_even().to_bits(),
-                "v = {v}"
-            );
+            let (k, bits) = round_quarters(v);
+            assert_eq!(k.to_bits(), v.round_ties_even().to_bits(), "v = {v}");
+            assert_eq!(bits & 3, (k as i32 & 3) as u32, "v = {v}");
         }
         for v in [
             -2.5f32,
@@ -273,11 +282,9 @@ mod tests {
             4_194_303.5,
             -4_194_303.5,
         ] {
-            assert_eq!(
-                round_quarters(v).to_bits(),
-                v.round_ties_even().to_bits(),
-                "v = {v}"
-            );
+            let (k, bits) = round_quarters(v);
+            assert_eq!(k.to_bits(), v.round_ties_even().to_bits(), "v = {v}");
+            assert_eq!(bits & 3, (k as i32 & 3) as u32, "v = {v}");
         }
     }
 
