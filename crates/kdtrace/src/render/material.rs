@@ -138,18 +138,18 @@ impl Material {
         if let Bsdf::Diffuse { kd, texture } = &self.bsdf {
             return (textured(*kd, texture, uv) * FRAC_1_PI, cos * FRAC_1_PI);
         }
-        self.eval_pdf_other(n, wo, wi, cos, uv)
+        self.eval_pdf_other(uv, n, wo, wi, cos)
     }
 
     /// [`Material::eval_pdf`] of the materials other than diffuse.
     #[inline(never)]
     fn eval_pdf_other(
         &self,
+        uv: Option<[f32; 2]>,
         n: Vec3,
         wo: Vec3,
         wi: Vec3,
         cos: f32,
-        uv: Option<[f32; 2]>,
     ) -> (Vec3, f32) {
         match &self.bsdf {
             Bsdf::Diffuse { .. } => unreachable!("diffuse is evaluated inline"),
@@ -195,19 +195,19 @@ impl Material {
                 pdf,
             });
         }
-        self.sample_other(n, wo, front, u, pick, uv)
+        self.sample_other(uv, n, wo, front, u, pick)
     }
 
     /// [`Material::sample`] of the materials other than diffuse.
     #[inline(never)]
     fn sample_other(
         &self,
+        uv: Option<[f32; 2]>,
         n: Vec3,
         wo: Vec3,
         front: bool,
         u: (f32, f32),
         pick: f32,
-        uv: Option<[f32; 2]>,
     ) -> Option<BsdfSample> {
         match &self.bsdf {
             Bsdf::Diffuse { .. } => unreachable!("diffuse is sampled inline"),
