@@ -7,6 +7,11 @@
 //! Each path draws from its own generator, so a path's value does not depend on the others
 //! traced with it; a light sample's contribution waits for its shadow ray's answer and is added
 //! before the path's next hit, in the order a path traced alone adds it.
+//!
+//! Measured and dropped (twelfth sitting, callgrind at 96² 16 spp, one thread): the light
+//! sample inlined always into the bounce cost the box 1.7 % more instructions and the bunny
+//! scene 0.5 % (the bounce spilled more), where its BSDF value and its shadow ray, inlined
+//! into it, gained 1.3 % and 0.9 %.
 
 use super::integrators::{Params, facing, power_heuristic};
 use super::lights::LightSample;
