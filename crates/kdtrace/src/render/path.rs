@@ -10,8 +10,9 @@
 //!
 //! Measured and dropped (twelfth sitting, callgrind at 96² 16 spp, one thread): the light
 //! sample inlined always into the bounce cost the box 1.7 % more instructions and the bunny
-//! scene 0.5 % (the bounce spilled more), where its BSDF value and its shadow ray, inlined
-//! into it, gained 1.3 % and 0.9 %.
+//! scene 1.4 % (the bounce spilled more), where its BSDF value and its shadow ray, inlined
+//! into it, gained 1.3 % and 0.9 %. A path that goes on copied down rather than swapped
+//! changed nothing (the bunny scene 0.04 % more).
 
 use super::integrators::{Params, facing, power_heuristic};
 use super::lights::LightSample;
