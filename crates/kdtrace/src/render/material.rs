@@ -78,6 +78,13 @@ impl Material {
         matches!(self.bsdf, Bsdf::Mirror { .. } | Bsdf::Glass { .. })
     }
 
+    /// Whether it emits anything: `emission.max_elem() > 0`, the same answer for every value
+    /// (NaN channels included), by three comparisons rather than `f32::max`'s NaN rule.
+    #[inline]
+    pub fn emits(&self) -> bool {
+        positive_somewhere(self.emission)
+    }
+
     /// Whether light passes through (glass): its back side is not black.
     pub fn transmits(&self) -> bool {
         matches!(self.bsdf, Bsdf::Glass { .. })
@@ -98,23 +105,11 @@ impl Material {
     /// The BSDF times nothing (no cosine) for a non-delta material; zero for delta ones and
     /// for `wi` below the surface.
     pub fn eval(&self, n: Vec3, wo: Vec3, wi: Vec3, uv: Option<[f32; 2]>) -> Vec3 {
-        if wi.dot(n) <= 0.0 {
+        let cos = wi.dot(n);
+        if cos <= 0.0 {
             return Vec3::ZERO;
         }
-        match &self.bsdf {
-            Bsdf::Diffuse { kd, texture } => textured(*kd, texture, uv) * FRAC_1_PI,
-            Bsdf::Glossy {
-                kd,
-                texture,
-                ks,
-                ns,
-            } => {
-                let cos_a = reflect(wo, n).dot(wi).max(0.0);
-                textured(*kd, texture, uv) * FRAC_1_PI
-                    + *ks * ((ns + 2.0) / (2.0 * PI) * cos_a.powf(*ns))
-            }
-            Bsdf::Mirror { .. } | Bsdf::Glass { .. } => Vec3::ZERO,
-        }
+        self.eval_pdf(n, wo, wi, cos, uv).0
     }
 
     /// The density with which [`Material::sample`] draws `wi` (0 for delta materials).
@@ -123,21 +118,65 @@ impl Material {
         if cos <= 0.0 {
             return 0.0;
         }
+        self.eval_pdf(n, wo, wi, cos, None).1
+    }
+
+    /// [`Material::eval`] and [`Material::pdf`] together, for a `wi` above the surface whose
+    /// cosine `cos = wi·n` (positive) the caller has found: the same values bit for bit, the
+    /// glossy lobe's `powf` taken once rather than twice.
+    // The diffuse case inlined into the light sample (its value went through memory), the
+    // others out of line.
+    #[inline(always)]
+    pub fn eval_pdf(
+        &self,
+        n: Vec3,
+        wo: Vec3,
+        wi: Vec3,
+        cos: f32,
+        uv: Option<[f32; 2]>,
+    ) -> (Vec3, f32) {
+        if let Bsdf::Diffuse { kd, texture } = &self.bsdf {
+            return (textured(*kd, texture, uv) * FRAC_1_PI, cos * FRAC_1_PI);
+        }
+        self.eval_pdf_other(uv, n, wo, wi, cos)
+    }
+
+    /// [`Material::eval_pdf`] of the materials other than diffuse.
+    #[inline(never)]
+    fn eval_pdf_other(
+        &self,
+        uv: Option<[f32; 2]>,
+        n: Vec3,
+        wo: Vec3,
+        wi: Vec3,
+        cos: f32,
+    ) -> (Vec3, f32) {
         match &self.bsdf {
-            Bsdf::Diffuse { .. } => cos * FRAC_1_PI,
-            Bsdf::Glossy { kd, ks, ns, .. } => {
+            Bsdf::Diffuse { .. } => unreachable!("diffuse is evaluated inline"),
+            Bsdf::Glossy {
+                kd,
+                texture,
+                ks,
+                ns,
+            } => {
                 let p_spec = specular_probability(*kd, *ks);
-                let cos_a = reflect(wo, n).dot(wi).max(0.0);
-                (1.0 - p_spec) * cos * FRAC_1_PI
-                    + p_spec * (ns + 1.0) / (2.0 * PI) * cos_a.powf(*ns)
+                let lobe = reflect(wo, n).dot(wi).max(0.0).powf(*ns);
+                let f =
+                    textured(*kd, texture, uv) * FRAC_1_PI + *ks * ((ns + 2.0) / (2.0 * PI) * lobe);
+                let pdf =
+                    (1.0 - p_spec) * cos * FRAC_1_PI + p_spec * (ns + 1.0) / (2.0 * PI) * lobe;
+                (f, pdf)
             }
-            Bsdf::Mirror { .. } | Bsdf::Glass { .. } => 0.0,
+            Bsdf::Mirror { .. } | Bsdf::Glass { .. } => (Vec3::ZERO, 0.0),
         }
     }
 
     /// Draws an incoming direction from uniform numbers `u` (and `pick` for the choice
     /// between lobes); `front` says whether `wo` is on the side the geometric normal points
     /// to (glass needs it to know which way it refracts). `None` when the draw is absorbed.
+    // The diffuse case inlined into the path loop (a returned sample went through memory);
+    // the other materials out of line.
+    #[inline(always)]
     pub fn sample(
         &self,
         n: Vec3,
@@ -147,16 +186,31 @@ impl Material {
         pick: f32,
         uv: Option<[f32; 2]>,
     ) -> Option<BsdfSample> {
+        if let Bsdf::Diffuse { kd, texture } = &self.bsdf {
+            let wi = cosine_hemisphere(n, u);
+            let pdf = wi.dot(n) * FRAC_1_PI;
+            return (pdf > 0.0).then(|| BsdfSample {
+                wi,
+                weight: textured(*kd, texture, uv),
+                pdf,
+            });
+        }
+        self.sample_other(uv, n, wo, front, u, pick)
+    }
+
+    /// [`Material::sample`] of the materials other than diffuse.
+    #[inline(never)]
+    fn sample_other(
+        &self,
+        uv: Option<[f32; 2]>,
+        n: Vec3,
+        wo: Vec3,
+        front: bool,
+        u: (f32, f32),
+        pick: f32,
+    ) -> Option<BsdfSample> {
         match &self.bsdf {
-            Bsdf::Diffuse { kd, texture } => {
-                let wi = cosine_hemisphere(n, u);
-                let pdf = wi.dot(n) * FRAC_1_PI;
-                (pdf > 0.0).then(|| BsdfSample {
-                    wi,
-                    weight: textured(*kd, texture, uv),
-                    pdf,
-                })
-            }
+            Bsdf::Diffuse { .. } => unreachable!("diffuse is sampled inline"),
             Bsdf::Glossy { kd, ks, ns, .. } => {
                 let p_spec = specular_probability(*kd, *ks);
                 let wi = if pick < p_spec {
@@ -164,12 +218,19 @@ impl Material {
                 } else {
                     cosine_hemisphere(n, u)
                 };
-                let pdf = self.pdf(n, wo, wi);
+                let cos = wi.dot(n);
+                if cos <= 0.0 {
+                    return None;
+                }
+                let (f, pdf) = self.eval_pdf(n, wo, wi, cos, uv);
                 if pdf <= 0.0 {
                     return None;
                 }
-                let weight = self.eval(n, wo, wi, uv) * (wi.dot(n) / pdf);
-                Some(BsdfSample { wi, weight, pdf })
+                Some(BsdfSample {
+                    wi,
+                    weight: f * (cos / pdf),
+                    pdf,
+                })
             }
             Bsdf::Mirror { ks } => Some(BsdfSample {
                 wi: reflect(wo, n),
@@ -200,6 +261,13 @@ impl Material {
     }
 }
 
+/// Whether a channel of `c` is positive: `c.max_elem() > 0` for every value, NaN channels
+/// included (`max_elem` passes over them), without `f32::max`'s NaN blends.
+#[inline]
+pub fn positive_somewhere(c: Vec3) -> bool {
+    c.x > 0.0 || c.y > 0.0 || c.z > 0.0
+}
+
 /// The probability of drawing from the Phong lobe: its share of the mean reflectance.
 fn specular_probability(kd: Vec3, ks: Vec3) -> f32 {
     let (d, s) = (mean(kd), mean(ks));
@@ -210,6 +278,7 @@ fn mean(c: Vec3) -> f32 {
     (c.x + c.y + c.z) / 3.0
 }
 
+#[inline]
 fn textured(kd: Vec3, texture: &Option<Arc<Texture>>, uv: Option<[f32; 2]>) -> Vec3 {
     match (texture, uv) {
         (Some(t), Some(uv)) => kd.mul_elem(t.bilinear(uv)),
@@ -250,6 +319,7 @@ pub fn fresnel_dielectric(cos_o: f32, eta: f32) -> f32 {
 }
 
 /// Two unit vectors completing `n` (unit) to an orthonormal basis (Duff et al. 2017).
+#[inline]
 pub fn basis(n: Vec3) -> (Vec3, Vec3) {
     let sign = 1.0f32.copysign(n.z);
     let a = -1.0 / (sign + n.z);
@@ -262,11 +332,15 @@ pub fn basis(n: Vec3) -> (Vec3, Vec3) {
 
 /// A cosine-distributed direction about `n`, from uniform `u` (Malley's method: a uniform
 /// point on the disc, lifted).
+#[inline]
 pub fn cosine_hemisphere(n: Vec3, u: (f32, f32)) -> Vec3 {
     let r = u.0.sqrt();
     let (cos, sin) = cos_sin_turn(u.1);
     let (t, b) = basis(n);
-    let z = (1.0 - u.0).max(0.0).sqrt();
+    // A comparison rather than `f32::max`, whose NaN rule costs a blend: the same value for
+    // every `u₀` (a NaN fails the comparison and gives 0, as `max` gives).
+    let z = 1.0 - u.0;
+    let z = if z > 0.0 { z } else { 0.0 }.sqrt();
     t * (r * cos) + b * (r * sin) + n * z
 }
 
@@ -370,6 +444,26 @@ mod tests {
             let albedo = sum / count as f64;
             assert!(albedo <= 0.9 + 0.01, "{albedo}");
             assert!(albedo > 0.6, "{albedo}");
+        }
+    }
+
+    /// `emits` answers as `emission.max_elem() > 0` on every kind of channel value.
+    #[test]
+    fn emits_is_a_positive_largest_channel() {
+        let values = [0.0, -0.0, 1e-30, -2.0, 17.0, f32::NAN, f32::INFINITY];
+        for &x in &values {
+            for &y in &values {
+                for &z in &values {
+                    let m = Material {
+                        name: "e".into(),
+                        bsdf: Bsdf::Mirror {
+                            ks: Vec3::splat(1.0),
+                        },
+                        emission: Vec3::new(x, y, z),
+                    };
+                    assert_eq!(m.emits(), m.emission.max_elem() > 0.0, "{x} {y} {z}");
+                }
+            }
         }
     }
 

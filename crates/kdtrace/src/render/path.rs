@@ -7,12 +7,18 @@
 //! Each path draws from its own generator, so a path's value does not depend on the others
 //! traced with it; a light sample's contribution waits for its shadow ray's answer and is added
 //! before the path's next hit, in the order a path traced alone adds it.
+//!
+//! Measured and dropped (twelfth sitting, callgrind at 96² 16 spp, one thread): the light
+//! sample inlined always into the bounce cost the box 1.7 % more instructions and the bunny
+//! scene 1.4 % (the bounce spilled more), where its BSDF value and its shadow ray, inlined
+//! into it, gained 1.3 % and 0.9 %. A path that goes on copied down rather than swapped
+//! changed nothing (the bunny scene 0.04 % more).
 
 use super::integrators::{Params, facing, power_heuristic};
 use super::lights::LightSample;
-use super::material::Material;
+use super::material::{Material, positive_somewhere};
 use super::sampling::Pcg32;
-use super::world::{SurfaceHit, World, shadow_to, spawn};
+use super::world::{SurfaceHit, World, offset_scale, shadow_to, spawn_off};
 use kdtrace_core::{InstanceHit, Ray, Vec3};
 
 /// One path between bounces.
@@ -144,16 +150,19 @@ impl Paths {
             let mut kept = 0;
             for k in 0..self.paths.len() {
                 let hit = self.hits[k];
-                let mut q = self.paths[k].clone();
+                // In place: a path that goes on moves down only when one before it ended.
+                let q = &mut self.paths[k];
                 let slot = q.slot;
                 let l = &mut self.radiance[slot as usize];
                 let (shadow, gains) = (&mut self.shadow, &mut self.gains);
-                let more = bounce(world, p, depth, &mut q, hit, l, |r, gain| {
+                let more = bounce(world, p, depth, q, hit, l, |r, gain| {
                     shadow.push(r);
                     gains.push((slot, gain));
                 });
                 if more {
-                    self.paths[kept] = q;
+                    if kept != k {
+                        self.paths.swap(kept, k);
+                    }
                     kept += 1;
                 }
             }
@@ -194,7 +203,7 @@ fn bounce(
     let s = world.surface(&ray, &hit);
     let m = &world.materials[s.material as usize];
     let visible = s.front || world.two_sided(&s);
-    if visible && m.emission.max_elem() > 0.0 {
+    if visible && m.emits() {
         let w = match q.prev {
             None => 1.0,
             Some((from, pdf_bsdf)) => power_heuristic(
@@ -209,8 +218,10 @@ fn bounce(
     }
     let wo = -ray.dir.normalized();
     let (n, ng) = facing(&s);
+    // Found once for the shadow ray and the next ray, which both leave from `s.p`.
+    let off = offset_scale(s.p);
     if !m.is_delta()
-        && let Some((r, gain)) = light_sample(world, m, &s, n, ng, wo, &mut q.rng)
+        && let Some((r, gain)) = light_sample(world, m, &s, off, (n, ng), wo, &mut q.rng)
     {
         light(r, q.beta.mul_elem(gain));
     }
@@ -225,7 +236,7 @@ fn bounce(
     }
     q.beta = q.beta.mul_elem(bs.weight);
     q.prev = (bs.pdf > 0.0).then_some((s.p, bs.pdf));
-    q.ray = spawn(s.p, s.ng, bs.wi);
+    q.ray = spawn_off(s.p, s.ng, off, bs.wi);
     if depth >= p.rr_depth {
         let survive = q.beta.max_elem().min(0.95);
         if rng.next_f32() >= survive {
@@ -236,14 +247,15 @@ fn bounce(
     true
 }
 
-/// One light sample at a non-specular hit: the shadow ray and what the light adds, weighted
-/// against the BSDF's density, if the ray is not blocked; `None` where it adds nothing anyway.
+/// One light sample at a non-specular hit `s` (its ray origins' [`offset_scale`] `off`, its
+/// normals `(n, ng)` facing `wo`): the shadow ray and what the light adds, weighted against
+/// the BSDF's density, if the ray is not blocked; `None` where it adds nothing anyway.
 fn light_sample(
     world: &World,
     m: &Material,
     s: &SurfaceHit,
-    n: Vec3,
-    ng: Vec3,
+    off: f32,
+    (n, ng): (Vec3, Vec3),
     wo: Vec3,
     rng: &mut Pcg32,
 ) -> Option<(Ray, Vec3)> {
@@ -254,8 +266,11 @@ fn light_sample(
     if cos <= 0.0 || ls.wi.dot(ng) <= 0.0 {
         return None;
     }
-    let f = m.eval(n, wo, ls.wi, s.uv);
-    if f.max_elem() <= 0.0 {
+    // The density is wasted only on a delta light's sample (its weight is 1): for the diffuse
+    // material it is one product, and the glossy lobe shares its power with the value.
+    let (f, b) = m.eval_pdf(n, wo, ls.wi, cos, s.uv);
+    // `f.max_elem() <= 0`, which is false only when a channel is positive or all are NaN.
+    if !(positive_somewhere(f) || (f.x.is_nan() && f.y.is_nan() && f.z.is_nan())) {
         return None;
     }
     let gain = if ls.pdf == 0.0 {
@@ -264,7 +279,7 @@ fn light_sample(
         // The power heuristic's weight over the light's density, a² / (a² + b²) / a, in one
         // division rather than two; densities so small that both squares underflow give no
         // weight rather than an infinite sample.
-        let (a, b) = (ls.pdf, m.pdf(n, wo, ls.wi));
+        let a = ls.pdf;
         let den = a * a + b * b;
         if den > 0.0 {
             f.mul_elem(ls.radiance) * (cos * a / den)
@@ -272,14 +287,16 @@ fn light_sample(
             return None;
         }
     };
-    Some((shadow_ray(s, &ls), gain))
+    Some((shadow_ray(s, off, &ls), gain))
 }
 
-/// The shadow ray from hit `s` towards light sample `ls`.
-pub(super) fn shadow_ray(s: &SurfaceHit, ls: &LightSample) -> Ray {
+/// The shadow ray from hit `s` (its [`offset_scale`] `off`) towards light sample `ls`.
+// Inlined always: the release build kept a plain hint as a call.
+#[inline(always)]
+pub(super) fn shadow_ray(s: &SurfaceHit, off: f32, ls: &LightSample) -> Ray {
     match ls.point {
-        Some(q) => shadow_to(s.p, s.ng, q),
-        None => spawn(s.p, s.ng, ls.wi),
+        Some(q) => shadow_to(s.p, s.ng, off, q),
+        None => spawn_off(s.p, s.ng, off, ls.wi),
     }
 }
 
