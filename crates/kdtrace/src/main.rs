@@ -3,6 +3,7 @@ use kdtrace::cli::{Cli, Command};
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
+    tune_allocator();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(args) => kdtrace::commands::render::run(&args),
@@ -21,5 +22,26 @@ fn main() -> ExitCode {
             eprintln!("kdtrace: error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Keeps glibc's allocator from handing the builders' large buffers back to the kernel.
+///
+/// A build at 10^7 triangles allocates and frees reference lists and leaf blocks of tens to
+/// hundreds of megabytes. By default glibc maps each such block afresh and unmaps it when
+/// freed, so every reuse faults its pages in again (and the heap's top is trimmed likewise):
+/// a fifth of the two-thread `sah-binned` build's CPU time went to the kernel. With blocks
+/// served from the heap and the heap never trimmed, the 10^7 terrain's build took 567 k →
+/// 427 k page faults and 6.2–6.3 → 5.6–5.8 s in two alternated pairs (a loaded host; the
+/// note of issue 8 has the idle figures), for a peak 3 % higher (1.87 → 1.92 GB). The
+/// library leaves allocation to its users; this is the command's own choice.
+fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: `mallopt` only sets two of the allocator's parameters, which glibc reads under
+    // its own lock; it runs first in `main`, before this program starts a thread. Every run of
+    // the binary (the command-line tests included) goes through it.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
     }
 }
