@@ -1,5 +1,5 @@
-//! The serial subtrees' pricing of a node's bin boundaries: in `f32`, four candidates at a
-//! time in SSE2.
+//! The serial subtrees' pricing of a node's bin boundaries: in `f32`, eight candidates at a
+//! time in AVX2 where the CPU has it (detected at run time), else four in SSE2.
 //!
 //! [`Pricer::scan`] prices one candidate at a time in `f64` (about 55 instructions each), as
 //! much of the bunny's build as counting the bins; vectors of `f64` did not pay there (the
@@ -10,6 +10,13 @@
 //! areas, so no `f32` product of two coordinates is formed (1e30 scenes would overflow). An
 //! axis whose constants do not fit `f32`, or a block size that is not a power of two, is
 //! priced by [`Pricer::scan`].
+//!
+//! AVX2 against SSE2 (the same costs and choices bit for bit): a node of 8 bins prices an
+//! axis in one vector instead of two, with one horizontal minimum; callgrind, bunny
+//! `stats --split sah-binned`, one thread: the pricing 35.6 M -> 23.0 M instructions, the
+//! whole run 342.7 M -> 330.1 M; the one-thread build's CPU time (flag-switched in one
+//! process, alternated rounds, medians) −4.9 % bunny, −6.0 % teapot and spot, −4.5 %
+//! Sibenik, −4.3 % a 10⁶ terrain, −4.2 % 5·10⁵ blobs.
 
 use super::{Plane, Pricer};
 
@@ -148,10 +155,17 @@ pub(super) fn scan(
 #[inline]
 fn cheapest(k: &Consts, starts: &[u32], ends: &[u32]) -> Option<(f32, f32)> {
     #[cfg(target_arch = "x86_64")]
-    if starts.len().is_multiple_of(4) {
-        // SAFETY: SSE2 is part of x86-64's baseline, so every x86-64 CPU has it;
-        // `sse2_equals_the_scalar_loop` exercises the function.
-        return unsafe { cheapest_sse2(k, starts, ends) };
+    {
+        if starts.len().is_multiple_of(8) && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, detected just above; `vectors_equal_the_scalar_loop`
+            // exercises the function.
+            return unsafe { cheapest_avx2(k, starts, ends) };
+        }
+        if starts.len().is_multiple_of(4) {
+            // SAFETY: SSE2 is part of x86-64's baseline, so every x86-64 CPU has it;
+            // `vectors_equal_the_scalar_loop` exercises the function.
+            return unsafe { cheapest_sse2(k, starts, ends) };
+        }
     }
     cheapest_scalar(k, starts, ends)
 }
@@ -251,6 +265,97 @@ fn cheapest_sse2(k: &Consts, starts: &[u32], ends: &[u32]) -> Option<(f32, f32)>
     (best.0 < f32::INFINITY).then_some(best)
 }
 
+/// [`cheapest_sse2`] eight bins at a time, for CPUs with AVX2: a node of 8 bins is one
+/// vector per axis. The lanes' costs are the scalar `Consts::cost`'s operations in the same
+/// order (no fused multiply-add), so the choice is the scalar loop's bit for bit.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn cheapest_avx2(k: &Consts, starts: &[u32], ends: &[u32]) -> Option<(f32, f32)> {
+    use std::arch::x86_64::*;
+    let nbins = starts.len();
+    assert!(
+        nbins.is_multiple_of(8) && ends.len() == nbins,
+        "{nbins} bins"
+    );
+    let inf = _mm256_set1_ps(f32::INFINITY);
+    let top = _mm256_set1_epi32(7);
+    // Within each 128-bit half by byte shifts, then the low half's total onto the high half.
+    let prefix = |v: __m256i, carry: __m256i| {
+        let v = _mm256_add_epi32(v, _mm256_slli_si256::<4>(v));
+        let v = _mm256_add_epi32(v, _mm256_slli_si256::<8>(v));
+        let low = _mm256_shuffle_epi32::<0xff>(v);
+        let v = _mm256_add_epi32(v, _mm256_permute2x128_si256::<0x08>(low, low));
+        _mm256_add_epi32(v, carry)
+    };
+    let (lo, ext, step) = (
+        _mm256_set1_ps(k.lo),
+        _mm256_set1_ps(k.ext),
+        _mm256_set1_ps(k.step),
+    );
+    let (inside_lo, inside_hi) = (_mm256_set1_ps(k.inside_lo), _mm256_set1_ps(k.inside_hi));
+    let (node_lo, node_hi) = (_mm256_set1_ps(k.node_lo), _mm256_set1_ps(k.node_hi));
+    let (alpha, gamma) = (_mm256_set1_ps(k.alpha), _mm256_set1_ps(k.gamma));
+    let (traversal, intersection) = (_mm256_set1_ps(k.traversal), _mm256_set1_ps(k.intersection));
+    let bonus = _mm256_set1_ps(k.bonus);
+    let (round, keep) = (_mm256_set1_epi32(k.round), _mm256_set1_epi32(!k.round));
+    let (n, zero) = (_mm256_set1_epi32(k.n), _mm256_setzero_si256());
+    let last = _mm256_set1_ps(nbins as f32);
+    let mut j = _mm256_setr_ps(1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0);
+    let (mut below, mut ended) = (zero, zero);
+    let mut best = (f32::INFINITY, 0.0f32);
+    for (s, e) in starts.chunks_exact(8).zip(ends.chunks_exact(8)) {
+        // SAFETY: each chunk holds eight `u32`, the 32 bytes an unaligned load reads.
+        let (s, e) = unsafe {
+            (
+                _mm256_loadu_si256(s.as_ptr().cast()),
+                _mm256_loadu_si256(e.as_ptr().cast()),
+            )
+        };
+        let nb = prefix(s, below);
+        let done = prefix(e, ended);
+        below = _mm256_permutevar8x32_epi32(nb, top);
+        ended = _mm256_permutevar8x32_epi32(done, top);
+        let na = _mm256_sub_epi32(n, done);
+        let pos = _mm256_add_ps(lo, _mm256_mul_ps(ext, _mm256_mul_ps(j, step)));
+        let tests =
+            |c: __m256i| _mm256_cvtepi32_ps(_mm256_and_si256(_mm256_add_epi32(c, round), keep));
+        let wb = _mm256_add_ps(alpha, _mm256_mul_ps(_mm256_sub_ps(pos, node_lo), gamma));
+        let wa = _mm256_add_ps(alpha, _mm256_mul_ps(_mm256_sub_ps(node_hi, pos), gamma));
+        let t = _mm256_add_ps(_mm256_mul_ps(wb, tests(nb)), _mm256_mul_ps(wa, tests(na)));
+        let s = _mm256_add_ps(traversal, _mm256_mul_ps(intersection, t));
+        let empty = _mm256_castsi256_ps(_mm256_or_si256(
+            _mm256_cmpeq_epi32(nb, zero),
+            _mm256_cmpeq_epi32(na, zero),
+        ));
+        let cost = _mm256_blendv_ps(s, _mm256_mul_ps(s, bonus), empty);
+        let inside = _mm256_and_ps(
+            _mm256_cmp_ps::<_CMP_GT_OQ>(pos, inside_lo),
+            _mm256_cmp_ps::<_CMP_LT_OQ>(pos, inside_hi),
+        );
+        let ok = _mm256_and_ps(
+            _mm256_and_ps(inside, _mm256_cmp_ps::<_CMP_LT_OQ>(j, last)),
+            _mm256_cmp_ps::<_CMP_LT_OQ>(cost, inf),
+        );
+        let cost = _mm256_blendv_ps(inf, cost, ok);
+        let m = _mm_min_ps(
+            _mm256_castps256_ps128(cost),
+            _mm256_extractf128_ps::<1>(cost),
+        );
+        let m = _mm_min_ps(m, _mm_shuffle_ps::<0b10_11_00_01>(m, m));
+        let m = _mm_cvtss_f32(_mm_min_ps(m, _mm_shuffle_ps::<0b01_00_11_10>(m, m)));
+        if m < best.0 {
+            let least = _mm256_cmp_ps::<_CMP_EQ_OQ>(cost, _mm256_set1_ps(m));
+            let lane = _mm256_movemask_ps(least).trailing_zeros();
+            let mut p = [0.0f32; 8];
+            // SAFETY: `p` holds eight `f32`, the 32 bytes an unaligned store writes.
+            unsafe { _mm256_storeu_ps(p.as_mut_ptr(), pos) };
+            best = (m, p[lane as usize]);
+        }
+        j = _mm256_add_ps(j, _mm256_set1_ps(8.0));
+    }
+    (best.0 < f32::INFINITY).then_some(best)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -281,7 +386,7 @@ mod tests {
     /// `f64` scan's up to rounding: random counts (empty sides included), boxes, bin spans
     /// partly outside the node and every bin count in use.
     #[test]
-    fn sse2_equals_the_scalar_loop() {
+    fn vectors_equal_the_scalar_loop() {
         let mut rng = crate::splitmix::SplitMix64::new(5);
         let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
         let costs = SahCosts::default();
@@ -299,9 +404,20 @@ mod tests {
             let (starts, ends, n) = rows(&mut next, nbins);
             let k = Consts::new(&pricer, axis, span, nbins, n).expect("f32 constants");
             let want = cheapest_scalar(&k, &starts, &ends);
-            let got = cheapest(&k, &starts, &ends);
             let bits = |c: Option<(f32, f32)>| c.map(|(a, b)| (a.to_bits(), b.to_bits()));
+            let got = cheapest(&k, &starts, &ends);
             assert_eq!(bits(got), bits(want), "round {round}: {k:?}");
+            #[cfg(target_arch = "x86_64")]
+            {
+                // SAFETY: SSE2 is part of x86-64's baseline.
+                let got = unsafe { cheapest_sse2(&k, &starts, &ends) };
+                assert_eq!(bits(got), bits(want), "SSE2, round {round}: {k:?}");
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2, detected just above.
+                    let got = unsafe { cheapest_avx2(&k, &starts, &ends) };
+                    assert_eq!(bits(got), bits(want), "AVX2, round {round}: {k:?}");
+                }
+            }
             let mut exact = None;
             pricer.scan(axis, span.0, span.1, (&starts, &ends), nbins, n, &mut exact);
             assert_eq!(want.is_some(), exact.is_some(), "round {round}");
