@@ -1,5 +1,9 @@
 //! Lights and their sampling: point and directional lights, and area lights made of emissive
 //! triangles. One light is picked in proportion to its power, then a point on it.
+//!
+//! Two emissive triangles of one instance that make a parallelogram (a quad's two halves, as
+//! the Cornell box's light is) become one light, sampled without the triangle's square root
+//! and leaving the pick one light fewer; a scene with a single light draws no pick at all.
 
 use kdtrace_core::{Aabb, Vec3};
 use std::collections::HashMap;
@@ -39,6 +43,24 @@ pub enum Light {
         /// Emits on both sides.
         two_sided: bool,
     },
+    /// Two emissive triangles that make a parallelogram, in world space: the points
+    /// `p0 + e1·u + e2·v` for `u, v` in [0, 1].
+    Parallelogram {
+        /// The corner the two edges leave from.
+        p0: Vec3,
+        /// First edge.
+        e1: Vec3,
+        /// Second edge.
+        e2: Vec3,
+        /// Unit normal of the triangles' winding: the side that emits unless two-sided.
+        normal: Vec3,
+        /// Area (both triangles').
+        area: f32,
+        /// Emitted radiance.
+        emission: Vec3,
+        /// Emits on both sides.
+        two_sided: bool,
+    },
 }
 
 /// A light sample as seen from a shading point.
@@ -68,6 +90,9 @@ pub struct Lights {
     by_triangle: HashMap<(u32, u32), u32>,
     /// The scene's bounding radius, for directional lights' power.
     scene_radius: f32,
+    /// The last triangle added, while it is still a triangle light: its instance, its light
+    /// index and its corners, for merging with the next triangle into a parallelogram.
+    open: Option<(u32, u32, [Vec3; 3])>,
 }
 
 fn luminance(c: Vec3) -> f32 {
@@ -96,8 +121,23 @@ impl Lights {
         if !(area > 0.0 && area.is_finite()) {
             return;
         }
-        self.by_triangle
-            .insert((instance, prim), self.lights.len() as u32);
+        if let Some((inst, i, w)) = self.open.take()
+            && inst == instance
+            && let Some(Light::Triangle {
+                emission: e,
+                two_sided: t,
+                ..
+            }) = self.lights.get(i as usize)
+            && (*e, *t) == (emission, two_sided)
+            && let Some(quad) = parallelogram(w, v, emission, two_sided)
+        {
+            self.lights[i as usize] = quad;
+            self.by_triangle.insert((instance, prim), i);
+            return;
+        }
+        let i = self.lights.len() as u32;
+        self.open = Some((instance, i, v));
+        self.by_triangle.insert((instance, prim), i);
         self.lights.push(Light::Triangle {
             p0: v[0],
             e1,
@@ -124,6 +164,12 @@ impl Lights {
                 Light::Point { intensity, .. } => 4.0 * PI * luminance(intensity),
                 Light::Directional { irradiance, .. } => PI * r * r * luminance(irradiance),
                 Light::Triangle {
+                    area,
+                    emission,
+                    two_sided,
+                    ..
+                }
+                | Light::Parallelogram {
                     area,
                     emission,
                     two_sided,
@@ -157,13 +203,19 @@ impl Lights {
         self.lights.is_empty()
     }
 
+    /// Whether the lights need a pick: false for a single light, whose samples then leave
+    /// out the pick's draw.
+    pub fn picks(&self) -> bool {
+        self.lights.len() > 1
+    }
+
     /// The lights.
     pub fn all(&self) -> &[Light] {
         &self.lights
     }
 
-    /// Picks a light by power with `pick` and samples it from shading point `p` with `u`.
-    /// `None` when the point sampled cannot light `p` (behind a one-sided light).
+    /// Picks a light by power with `pick` (ignored unless [`Lights::picks`]) and samples it
+    /// from shading point `p` with `u`. `None` when the point sampled cannot light `p` (behind a one-sided light).
     // Inlined into the path loop (always: the release build did not take a plain hint): a
     // returned sample went through memory, and the caller's wide loads of its narrowly stored
     // fields stalled (perf: a tenth of the loop's time).
@@ -172,10 +224,13 @@ impl Lights {
         if self.lights.is_empty() {
             return None;
         }
-        let i = self
-            .cdf
-            .partition_point(|&c| c <= pick)
-            .min(self.lights.len() - 1);
+        let i = if self.picks() {
+            self.cdf
+                .partition_point(|&c| c <= pick)
+                .min(self.lights.len() - 1)
+        } else {
+            0
+        };
         let mut s = sample_light(&self.lights[i], p, u)?;
         if s.pdf == 0.0 {
             s.radiance = s.radiance / self.prob[i];
@@ -196,7 +251,9 @@ impl Lights {
         let Some(&i) = self.by_triangle.get(&(instance, prim)) else {
             return 0.0;
         };
-        let Light::Triangle { normal, area, .. } = self.lights[i as usize] else {
+        let (Light::Triangle { normal, area, .. } | Light::Parallelogram { normal, area, .. }) =
+            self.lights[i as usize]
+        else {
             return 0.0;
         };
         let d = q - p;
@@ -247,21 +304,170 @@ fn sample_light(light: &Light, p: Vec3, u: (f32, f32)) -> Option<LightSample> {
             let su = u.0.sqrt();
             let (b1, b2) = (su * (1.0 - u.1), su * u.1);
             let q = p0 + e1 * b1 + e2 * b2;
-            let d = q - p;
-            let dist2 = d.dot(d);
-            let dist = dist2.sqrt();
-            let wi = d / dist;
-            let cos_l = -normal.dot(wi);
-            let cos_l = if two_sided { cos_l.abs() } else { cos_l };
-            if !(cos_l > 0.0 && dist > 0.0) {
-                return None;
-            }
-            Some(LightSample {
-                wi,
-                point: Some(q),
-                radiance: emission,
-                pdf: dist2 / (cos_l * area),
-            })
+            area_sample(p, q, normal, area, emission, two_sided)
         }
+        Light::Parallelogram {
+            p0,
+            e1,
+            e2,
+            normal,
+            area,
+            emission,
+            two_sided,
+        } => {
+            let q = p0 + e1 * u.0 + e2 * u.1;
+            area_sample(p, q, normal, area, emission, two_sided)
+        }
+    }
+}
+
+/// The sample of point `q`, chosen uniformly on an area light of `area`, seen from `p`.
+#[inline(always)]
+fn area_sample(
+    p: Vec3,
+    q: Vec3,
+    normal: Vec3,
+    area: f32,
+    emission: Vec3,
+    two_sided: bool,
+) -> Option<LightSample> {
+    let d = q - p;
+    let dist2 = d.dot(d);
+    let dist = dist2.sqrt();
+    let wi = d / dist;
+    let cos_l = -normal.dot(wi);
+    let cos_l = if two_sided { cos_l.abs() } else { cos_l };
+    if !(cos_l > 0.0 && dist > 0.0) {
+        return None;
+    }
+    Some(LightSample {
+        wi,
+        point: Some(q),
+        radiance: emission,
+        pdf: dist2 / (cos_l * area),
+    })
+}
+
+/// The parallelogram light that triangles `a` and `b` make together, or `None` if they do
+/// not: they must share two corners exactly (a diagonal), wind the same way, and have their
+/// other corners opposite across the diagonal's midpoint within rounding.
+fn parallelogram(a: [Vec3; 3], b: [Vec3; 3], emission: Vec3, two_sided: bool) -> Option<Light> {
+    let shared = |p: Vec3| b.iter().any(|&q| q == p);
+    let lone_a: Vec<usize> = (0..3).filter(|&i| !shared(a[i])).collect();
+    let lone_b: Vec<usize> = (0..3).filter(|&j| !a.contains(&b[j])).collect();
+    let (&[ia], &[jb]) = (&lone_a[..], &lone_b[..]) else {
+        return None;
+    };
+    let (x, y) = (a[ia], b[jb]);
+    let (d0, d1) = (a[(ia + 1) % 3], a[(ia + 2) % 3]);
+    let (e1, e2) = (d0 - x, d1 - x);
+    let na = (a[1] - a[0]).cross(a[2] - a[0]).normalized();
+    let nb = (b[1] - b[0]).cross(b[2] - b[0]).normalized();
+    // Relative to the edges: a transform's rounding moves the corners by a few ulps of them.
+    let tol = 1e-5 * (e1.length() + e2.length());
+    let gap = (x + y) - (d0 + d1);
+    if !(na.dot(nb) > 0.9999 && gap.length() <= tol) {
+        return None;
+    }
+    let c = e1.cross(e2);
+    Some(Light::Parallelogram {
+        p0: x,
+        e1,
+        e2,
+        normal: na,
+        area: c.length(),
+        emission,
+        two_sided,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::sampling::Pcg32;
+
+    const BOUNDS: Aabb = Aabb {
+        min: Vec3::new(-2.0, -2.0, -2.0),
+        max: Vec3::new(2.0, 2.0, 2.0),
+    };
+
+    /// A quad of the ceiling at y = 1.5 facing down, as a fan of two triangles.
+    fn quad() -> [[Vec3; 3]; 2] {
+        let (a, b, c, d) = (
+            Vec3::new(-0.3, 1.5, 0.2),
+            Vec3::new(-0.3, 1.5, -0.25),
+            Vec3::new(0.4, 1.5, -0.25),
+            Vec3::new(0.4, 1.5, 0.2),
+        );
+        [[a, b, c], [a, c, d]]
+    }
+
+    fn lights(triangles: &[[Vec3; 3]], instances: &[u32]) -> Lights {
+        let mut l = Lights::default();
+        for (prim, (&v, &inst)) in triangles.iter().zip(instances).enumerate() {
+            l.add_triangle(v, Vec3::new(17.0, 12.0, 4.0), false, inst, prim as u32);
+        }
+        l.finish(&BOUNDS);
+        l
+    }
+
+    /// The irradiance at `p` on a surface facing up, estimated from `n` light samples.
+    fn irradiance(l: &Lights, p: Vec3, n: u32) -> f32 {
+        let mut rng = Pcg32::for_pixel_seeded(3, 5, 11);
+        let mut sum = 0.0f64;
+        for _ in 0..n {
+            let pick = rng.next_f32();
+            let u = (rng.next_f32(), rng.next_f32());
+            if let Some(s) = l.sample(p, pick, u) {
+                sum += f64::from(s.radiance.x * s.wi.y.max(0.0) / s.pdf);
+            }
+        }
+        (sum / f64::from(n)) as f32
+    }
+
+    #[test]
+    fn a_parallelogram_light_lights_as_its_two_triangles() {
+        let t = quad();
+        let merged = lights(&t, &[0, 0]);
+        // Different instances are never merged.
+        let apart = lights(&t, &[0, 1]);
+        assert_eq!(merged.all().len(), 1);
+        assert!(matches!(merged.all()[0], Light::Parallelogram { .. }));
+        assert_eq!(apart.all().len(), 2);
+        assert!(!merged.picks() && apart.picks());
+        for p in [Vec3::new(0.1, 0.0, 0.0), Vec3::new(-0.9, 0.3, 0.7)] {
+            let (a, b) = (
+                irradiance(&merged, p, 400_000),
+                irradiance(&apart, p, 400_000),
+            );
+            // Each estimate's standard error is below 0.2 % here.
+            assert!((a / b - 1.0).abs() < 0.01, "{a} against {b} at {p:?}");
+        }
+        // A point hit on either half has the density of sampling the whole quad: the pair's
+        // split between two lights by power gives the same density.
+        let p = Vec3::new(0.1, 0.0, 0.0);
+        for (prim, q) in [
+            (0, Vec3::new(-0.1, 1.5, -0.1)),
+            (1, Vec3::new(0.3, 1.5, 0.1)),
+        ] {
+            let (a, b) = (
+                merged.pdf_hit(0, prim, p, q),
+                apart.pdf_hit(prim, prim, p, q),
+            );
+            assert!(a > 0.0 && (a / b - 1.0).abs() < 1e-4, "{a} against {b}");
+        }
+    }
+
+    #[test]
+    fn triangles_that_make_no_parallelogram_stay_apart() {
+        let [a, mut b] = quad();
+        // A kite: the second triangle's lone corner pulled off the parallelogram.
+        b[2] = b[2] + Vec3::new(0.05, 0.0, 0.0);
+        assert_eq!(lights(&[a, b], &[0, 0]).all().len(), 2);
+        // The same triangle twice shares three corners, not a diagonal.
+        assert_eq!(lights(&[a, a], &[0, 0]).all().len(), 2);
+        // Wound the other way: one of them faces up.
+        let [a, b] = quad();
+        assert_eq!(lights(&[a, [b[0], b[2], b[1]]], &[0, 0]).all().len(), 2);
     }
 }

@@ -259,7 +259,11 @@ fn light_sample(
     wo: Vec3,
     rng: &mut Pcg32,
 ) -> Option<(Ray, Vec3)> {
-    let pick = rng.next_f32();
+    let pick = if world.lights.picks() {
+        rng.next_f32()
+    } else {
+        0.0
+    };
     let u = (rng.next_f32(), rng.next_f32());
     let ls = world.lights.sample(s.p, pick, u)?;
     let cos = ls.wi.dot(n);
