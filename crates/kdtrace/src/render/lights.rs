@@ -352,8 +352,7 @@ fn area_sample(
 /// not: they must share two corners exactly (a diagonal), wind the same way, and have their
 /// other corners opposite across the diagonal's midpoint within rounding.
 fn parallelogram(a: [Vec3; 3], b: [Vec3; 3], emission: Vec3, two_sided: bool) -> Option<Light> {
-    let shared = |p: Vec3| b.iter().any(|&q| q == p);
-    let lone_a: Vec<usize> = (0..3).filter(|&i| !shared(a[i])).collect();
+    let lone_a: Vec<usize> = (0..3).filter(|&i| !b.contains(&a[i])).collect();
     let lone_b: Vec<usize> = (0..3).filter(|&j| !a.contains(&b[j])).collect();
     let (&[ia], &[jb]) = (&lone_a[..], &lone_b[..]) else {
         return None;
