@@ -21,6 +21,10 @@ use super::sampling::Pcg32;
 use super::world::{SurfaceHit, World, offset_scale, shadow_to, spawn_off};
 use kdtrace_core::{InstanceHit, Ray, Vec3};
 
+/// How many paths ahead of its shading a hit's facet is asked for: 2 and 8 measured the same
+/// (0.8–1.0 % less CPU time on the bunny scene), 16 lost it.
+const PREFETCH_AHEAD: usize = 8;
+
 /// One path between bounces.
 #[derive(Clone, Debug)]
 struct Path {
@@ -149,6 +153,9 @@ impl Paths {
             self.gains.clear();
             let mut kept = 0;
             for k in 0..self.paths.len() {
+                if let Some(Some(h)) = self.hits.get(k + PREFETCH_AHEAD) {
+                    world.prefetch_surface(h);
+                }
                 let hit = self.hits[k];
                 // In place: a path that goes on moves down only when one before it ended.
                 let q = &mut self.paths[k];

@@ -271,6 +271,26 @@ impl World {
         self.instances.intersect8(&self.trees, rays)
     }
 
+    /// Asks the cache for what [`World::surface`] will read of `hit`'s triangle (its facet
+    /// record), ahead of the shading: the bunny's facet table (1.1 MB) does not stay in L2.
+    #[inline(always)]
+    pub fn prefetch_surface(&self, hit: &InstanceHit) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(inst) = self.instances.instances().get(hit.instance as usize)
+            && let Some(f) = self
+                .facets
+                .get(inst.object as usize)
+                .and_then(|f| f.get(hit.hit.prim as usize))
+        {
+            use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+            // SAFETY: a prefetch only hints the cache: it reads nothing into the program and
+            // cannot fault, and the address lies inside `f` (16 bytes, aligned, so on one
+            // line). SSE, which has the instruction, is part of x86-64's baseline. The path
+            // module's `one_by_one_equals_the_wavefront` exercises it.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>((f as *const Facet).cast()) };
+        }
+    }
+
     /// The shading record of `hit`, found by `ray`.
     // Inlined into the integrators, so that the record stays in registers rather than being
     // stored field by field and loaded back in wide pieces.
