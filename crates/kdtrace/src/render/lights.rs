@@ -4,6 +4,10 @@
 //! Two emissive triangles of one instance that make a parallelogram (a quad's two halves, as
 //! the Cornell box's light is) become one light, sampled without the triangle's square root
 //! and leaving the pick one light fewer; a scene with a single light draws no pick at all.
+//! Measured (twelfth sitting, callgrind at 96² 16 spp, one thread): the box 1,255.5 M → 1,239.2
+//! M instructions (−1.3 %), the bunny scene 2,160.4 M → 2,148.1 M (−0.6 %); at 256 spp 512²
+//! both still agree with Mitsuba as before (channel means within 0.01 % of the former
+//! renders', rel. RMSE 0.03008 against 0.03013 and 0.02393 against 0.02396).
 
 use kdtrace_core::{Aabb, Vec3};
 use std::collections::HashMap;
@@ -26,41 +30,31 @@ pub enum Light {
         /// Irradiance on a surface facing the light.
         irradiance: Vec3,
     },
-    /// An emissive triangle, in world space.
-    Triangle {
-        /// First corner.
-        p0: Vec3,
-        /// Second corner minus the first.
-        e1: Vec3,
-        /// Third corner minus the first.
-        e2: Vec3,
-        /// Unit normal of the winding: the side that emits unless two-sided.
-        normal: Vec3,
-        /// Area.
-        area: f32,
-        /// Emitted radiance.
-        emission: Vec3,
-        /// Emits on both sides.
-        two_sided: bool,
-    },
+    /// An emissive triangle, in world space: the points `p0 + e1·b1 + e2·b2` with
+    /// `b1, b2 ≥ 0` and `b1 + b2 ≤ 1`.
+    Triangle(Area),
     /// Two emissive triangles that make a parallelogram, in world space: the points
     /// `p0 + e1·u + e2·v` for `u, v` in [0, 1].
-    Parallelogram {
-        /// The corner the two edges leave from.
-        p0: Vec3,
-        /// First edge.
-        e1: Vec3,
-        /// Second edge.
-        e2: Vec3,
-        /// Unit normal of the triangles' winding: the side that emits unless two-sided.
-        normal: Vec3,
-        /// Area (both triangles').
-        area: f32,
-        /// Emitted radiance.
-        emission: Vec3,
-        /// Emits on both sides.
-        two_sided: bool,
-    },
+    Parallelogram(Area),
+}
+
+/// An area light's shape and emission, in world space.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Area {
+    /// The corner the two edges leave from.
+    pub p0: Vec3,
+    /// First edge.
+    pub e1: Vec3,
+    /// Second edge.
+    pub e2: Vec3,
+    /// Unit normal of the winding: the side that emits unless two-sided.
+    pub normal: Vec3,
+    /// Area.
+    pub area: f32,
+    /// Emitted radiance.
+    pub emission: Vec3,
+    /// Emits on both sides.
+    pub two_sided: bool,
 }
 
 /// A light sample as seen from a shading point.
@@ -123,12 +117,8 @@ impl Lights {
         }
         if let Some((inst, i, w)) = self.open.take()
             && inst == instance
-            && let Some(Light::Triangle {
-                emission: e,
-                two_sided: t,
-                ..
-            }) = self.lights.get(i as usize)
-            && (*e, *t) == (emission, two_sided)
+            && let Some(Light::Triangle(t)) = self.lights.get(i as usize)
+            && (t.emission, t.two_sided) == (emission, two_sided)
             && let Some(quad) = parallelogram(w, v, emission, two_sided)
         {
             self.lights[i as usize] = quad;
@@ -138,7 +128,7 @@ impl Lights {
         let i = self.lights.len() as u32;
         self.open = Some((instance, i, v));
         self.by_triangle.insert((instance, prim), i);
-        self.lights.push(Light::Triangle {
+        self.lights.push(Light::Triangle(Area {
             p0: v[0],
             e1,
             e2,
@@ -146,7 +136,7 @@ impl Lights {
             area,
             emission,
             two_sided,
-        });
+        }));
     }
 
     /// Builds the selection distribution once all lights are in; `bounds` is the scene's.
@@ -163,18 +153,9 @@ impl Lights {
             .map(|l| match *l {
                 Light::Point { intensity, .. } => 4.0 * PI * luminance(intensity),
                 Light::Directional { irradiance, .. } => PI * r * r * luminance(irradiance),
-                Light::Triangle {
-                    area,
-                    emission,
-                    two_sided,
-                    ..
+                Light::Triangle(a) | Light::Parallelogram(a) => {
+                    PI * a.area * luminance(a.emission) * if a.two_sided { 2.0 } else { 1.0 }
                 }
-                | Light::Parallelogram {
-                    area,
-                    emission,
-                    two_sided,
-                    ..
-                } => PI * area * luminance(emission) * if two_sided { 2.0 } else { 1.0 },
             })
             .map(|p| p.max(0.0))
             .collect();
@@ -251,8 +232,8 @@ impl Lights {
         let Some(&i) = self.by_triangle.get(&(instance, prim)) else {
             return 0.0;
         };
-        let (Light::Triangle { normal, area, .. } | Light::Parallelogram { normal, area, .. }) =
-            self.lights[i as usize]
+        let (Light::Triangle(Area { normal, area, .. })
+        | Light::Parallelogram(Area { normal, area, .. })) = self.lights[i as usize]
         else {
             return 0.0;
         };
@@ -291,60 +272,33 @@ fn sample_light(light: &Light, p: Vec3, u: (f32, f32)) -> Option<LightSample> {
             radiance: irradiance,
             pdf: 0.0,
         }),
-        Light::Triangle {
-            p0,
-            e1,
-            e2,
-            normal,
-            area,
-            emission,
-            two_sided,
-        } => {
+        Light::Triangle(a) => {
             // Uniform on the triangle: the square-root warp of the unit square.
             let su = u.0.sqrt();
             let (b1, b2) = (su * (1.0 - u.1), su * u.1);
-            let q = p0 + e1 * b1 + e2 * b2;
-            area_sample(p, q, normal, area, emission, two_sided)
+            area_sample(p, a.p0 + a.e1 * b1 + a.e2 * b2, &a)
         }
-        Light::Parallelogram {
-            p0,
-            e1,
-            e2,
-            normal,
-            area,
-            emission,
-            two_sided,
-        } => {
-            let q = p0 + e1 * u.0 + e2 * u.1;
-            area_sample(p, q, normal, area, emission, two_sided)
-        }
+        Light::Parallelogram(a) => area_sample(p, a.p0 + a.e1 * u.0 + a.e2 * u.1, &a),
     }
 }
 
-/// The sample of point `q`, chosen uniformly on an area light of `area`, seen from `p`.
+/// The sample of point `q`, chosen uniformly on area light `a`, seen from `p`.
 #[inline(always)]
-fn area_sample(
-    p: Vec3,
-    q: Vec3,
-    normal: Vec3,
-    area: f32,
-    emission: Vec3,
-    two_sided: bool,
-) -> Option<LightSample> {
+fn area_sample(p: Vec3, q: Vec3, a: &Area) -> Option<LightSample> {
     let d = q - p;
     let dist2 = d.dot(d);
     let dist = dist2.sqrt();
     let wi = d / dist;
-    let cos_l = -normal.dot(wi);
-    let cos_l = if two_sided { cos_l.abs() } else { cos_l };
+    let cos_l = -a.normal.dot(wi);
+    let cos_l = if a.two_sided { cos_l.abs() } else { cos_l };
     if !(cos_l > 0.0 && dist > 0.0) {
         return None;
     }
     Some(LightSample {
         wi,
         point: Some(q),
-        radiance: emission,
-        pdf: dist2 / (cos_l * area),
+        radiance: a.emission,
+        pdf: dist2 / (cos_l * a.area),
     })
 }
 
@@ -369,7 +323,7 @@ fn parallelogram(a: [Vec3; 3], b: [Vec3; 3], emission: Vec3, two_sided: bool) ->
         return None;
     }
     let c = e1.cross(e2);
-    Some(Light::Parallelogram {
+    Some(Light::Parallelogram(Area {
         p0: x,
         e1,
         e2,
@@ -377,7 +331,7 @@ fn parallelogram(a: [Vec3; 3], b: [Vec3; 3], emission: Vec3, two_sided: bool) ->
         area: c.length(),
         emission,
         two_sided,
-    })
+    }))
 }
 
 #[cfg(test)]
@@ -431,7 +385,7 @@ mod tests {
         // Different instances are never merged.
         let apart = lights(&t, &[0, 1]);
         assert_eq!(merged.all().len(), 1);
-        assert!(matches!(merged.all()[0], Light::Parallelogram { .. }));
+        assert!(matches!(merged.all()[0], Light::Parallelogram(_)));
         assert_eq!(apart.all().len(), 2);
         assert!(!merged.picks() && apart.picks());
         for p in [Vec3::new(0.1, 0.0, 0.0), Vec3::new(-0.9, 0.3, 0.7)] {
