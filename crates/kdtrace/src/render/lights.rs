@@ -4,7 +4,7 @@
 //! Two emissive triangles of one instance that make a parallelogram (a quad's two halves, as
 //! the Cornell box's light is) become one light, sampled without the triangle's square root
 //! and leaving the pick one light fewer; a scene with a single light draws no pick at all.
-//! Measured (twelfth sitting, callgrind at 96² 16 spp, one thread): the box 1,255.5 M → 1,239.2
+//! Measured (eleventh sitting, callgrind at 96² 16 spp, one thread): the box 1,255.5 M → 1,239.2
 //! M instructions (−1.3 %), the bunny scene 2,160.4 M → 2,148.1 M (−0.6 %); at 256 spp 512²
 //! both still agree with Mitsuba as before (channel means within 0.01 % of the former
 //! renders', rel. RMSE 0.03008 against 0.03013 and 0.02393 against 0.02396).

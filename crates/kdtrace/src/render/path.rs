@@ -8,7 +8,7 @@
 //! traced with it; a light sample's contribution waits for its shadow ray's answer and is added
 //! before the path's next hit, in the order a path traced alone adds it.
 //!
-//! Measured and dropped (twelfth sitting, callgrind at 96² 16 spp, one thread): the light
+//! Measured and dropped (eleventh sitting, callgrind at 96² 16 spp, one thread): the light
 //! sample inlined always into the bounce cost the box 1.7 % more instructions and the bunny
 //! scene 1.4 % (the bounce spilled more), where its BSDF value and its shadow ray, inlined
 //! into it, gained 1.3 % and 0.9 %. A path that goes on copied down rather than swapped
