@@ -132,10 +132,23 @@ impl Vec3 {
         self.x.max(self.y).max(self.z)
     }
 
-    /// True when every coordinate is finite.
+    /// The largest magnitude of the coordinates: `abs().max_elem()` bit for bit wherever no
+    /// coordinate is NaN (a NaN may be dropped or kept), by plain comparisons, without
+    /// `f32::max`'s blend for NaN at each step (the path tracer's ray offsets and the room's
+    /// plane test take it per ray).
+    #[inline]
+    pub fn max_abs(self) -> f32 {
+        let a = self.abs();
+        let xy = if a.x > a.y { a.x } else { a.y };
+        if xy > a.z { xy } else { a.z }
+    }
+
+    /// True when every coordinate is finite: `0·x + 0·y + 0·z` is 0 for finite coordinates,
+    /// and an infinity or a NaN makes it NaN (a product and two sums rather than three
+    /// exponent tests and their branches).
     #[inline]
     pub fn is_finite(self) -> bool {
-        self.x.is_finite() && self.y.is_finite() && self.z.is_finite()
+        self.dot(Vec3::ZERO) == 0.0
     }
 
     /// The coordinates as an array.
@@ -227,5 +240,51 @@ impl Div<f32> for Vec3 {
     #[inline]
     fn div(self, s: f32) -> Vec3 {
         Vec3::new(self.x / s, self.y / s, self.z / s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SPECIAL: [f32; 9] = [
+        0.0,
+        -0.0,
+        1.0,
+        -3e38,
+        1e-45,
+        -7.5,
+        f32::INFINITY,
+        -f32::INFINITY,
+        f32::NAN,
+    ];
+
+    fn every_special_vector() -> impl Iterator<Item = Vec3> {
+        SPECIAL.into_iter().flat_map(|x| {
+            SPECIAL
+                .into_iter()
+                .flat_map(move |y| SPECIAL.into_iter().map(move |z| Vec3::new(x, y, z)))
+        })
+    }
+
+    #[test]
+    fn is_finite_is_every_coordinate_finite() {
+        for v in every_special_vector() {
+            let want = v.x.is_finite() && v.y.is_finite() && v.z.is_finite();
+            assert_eq!(v.is_finite(), want, "{v:?}");
+        }
+    }
+
+    #[test]
+    fn max_abs_is_the_largest_magnitude() {
+        let mut rng = crate::splitmix::SplitMix64::new(17);
+        let mut f = || f32::from_bits(rng.next_u64() as u32);
+        let random = (0..100_000).map(|_| Vec3::new(f(), f(), f()));
+        for v in every_special_vector().chain(random) {
+            if v.x.is_nan() || v.y.is_nan() || v.z.is_nan() {
+                continue;
+            }
+            assert_eq!(v.max_abs().to_bits(), v.abs().max_elem().to_bits(), "{v:?}");
+        }
     }
 }

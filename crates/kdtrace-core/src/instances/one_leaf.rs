@@ -215,9 +215,9 @@ impl Planes {
         // the leaf test (|t · dir| is at most |end| + |origin|).
         // Plain comparisons, not `f32::max`, whose care for NaN took 80 of the call's 190
         // instructions (callgrind, the Cornell bunny's shadow rays).
-        let size = [largest(p0), largest(p1), self.size]
+        let size = [p0.max_abs(), p1.max_abs(), self.size]
             .into_iter()
-            .fold(largest(ray.origin), |a, b| if a > b { a } else { b });
+            .fold(ray.origin.max_abs(), |a, b| if a > b { a } else { b });
         // An infinite end makes `size` infinite, and nothing is cleared; a NaN end may vanish
         // from `size` (a comparison with NaN is false, so the other number is kept), but then
         // every comparison of it in `clear_of` is false.
@@ -225,14 +225,6 @@ impl Planes {
             .contains(&size)
             .then_some((p0, p1, PLANE_MARGIN * size))
     }
-}
-
-/// The largest magnitude of `v`'s coordinates, by plain comparisons (NaN may be dropped).
-#[inline(always)]
-fn largest(v: Vec3) -> f32 {
-    let a = v.abs();
-    let xy = if a.x > a.y { a.x } else { a.y };
-    if xy > a.z { xy } else { a.z }
 }
 
 /// Planes a row of [`Planes::rows`]: one AVX register, or two SSE registers of four lanes.

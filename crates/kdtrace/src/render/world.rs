@@ -312,7 +312,7 @@ impl World {
         } else {
             facet.normal
         };
-        let ng = if finite(ng) {
+        let ng = if ng.is_finite() {
             ng
         } else {
             -ray.dir.normalized()
@@ -354,13 +354,6 @@ impl World {
     pub fn two_sided(&self, s: &SurfaceHit) -> bool {
         self.placements[s.instance as usize].two_sided
     }
-}
-
-/// `v.is_finite()`, by a product and two sums rather than three exponent tests: `0·x + 0·y +
-/// 0·z` is 0 for finite coordinates, and an infinity or a NaN makes it NaN.
-#[inline]
-fn finite(v: Vec3) -> bool {
-    v.dot(Vec3::ZERO) == 0.0
 }
 
 /// Carries each mesh that is placed exactly once, and moved, into world space (its corners, and
@@ -408,13 +401,9 @@ fn bake_single_use(
 
 /// How far to move a ray's origin off a surface at `p` so that it does not hit that surface
 /// again: relative to the coordinates' size, since `f32` rounding of the hit point is.
-// The largest coordinate by plain comparisons rather than `f32::max`, whose NaN rule costs
-// a blend per step: the magnitudes are never NaN for a finite point, and agree bit for bit.
 #[inline]
 pub fn offset_scale(p: Vec3) -> f32 {
-    let a = p.abs();
-    let m = if a.x > a.y { a.x } else { a.y };
-    1e-4 * (1.0 + if m > a.z { m } else { a.z })
+    1e-4 * (1.0 + p.max_abs())
 }
 
 /// A ray leaving the surface at `p` (geometric normal `ng`) in direction `dir` (unit), started
@@ -463,28 +452,6 @@ mod tests {
         for p in points {
             let want = 1e-4 * (1.0 + p.abs().max_elem());
             assert_eq!(offset_scale(p).to_bits(), want.to_bits(), "{p:?}");
-        }
-    }
-
-    #[test]
-    fn finite_is_is_finite() {
-        let values = [
-            0.0,
-            -0.0,
-            1.0,
-            -3e38,
-            1e-45,
-            f32::INFINITY,
-            -f32::INFINITY,
-            f32::NAN,
-        ];
-        for &x in &values {
-            for &y in &values {
-                for &z in &values {
-                    let v = Vec3::new(x, y, z);
-                    assert_eq!(finite(v), v.is_finite(), "{v:?}");
-                }
-            }
         }
     }
 
