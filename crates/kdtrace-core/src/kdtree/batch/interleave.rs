@@ -47,6 +47,16 @@
 //! → 1.42, Sibenik 1.36 → 1.41, generated terrain of 2·10⁵ triangles 1.19 → 1.32, blobs of
 //! 3·10⁵ 1.16 → 1.18 (30,000 rays from random vertices in random directions).
 //!
+//! Twelfth sitting: the lanes' stacks interleaved ([`Stacks`]), so no two lanes' tops evict
+//! each other from the L1 (callgrind, quick build, the lanes walk alone, a ray, the close-up
+//! diffuse files, then a terrain of 2·10⁵ and blobs of 3·10⁵ triangles with 30,000 rays from
+//! surface points in random directions; bunny / teapot / spot / Sibenik / terrain / blobs):
+//! write misses 12.2 / 13.2 / 13.9 / 9.8 / 8.7 / 6.3 → 0.5 / 0.4 / 0.4 / 0.7 / 1.0 / 1.4,
+//! read misses 14.4 / 5.9 / 5.5 / 23.1 / 36.1 / 45.0 → 12.1 / 4.3 / 3.7 / 21.8 / 35.2 / 44.3,
+//! instructions −1.7 to −2.0 %, mispredictions −4 to −6 % (9.67 → 9.14 on the bunny). How
+//! many misses the old layout took hung on where the allocator put the two groups' stacks
+//! (0.6 to 12 write misses a ray on the bunny from one run to the next).
+//!
 //! Measured and dropped (eighth sitting, same conditions, ratios to single rays):
 //! - the same step in plain scalar code, four or eight rays' states in small arrays, one
 //!   step of each per round: with every select forced (`select_unpredictable`; left alone
@@ -203,7 +213,7 @@ fn load<T: TriangleTest>(
     rays: &[Ray],
     next: &mut usize,
     l: &mut Lanes<T::RayData>,
-    stacks: &mut [[Pending; STACK]; LANES],
+    stacks: &mut Stacks,
     k: usize,
     out: &mut [Option<Hit>],
 ) -> bool {
@@ -227,7 +237,7 @@ fn load<T: TriangleTest>(
         l.t_en[k] = t_en;
         l.t_ex[k] = t_ex;
         // The step writes above a lane's top even once it has finished, over the sentinel.
-        stacks[k][0] = BOTTOM;
+        stacks[slot(k, 0)] = BOTTOM;
         l.sp[k] = 1;
         // f32::MAX, not ∞: a test must never report an infinite t as a hit.
         l.t_best[k] = ray.t_max.min(f32::MAX);
@@ -258,7 +268,7 @@ unsafe fn settle<T: TriangleTest, const ANY_HIT: bool>(
     out: &mut [Option<Hit>],
     next: &mut usize,
     l: &mut Lanes<T::RayData>,
-    stacks: &mut [[Pending; STACK]; LANES],
+    stacks: &mut Stacks,
     k: usize,
     mut at_leaf: bool,
 ) -> bool {
@@ -286,7 +296,7 @@ unsafe fn settle<T: TriangleTest, const ANY_HIT: bool>(
             // NaN entries are skipped too, as the single ray's `<=` skips them.
             let p = loop {
                 l.sp[k] -= 1;
-                let p = stacks[k][l.sp[k] as usize & (STACK - 1)];
+                let p = stacks[slot(k, l.sp[k])];
                 if p.t_en <= l.t_best[k] {
                     break p;
                 }
@@ -322,8 +332,19 @@ struct Group<R> {
     busy: u32,
 }
 
-/// A group's eight stacks (16 KiB).
-type Stacks = [[Pending; STACK]; LANES];
+/// A group's eight stacks (16 KiB), interleaved: the eight lanes' entries at one height side
+/// by side (two cache lines), so the lanes' tops, all near the bottom, share a few kilobytes.
+/// Stack by stack, the lanes' bottoms lay 2 KiB apart and the two groups' a multiple of that,
+/// so up to sixteen lanes' tops fell in two of the L1's 64 sets and evicted each other
+/// (callgrind, the lanes walk alone, the close-up diffuse files: 10–14 write misses a ray,
+/// 0.4–0.7 interleaved).
+type Stacks = [Pending; STACK * LANES];
+
+/// Lane `k`'s entry at height `sp` (masked into the stack) in its group's [`Stacks`].
+#[inline(always)]
+fn slot(k: usize, sp: u32) -> usize {
+    (sp as usize & (STACK - 1)) * LANES + k
+}
 
 #[cfg(target_arch = "x86_64")]
 thread_local! {
@@ -345,7 +366,7 @@ fn take_stacks() -> Box<Stacks> {
             s.set(spare);
             got
         })
-        .unwrap_or_else(|| Box::new([[BOTTOM; STACK]; LANES]))
+        .unwrap_or_else(|| Box::new([BOTTOM; STACK * LANES]))
 }
 
 /// Gives a group's stacks back for the thread's next walk.
@@ -482,11 +503,7 @@ unsafe fn finish<T: TriangleTest, const ANY_HIT: bool>(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
 #[inline]
-unsafe fn step<R>(
-    tree: &KdTree,
-    l: &mut Lanes<R>,
-    stacks: &mut [[Pending; STACK]; LANES],
-) -> (u32, u32) {
+unsafe fn step<R>(tree: &KdTree, l: &mut Lanes<R>, stacks: &mut Stacks) -> (u32, u32) {
     let node_words = tree.nodes.as_ptr().cast::<i32>();
     let one = _mm256_set1_epi32(1);
     let three = _mm256_set1_epi32(LEAF_TAG as i32);
@@ -586,9 +603,9 @@ unsafe fn step<R>(
             _mm256_shuffle_ps::<0xEE>(u2, u3),
         ];
         for (j, &r) in r.iter().enumerate() {
-            let lo = &mut stacks[j][l.sp[j] as usize & (STACK - 1)];
+            let lo = &mut stacks[slot(j, l.sp[j])];
             _mm_store_ps((lo as *mut Pending).cast(), _mm256_castps256_ps128(r));
-            let hi = &mut stacks[j + 4][l.sp[j + 4] as usize & (STACK - 1)];
+            let hi = &mut stacks[slot(j + 4, l.sp[j + 4])];
             _mm_store_ps((hi as *mut Pending).cast(), _mm256_extractf128_ps::<1>(r));
         }
         // Masks are all ones (−1): minus a push.
