@@ -55,7 +55,27 @@
 //! read misses 14.4 / 5.9 / 5.5 / 23.1 / 36.1 / 45.0 → 12.1 / 4.3 / 3.7 / 21.8 / 35.2 / 44.3,
 //! instructions −1.7 to −2.0 %, mispredictions −4 to −6 % (9.67 → 9.14 on the bunny). How
 //! many misses the old layout took hung on where the allocator put the two groups' stacks
-//! (0.6 to 12 write misses a ray on the bunny from one run to the next).
+//! (0.6 to 12 write misses a ray on the bunny from one run to the next). Then the lanes'
+//! node indices dropped: a leaf's test takes its triangles' place from the words the lane
+//! holds, so nothing read the index any more, and its load, blend and store in every step
+//! went with it: instructions −0.9 to −1.1 % more (bunny 1,953 → 1,935 a ray, Sibenik
+//! 2,316 → 2,292, terrain 1,932 → 1,913). Both steps against the eleventh sitting's walk:
+//! −2.8 % instructions on all six files. The batch time of the lanes, old stacks over
+//! interleaved ones in one process (quick build, one thread, A B B A, medians, load 3–8, a
+//! figure a run): bunny 1.01 / 1.01 / 1.01, teapot 1.01, spot 1.01, Sibenik 1.06 / 0.99 /
+//! 1.01, terrain 0.88 / 1.03 / 0.92 / 1.00 / 1.05, blobs 1.01 / 1.07 / 1.00: runs of one
+//! file moved by up to ±8 %, so these say no loss, not how much gain.
+//!
+//! Measured and dropped (twelfth sitting, same callgrind runs):
+//! - a chunk's lane rays counting-sorted as indices by origin cell (4×4×4 over the tree's
+//!   box) and octant before `HybridLanes` copies them, so that only the sort (about 25
+//!   instructions a ray, 512 buckets) was new, no copy or scatter: the walk's instructions
+//!   level (bunny 1,990 → 1,989, Sibenik 2,357 → 2,357), its read misses 13.5 → 11.5 and
+//!   23.3 → 18.7 a ray (with the old stacks, whose misses moved from run to run), but the
+//!   `Auto` batch 0.96 and 0.99 of the unsorted one in one process (bunny, Sibenik diffuse);
+//! - `step` forced inline into `walk` (LLVM leaves it out of line, a call each group's
+//!   round): instructions −0.6 % (bunny 1,935 → 1,923), but callgrind's mispredictions +8 to
+//!   +12 % on all six files (bunny 9.14 → 10.16).
 //!
 //! Measured and dropped (eighth sitting, same conditions, ratios to single rays):
 //! - the same step in plain scalar code, four or eight rays' states in small arrays, one
@@ -111,8 +131,8 @@ use crate::{Hit, Ray};
 #[cfg(target_arch = "x86_64")]
 use std::cell::Cell;
 
-/// A lane's node index once its ray has finished (it popped its stack's bottom) or when it
-/// holds no ray: past every node.
+/// The node of the sentinel at a stack's bottom ([`BOTTOM`]): past every node, so a lane that
+/// pops it has finished its ray.
 const DONE: u32 = u32::MAX;
 
 /// The low bits of a leaf's second word (`node.rs`); an idle lane's second word holds it too,
@@ -158,10 +178,10 @@ const BOTTOM: Pending = Pending {
 #[derive(Clone, Copy)]
 #[repr(C, align(32))]
 struct Lanes<R> {
-    cur: [u32; LANES],
     /// The two words of the lane's node, fetched by whatever gave the lane that node (the step
     /// that reached it, a pop, a new ray): a step starts on them without waiting for a fetch,
-    /// and a leaf is seen in the round that reaches it.
+    /// a leaf is seen in the round that reaches it, and its test reads its triangles' place
+    /// from them. So the lane keeps no node index.
     w0: [u32; LANES],
     w1: [u32; LANES],
     t_en: [f32; LANES],
@@ -232,7 +252,6 @@ fn load<T: TriangleTest>(
             l.inv_d[a][k] = inv_d[a];
             l.tol[a][k] = tol[a];
         }
-        l.cur[k] = 0;
         [l.w0[k], l.w1[k]] = words(tree, 0);
         l.t_en[k] = t_en;
         l.t_ex[k] = t_ex;
@@ -246,7 +265,6 @@ fn load<T: TriangleTest>(
         l.pre[k] = T::prepare(ray);
         return true;
     }
-    l.cur[k] = DONE;
     l.w1[k] = LEAF_TAG;
     l.ray[k] = usize::MAX;
     false
@@ -274,8 +292,8 @@ unsafe fn settle<T: TriangleTest, const ANY_HIT: bool>(
 ) -> bool {
     loop {
         let finished = at_leaf && {
-            let node = tree.nodes[l.cur[k] as usize];
-            let (start, count) = (node.offset() as usize, node.count() as usize);
+            // A leaf's words: its first entry, and its count above the tag (`node.rs`).
+            let (start, count) = (l.w0[k] as usize, (l.w1[k] >> 2) as usize);
             // SAFETY: the CPU has AVX2, as this function's caller promises.
             let finished = unsafe {
                 T::test_leaf_avx2::<ANY_HIT>(
@@ -302,7 +320,6 @@ unsafe fn settle<T: TriangleTest, const ANY_HIT: bool>(
                 }
             };
             if p.node != DONE {
-                l.cur[k] = p.node;
                 l.t_en[k] = p.t_en;
                 l.t_ex[k] = p.t_ex;
                 [l.w0[k], l.w1[k]] = words(tree, p.node as usize);
@@ -402,7 +419,6 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
     // The root is node 0, and a tree has at least it.
     debug_assert!(!tree.nodes.is_empty());
     let lanes = Lanes {
-        cur: [DONE; LANES],
         w0: [0; LANES],
         w1: [LEAF_TAG; LANES],
         t_en: [0.0; LANES],
@@ -515,7 +531,6 @@ unsafe fn step<R>(tree: &KdTree, l: &mut Lanes<R>, stacks: &mut Stacks) -> (u32,
     // node's child pair inside the node array (no public API builds nodes any other way).
     // Idle lanes (a leaf's tag in their word) gather nothing.
     unsafe {
-        let cur = _mm256_load_si256(l.cur.as_ptr().cast());
         let w0 = _mm256_load_si256(l.w0.as_ptr().cast());
         let w1 = _mm256_load_si256(l.w1.as_ptr().cast());
         let tag = _mm256_and_si256(w1, three);
@@ -622,10 +637,8 @@ unsafe fn step<R>(tree: &KdTree, l: &mut Lanes<R>, stacks: &mut Stacks) -> (u32,
             _mm256_cmpeq_epi32(_mm256_and_si256(nw1, three), three),
         );
         let idle_f = _mm256_castsi256_ps(idle);
-        let cur_new = _mm256_blendv_epi8(go, cur, idle);
         let en_new = _mm256_blendv_ps(go_en, t_en, idle_f);
         let ex_new = _mm256_blendv_ps(go_ex, t_ex, idle_f);
-        _mm256_store_si256(l.cur.as_mut_ptr().cast(), cur_new);
         _mm256_store_si256(l.w0.as_mut_ptr().cast(), nw0);
         _mm256_store_si256(l.w1.as_mut_ptr().cast(), nw1);
         _mm256_store_ps(l.t_en.as_mut_ptr(), en_new);
