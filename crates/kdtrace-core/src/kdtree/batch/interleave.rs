@@ -53,14 +53,15 @@
 //! surface points in random directions; bunny / teapot / spot / Sibenik / terrain / blobs):
 //! write misses 12.2 / 13.2 / 13.9 / 9.8 / 8.7 / 6.3 → 0.5 / 0.4 / 0.4 / 0.7 / 1.0 / 1.4,
 //! read misses 14.4 / 5.9 / 5.5 / 23.1 / 36.1 / 45.0 → 12.1 / 4.3 / 3.7 / 21.8 / 35.2 / 44.3,
-//! instructions −1.7 to −2.0 %, mispredictions −4 to −6 % (9.67 → 9.14 on the bunny). How
-//! many misses the old layout took hung on where the allocator put the two groups' stacks
+//! instructions −1.7 to −2.0 %, mispredictions −4 to −6 % (9.67 → 9.14 on the bunny; both
+//! layouts in one binary: callgrind's predictor moves with the code's addresses, and built
+//! alone the step showed Sibenik's 12.7 → 13.4). How many misses the old layout took hung on where the allocator put the two groups' stacks
 //! (0.6 to 12 write misses a ray on the bunny from one run to the next). Then the lanes'
 //! node indices dropped: a leaf's test takes its triangles' place from the words the lane
 //! holds, so nothing read the index any more, and its load, blend and store in every step
 //! went with it: instructions −0.9 to −1.1 % more (bunny 1,953 → 1,935 a ray, Sibenik
 //! 2,316 → 2,292, terrain 1,932 → 1,913). Both steps against the eleventh sitting's walk:
-//! −2.8 % instructions on all six files. The batch time of the lanes, old stacks over
+//! −2.8 % instructions and −5 to −6 % mispredictions on all six files. The batch time of the lanes, old stacks over
 //! interleaved ones in one process (quick build, one thread, A B B A, medians, load 3–8, a
 //! figure a run): bunny 1.01 / 1.01 / 1.01, teapot 1.01, spot 1.01, Sibenik 1.06 / 0.99 /
 //! 1.01, terrain 0.88 / 1.03 / 0.92 / 1.00 / 1.05, blobs 1.01 / 1.07 / 1.00: runs of one
