@@ -1,10 +1,12 @@
 //! A subtree of `sah-binned` on one thread, its references in one buffer.
 //!
-//! A node's references are a range of the buffer; splitting it appends the children's
-//! ranges after the buffer's end, the below child's first, and each child's subtree is built
-//! beyond those and truncated away when done. So the buffer holds the references of the
-//! nodes on the path from the subtree's root and of their waiting siblings (a few times the
-//! subtree's). The buffers are the thread's, kept from one subtree to the next (a few
+//! A node's references are a range of the buffer; splitting it appends the below child's
+//! range after the buffer's end and writes the above child's over the node's own, which
+//! nothing reads after the pass (a node whose budget might refuse the split, which would
+//! then be a leaf of its own references, appends the above child's after the below's
+//! instead). Each child's subtree is built beyond those and truncated away when done. So the
+//! buffer holds the references of the nodes on the path from the subtree's root and of
+//! their waiting siblings (a few times the subtree's). The buffers are the thread's, kept from one subtree to the next (a few
 //! hundred kilobytes a thread), so a subtree takes no fresh memory but its output: nodes and
 //! leaves are written straight into the tree's packed layout ([`Packed`]), nothing is
 //! allocated per node or leaf.
@@ -44,8 +46,8 @@ use crate::{Aabb, Axis};
 struct Scratch {
     /// The references of the nodes being built.
     refs: Vec<Ref>,
-    /// Where a split writes its above child's references while the below child's go
-    /// straight onto the end of `refs`.
+    /// Where a split that cannot write its above child's references over the node's own
+    /// writes them while the below child's go straight onto the end of `refs`.
     above: Vec<Ref>,
     /// The bins of the node being chosen for: one set, since a node's bins are reused only
     /// by the child that a cut of empty space leaves with the same references, right after.
@@ -207,22 +209,33 @@ fn node(
         let r = out.push_leaf(std::iter::empty());
         return out.set_pair(first, k, p, l, r);
     }
-    // The below child's references go straight onto the end of the buffer, the above
-    // child's after them; both children's boxes come out of the same pass.
+    // The below child's references go straight onto the end of the buffer; both children's
+    // boxes come out of the same pass. A budget for both sides holding every reference
+    // allows any split, so the node's references are needed for no leaf after the pass, and
+    // the above child's overwrite them: copying them from `s.above` onto the buffer was
+    // 1.4 % of the bunny's one-thread build (whole stats run 328.7 -> 325.2 M instructions,
+    // the build's thread CPU time -1.7 %).
     let base = s.refs.len();
+    let in_place = budget.allows(n, n);
     s.above.clear();
-    let (tight_lo, tight_hi) = partition_serial(ctx, s, range.clone(), plane);
+    let (tight_lo, tight_hi, na) = partition_serial(ctx, s, range.clone(), plane, in_place);
     let nb = s.refs.len() - base;
-    let na = s.above.len();
     if (nb == n && na == n) || !budget.allows(nb, na) {
         if nb != n || na != n {
             ctx.capped.hit();
         }
         s.refs.truncate(base);
+        // In place, every reference went to both sides: those over the node's are its own,
+        // in order, so its leaf is the same.
         return leaf(out, &s.refs[range]);
     }
     let (budget_lo, budget_hi) = budget.split(nb, na);
-    s.refs.extend_from_slice(&s.above);
+    let (above, kept) = if in_place {
+        (range.start..range.start + na, base)
+    } else {
+        s.refs.extend_from_slice(&s.above);
+        (base + nb..base + nb + na, base + nb + na)
+    };
     let fresh = |tight| Known {
         tight,
         binned: None,
@@ -231,23 +244,28 @@ fn node(
     let first = out.push_pair();
     let below = base..base + nb;
     let l = node(ctx, s, out, below, lo, depth + 1, budget_lo, known_lo);
-    s.refs.truncate(base + nb + na);
-    let above = base + nb..base + nb + na;
+    s.refs.truncate(kept);
     let r = node(ctx, s, out, above, hi, depth + 1, budget_hi, known_hi);
     s.refs.truncate(base);
     out.set_pair(first, k, p, l, r)
 }
 
-/// Appends the references of `range` below `plane` to `s.refs` and those above it to
-/// `s.above`, by the rule of `partition_into`, and returns the two children's boxes of
-/// references.
+/// Appends the references of `range` below `plane` to `s.refs` and writes those above it
+/// over the start of `range` (`in_place`) or appends them to `s.above`, by the rule of
+/// `partition_into`; returns the two children's boxes of references and the above count.
 ///
 /// Straddlers go through [`cut_straddler`]: one that lies whole in the node is cut by the
 /// plane alone (`split_pair`: a few arithmetic steps in place of the polygon clips, the
 /// clip's box up to rounding); one already clipped is clipped again (`clipped_pair`), since the plane alone would
 /// leave its box looser where the triangle leaves the node (bunny: SAH cost +2.2 % for 12 %
 /// fewer instructions).
-fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -> (Aabb, Aabb) {
+fn partition_serial(
+    ctx: &Ctx,
+    s: &mut Scratch,
+    range: Range<usize>,
+    p: Plane,
+    in_place: bool,
+) -> (Aabb, Aabb, usize) {
     let (mut lo, mut hi) = (Aabb::EMPTY, Aabb::EMPTY);
     // Each side gets at most one part of each reference: room for all, so that the writes
     // below need no capacity check, and the lengths stay in registers.
@@ -258,10 +276,16 @@ fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -
     );
     s.refs.reserve(n);
     s.above.reserve(n);
-    let (below0, above0) = (s.refs.len(), s.above.len());
+    let below0 = s.refs.len();
     let (mut nb, mut na) = (0usize, 0usize);
-    // One pointer for the reads and the below side's writes, which go past the length.
-    let (refs, above) = (s.refs.as_mut_ptr(), s.above.as_mut_ptr());
+    // One pointer for the reads and the below side's writes, which go past the length (and
+    // in place for the above side's, over the references already read).
+    let refs = s.refs.as_mut_ptr();
+    let (above, above0) = if in_place {
+        (refs, range.start)
+    } else {
+        (s.above.as_mut_ptr(), s.above.len())
+    };
     let end = range.end;
     for i in range {
         if i + PREFETCH_AHEAD < end {
@@ -275,7 +299,9 @@ fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -
         let (min, max) = (r.b.min[p.axis], r.b.max[p.axis]);
         // SAFETY (the writes): `nb` and `na` grow by at most one per reference of `range`,
         // so `below0 + nb` and `above0 + na` stay within the `n` slots reserved past each
-        // length; nothing here reallocates either buffer. `partition_writes_what_push_wrote`
+        // length; nothing here reallocates either buffer. In place, `above0 + na` is at most
+        // `i` (one part a reference at most), a slot of `range` already read into `r`, and
+        // the prefetch reads further on; the below side's slots lie past `range.end`. `partition_writes_what_push_wrote`
         // checks the outcome against pushes.
         match (min <= p.pos, max > p.pos) {
             (true, false) => {
@@ -307,9 +333,11 @@ fn partition_serial(ctx: &Ctx, s: &mut Scratch, range: Range<usize>, p: Plane) -
     // SAFETY: the slots up to these lengths were written above, within the capacity.
     unsafe {
         s.refs.set_len(below0 + nb);
-        s.above.set_len(above0 + na);
+        if !in_place {
+            s.above.set_len(above0 + na);
+        }
     }
-    (lo, hi)
+    (lo, hi, na)
 }
 
 #[cfg(test)]
@@ -320,9 +348,10 @@ mod tests {
     use crate::Vec3;
     use crate::kdtree::options::SahCosts;
 
-    /// The partition appends to both sides what pushing each part would: random triangles
-    /// (most whole in their box, some already clipped to a smaller one), planes on every
-    /// axis, on top of references already in the buffers.
+    /// The partition appends to both sides what pushing each part would, or in place writes
+    /// the above side's over the node's references: random triangles (most whole in their
+    /// box, some already clipped to a smaller one), planes on every axis, on top of
+    /// references already in the buffers.
     #[test]
     fn partition_writes_what_push_wrote() {
         let tris = super::super::tests::soup(300, 21);
@@ -349,7 +378,8 @@ mod tests {
             })
             .filter(|r| !r.b.is_empty())
             .collect();
-        for (k, axis) in [0, 1, 2, 0, 1, 2].into_iter().enumerate() {
+        let planes = [0, 1, 2, 0, 1, 2].into_iter().enumerate();
+        for ((k, axis), in_place) in planes.flat_map(|p| [(p, false), (p, true)]) {
             let p = Plane {
                 cost: 0.0,
                 axis,
@@ -363,7 +393,7 @@ mod tests {
             s.refs.extend_from_slice(&refs);
             s.refs.push(extra);
             s.above.push(extra);
-            let (lo, hi) = partition_serial(&ctx, &mut s, 0..refs.len(), p);
+            let (lo, hi, na) = partition_serial(&ctx, &mut s, 0..refs.len(), p, in_place);
             let (mut want_b, mut want_a) = (vec![extra], vec![extra]);
             let (mut box_b, mut box_a) = (Aabb::EMPTY, Aabb::EMPTY);
             for r in &refs {
@@ -384,7 +414,12 @@ mod tests {
             }
             let key = |v: &[Ref]| v.iter().map(|r| (r.prim, r.b)).collect::<Vec<_>>();
             assert_eq!(key(&s.refs[refs.len()..]), key(&want_b), "plane {k}");
-            assert_eq!(key(&s.above), key(&want_a), "plane {k}");
+            if in_place {
+                assert_eq!(key(&s.refs[..na]), key(&want_a[1..]), "plane {k}");
+                assert_eq!(s.above.len(), 1, "plane {k}");
+            } else {
+                assert_eq!(key(&s.above), key(&want_a), "plane {k}");
+            }
             assert!(
                 want_b.len() > 20 && want_a.len() > 20,
                 "plane {k}: both sides used"
