@@ -324,7 +324,12 @@ fn partition_chunks(ctx: &Ctx, chunks: &Chunks, n: usize, p: Plane) -> (Chunks, 
 ///
 /// (Writing both partitions through one unchecked raw-pointer loop, the serial one's, was
 /// tried: bunny callgrind 347.4 → 346.6 M instructions, 1.387 → 1.430 M mispredictions;
-/// dropped.)
+/// dropped. So was writing the parallel passes' above side over the node's own lists, as
+/// the serial subtrees do, with the root's references made as lists of at most
+/// [`PARALLEL_PASS_MIN`] so that each list is one piece: 10⁶ terrain, one thread, peak RSS
+/// 199 → 191 MB and page faults 44.1 k → 41.7 k, but the build's thread CPU time in one
+/// process (flag-switched, ABBA rounds, medians) 10⁶ terrain +1.9 %, bunny +0.8 %,
+/// Sibenik +1.1 %, teapot and spot level.)
 fn partition(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
     // Room for every reference on each side: a side that outgrew a smaller guess was copied
     // to a larger buffer (10^6 terrain: 1,462 reallocations, 2 % of the build's

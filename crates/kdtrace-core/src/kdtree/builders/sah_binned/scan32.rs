@@ -17,6 +17,14 @@
 //! whole run 342.7 M -> 330.1 M; the one-thread build's CPU time (flag-switched in one
 //! process, alternated rounds, medians) −4.9 % bunny, −6.0 % teapot and spot, −4.5 %
 //! Sibenik, −4.3 % a 10⁶ terrain, −4.2 % 5·10⁵ blobs.
+//!
+//! Tried and dropped: the constants found once a node for its three axes (the checks, the
+//! area shares and the faces; the span's per axis) instead of once a call. Callgrind, bunny,
+//! one thread, whole run: 327.2 → 328.6 M instructions (the scan −3.8 M, its caller +5.2 M;
+//! a leaner form 327.4 M); the one-thread build's thread CPU time (flag-switched, ABBA
+//! rounds, medians) bunny ×0.995, Sibenik ×1.008, teapot ×1.013, spot ×1.010, 10⁶ terrain
+//! ×1.000, 5·10⁵ blobs ×1.006. The per-call cost is the call and the constants' stores,
+//! not the checks.
 
 use super::{Plane, Pricer};
 
