@@ -448,14 +448,23 @@ pub(super) struct Pricer {
 impl Pricer {
     /// `None` for a box without (finite) area, which no plane can improve.
     pub fn new(costs: &SahCosts, bounds: &Aabb) -> Option<Pricer> {
+        Pricer::usable_area(bounds).map(|area| Pricer::of_area(costs, bounds, area))
+    }
+
+    /// The area of `bounds`, if positive and finite: what [`Pricer::of_area`] needs.
+    pub fn usable_area(bounds: &Aabb) -> Option<f64> {
         let area = super::area64(bounds);
-        if !(area > 0.0 && area.is_finite()) {
-            return None;
-        }
+        (area > 0.0 && area.is_finite()).then_some(area)
+    }
+
+    /// The pricer of `bounds`, whose [`Pricer::usable_area`] is `area`. Returned bare, not
+    /// in an `Option`, so that it is written where the caller keeps it (an `Option` was
+    /// built and then copied out, 168 bytes per serial node).
+    pub fn of_area(costs: &SahCosts, bounds: &Aabb, area: f64) -> Pricer {
         let lo = bounds.min.to_array().map(f64::from);
         let hi = bounds.max.to_array().map(f64::from);
         let e: [f64; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
-        Some(Pricer {
+        Pricer {
             lo,
             hi,
             lo32: bounds.min.to_array(),
@@ -467,7 +476,7 @@ impl Pricer {
             traversal: f64::from(costs.traversal),
             bonus: 1.0 - f64::from(costs.empty_bonus),
             costs: *costs,
-        })
+        }
     }
 
     /// The cost of the plane at `pos` on `axis` with `nb` references below and `na` above.

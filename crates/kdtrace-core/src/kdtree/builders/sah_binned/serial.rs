@@ -114,14 +114,16 @@ fn choose(
     known: &mut Known,
 ) -> Option<Plane> {
     let n = range.len();
-    let pricer = Pricer::new(&ctx.costs, bounds)?;
+    let area = Pricer::usable_area(bounds)?;
+    let pricer = Pricer::of_area(&ctx.costs, bounds, area);
     let refs = &s.refs[range];
     let clearance = ctx.margins.clearance as f32;
     let best = if n <= ctx.costs.block as usize {
         // Both sides of a plane through the references are priced as at least a full block,
         // more than the leaf: only a plane that cuts off empty space can win.
-        let no_bins = Bins::EMPTY;
-        best_of_bins(&no_bins, 1, n, &known.tight, &pricer, clearance)
+        // A static, not a local: no 3 KB of zeros written for every small node.
+        static NO_BINS: Bins = Bins::EMPTY;
+        best_of_bins(&NO_BINS, 1, n, &known.tight, &pricer, clearance)
     } else {
         let nbins = bins_for(n).min(BINS);
         let t = known.tight;
