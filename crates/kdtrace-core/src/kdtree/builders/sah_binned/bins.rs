@@ -13,6 +13,20 @@
 //! process, alternated ABBA rounds, medians) did not move: bunny ×0.9995, teapot ×0.991,
 //! spot ×1.026, Sibenik ×0.993, 10⁶ terrain ×1.001, 5·10⁵ blobs ×1.010. The loop is bound by
 //! its six read-modify-write increments a reference, not by the arithmetic.
+//!
+//! Also dropped: each bin's start and end counts side by side in one `u64`, one increment
+//! of both where a box starts and ends in the same bin on an axis, else two (the reader
+//! de-interleaving). The same bins, but the branch is a coin toss in small nodes: bunny,
+//! one thread, counting 42.8 M -> 61.0 M instructions, conditional branches mispredicted
+//! 18 k -> 756 k, the one-thread build's thread CPU time (flag-switched, ABBA, medians)
+//! bunny ×1.35, teapot ×1.23. And nodes of at most 8 bins and 255 references counted in
+//! registers, a row of bins a `u64` of byte lanes (AVX2 variable shifts of a one, no
+//! memory increments at all): the counting of the 8-bin nodes 14.7 M -> 12.6 M
+//! instructions, the whole run 325.2 M -> 323.2 M, but the time did not move (bunny
+//! ×1.003 twice, 30 and 60 rounds; teapot ×0.994, spot ×0.989, Sibenik ×0.981, 10⁶
+//! terrain ×1.016, 5·10⁵ blobs ×0.937 on a noisy machine); the scalar form of it, which
+//! the compiler vectorized badly, was slower (bunny ×1.026, teapot ×1.019). Neither the
+//! increments nor the index arithmetic alone set the loop's time.
 
 use super::{BINS, Ref};
 
