@@ -668,6 +668,34 @@ mod tests {
 
     /// Asking for any triangle of a mesh (and for an index past its end, which asks for
     /// nothing) changes none of them.
+    /// A box without finite area has no pricer; any other prices alike whether built by
+    /// `Pricer::new` or from its usable area, as the serial nodes build it.
+    #[test]
+    fn pricers_need_a_finite_area() {
+        let costs = SahCosts::default();
+        let flat = Aabb::new(Vec3::ZERO, Vec3::new(1.0, 1.0, 0.0));
+        let line = Aabb::new(Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0));
+        let huge = Aabb::new(Vec3::splat(-3e38), Vec3::splat(3e38));
+        let flat_area = Pricer::usable_area(&flat).expect("a flat box has area");
+        assert_eq!(flat_area, 2.0);
+        for b in [line, huge, Aabb::EMPTY] {
+            assert!(Pricer::usable_area(&b).is_none(), "{b:?}");
+            assert!(Pricer::new(&costs, &b).is_none(), "{b:?}");
+        }
+        let cube = Aabb::new(Vec3::splat(-1.0), Vec3::new(1.0, 2.0, 0.5));
+        let area = Pricer::usable_area(&cube).expect("area");
+        let (a, b) = (
+            Pricer::new(&costs, &cube).expect("area"),
+            Pricer::of_area(&costs, &cube, area),
+        );
+        for (axis, pos) in [(0, 0.25), (1, -0.5), (2, 0.0)] {
+            for (nb, na) in [(0, 9), (3, 7), (12, 0)] {
+                let (x, y) = (a.cost(axis, pos, nb, na), b.cost(axis, pos, nb, na));
+                assert_eq!(x.to_bits(), y.to_bits(), "axis {axis} at {pos}");
+            }
+        }
+    }
+
     #[test]
     fn prefetching_leaves_every_triangle_as_it_was() {
         let tris = soup(50, 4);
