@@ -324,7 +324,12 @@ fn partition_chunks(ctx: &Ctx, chunks: &Chunks, n: usize, p: Plane) -> (Chunks, 
 ///
 /// (Writing both partitions through one unchecked raw-pointer loop, the serial one's, was
 /// tried: bunny callgrind 347.4 → 346.6 M instructions, 1.387 → 1.430 M mispredictions;
-/// dropped.)
+/// dropped. So was writing the parallel passes' above side over the node's own lists, as
+/// the serial subtrees do, with the root's references made as lists of at most
+/// [`PARALLEL_PASS_MIN`] so that each list is one piece: 10⁶ terrain, one thread, peak RSS
+/// 199 → 191 MB and page faults 44.1 k → 41.7 k, but the build's thread CPU time in one
+/// process (flag-switched, ABBA rounds, medians) 10⁶ terrain +1.9 %, bunny +0.8 %,
+/// Sibenik +1.1 %, teapot and spot level.)
 fn partition(ctx: &Ctx, refs: &[Ref], p: Plane) -> (Vec<Ref>, Vec<Ref>) {
     // Room for every reference on each side: a side that outgrew a smaller guess was copied
     // to a larger buffer (10^6 terrain: 1,462 reallocations, 2 % of the build's
@@ -443,14 +448,23 @@ pub(super) struct Pricer {
 impl Pricer {
     /// `None` for a box without (finite) area, which no plane can improve.
     pub fn new(costs: &SahCosts, bounds: &Aabb) -> Option<Pricer> {
+        Pricer::usable_area(bounds).map(|area| Pricer::of_area(costs, bounds, area))
+    }
+
+    /// The area of `bounds`, if positive and finite: what [`Pricer::of_area`] needs.
+    pub fn usable_area(bounds: &Aabb) -> Option<f64> {
         let area = super::area64(bounds);
-        if !(area > 0.0 && area.is_finite()) {
-            return None;
-        }
+        (area > 0.0 && area.is_finite()).then_some(area)
+    }
+
+    /// The pricer of `bounds`, whose [`Pricer::usable_area`] is `area`. Returned bare, not
+    /// in an `Option`, so that it is written where the caller keeps it (an `Option` was
+    /// built and then copied out, 168 bytes per serial node).
+    pub fn of_area(costs: &SahCosts, bounds: &Aabb, area: f64) -> Pricer {
         let lo = bounds.min.to_array().map(f64::from);
         let hi = bounds.max.to_array().map(f64::from);
         let e: [f64; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
-        Some(Pricer {
+        Pricer {
             lo,
             hi,
             lo32: bounds.min.to_array(),
@@ -462,7 +476,7 @@ impl Pricer {
             traversal: f64::from(costs.traversal),
             bonus: 1.0 - f64::from(costs.empty_bonus),
             costs: *costs,
-        })
+        }
     }
 
     /// The cost of the plane at `pos` on `axis` with `nb` references below and `na` above.
@@ -654,6 +668,34 @@ mod tests {
 
     /// Asking for any triangle of a mesh (and for an index past its end, which asks for
     /// nothing) changes none of them.
+    /// A box without finite area has no pricer; any other prices alike whether built by
+    /// `Pricer::new` or from its usable area, as the serial nodes build it.
+    #[test]
+    fn pricers_need_a_finite_area() {
+        let costs = SahCosts::default();
+        let flat = Aabb::new(Vec3::ZERO, Vec3::new(1.0, 1.0, 0.0));
+        let line = Aabb::new(Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0));
+        let huge = Aabb::new(Vec3::splat(-3e38), Vec3::splat(3e38));
+        let flat_area = Pricer::usable_area(&flat).expect("a flat box has area");
+        assert_eq!(flat_area, 2.0);
+        for b in [line, huge, Aabb::EMPTY] {
+            assert!(Pricer::usable_area(&b).is_none(), "{b:?}");
+            assert!(Pricer::new(&costs, &b).is_none(), "{b:?}");
+        }
+        let cube = Aabb::new(Vec3::splat(-1.0), Vec3::new(1.0, 2.0, 0.5));
+        let area = Pricer::usable_area(&cube).expect("area");
+        let (a, b) = (
+            Pricer::new(&costs, &cube).expect("area"),
+            Pricer::of_area(&costs, &cube, area),
+        );
+        for (axis, pos) in [(0, 0.25), (1, -0.5), (2, 0.0)] {
+            for (nb, na) in [(0, 9), (3, 7), (12, 0)] {
+                let (x, y) = (a.cost(axis, pos, nb, na), b.cost(axis, pos, nb, na));
+                assert_eq!(x.to_bits(), y.to_bits(), "axis {axis} at {pos}");
+            }
+        }
+    }
+
     #[test]
     fn prefetching_leaves_every_triangle_as_it_was() {
         let tris = soup(50, 4);
