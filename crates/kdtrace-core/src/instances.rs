@@ -400,11 +400,11 @@ impl Instances {
         // The lone instance here, inline in the caller, the rest out of line: the rest's
         // frame (saved registers, a stack of its own) cost every ray of the Cornell box.
         if let Some(i) = self.lone {
-            let tree = &trees[self.instances[i as usize].object as usize];
+            let object = self.instances[i as usize].object;
             let hit = if self.lone_leaf {
-                one_leaf::intersect(tree, ray)
+                self.mesh_intersect(object, ray, trees)
             } else {
-                tree.intersect(ray)
+                trees[object as usize].intersect(ray)
             };
             return hit.map(|hit| InstanceHit { instance: i, hit });
         }
@@ -434,7 +434,7 @@ impl Instances {
         self.walk(*ray, |i, world: &mut Ray| {
             let inst = &self.instances[i as usize];
             let local = self.local_ray(i, world);
-            if let Some(hit) = one_leaf::intersect(&trees[inst.object as usize], &local) {
+            if let Some(hit) = self.mesh_intersect(inst.object, &local, trees) {
                 world.t_max = hit.t;
                 best = Some(InstanceHit { instance: i, hit });
             }
@@ -577,17 +577,17 @@ impl Instances {
 }
 
 impl Instances {
-    /// Whether anything in mesh `object` blocks `local` (in its space): no, without a test,
-    /// where the segment keeps clear of the planes of a one-leaf tree; else the leaf test or
-    /// the walk ([`one_leaf::occluded`]).
+    /// Whether anything in mesh `object` blocks `local` (in its space): for a one-leaf tree
+    /// with planes, from the triangles whose planes the segment crosses alone (none for most
+    /// shadow rays inside a room, [`one_leaf::Planes::query`]); else the leaf test or the walk
+    /// ([`one_leaf::occluded`]).
     #[inline(always)]
     fn leaf_occluded(&self, object: u32, local: &Ray, trees: &[KdTree]) -> bool {
-        if let Some(p) = &self.planes[object as usize]
-            && p.clear_of(local)
-        {
-            return false;
+        let tree = &trees[object as usize];
+        match &self.planes[object as usize] {
+            Some(p) => p.query::<true>(tree, local).is_some(),
+            None => one_leaf::occluded(tree, local),
         }
-        one_leaf::occluded(&trees[object as usize], local)
     }
 
     /// Whether `hit`, of instance `i` and no farther than `best`, is to replace it: closer,
@@ -606,18 +606,17 @@ impl Instances {
         })
     }
 
-    /// The closest hit of `local` (in its space) in mesh `object`: none, without a test,
-    /// where the segment keeps clear of the planes of a one-leaf tree (a ray already cut
-    /// short inside a room); else the leaf test or the walk ([`one_leaf::intersect`]).
+    /// The closest hit of `local` (in its space) in mesh `object`: as
+    /// [`Instances::leaf_occluded`], from the triangles whose planes the segment crosses
+    /// where the tree is one leaf with planes (none for a ray already cut short inside a
+    /// room); else the leaf test or the walk ([`one_leaf::intersect`]).
     #[inline(always)]
     fn mesh_intersect(&self, object: u32, local: &Ray, trees: &[KdTree]) -> Option<Hit> {
-        if local.t_max < f32::INFINITY
-            && let Some(p) = &self.planes[object as usize]
-            && p.clear_of(local)
-        {
-            return None;
+        let tree = &trees[object as usize];
+        match &self.planes[object as usize] {
+            Some(p) => p.query::<false>(tree, local),
+            None => one_leaf::intersect(tree, local),
         }
-        one_leaf::intersect(&trees[object as usize], local)
     }
 
     /// `world` carried into instance `i`'s object space (as it is, for an unmoved instance).

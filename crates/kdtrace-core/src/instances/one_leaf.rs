@@ -8,10 +8,22 @@
 //! near a face or corner is cut off, even from far away. So the answers are the walk's, and a
 //! ray that visits several instances pays the set-up only where a tree has steps to take. In the Cornell bunny scene the room is such a tree and
 //! every path ray meets it.
+//!
+//! Where the triangles' planes fit one row of eight lanes ([`Planes`]), a ray tests only the
+//! triangles of the planes its segment crosses (a ray without an end, up to where it leaves
+//! the box), kept per set of planes as lists in a one-leaf tree of their own: a ray inside
+//! the room tests the wall it leaves by (and the light's plane below the ceiling), one
+//! eight-lane test instead of the room's two. Measured (twelfth sitting, the Cornell bunny
+//! scene at 96² 16 spp, one thread, callgrind): every one of the room's leaf tests took a
+//! list (of 1 to 4 triangles for 99.9 % of them), `Paths::trace` inclusive 1,071.8 M → 1,046.4
+//! M instructions (−2.4 %), the whole run 2,167.7 M → 2,138.5 M; the box (no planes) 1,237.4 M
+//! → 1,236.2 M. Tried and dropped: the list test inlined into the query (two copies of the
+//! test, more spills: +1.3 % on the whole run), and lists of up to four tested four lanes
+//! at a time (SSE) rather than as a doubled block (leaf test 119.9 M → 124.5 M).
 
 use crate::kdtree::{Kernel, Node};
 use crate::triangle::{TriangleTest, Watertight};
-use crate::{Hit, KdTree, Ray, Vec3};
+use crate::{Aabb, Hit, KdTree, Ray, Triangle, Vec3};
 
 /// Whether `tree` is a single leaf.
 pub(super) fn is_one_leaf(tree: &KdTree) -> bool {
@@ -38,9 +50,11 @@ pub(super) fn occluded(tree: &KdTree, ray: &Ray) -> bool {
     }
 }
 
-/// The planes of a one-leaf tree's triangles, to answer [`occluded`] without the leaf test for
-/// a segment that lies wholly on one side of every plane, as most shadow rays inside a room do
-/// (they start off one wall and end short of the light, inside the room).
+/// The planes of a one-leaf tree's triangles, to answer [`occluded`] and [`intersect`] from
+/// the triangles whose planes a ray's segment crosses alone: none for a segment that lies
+/// wholly on one side of every plane, as most shadow rays inside a room do (they start off
+/// one wall and end short of the light, inside the room), and for a ray inside a room the
+/// walls it leaves by.
 ///
 /// Sound by a margin: a hit the test reports lies on its triangle to within rounding, a few
 /// f32 ulps of the coordinates' size (the test works on `v − origin`, the segment's ends are
@@ -58,14 +72,47 @@ pub(super) struct Planes {
     #[cfg(test)]
     planes: Vec<([f32; 3], f32)>,
     /// The same planes side by side, [`ROW`] to a row (normals' x, y, z, then the offsets),
-    /// for [`Planes::clear_of`] to take as lanes; a row's unused lanes hold a plane every
+    /// for [`crossed`] to take as lanes; a row's unused lanes hold a plane every
     /// finite segment is clear of (normal 0, offset −∞).
     rows: Vec<[[f32; ROW]; 4]>,
     /// The largest coordinate magnitude of the tree's box.
     size: f32,
+    /// The tree's box, to bound a ray's segment where it has no end of its own.
+    bounds: Aabb,
+    /// The leaf's entries `(offset, count)`: what a ray that needs all triangles tests.
+    whole: (u32, u32),
+    /// Where the planes fit in one row: per set of planes a segment crosses, the triangles
+    /// to test.
+    lists: Option<Lists>,
 }
 
-/// The margin of [`Planes::clear_of`], relative to the coordinates' size (the largest
+/// The triangles of each set of planes (a bit a plane, as the lanes of [`Planes::rows`]'s
+/// one row), side by side in a tree of their own, so that a ray tests only the triangles whose
+/// planes its segment crosses: inside a room, the one or two walls it leaves by (callgrind,
+/// see the module docs). Each list holds its triangles by their index in the mesh, so that of
+/// two hits at one `t` the lower index wins, as in the whole leaf.
+#[derive(Clone, Debug)]
+struct Lists {
+    /// One leaf: the lists one after another, each from a multiple of four.
+    tree: KdTree,
+    /// Per entry of `tree`'s leaf, the triangle's index in the mesh.
+    prims: Vec<u32>,
+    /// Per set of planes crossed, what to test.
+    table: Vec<Pick>,
+}
+
+/// What a segment must be tested against.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Pick {
+    /// Nothing: it crosses no triangle's plane.
+    Nothing,
+    /// The whole leaf.
+    Whole,
+    /// Entries `start..start + count` of [`Lists::tree`]'s leaf.
+    List(u32, u32),
+}
+
+/// The margin of [`crossed`], relative to the coordinates' size (the largest
 /// magnitude of the box's corners, the ray's origin and the segment's ends).
 const PLANE_MARGIN: f32 = 1e-5;
 
@@ -82,6 +129,13 @@ const PLANE_FIT: f64 = 1e-6;
 /// than the blocks it saves.
 const MAX_PLANES: usize = 16;
 
+/// The most triangles a list holds: one eight-lane test.
+const LIST_MAX: usize = 8;
+
+/// The most entries (triangles and the gaps that align each list to four) all lists hold
+/// together; sets of planes beyond take the whole leaf.
+const LISTS_MAX: usize = 1024;
+
 impl Planes {
     /// The planes of `tree`'s triangles, or `None` if the tree is not one leaf, holds more
     /// than [`MAX_PLANES`] triangles, or a triangle has no plane (degenerate or not finite).
@@ -96,9 +150,18 @@ impl Planes {
         }
         let fit = PLANE_FIT * f64::from(size);
         let mut planes: Vec<([f32; 3], f32)> = Vec::new();
-        // The blocks' padding (NaN corners) is never hit.
-        let real = |t: &&crate::Triangle| t.v.iter().all(|v| v.is_finite());
-        for t in tree.leaf_triangles().iter().filter(real) {
+        // Per leaf entry, its triangle's index and plane.
+        let mut entries: Vec<(u32, usize, Triangle)> = Vec::new();
+        let root = tree.nodes()[0];
+        let (offset, count) = (root.offset() as usize, root.count() as usize);
+        let leaf = tree.leaf_triangles()[offset..offset + count]
+            .iter()
+            .zip(&tree.leaf_prims()[offset..offset + count]);
+        for (t, &prim) in leaf {
+            // The blocks' padding (NaN corners) is never hit.
+            if prim == u32::MAX || !t.v.iter().all(|v| v.is_finite()) {
+                continue;
+            }
             let v = t.v.map(|p| [p.x, p.y, p.z].map(f64::from));
             // How far the f32 plane `(n, c)` passes from this triangle's farthest vertex.
             let off = |&(n, c): &([f32; 3], f32)| {
@@ -109,7 +172,8 @@ impl Planes {
                     })
                     .fold(0.0, f64::max)
             };
-            if planes.iter().any(|q| off(q) <= fit) {
+            if let Some(k) = planes.iter().position(|q| off(q) <= fit) {
+                entries.push((prim, k, *t));
                 continue;
             }
             let (e1, e2) = (sub(v[1], v[0]), sub(v[2], v[0]));
@@ -129,8 +193,12 @@ impl Planes {
             if !(plane.1.is_finite() && off(&plane) <= fit) {
                 return None;
             }
+            entries.push((prim, planes.len(), *t));
             planes.push(plane);
         }
+        let lists = (planes.len() <= ROW)
+            .then(|| Lists::new(&entries, planes.len()))
+            .flatten();
         let rows = planes
             .chunks(ROW)
             .map(|chunk| {
@@ -149,6 +217,9 @@ impl Planes {
             planes,
             rows,
             size,
+            bounds: b,
+            whole: (root.offset(), root.count()),
+            lists,
         })
     }
 
@@ -157,53 +228,123 @@ impl Planes {
         std::mem::size_of::<Option<Planes>>()
             + planes.as_ref().map_or(0, |p| {
                 p.rows.capacity() * std::mem::size_of::<[[f32; ROW]; 4]>()
+                    + p.lists.as_ref().map_or(0, Lists::bytes)
             })
+    }
+
+    /// [`intersect`]'s answer for `tree`, whose planes these are (`ANY_HIT`: whether
+    /// [`occluded`]), from the triangles whose planes the ray's segment crosses alone: none
+    /// for a segment clear of every plane (most shadow rays inside a room), the one list of
+    /// them where the planes fit a row, else the whole leaf.
+    #[inline(always)]
+    pub(super) fn query<const ANY_HIT: bool>(&self, tree: &KdTree, ray: &Ray) -> Option<Hit> {
+        self.query_on::<ANY_HIT>(tree, ray, Kernel::best())
+    }
+
+    /// [`Planes::query`] on `kernel`'s leaf test (the portable one where the CPU cannot run
+    /// it).
+    #[inline(always)]
+    fn query_on<const ANY_HIT: bool>(
+        &self,
+        tree: &KdTree,
+        ray: &Ray,
+        kernel: Kernel,
+    ) -> Option<Hit> {
+        #[cfg(target_arch = "x86_64")]
+        if kernel == Kernel::Avx2 && Kernel::Avx2.available() {
+            // SAFETY: the CPU has every feature `query_avx2` is compiled with, just checked.
+            return unsafe { self.query_avx2::<ANY_HIT>(tree, ray) };
+        }
+        // SAFETY: without `AVX2` it asks nothing of the CPU.
+        unsafe { self.query_here::<ANY_HIT, false>(tree, ray) }
+    }
+
+    /// [`Planes::query`] compiled with the walk's AVX2 features: the planes' row is one
+    /// register, and the leaf test is the eight-lane one, inlined.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+    fn query_avx2<const ANY_HIT: bool>(&self, tree: &KdTree, ray: &Ray) -> Option<Hit> {
+        // SAFETY: this function runs only on CPUs with AVX2 (see `query_on`).
+        unsafe { self.query_here::<ANY_HIT, true>(tree, ray) }
+    }
+
+    /// [`Planes::query`] on the features of its caller, with the eight-lane leaf test and the
+    /// planes in AVX2 lanes if `AVX2` (only [`Planes::query_avx2`] asks for them).
+    ///
+    /// # Safety
+    ///
+    /// With `AVX2`, the CPU must have AVX2.
+    #[inline(always)]
+    unsafe fn query_here<const ANY_HIT: bool, const AVX2: bool>(
+        &self,
+        tree: &KdTree,
+        ray: &Ray,
+    ) -> Option<Hit> {
+        // SAFETY: passed on from the caller.
+        let (from, span) = match (unsafe { self.pick::<AVX2>(ray) }, &self.lists) {
+            (Pick::Nothing, _) => return None,
+            (Pick::List(start, count), Some(lists)) => (Some(lists), (start, count)),
+            _ => (None, self.whole),
+        };
+        let span = (span.0 as usize, span.1 as usize);
+        let hit = match (AVX2, from) {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: with `AVX2` the caller promises AVX2.
+            (true, _) => unsafe {
+                leaf_avx2::<ANY_HIT>(from.map_or(tree, |l| &l.tree), ray, span.0, span.1)
+            },
+            _ => leaf_portable::<ANY_HIT>(from.map_or(tree, |l| &l.tree), ray, span),
+        };
+        match from {
+            Some(lists) => hit.map(|h| Hit {
+                prim: lists.prims[h.prim as usize],
+                ..h
+            }),
+            None => hit,
+        }
+    }
+
+    /// What `ray` must be tested against: its segment `[t_min, t_max]` against the planes,
+    /// where it has no end up to where it leaves the tree's box, which holds every hit the
+    /// leaf test reports (the exit widened past its rounding as the walk's clip widens it).
+    /// The planes' row in lanes if `AVX2`.
+    ///
+    /// # Safety
+    ///
+    /// With `AVX2`, the CPU must have AVX2.
+    #[inline(always)]
+    unsafe fn pick<const AVX2: bool>(&self, ray: &Ray) -> Pick {
+        let segment = if ray.t_max < f32::INFINITY {
+            *ray
+        } else if ray.t_max == f32::INFINITY {
+            let t_max = exit(&self.bounds, ray);
+            // Also for a NaN `t_min`, which the leaf test never reports a hit after.
+            if t_max < ray.t_min || ray.t_min.is_nan() {
+                return Pick::Nothing;
+            }
+            Ray { t_max, ..*ray }
+        } else {
+            return Pick::Whole;
+        };
+        let Some((p0, p1, m)) = self.ends(&segment) else {
+            return Pick::Whole;
+        };
+        match &self.lists {
+            // SAFETY: passed on from the caller.
+            Some(lists) => {
+                lists.table[unsafe { row_crossed::<AVX2>(&self.rows[0], p0, p1, m) } as usize]
+            }
+            None if self.rows.iter().all(|row| crossed(row, p0, p1, m) == 0) => Pick::Nothing,
+            None => Pick::Whole,
+        }
     }
 
     /// Whether `ray`'s segment `[t_min, t_max]` keeps clear of every plane by the margin, so
     /// that nothing in the tree can block it. False for an unbounded or NaN segment.
-    #[inline]
+    #[cfg(test)]
     pub(super) fn clear_of(&self, ray: &Ray) -> bool {
-        #[cfg(target_arch = "x86_64")]
-        if Kernel::best() == Kernel::Avx2 && Kernel::Avx2.available() {
-            // SAFETY: the CPU has every feature `clear_of_avx2` is compiled with, just checked.
-            return unsafe { self.clear_of_avx2(ray) };
-        }
-        self.clear_here(ray)
-    }
-
-    /// [`Planes::clear_of`] compiled with the walk's AVX2 features: a row's eight lanes are
-    /// then one register and the instructions take three operands (callgrind, the Cornell
-    /// bunny's shadow rays: 123 instructions a call with its dispatch, against 154).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
-    fn clear_of_avx2(&self, ray: &Ray) -> bool {
-        self.clear_here(ray)
-    }
-
-    /// [`Planes::clear_of`] on the features of its caller: the same operations on any.
-    #[inline(always)]
-    fn clear_here(&self, ray: &Ray) -> bool {
-        let Some((p0, p1, m)) = self.ends(ray) else {
-            return false;
-        };
-        // Every lane of a row, without stopping at the first plane that fails: most segments
-        // are clear of all, and the straight loop compiles to vector lanes (callgrind, the
-        // bunny scene's shadow rays: 183 instructions a call against 267 plane by plane).
-        // A loop, not `all` with a closure: the closure is a function of its own, which
-        // `clear_of_avx2` left a call compiled without AVX2.
-        for [nx, ny, nz, c] in &self.rows {
-            let mut clear = true;
-            for j in 0..ROW {
-                let s0 = nx[j] * p0.x + ny[j] * p0.y + nz[j] * p0.z - c[j];
-                let s1 = nx[j] * p1.x + ny[j] * p1.y + nz[j] * p1.z - c[j];
-                clear &= (s0 > m) & (s1 > m) | (s0 < -m) & (s1 < -m);
-            }
-            if !clear {
-                return false;
-            }
-        }
-        true
+        self.ends(ray)
+            .is_some_and(|(p0, p1, m)| self.rows.iter().all(|row| crossed(row, p0, p1, m) == 0))
     }
 
     /// The ends of `ray`'s segment `[t_min, t_max]` and the margin they must keep from every
@@ -220,7 +361,7 @@ impl Planes {
             .fold(ray.origin.max_abs(), |a, b| if a > b { a } else { b });
         // An infinite end makes `size` infinite, and nothing is cleared; a NaN end may vanish
         // from `size` (a comparison with NaN is false, so the other number is kept), but then
-        // every comparison of it in `clear_of` is false.
+        // every comparison of it in `crossed` is false.
         SIZES
             .contains(&size)
             .then_some((p0, p1, PLANE_MARGIN * size))
@@ -229,6 +370,194 @@ impl Planes {
 
 /// Planes a row of [`Planes::rows`]: one AVX register, or two SSE registers of four lanes.
 const ROW: usize = 8;
+
+/// The lanes of `row` whose planes the segment from `p0` to `p1` does not keep clear of by
+/// `m` (both ends farther than `m` on one side), as bits: every lane, without stopping at the
+/// first plane crossed, so that the loop compiles to vector lanes.
+#[inline(always)]
+fn crossed(row: &[[f32; ROW]; 4], p0: Vec3, p1: Vec3, m: f32) -> u32 {
+    let [nx, ny, nz, c] = row;
+    let mut crossed = 0;
+    for j in 0..ROW {
+        let s0 = nx[j] * p0.x + ny[j] * p0.y + nz[j] * p0.z - c[j];
+        let s1 = nx[j] * p1.x + ny[j] * p1.y + nz[j] * p1.z - c[j];
+        let clear = (s0 > m) & (s1 > m) | (s0 < -m) & (s1 < -m);
+        crossed |= u32::from(!clear) << j;
+    }
+    crossed
+}
+
+/// [`crossed`], in AVX2 lanes if `AVX2` (which inline only into code compiled with AVX2):
+/// the same operations in the same order, so the same bits.
+///
+/// # Safety
+///
+/// With `AVX2`, the CPU must have AVX2.
+#[inline(always)]
+unsafe fn row_crossed<const AVX2: bool>(row: &[[f32; ROW]; 4], p0: Vec3, p1: Vec3, m: f32) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        use std::arch::x86_64::*;
+        // SAFETY: with `AVX2` the caller promises AVX2; the loads read the row's arrays of
+        // eight.
+        return unsafe {
+            // No closures: one would be a function of its own, compiled without AVX2.
+            let nx = _mm256_loadu_ps(row[0].as_ptr());
+            let ny = _mm256_loadu_ps(row[1].as_ptr());
+            let nz = _mm256_loadu_ps(row[2].as_ptr());
+            let c = _mm256_loadu_ps(row[3].as_ptr());
+            let (s0, s1) = (side(nx, ny, nz, c, p0), side(nx, ny, nz, c, p1));
+            let (above, below) = (_mm256_set1_ps(m), _mm256_set1_ps(-m));
+            let clear = _mm256_or_ps(
+                _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_GT_OQ>(s0, above),
+                    _mm256_cmp_ps::<_CMP_GT_OQ>(s1, above),
+                ),
+                _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(s0, below),
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(s1, below),
+                ),
+            );
+            !(_mm256_movemask_ps(clear) as u32) & ((1 << ROW) - 1)
+        };
+    }
+    crossed(row, p0, p1, m)
+}
+
+/// The eight lanes' `n · p − c`, summed in [`crossed`]'s order.
+///
+/// # Safety
+///
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn side(
+    nx: std::arch::x86_64::__m256,
+    ny: std::arch::x86_64::__m256,
+    nz: std::arch::x86_64::__m256,
+    c: std::arch::x86_64::__m256,
+    p: Vec3,
+) -> std::arch::x86_64::__m256 {
+    use std::arch::x86_64::*;
+    // SAFETY: the caller promises AVX2.
+    unsafe {
+        let xy = _mm256_add_ps(
+            _mm256_mul_ps(nx, _mm256_set1_ps(p.x)),
+            _mm256_mul_ps(ny, _mm256_set1_ps(p.y)),
+        );
+        _mm256_sub_ps(_mm256_add_ps(xy, _mm256_mul_ps(nz, _mm256_set1_ps(p.z))), c)
+    }
+}
+
+/// Where `ray` leaves `bounds`: [`Aabb::clip_ray_widened`]'s exit (`t_max` for a ray that
+/// misses the box may come out below its `t_min`), the three slabs side by side in SSE
+/// lanes on x86-64 as the walk's set-up clips them.
+#[inline(always)]
+fn exit(bounds: &Aabb, ray: &Ray) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE is part of every x86-64 CPU.
+        unsafe {
+            let lanes = |p: Vec3| _mm_setr_ps(p.x, p.y, p.z, 0.0);
+            let o = lanes(ray.origin);
+            // The fourth lane: 0·∞ = NaN, dropped below as the slabs' NaNs are.
+            let inv = _mm_div_ps(_mm_set1_ps(1.0), lanes(ray.dir));
+            let tn = _mm_mul_ps(_mm_sub_ps(lanes(bounds.min), o), inv);
+            let tf = _mm_mul_ps(_mm_sub_ps(lanes(bounds.max), o), inv);
+            // `max` gives its second operand where either is NaN: the far side as the clip
+            // takes it (`tn > tf` is false with a NaN), and a NaN far side is dropped by the
+            // `min` with `t_max`, as `f32::min` drops it.
+            let far = _mm_max_ps(tn, tf);
+            let grow = _mm_or_ps(
+                _mm_and_ps(
+                    _mm_cmpgt_ps(far, _mm_setzero_ps()),
+                    _mm_set1_ps(1.0 + crate::geometry::CLIP_WIDEN),
+                ),
+                _mm_andnot_ps(
+                    _mm_cmpgt_ps(far, _mm_setzero_ps()),
+                    _mm_set1_ps(1.0 - crate::geometry::CLIP_WIDEN),
+                ),
+            );
+            let hi = _mm_min_ps(_mm_mul_ps(far, grow), _mm_set1_ps(ray.t_max));
+            let hi = _mm_min_ps(hi, _mm_shuffle_ps::<0b01_00_11_10>(hi, hi));
+            let hi = _mm_min_ps(hi, _mm_shuffle_ps::<0b10_11_00_01>(hi, hi));
+            _mm_cvtss_f32(hi)
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let inv = [1.0 / ray.dir.x, 1.0 / ray.dir.y, 1.0 / ray.dir.z];
+        bounds
+            .clip_ray_widened(ray, inv)
+            .map_or(f32::NEG_INFINITY, |(_, t1)| t1)
+    }
+}
+
+impl Lists {
+    /// The lists of the leaf's `entries` (each triangle's index in the mesh, its plane among
+    /// `planes`, and its corners), or `None` if their tree does not keep them in order.
+    fn new(entries: &[(u32, usize, Triangle)], planes: usize) -> Option<Lists> {
+        let mut tris: Vec<Triangle> = Vec::new();
+        let mut prims: Vec<u32> = Vec::new();
+        let mut found: std::collections::HashMap<Vec<u32>, Pick> = Default::default();
+        let table = (0..1u32 << ROW)
+            .map(|mask| {
+                if mask >> planes != 0 {
+                    // A lane without a plane is crossed only by a NaN end.
+                    return Pick::Whole;
+                }
+                let mut list: Vec<&(u32, usize, Triangle)> =
+                    entries.iter().filter(|e| mask >> e.1 & 1 == 1).collect();
+                list.sort_by_key(|e| e.0);
+                let key: Vec<u32> = list.iter().map(|e| e.0).collect();
+                if list.is_empty() {
+                    return Pick::Nothing;
+                }
+                if list.len() > LIST_MAX || tris.len() + list.len().next_multiple_of(4) > LISTS_MAX
+                {
+                    return Pick::Whole;
+                }
+                *found.entry(key).or_insert_with(|| {
+                    let start = tris.len() as u32;
+                    for e in &list {
+                        tris.push(e.2);
+                        prims.push(e.0);
+                    }
+                    // The gap up to the next block: copies of a listed triangle, past the
+                    // list's count, so never tested.
+                    while !tris.len().is_multiple_of(4) {
+                        tris.push(list[0].2);
+                        prims.push(u32::MAX);
+                    }
+                    Pick::List(start, list.len() as u32)
+                })
+            })
+            .collect();
+        let mut opts = crate::BuildOptions::new(crate::SplitMethod::SahFull);
+        opts.max_depth = Some(0);
+        let tree = KdTree::build(&tris, &opts);
+        let root = *tree.nodes().first()?;
+        let in_order = root.is_leaf()
+            && root.offset() == 0
+            && root.count() as usize == tris.len()
+            && tree.leaf_prims()[..tris.len()]
+                .iter()
+                .enumerate()
+                .all(|(k, &p)| p as usize == k);
+        in_order.then_some(Lists { tree, prims, table })
+    }
+
+    /// Bytes held by the lists.
+    fn bytes(&self) -> usize {
+        let t = &self.tree;
+        std::mem::size_of_val(t.nodes())
+            + std::mem::size_of_val(t.leaf_blocks())
+            + std::mem::size_of_val(t.leaf_prims())
+            + self.prims.capacity() * std::mem::size_of::<u32>()
+            + self.table.capacity() * std::mem::size_of::<Pick>()
+    }
+}
 
 /// `a − b`, coordinate by coordinate.
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -245,16 +574,20 @@ fn leaf<const ANY_HIT: bool>(tree: &KdTree, ray: &Ray, root: Node, kernel: Kerne
         // SAFETY: the CPU has every feature `leaf_avx2` is compiled with, just checked.
         return unsafe { leaf_avx2::<ANY_HIT>(tree, ray, start, count) };
     }
-    leaf_portable::<ANY_HIT>(tree, ray, root)
+    leaf_portable::<ANY_HIT>(tree, ray, (start, count))
 }
 
-/// [`leaf`] on the target's baseline, out of line, as the walk's portable copy: inlined, its
-/// frame was set up on every call, on CPUs that take `leaf_avx2` too.
+/// [`leaf`] on the target's baseline on the leaf's entries `start..start + count`, out of
+/// line, as the walk's portable copy: inlined, its frame was set up on every call, on CPUs
+/// that take `leaf_avx2` too.
 #[inline(never)]
-fn leaf_portable<const ANY_HIT: bool>(tree: &KdTree, ray: &Ray, root: Node) -> Option<Hit> {
+fn leaf_portable<const ANY_HIT: bool>(
+    tree: &KdTree,
+    ray: &Ray,
+    (start, count): (usize, usize),
+) -> Option<Hit> {
     let pre = Watertight::prepare(ray);
     let mut found = (None, ray.t_max.min(f32::MAX));
-    let (start, count) = (root.offset() as usize, root.count() as usize);
     Watertight::test_leaf::<ANY_HIT>(&pre, ray, tree, start, count, &mut found.0, &mut found.1);
     found.0
 }
@@ -263,6 +596,7 @@ fn leaf_portable<const ANY_HIT: bool>(tree: &KdTree, ray: &Ray, root: Node) -> O
 /// the walk's AVX2 kernel.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+#[inline]
 fn leaf_avx2<const ANY_HIT: bool>(
     tree: &KdTree,
     ray: &Ray,
@@ -584,19 +918,7 @@ mod tests {
     /// off its planes, short and long, and on ones with an infinite or NaN end.
     #[test]
     fn plane_rows_decide_as_the_planes_one_by_one() {
-        // Fourteen triangles fanned around the y axis, each in a plane of its own.
-        let tris: Vec<Triangle> = (0..14)
-            .map(|k| {
-                let a = k as f32 * 0.45;
-                let (s, c) = a.sin_cos();
-                let p = Vec3::new(c, 0.0, s) * 2.0;
-                Triangle::new(
-                    p,
-                    p + Vec3::new(-s, 1.0, c),
-                    p + Vec3::new(0.3 * c, 0.2, 0.3 * s),
-                )
-            })
-            .collect();
+        let tris = fan();
         let tree = one_leaf_tree(&tris);
         let planes = Planes::new(&tree).expect("fourteen planes fit");
         assert_eq!((planes.planes.len(), planes.rows.len()), (14, 2));
@@ -629,7 +951,19 @@ mod tests {
         for (k, r) in segments.iter().enumerate() {
             let want = one_by_one(r);
             assert_eq!(planes.clear_of(r), want, "segment {k}: {r:?}");
-            assert_eq!(planes.clear_here(r), want, "portable, segment {k}: {r:?}");
+            if let Some((p0, p1, m)) = planes.ends(r) {
+                for row in &planes.rows {
+                    // SAFETY: without `AVX2` it asks nothing of the CPU.
+                    let plain = unsafe { row_crossed::<false>(row, p0, p1, m) };
+                    assert_eq!(plain, crossed(row, p0, p1, m), "segment {k}");
+                    #[cfg(target_arch = "x86_64")]
+                    if Kernel::Avx2.available() {
+                        // SAFETY: the CPU has AVX2, just checked.
+                        let lanes = unsafe { row_crossed::<true>(row, p0, p1, m) };
+                        assert_eq!(lanes, crossed(row, p0, p1, m), "lanes, segment {k}");
+                    }
+                }
+            }
             cleared += usize::from(want);
         }
         assert!(
@@ -638,6 +972,95 @@ mod tests {
             segments.len()
         );
         check_planes(&tree, &planes, &segments);
+    }
+
+    /// Asserts that [`Planes::query`] gives the whole leaf test's answers, bit for bit, on
+    /// every kernel, for ray `k`.
+    fn check_query(tree: &KdTree, planes: &Planes, ray: &Ray, k: usize) {
+        let root = tree.nodes()[0];
+        for &kernel in Kernel::ALL {
+            assert_eq!(
+                planes.query_on::<false>(tree, ray, kernel),
+                leaf::<false>(tree, ray, root, kernel),
+                "ray {k} {kernel:?}: {ray:?}"
+            );
+            assert_eq!(
+                planes.query_on::<true>(tree, ray, kernel).is_some(),
+                leaf::<true>(tree, ray, root, kernel).is_some(),
+                "any hit, ray {k} {kernel:?}: {ray:?}"
+            );
+        }
+    }
+
+    /// The room's planes fit one row, so rays test the lists of the planes they cross: the
+    /// same hit (triangle, t, barycentrics) as the whole leaf on every kernel, for rays from
+    /// inside and outside, far away, grazing the box's faces, along the axes and bad ones;
+    /// the rays inside take lists of at most two walls (no ray there tests the whole leaf),
+    /// and a segment that crosses no plane tests nothing.
+    #[test]
+    fn lists_answer_as_the_whole_leaf() {
+        let tris = room();
+        let tree = one_leaf_tree(&tris);
+        let planes = Planes::new(&tree).expect("a one-leaf room has planes");
+        let lists = planes.lists.as_ref().expect("seven planes fit a row");
+        // Every list in order of the mesh's indices, each from a block's start.
+        for &pick in &lists.table {
+            if let Pick::List(start, count) = pick {
+                assert!(start % 4 == 0 && (1..=LIST_MAX as u32).contains(&count));
+                let p = &lists.prims[start as usize..(start + count) as usize];
+                assert!(p.windows(2).all(|w| w[0] < w[1]), "{p:?}");
+            }
+        }
+        let mut all = rays();
+        all.extend(far_rays());
+        let mut inside = 0;
+        for (k, r) in all.iter().enumerate() {
+            check_query(&tree, &planes, r, k);
+            let from_inside = r.origin.x.abs() < 0.99
+                && r.origin.z.abs() < 0.99
+                && r.origin.y > 0.01
+                && r.origin.y < 1.98
+                && r.t_min == 0.0
+                && r.t_max == f32::INFINITY
+                && r.dir != Vec3::ZERO;
+            if from_inside {
+                inside += 1;
+                // SAFETY: without `AVX2` it asks nothing of the CPU.
+                match unsafe { planes.pick::<false>(r) } {
+                    Pick::List(_, count) => assert!(count <= 6, "ray {k}: {count} tested"),
+                    other => panic!("ray {k} from inside: {other:?}"),
+                }
+            }
+        }
+        assert!(inside > 300, "{inside} rays from inside");
+        // From the room's middle to just short of the floor: nothing to test.
+        let short = Ray::segment(
+            Vec3::new(0.1, 1.0, 0.2),
+            Vec3::new(0.0, -1.0, 0.0),
+            0.0,
+            0.9,
+        );
+        // SAFETY: without `AVX2` it asks nothing of the CPU.
+        assert_eq!(unsafe { planes.pick::<false>(&short) }, Pick::Nothing);
+        // More planes than a row holds: no lists, the planes still clear segments.
+        let fan = one_leaf_tree(&fan());
+        assert!(Planes::new(&fan).expect("fourteen planes").lists.is_none());
+    }
+
+    /// Fourteen triangles fanned around the y axis, each in a plane of its own.
+    fn fan() -> Vec<Triangle> {
+        (0..14)
+            .map(|k| {
+                let a = k as f32 * 0.45;
+                let (s, c) = a.sin_cos();
+                let p = Vec3::new(c, 0.0, s) * 2.0;
+                Triangle::new(
+                    p,
+                    p + Vec3::new(-s, 1.0, c),
+                    p + Vec3::new(0.3 * c, 0.2, 0.3 * s),
+                )
+            })
+            .collect()
     }
 
     /// A tree of `tris` as one leaf.
@@ -652,6 +1075,7 @@ mod tests {
     fn check_planes(tree: &KdTree, planes: &Planes, segments: &[Ray]) -> usize {
         let mut cleared = 0;
         for (k, r) in segments.iter().enumerate() {
+            check_query(tree, planes, r, k);
             let blocked = leaf::<true>(tree, r, tree.nodes()[0], Kernel::best()).is_some();
             let clear = planes.clear_of(r);
             assert!(
