@@ -5,6 +5,14 @@
 //! The answers are those of [`Instances::intersect`] and [`Instances::occluded`] on each ray,
 //! bit for bit: the instances are visited in the same order, each ray cut short at its hit so
 //! far before the next instance, and a batch answers as single rays do.
+//!
+//! A one-leaf tree with planes (the Cornell room) takes a batch's rays in one
+//! `Planes::query_batch` call rather than one query a ray, whose
+//! dispatch to the AVX2 code and two calls each ray paid. Measured (twelfth sitting, the
+//! Cornell bunny scene, one thread): callgrind at 96² 16 spp `Paths::trace` inclusive 1,047.5
+//! M → 1,029.6 M instructions (−1.7 %); in-process A/B at 256² 16 spp, passes alternated
+//! ABBA on the process CPU clock, 12 a side, median ratio batched / per ray 0.962, 0.954,
+//! 0.950 over three runs (load 6–8).
 
 use super::{FEW_INSTANCES, InstanceHit, Instances};
 use crate::kdtree::batch::LANES_MIN_NODES;
@@ -62,6 +70,23 @@ impl Instances {
                     out[k] = Some(InstanceHit { instance: i, hit });
                 }
             };
+            // A one-leaf tree with planes takes the rays in one call (see the module docs).
+            if let Some(p) = &self.planes[object as usize] {
+                let rays = if self.moved[i as usize] {
+                    local.clear();
+                    local.extend(world.iter().map(|r| self.local_ray(i, r)));
+                    &local
+                } else {
+                    &world
+                };
+                hits.clear();
+                hits.resize(rays.len(), None);
+                p.query_batch::<false>(tree, rays, &mut hits);
+                for (k, &hit) in hits.iter().enumerate() {
+                    take(k, hit, &mut world);
+                }
+                continue;
+            }
             if !batches(tree) {
                 for k in 0..world.len() {
                     let hit = self.mesh_intersect(object, &self.local_ray(i, &world[k]), trees);
@@ -98,6 +123,7 @@ impl Instances {
         let mut open: Vec<u32> = (0..rays.len() as u32).collect();
         let mut local = Vec::new();
         let mut got = Vec::new();
+        let mut found = Vec::new();
         for &i in &self.blockers_first {
             if open.is_empty() {
                 break;
@@ -108,7 +134,14 @@ impl Instances {
             local.extend(open.iter().map(|&k| self.local_ray(i, &rays[k as usize])));
             got.clear();
             got.resize(local.len(), false);
-            if !batches(tree) {
+            if let Some(p) = &self.planes[object as usize] {
+                found.clear();
+                found.resize(local.len(), None);
+                p.query_batch::<true>(tree, &local, &mut found);
+                for (g, f) in got.iter_mut().zip(&found) {
+                    *g = f.is_some();
+                }
+            } else if !batches(tree) {
                 for (g, r) in got.iter_mut().zip(&local) {
                     *g = self.leaf_occluded(object, r, trees);
                 }
@@ -167,6 +200,8 @@ mod tests {
         let opts = BuildOptions::default();
         let trees = vec![KdTree::build(&tetra, &opts), KdTree::build(&soup, &opts)];
         assert!(crate::instances::one_leaf::is_one_leaf(&trees[0]) && !batches(&trees[0]));
+        // With planes, so that its rays take `Planes::query_batch`.
+        assert!(crate::instances::one_leaf::Planes::new(&trees[0]).is_some());
         assert!(batches(&trees[1]), "{} nodes", trees[1].nodes().len());
         trees
     }

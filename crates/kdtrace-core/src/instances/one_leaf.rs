@@ -241,6 +241,56 @@ impl Planes {
         self.query_on::<ANY_HIT>(tree, ray, Kernel::best())
     }
 
+    /// [`Planes::query`] of each of `rays`, into `out` (`out[k]` for `rays[k]`): one call and
+    /// one dispatch for them all.
+    #[inline]
+    pub(super) fn query_batch<const ANY_HIT: bool>(
+        &self,
+        tree: &KdTree,
+        rays: &[Ray],
+        out: &mut [Option<Hit>],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if Kernel::best() == Kernel::Avx2 && Kernel::Avx2.available() {
+            // SAFETY: the CPU has every feature `query_batch_avx2` is compiled with, just
+            // checked.
+            return unsafe { self.query_batch_avx2::<ANY_HIT>(tree, rays, out) };
+        }
+        // SAFETY: without `AVX2` it asks nothing of the CPU.
+        unsafe { self.query_each::<ANY_HIT, false>(tree, rays, out) }
+    }
+
+    /// [`Planes::query_batch`] compiled with AVX2, as [`Planes::query_avx2`].
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
+    fn query_batch_avx2<const ANY_HIT: bool>(
+        &self,
+        tree: &KdTree,
+        rays: &[Ray],
+        out: &mut [Option<Hit>],
+    ) {
+        // SAFETY: this function runs only on CPUs with AVX2 (see `query_batch`).
+        unsafe { self.query_each::<ANY_HIT, true>(tree, rays, out) }
+    }
+
+    /// [`Planes::query_here`] of each ray.
+    ///
+    /// # Safety
+    ///
+    /// With `AVX2`, the CPU must have AVX2.
+    #[inline(always)]
+    unsafe fn query_each<const ANY_HIT: bool, const AVX2: bool>(
+        &self,
+        tree: &KdTree,
+        rays: &[Ray],
+        out: &mut [Option<Hit>],
+    ) {
+        for (ray, o) in rays.iter().zip(out) {
+            // SAFETY: passed on from the caller.
+            *o = unsafe { self.query_here::<ANY_HIT, AVX2>(tree, ray) };
+        }
+    }
+
     /// [`Planes::query`] on `kernel`'s leaf test (the portable one where the CPU cannot run
     /// it).
     #[inline(always)]
