@@ -12,7 +12,9 @@
 //! Cornell bunny scene, one thread): callgrind at 96² 16 spp `Paths::trace` inclusive 1,047.5
 //! M → 1,029.6 M instructions (−1.7 %); in-process A/B at 256² 16 spp, passes alternated
 //! ABBA on the process CPU clock, 12 a side, median ratio batched / per ray 0.962, 0.954,
-//! 0.950 over three runs (load 6–8).
+//! 0.950 over three runs (load 6–8). This and the lists of `one_leaf` together against
+//! main's per-ray leaf test (the same A/B): 0.969, 0.951, 0.971, 0.920; the same A/B on the
+//! box, whose code is the same both ways, gave 1.036, 1.005, 0.963, the noise at load 4–8.
 
 use super::{FEW_INSTANCES, InstanceHit, Instances};
 use crate::kdtree::batch::LANES_MIN_NODES;
