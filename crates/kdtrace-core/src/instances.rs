@@ -365,7 +365,12 @@ impl Instances {
             moved,
             blockers_first,
             rank,
-            planes: trees.iter().map(one_leaf::Planes::new).collect(),
+            // Lists for few meshes only (a room and what stands in it), so that a scene of
+            // many small meshes keeps its memory.
+            planes: trees
+                .iter()
+                .map(|t| one_leaf::Planes::build(t, trees.len() <= FEW_INSTANCES))
+                .collect(),
         })
     }
 

@@ -137,9 +137,17 @@ const LIST_MAX: usize = 8;
 const LISTS_MAX: usize = 1024;
 
 impl Planes {
-    /// The planes of `tree`'s triangles, or `None` if the tree is not one leaf, holds more
-    /// than [`MAX_PLANES`] triangles, or a triangle has no plane (degenerate or not finite).
+    /// The planes of `tree`'s triangles, with their [`Lists`] where they fit a row, or `None`
+    /// if the tree is not one leaf, holds more than [`MAX_PLANES`] triangles, or a triangle has
+    /// no plane (degenerate or not finite).
+    #[cfg(test)]
     pub(super) fn new(tree: &KdTree) -> Option<Planes> {
+        Planes::build(tree, true)
+    }
+
+    /// [`Planes::new`], the lists only if `lists`: they take some 20 KB for a cube's twelve
+    /// triangles (364 entries), which a scene of many small meshes should not pay a mesh.
+    pub(super) fn build(tree: &KdTree, lists: bool) -> Option<Planes> {
         if !is_one_leaf(tree) || tree.triangle_count() > MAX_PLANES {
             return None;
         }
@@ -196,7 +204,7 @@ impl Planes {
             entries.push((prim, planes.len(), *t));
             planes.push(plane);
         }
-        let lists = (planes.len() <= ROW)
+        let lists = (lists && planes.len() <= ROW)
             .then(|| Lists::new(&entries, planes.len()))
             .flatten();
         let rows = planes
