@@ -47,37 +47,6 @@
 //! → 1.42, Sibenik 1.36 → 1.41, generated terrain of 2·10⁵ triangles 1.19 → 1.32, blobs of
 //! 3·10⁵ 1.16 → 1.18 (30,000 rays from random vertices in random directions).
 //!
-//! Twelfth sitting: the lanes' stacks interleaved ([`Stacks`]), so no two lanes' tops evict
-//! each other from the L1 (callgrind, quick build, the lanes walk alone, a ray, the close-up
-//! diffuse files, then a terrain of 2·10⁵ and blobs of 3·10⁵ triangles with 30,000 rays from
-//! surface points in random directions; bunny / teapot / spot / Sibenik / terrain / blobs):
-//! write misses 12.2 / 13.2 / 13.9 / 9.8 / 8.7 / 6.3 → 0.5 / 0.4 / 0.4 / 0.7 / 1.0 / 1.4,
-//! read misses 14.4 / 5.9 / 5.5 / 23.1 / 36.1 / 45.0 → 12.1 / 4.3 / 3.7 / 21.8 / 35.2 / 44.3,
-//! instructions −1.7 to −2.0 %, mispredictions −4 to −6 % (9.67 → 9.14 on the bunny; both
-//! layouts in one binary: callgrind's predictor moves with the code's addresses, and built
-//! alone the step showed Sibenik's 12.7 → 13.4). How many misses the old layout took hung on where the allocator put the two groups' stacks
-//! (0.6 to 12 write misses a ray on the bunny from one run to the next). Then the lanes'
-//! node indices dropped: a leaf's test takes its triangles' place from the words the lane
-//! holds, so nothing read the index any more, and its load, blend and store in every step
-//! went with it: instructions −0.9 to −1.1 % more (bunny 1,953 → 1,935 a ray, Sibenik
-//! 2,316 → 2,292, terrain 1,932 → 1,913). Both steps against the eleventh sitting's walk:
-//! −2.8 % instructions and −5 to −6 % mispredictions on all six files. The batch time of the lanes, old stacks over
-//! interleaved ones in one process (quick build, one thread, A B B A, medians, load 3–8, a
-//! figure a run): bunny 1.01 / 1.01 / 1.01, teapot 1.01, spot 1.01, Sibenik 1.06 / 0.99 /
-//! 1.01, terrain 0.88 / 1.03 / 0.92 / 1.00 / 1.05, blobs 1.01 / 1.07 / 1.00: runs of one
-//! file moved by up to ±8 %, so these say no loss, not how much gain.
-//!
-//! Measured and dropped (twelfth sitting, same callgrind runs):
-//! - a chunk's lane rays counting-sorted as indices by origin cell (4×4×4 over the tree's
-//!   box) and octant before `HybridLanes` copies them, so that only the sort (about 25
-//!   instructions a ray, 512 buckets) was new, no copy or scatter: the walk's instructions
-//!   level (bunny 1,990 → 1,989, Sibenik 2,357 → 2,357), its read misses 13.5 → 11.5 and
-//!   23.3 → 18.7 a ray (with the old stacks, whose misses moved from run to run), but the
-//!   `Auto` batch 0.96 and 0.99 of the unsorted one in one process (bunny, Sibenik diffuse);
-//! - `step` forced inline into `walk` (LLVM leaves it out of line, a call each group's
-//!   round): instructions −0.6 % (bunny 1,935 → 1,923), but callgrind's mispredictions +8 to
-//!   +12 % on all six files (bunny 9.14 → 10.16).
-//!
 //! Measured and dropped (eighth sitting, same conditions, ratios to single rays):
 //! - the same step in plain scalar code, four or eight rays' states in small arrays, one
 //!   step of each per round: with every select forced (`select_unpredictable`; left alone
@@ -132,8 +101,8 @@ use crate::{Hit, Ray};
 #[cfg(target_arch = "x86_64")]
 use std::cell::Cell;
 
-/// The node of the sentinel at a stack's bottom ([`BOTTOM`]): past every node, so a lane that
-/// pops it has finished its ray.
+/// A lane's node index once its ray has finished (it popped its stack's bottom) or when it
+/// holds no ray: past every node.
 const DONE: u32 = u32::MAX;
 
 /// The low bits of a leaf's second word (`node.rs`); an idle lane's second word holds it too,
@@ -179,10 +148,10 @@ const BOTTOM: Pending = Pending {
 #[derive(Clone, Copy)]
 #[repr(C, align(32))]
 struct Lanes<R> {
+    cur: [u32; LANES],
     /// The two words of the lane's node, fetched by whatever gave the lane that node (the step
     /// that reached it, a pop, a new ray): a step starts on them without waiting for a fetch,
-    /// a leaf is seen in the round that reaches it, and its test reads its triangles' place
-    /// from them. So the lane keeps no node index.
+    /// and a leaf is seen in the round that reaches it.
     w0: [u32; LANES],
     w1: [u32; LANES],
     t_en: [f32; LANES],
@@ -234,7 +203,7 @@ fn load<T: TriangleTest>(
     rays: &[Ray],
     next: &mut usize,
     l: &mut Lanes<T::RayData>,
-    stacks: &mut Stacks,
+    stacks: &mut [[Pending; STACK]; LANES],
     k: usize,
     out: &mut [Option<Hit>],
 ) -> bool {
@@ -253,11 +222,12 @@ fn load<T: TriangleTest>(
             l.inv_d[a][k] = inv_d[a];
             l.tol[a][k] = tol[a];
         }
+        l.cur[k] = 0;
         [l.w0[k], l.w1[k]] = words(tree, 0);
         l.t_en[k] = t_en;
         l.t_ex[k] = t_ex;
         // The step writes above a lane's top even once it has finished, over the sentinel.
-        stacks[slot(k, 0)] = BOTTOM;
+        stacks[k][0] = BOTTOM;
         l.sp[k] = 1;
         // f32::MAX, not ∞: a test must never report an infinite t as a hit.
         l.t_best[k] = ray.t_max.min(f32::MAX);
@@ -266,6 +236,7 @@ fn load<T: TriangleTest>(
         l.pre[k] = T::prepare(ray);
         return true;
     }
+    l.cur[k] = DONE;
     l.w1[k] = LEAF_TAG;
     l.ray[k] = usize::MAX;
     false
@@ -287,14 +258,14 @@ unsafe fn settle<T: TriangleTest, const ANY_HIT: bool>(
     out: &mut [Option<Hit>],
     next: &mut usize,
     l: &mut Lanes<T::RayData>,
-    stacks: &mut Stacks,
+    stacks: &mut [[Pending; STACK]; LANES],
     k: usize,
     mut at_leaf: bool,
 ) -> bool {
     loop {
         let finished = at_leaf && {
-            // A leaf's words: its first entry, and its count above the tag (`node.rs`).
-            let (start, count) = (l.w0[k] as usize, (l.w1[k] >> 2) as usize);
+            let node = tree.nodes[l.cur[k] as usize];
+            let (start, count) = (node.offset() as usize, node.count() as usize);
             // SAFETY: the CPU has AVX2, as this function's caller promises.
             let finished = unsafe {
                 T::test_leaf_avx2::<ANY_HIT>(
@@ -315,12 +286,13 @@ unsafe fn settle<T: TriangleTest, const ANY_HIT: bool>(
             // NaN entries are skipped too, as the single ray's `<=` skips them.
             let p = loop {
                 l.sp[k] -= 1;
-                let p = stacks[slot(k, l.sp[k])];
+                let p = stacks[k][l.sp[k] as usize & (STACK - 1)];
                 if p.t_en <= l.t_best[k] {
                     break p;
                 }
             };
             if p.node != DONE {
+                l.cur[k] = p.node;
                 l.t_en[k] = p.t_en;
                 l.t_ex[k] = p.t_ex;
                 [l.w0[k], l.w1[k]] = words(tree, p.node as usize);
@@ -350,19 +322,8 @@ struct Group<R> {
     busy: u32,
 }
 
-/// A group's eight stacks (16 KiB), interleaved: the eight lanes' entries at one height side
-/// by side (two cache lines), so the lanes' tops, all near the bottom, share a few kilobytes.
-/// Stack by stack, the lanes' bottoms lay 2 KiB apart and the two groups' a multiple of that,
-/// so up to sixteen lanes' tops fell in two of the L1's 64 sets and evicted each other
-/// (callgrind, the lanes walk alone, the close-up diffuse files: 10–14 write misses a ray,
-/// 0.4–0.7 interleaved).
-type Stacks = [Pending; STACK * LANES];
-
-/// Lane `k`'s entry at height `sp` (masked into the stack) in its group's [`Stacks`].
-#[inline(always)]
-fn slot(k: usize, sp: u32) -> usize {
-    (sp as usize & (STACK - 1)) * LANES + k
-}
+/// A group's eight stacks (16 KiB).
+type Stacks = [[Pending; STACK]; LANES];
 
 #[cfg(target_arch = "x86_64")]
 thread_local! {
@@ -384,7 +345,7 @@ fn take_stacks() -> Box<Stacks> {
             s.set(spare);
             got
         })
-        .unwrap_or_else(|| Box::new([BOTTOM; STACK * LANES]))
+        .unwrap_or_else(|| Box::new([[BOTTOM; STACK]; LANES]))
 }
 
 /// Gives a group's stacks back for the thread's next walk.
@@ -420,6 +381,7 @@ unsafe fn walk<T: TriangleTest, const ANY_HIT: bool, const G: usize>(
     // The root is node 0, and a tree has at least it.
     debug_assert!(!tree.nodes.is_empty());
     let lanes = Lanes {
+        cur: [DONE; LANES],
         w0: [0; LANES],
         w1: [LEAF_TAG; LANES],
         t_en: [0.0; LANES],
@@ -520,7 +482,11 @@ unsafe fn finish<T: TriangleTest, const ANY_HIT: bool>(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt")]
 #[inline]
-unsafe fn step<R>(tree: &KdTree, l: &mut Lanes<R>, stacks: &mut Stacks) -> (u32, u32) {
+unsafe fn step<R>(
+    tree: &KdTree,
+    l: &mut Lanes<R>,
+    stacks: &mut [[Pending; STACK]; LANES],
+) -> (u32, u32) {
     let node_words = tree.nodes.as_ptr().cast::<i32>();
     let one = _mm256_set1_epi32(1);
     let three = _mm256_set1_epi32(LEAF_TAG as i32);
@@ -532,6 +498,7 @@ unsafe fn step<R>(tree: &KdTree, l: &mut Lanes<R>, stacks: &mut Stacks) -> (u32,
     // node's child pair inside the node array (no public API builds nodes any other way).
     // Idle lanes (a leaf's tag in their word) gather nothing.
     unsafe {
+        let cur = _mm256_load_si256(l.cur.as_ptr().cast());
         let w0 = _mm256_load_si256(l.w0.as_ptr().cast());
         let w1 = _mm256_load_si256(l.w1.as_ptr().cast());
         let tag = _mm256_and_si256(w1, three);
@@ -619,9 +586,9 @@ unsafe fn step<R>(tree: &KdTree, l: &mut Lanes<R>, stacks: &mut Stacks) -> (u32,
             _mm256_shuffle_ps::<0xEE>(u2, u3),
         ];
         for (j, &r) in r.iter().enumerate() {
-            let lo = &mut stacks[slot(j, l.sp[j])];
+            let lo = &mut stacks[j][l.sp[j] as usize & (STACK - 1)];
             _mm_store_ps((lo as *mut Pending).cast(), _mm256_castps256_ps128(r));
-            let hi = &mut stacks[slot(j + 4, l.sp[j + 4])];
+            let hi = &mut stacks[j + 4][l.sp[j + 4] as usize & (STACK - 1)];
             _mm_store_ps((hi as *mut Pending).cast(), _mm256_extractf128_ps::<1>(r));
         }
         // Masks are all ones (−1): minus a push.
@@ -638,8 +605,10 @@ unsafe fn step<R>(tree: &KdTree, l: &mut Lanes<R>, stacks: &mut Stacks) -> (u32,
             _mm256_cmpeq_epi32(_mm256_and_si256(nw1, three), three),
         );
         let idle_f = _mm256_castsi256_ps(idle);
+        let cur_new = _mm256_blendv_epi8(go, cur, idle);
         let en_new = _mm256_blendv_ps(go_en, t_en, idle_f);
         let ex_new = _mm256_blendv_ps(go_ex, t_ex, idle_f);
+        _mm256_store_si256(l.cur.as_mut_ptr().cast(), cur_new);
         _mm256_store_si256(l.w0.as_mut_ptr().cast(), nw0);
         _mm256_store_si256(l.w1.as_mut_ptr().cast(), nw1);
         _mm256_store_ps(l.t_en.as_mut_ptr(), en_new);
