@@ -2,12 +2,12 @@
 //! the leaf test alone.
 //!
 //! The walk from the root first clips the ray to the tree's box and makes the ray's traversal
-//! constants; for a tree that is one leaf neither decides anything the leaf test does not: the test
-//! reads the ray's own `[t_min, t_max]`, not the clipped segment, and a hit lies on a triangle,
-//! which lies inside the box, and the clip widens its slabs beyond their rounding, so no hit
-//! near a face or corner is cut off, even from far away. So the answers are the walk's, and a
-//! ray that visits several instances pays the set-up only where a tree has steps to take. In the Cornell bunny scene the room is such a tree and
-//! every path ray meets it.
+//! constants; for a tree that is one leaf neither decides anything the leaf test does not: the
+//! test reads the ray's own `[t_min, t_max]`, not the clipped segment, and a hit lies on a
+//! triangle, which lies inside the box, and the clip widens its slabs beyond their rounding, so
+//! no hit near a face or corner is cut off, even from far away. So the answers are the walk's,
+//! and a ray that visits several instances pays the set-up only where a tree has steps to take.
+//! In the Cornell bunny scene the room is such a tree and every path ray meets it.
 //!
 //! Where the triangles' planes fit one row of eight lanes ([`Planes`]), a ray tests only the
 //! triangles of the planes its segment crosses (a ray without an end, up to where it leaves
@@ -891,9 +891,9 @@ mod tests {
     }
 
     /// A segment far along its ray: its ends are rounded by the origin's size, not the
-    /// segment's, so the margin must count the origin. The review's case: a floor at
-    /// y = −1.1 and a segment from y ≈ 1.8 to −1.2 that starts 10⁷ from its origin (computed
-    /// ends 2 and −1, both 0.1 above the floor) is blocked, and must not be cleared.
+    /// segment's, so the margin must count the origin. The review's case: a floor at y = −1.1
+    /// and a segment from y ≈ 1.8 to −1.2 that starts 10⁷ from its origin (computed ends 2 and
+    /// −1, both 0.1 above the floor) is blocked, and must not be cleared.
     #[test]
     fn planes_count_a_far_origin() {
         let floor = [Triangle::new(

@@ -5,14 +5,14 @@
 //! subtract, multiply, clamp and conversion each, instead of six of each), then the bins
 //! are incremented one by one as before; elsewhere a scalar loop gives the same counts.
 //!
-//! Tried and dropped: the six indices in one AVX2 vector (one load, subtract, multiply,
-//! clamp, conversion and add per reference; the same bins bit for bit) and the rows cleared
-//! by stores of a fixed length in place of six `memset` calls. Callgrind, bunny `stats
-//! --split sah-binned`, one thread: counting 43.6 M -> 32.8 M instructions, the whole run
-//! 329.0 M -> 318.2 M; but the one-thread build's thread CPU time (flag-switched in one
-//! process, alternated ABBA rounds, medians) did not move: bunny ×0.9995, teapot ×0.991,
-//! spot ×1.026, Sibenik ×0.993, 10⁶ terrain ×1.001, 5·10⁵ blobs ×1.010. The loop is bound by
-//! its six read-modify-write increments a reference, not by the arithmetic.
+//! Tried and dropped: the six indices in one AVX2 vector (one load, subtract, multiply, clamp,
+//! conversion and add per reference; the same bins bit for bit) and the rows cleared by stores
+//! of a fixed length in place of six `memset` calls. Callgrind, bunny `stats --split
+//! sah-binned`, one thread: counting 43.6 M -> 32.8 M instructions, the whole run 329.0 M ->
+//! 318.2 M; but the one-thread build's thread CPU time (flag-switched in one process,
+//! alternated ABBA rounds, medians) did not move: bunny ×0.9995, teapot ×0.991, spot ×1.026,
+//! Sibenik ×0.993, 10⁶ terrain ×1.001, 5·10⁵ blobs ×1.010. The loop is bound by its six
+//! read-modify-write increments a reference, not by the arithmetic.
 //!
 //! Also dropped: each bin's start and end counts side by side in one `u64`, one increment
 //! of both where a box starts and ends in the same bin on an axis, else two (the reader

@@ -1,14 +1,14 @@
 //! A subtree of `sah-binned` on one thread, its references in one buffer.
 //!
-//! A node's references are a range of the buffer; splitting it appends the below child's
-//! range after the buffer's end and writes the above child's over the node's own, which
-//! nothing reads after the pass (a node whose budget might refuse the split, which would
-//! then be a leaf of its own references, appends the above child's after the below's
-//! instead). Each child's subtree is built beyond those and truncated away when done. So the
-//! buffer holds the references of the nodes on the path from the subtree's root and of
-//! their waiting siblings (a few times the subtree's). The buffers are the thread's, kept from one subtree to the next (a few
-//! hundred kilobytes a thread), so a subtree takes no fresh memory but its output: nodes and
-//! leaves are written straight into the tree's packed layout ([`Packed`]), nothing is
+//! A node's references are a range of the buffer; splitting it appends the below child's range
+//! after the buffer's end and writes the above child's over the node's own, which nothing reads
+//! after the pass (a node whose budget might refuse the split, which would then be a leaf of
+//! its own references, appends the above child's after the below's instead). Each child's
+//! subtree is built beyond those and truncated away when done. So the buffer holds the
+//! references of the nodes on the path from the subtree's root and of their waiting siblings (a
+//! few times the subtree's). The buffers are the thread's, kept from one subtree to the next (a
+//! few hundred kilobytes a thread), so a subtree takes no fresh memory but its output: nodes
+//! and leaves are written straight into the tree's packed layout ([`Packed`]), nothing is
 //! allocated per node or leaf.
 //!
 //! The bins span the box of the node's references, not the node's box, and two more planes
@@ -256,11 +256,11 @@ fn node(
 /// over the start of `range` (`in_place`) or appends them to `s.above`, by the rule of
 /// `partition_into`; returns the two children's boxes of references and the above count.
 ///
-/// Straddlers go through [`cut_straddler`]: one that lies whole in the node is cut by the
-/// plane alone (`split_pair`: a few arithmetic steps in place of the polygon clips, the
-/// clip's box up to rounding); one already clipped is clipped again (`clipped_pair`), since the plane alone would
-/// leave its box looser where the triangle leaves the node (bunny: SAH cost +2.2 % for 12 %
-/// fewer instructions).
+/// Straddlers go through [`cut_straddler`]: one that lies whole in the node is cut by the plane
+/// alone (`split_pair`: a few arithmetic steps in place of the polygon clips, the clip's box up
+/// to rounding); one already clipped is clipped again (`clipped_pair`), since the plane alone
+/// would leave its box looser where the triangle leaves the node (bunny: SAH cost +2.2 % for
+/// 12 % fewer instructions).
 fn partition_serial(
     ctx: &Ctx,
     s: &mut Scratch,
@@ -302,9 +302,9 @@ fn partition_serial(
         // SAFETY (the writes): `nb` and `na` grow by at most one per reference of `range`,
         // so `below0 + nb` and `above0 + na` stay within the `n` slots reserved past each
         // length; nothing here reallocates either buffer. In place, `above0 + na` is at most
-        // `i` (one part a reference at most), a slot of `range` already read into `r`, and
-        // the prefetch reads further on; the below side's slots lie past `range.end`. `partition_writes_what_push_wrote`
-        // checks the outcome against pushes.
+        // `i` (one part a reference at most), a slot of `range` already read into `r`, and the
+        // prefetch reads further on; the below side's slots lie past `range.end`.
+        // `partition_writes_what_push_wrote` checks the outcome against pushes.
         match (min <= p.pos, max > p.pos) {
             (true, false) => {
                 lo = lo.union_no_nan(&r.b);
