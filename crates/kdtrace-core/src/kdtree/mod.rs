@@ -78,6 +78,15 @@ impl KdTree {
                 for &p in flat.leaf_prims.get(ahead..ahead + BLOCK).unwrap_or(&[]) {
                     builders::prefetch_triangle(tris, p);
                 }
+                // A leaf's padding ends its last block, so a block whose last lane is a
+                // triangle is full: written a lane group at a time, not a lane at a time over
+                // the empty block (one-thread build, bunny -0.4 to -0.6 %, blobs -1.5 %).
+                if let &[a, b, c, d] = c
+                    && d != builders::PAD
+                {
+                    let t = |p: u32| &tris[p as usize];
+                    return Tri4::of_four([t(a), t(b), t(c), t(d)]);
+                }
                 let mut blk = Tri4::EMPTY;
                 for (lane, &p) in c.iter().enumerate() {
                     if p != builders::PAD {

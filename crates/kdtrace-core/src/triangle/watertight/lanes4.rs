@@ -38,6 +38,15 @@ impl Tri4 {
         b
     }
 
+    /// Four triangles, `tris[i]` in lane `i`: [`Tri4::pack`] of a full block, each lane group
+    /// written whole instead of lane by lane over [`Tri4::EMPTY`].
+    #[inline]
+    pub fn of_four(tris: [&Triangle; BLOCK]) -> Tri4 {
+        Tri4 {
+            v: std::array::from_fn(|k| std::array::from_fn(|axis| tris.map(|t| t.v[k][axis]))),
+        }
+    }
+
     /// Puts `tri` in `lane`.
     pub fn set_lane(&mut self, lane: usize, tri: &Triangle) {
         for (k, p) in tri.v.iter().enumerate() {
@@ -382,5 +391,23 @@ mod tests {
         let blk = Tri4::pack(&[t, t, t]);
         assert_eq!(blk.lane(2), t);
         assert!(blk.lane(3).v[0].x.is_nan());
+    }
+
+    /// A full block written by whole lane groups holds, bit for bit, what packing it lane by
+    /// lane does: every coordinate distinct, so a swapped lane, vertex or axis shows.
+    #[test]
+    fn of_four_is_pack() {
+        let tris: Vec<Triangle> = (0..4)
+            .map(|i| Triangle {
+                v: [0, 1, 2].map(|k| {
+                    let c = |a: usize| -((i * 9 + k * 3 + a) as f32) - 0.5;
+                    Vec3::new(c(0), c(1), c(2))
+                }),
+            })
+            .collect();
+        let bits = |b: &Tri4| b.v.map(|k| k.map(|a| a.map(f32::to_bits)));
+        let four = Tri4::of_four([&tris[0], &tris[1], &tris[2], &tris[3]]);
+        assert_eq!(bits(&four), bits(&Tri4::pack(&tris)));
+        assert_eq!(four.lane(3), tris[3]);
     }
 }
