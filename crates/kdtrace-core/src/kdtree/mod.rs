@@ -30,6 +30,15 @@ use crate::triangle::watertight4::{BLOCK, Tri4};
 use crate::triangle::{TriangleTest, Watertight};
 use crate::{Aabb, Hit, Ray, Triangle, Vec3};
 
+/// What the lanes of a leaf block's gap hold: NaN, as in [`Tri4::EMPTY`].
+static GAP: Triangle = Triangle {
+    v: [Vec3 {
+        x: f32::NAN,
+        y: f32::NAN,
+        z: f32::NAN,
+    }; 3],
+};
+
 /// The deepest any tree may be, whatever the options: the traversal stack is sized for it.
 pub const MAX_DEPTH: u32 = 64;
 
@@ -78,22 +87,20 @@ impl KdTree {
                 for &p in flat.leaf_prims.get(ahead..ahead + BLOCK).unwrap_or(&[]) {
                     builders::prefetch_triangle(tris, p);
                 }
-                // A leaf's padding ends its last block, so a block whose last lane is a
-                // triangle is full: written a lane group at a time, not a lane at a time over
-                // the empty block (one-thread build, bunny -0.4 to -0.6 %, blobs -1.5 %).
-                if let &[a, b, c, d] = c
-                    && d != builders::PAD
-                {
-                    let t = |p: u32| &tris[p as usize];
-                    return Tri4::of_four([t(a), t(b), t(c), t(d)]);
-                }
-                let mut blk = Tri4::EMPTY;
-                for (lane, &p) in c.iter().enumerate() {
-                    if p != builders::PAD {
-                        blk.set_lane(lane, &tris[p as usize]);
+                // Each block written a lane group at a time (`Tri4::of_four`), a gap's lanes
+                // from a triangle of NaNs as `Tri4::EMPTY` holds, not a lane at a time over
+                // the empty block: one-thread build, bunny -1.1 and -1.3 %, teapot -2.1 %,
+                // spot -1.8 %, Sibenik -1.4 %, 10^6 terrain -1.2 %, 5*10^5 blobs -1.4 %.
+                let t = |p: u32| {
+                    if p == builders::PAD {
+                        &GAP
+                    } else {
+                        &tris[p as usize]
                     }
-                }
-                blk
+                };
+                Tri4::of_four(std::array::from_fn(|lane| {
+                    t(c.get(lane).copied().unwrap_or(builders::PAD))
+                }))
             })
             .collect();
         KdTree {

@@ -409,5 +409,12 @@ mod tests {
         let four = Tri4::of_four([&tris[0], &tris[1], &tris[2], &tris[3]]);
         assert_eq!(bits(&four), bits(&Tri4::pack(&tris)));
         assert_eq!(four.lane(3), tris[3]);
+        // A gap's lanes from a triangle of NaNs (as `KdTree::build` fills them) are the empty
+        // block's, bit for bit.
+        let nan = Triangle {
+            v: [Vec3::splat(f32::NAN); 3],
+        };
+        let two = Tri4::of_four([&tris[0], &tris[1], &nan, &nan]);
+        assert_eq!(bits(&two), bits(&Tri4::pack(&tris[..2])));
     }
 }
