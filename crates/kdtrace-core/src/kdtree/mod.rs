@@ -91,6 +91,8 @@ impl KdTree {
                 // from a triangle of NaNs as `Tri4::EMPTY` holds, not a lane at a time over
                 // the empty block: one-thread build, bunny -1.1 and -1.3 %, teapot -2.1 %,
                 // spot -1.8 %, Sibenik -1.4 %, 10^6 terrain -1.2 %, 5*10^5 blobs -1.4 %.
+                // An SSE 4x4 transpose was no faster (bunny x0.995-x1.000), nor were prefetches
+                // 8 or 12 blocks ahead (x0.998-x1.001).
                 let t = |p: u32| {
                     if p == builders::PAD {
                         &GAP

@@ -28,6 +28,13 @@
 //! since the other triangles' requests warm the ones the children's planes cut; binning
 //! only the longest axis of the references' box in nodes of at most 32, 64 or 128
 //! references: SAH cost Sibenik +3.6 %, +11.0 %, +16.7 % (teapot +1.3 %, +8.8 %, +9.7 %).
+//! Twelfth sitting, the same method: the root's references copied and their tight box taken
+//! in one loop (bunny ×1.005, teapot ×1.005: level or worse); both partitions specialised on
+//! a constant axis, since perf showed the axis-indexed bounds read back from a stack copy of
+//! the reference (bunny ×1.031, teapot ×1.058: three inlined copies of the straddler path).
+//! Perf of the one-thread bunny build (200 builds): this file's partition loop 25 % of the
+//! time, counting 16 %, re-clipping clipped straddlers 16.5 %, `split_pair` 8 %, pricing
+//! 12.6 %, the leaf blocks after the build 3.7 %.
 
 use std::cell::Cell;
 use std::ops::Range;
