@@ -362,7 +362,7 @@ impl Planes {
             Some(lists) => {
                 lists.table[unsafe { row_crossed::<AVX2>(&self.rows[0], p0, p1, m) } as usize]
             }
-            None if self.rows.iter().all(|row| crossed(row, p0, p1, m) == 0) => Pick::Nothing,
+            None if self.clear(p0, p1, m) => Pick::Nothing,
             None => Pick::Whole,
         }
     }
@@ -372,7 +372,13 @@ impl Planes {
     #[cfg(test)]
     pub(in crate::instances) fn clear_of(&self, ray: &Ray) -> bool {
         self.ends(ray)
-            .is_some_and(|(p0, p1, m)| self.rows.iter().all(|row| crossed(row, p0, p1, m) == 0))
+            .is_some_and(|(p0, p1, m)| self.clear(p0, p1, m))
+    }
+
+    /// Whether the segment from `p0` to `p1` keeps clear of every plane by `m`.
+    #[inline(always)]
+    fn clear(&self, p0: Vec3, p1: Vec3, m: f32) -> bool {
+        self.rows.iter().all(|row| crossed(row, p0, p1, m) == 0)
     }
 
     /// The ends of `ray`'s segment `[t_min, t_max]` and the margin they must keep from every
@@ -537,11 +543,11 @@ impl Lists {
                 }
                 let mut list: Vec<&(u32, usize, Triangle)> =
                     entries.iter().filter(|e| mask >> e.1 & 1 == 1).collect();
-                list.sort_by_key(|e| e.0);
-                let key: Vec<u32> = list.iter().map(|e| e.0).collect();
                 if list.is_empty() {
                     return Pick::Nothing;
                 }
+                list.sort_by_key(|e| e.0);
+                let key: Vec<u32> = list.iter().map(|e| e.0).collect();
                 if list.len() > LIST_MAX || tris.len() + list.len().next_multiple_of(4) > LISTS_MAX
                 {
                     return Pick::Whole;
